@@ -1,0 +1,6 @@
+fn main() {
+    if let Err(e) = railnav::cli::main() {
+        eprintln!("railnav: error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,1 @@
+//! Track geometry: chainage, versines, irregularity indicators (paper section 3).

@@ -1,0 +1,1 @@
+//! File formats at the edges: KF-GINS text files and YAML config, MCAP.

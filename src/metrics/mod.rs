@@ -1,0 +1,1 @@
+//! Relative spatial accuracy metrics over distance (paper section 2).

@@ -1,0 +1,3 @@
+//! Navigation core: a pure library (no IPC).
+pub mod earth;
+pub mod rotation;

@@ -1,0 +1,1 @@
+//! The pipeline file, its validation, and the supervisor.

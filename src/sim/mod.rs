@@ -1,0 +1,1 @@
+//! Trolley survey simulator with known truth.

@@ -1,0 +1,174 @@
+//! The one stage API (design.md "One stage API, two transports").
+//!
+//! A stage is a plain struct. It receives messages through [`Stage::on_message`],
+//! time through [`Stage::on_tick`], and end-of-stream through
+//! [`Stage::on_end_of_stream`]; it publishes through an [`Output`]. It knows
+//! nothing about processes or shared memory: the transport (`shm` over
+//! iceoryx2, `inproc` over crossbeam) drives it.
+//!
+//! Runtime responsibilities (not the stage's):
+//! - header `seq`, `layout` and `kind` are stamped on publish; the stage sets
+//!   `t_s`, `flags` (except END_OF_STREAM) and `sync`;
+//! - END_OF_STREAM messages are sent by the runtime on every output once
+//!   [`Stage::finished`] returns true, after which the stage is dropped;
+//! - sequence gaps, undelivered sends and heartbeats are counted and reported
+//!   by the runtime in `Health` messages.
+
+use crate::msg::{MsgKind, MsgRef};
+
+/// A port of a stage kind: a named, typed input or output.
+#[derive(Debug, Clone, Copy)]
+pub struct PortSpec {
+    pub name: &'static str,
+    pub kind: MsgKind,
+    /// The pipeline may leave this port unconnected.
+    pub optional: bool,
+    /// Input that closes the declared mech↔filter feedback loop: it is allowed
+    /// to form a cycle, and the stage does not wait for its end-of-stream.
+    pub feedback: bool,
+}
+
+impl PortSpec {
+    pub const fn required(name: &'static str, kind: MsgKind) -> Self {
+        Self {
+            name,
+            kind,
+            optional: false,
+            feedback: false,
+        }
+    }
+    pub const fn optional(name: &'static str, kind: MsgKind) -> Self {
+        Self {
+            name,
+            kind,
+            optional: true,
+            feedback: false,
+        }
+    }
+    pub const fn feedback(name: &'static str, kind: MsgKind) -> Self {
+        Self {
+            name,
+            kind,
+            optional: false,
+            feedback: true,
+        }
+    }
+}
+
+/// Static description of a stage kind.
+#[derive(Debug, Clone, Copy)]
+pub struct StageSpec {
+    /// `kind = "..."` in the pipeline file.
+    pub kind: &'static str,
+    pub description: &'static str,
+    pub inputs: &'static [PortSpec],
+    pub outputs: &'static [PortSpec],
+    /// Role in start/stop ordering.
+    pub role: Role,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// No inputs; produces data (started last, stopped first).
+    Source,
+    Transform,
+    /// No outputs (started first).
+    Sink,
+}
+
+/// Where a stage publishes. `port` indexes [`StageSpec::outputs`]; publishing
+/// on an unconnected optional port is a no-op.
+pub trait Output {
+    fn publish(&mut self, port: usize, msg: MsgRef<'_>);
+}
+
+/// Context given to a stage at construction.
+#[derive(Debug, Clone)]
+pub struct StageContext {
+    /// Stage instance name in the pipeline file.
+    pub name: String,
+    /// Directory of the pipeline file (relative paths in settings resolve here).
+    pub base_dir: std::path::PathBuf,
+    /// `--out DIR` of `railnav run` / `railnav process`.
+    pub out_dir: std::path::PathBuf,
+    /// Which ports are connected (index = port index).
+    pub inputs_connected: Vec<bool>,
+    pub outputs_connected: Vec<bool>,
+    /// True when run as a live service (sources pace to real time).
+    pub live: bool,
+}
+
+pub trait Stage: Send {
+    /// A message arrived on input `input`. Must not block.
+    fn on_message(
+        &mut self,
+        input: usize,
+        msg: MsgRef<'_>,
+        out: &mut dyn Output,
+    ) -> anyhow::Result<()>;
+
+    /// Called on every wake of the loop (event or interval tick, 10–50 ms),
+    /// after the inputs were drained. Sources produce here. `now_s` is a
+    /// monotonic wall clock in seconds since the stage started.
+    fn on_tick(&mut self, _now_s: f64, _out: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+
+    /// Input `input` delivered its END_OF_STREAM message (never called for the
+    /// payload of that message: an EOS message carries no data).
+    fn on_end_of_stream(&mut self, input: usize, out: &mut dyn Output) -> anyhow::Result<()>;
+
+    /// Back-pressure: false leaves messages of `input` in the transport queue
+    /// (e.g. mech waiting for a correction slot). Checked before each receive.
+    fn accepts(&self, _input: usize) -> bool {
+        true
+    }
+
+    /// True once the stage has produced everything it ever will.
+    fn finished(&self) -> bool;
+
+    /// Measurements rejected (gates, validation), reported in health.
+    fn rejected(&self) -> u64 {
+        0
+    }
+
+    /// One-line human summary, logged when the stage finishes.
+    fn summary(&self) -> String {
+        String::new()
+    }
+}
+
+/// Helper for stages: tracks end-of-stream of non-feedback inputs.
+#[derive(Debug, Clone, Default)]
+pub struct EosTracker {
+    ended: Vec<bool>,
+    waited: Vec<bool>,
+}
+
+impl EosTracker {
+    /// `spec` inputs; only connected, non-feedback inputs are waited for.
+    pub fn new(spec: &StageSpec, connected: &[bool]) -> Self {
+        let waited = spec
+            .inputs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| !p.feedback && connected.get(i).copied().unwrap_or(false))
+            .collect::<Vec<_>>();
+        Self {
+            ended: vec![false; spec.inputs.len()],
+            waited,
+        }
+    }
+    pub fn end(&mut self, input: usize) {
+        if let Some(e) = self.ended.get_mut(input) {
+            *e = true;
+        }
+    }
+    pub fn has_ended(&self, input: usize) -> bool {
+        self.ended.get(input).copied().unwrap_or(true)
+    }
+    /// All waited-for inputs have ended.
+    pub fn all_ended(&self) -> bool {
+        self.ended.iter().zip(&self.waited).all(|(e, w)| *e || !*w)
+    }
+}

@@ -1,0 +1,2 @@
+//! Stage kinds, one file each, all implementing [`api::Stage`].
+pub mod api;
