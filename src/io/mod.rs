@@ -1,1 +1,2 @@
 //! File formats at the edges: KF-GINS text files and YAML config, MCAP.
+pub mod kfgins;

@@ -1,0 +1,813 @@
+//! KF-GINS text formats: streaming readers (IMU, GNSS, .nav) and writers
+//! (.nav, std, IMU error).
+//!
+//! Layouts (columns separated by any run of commas, spaces or tabs; blank
+//! lines and comment lines starting with `#`, `%` or `//` are skipped):
+//!
+//! - **IMU** (`imudatalen` >= 7 columns): `t [s of week], dθx, dθy, dθz [rad],
+//!   dvx, dvy, dvz [m/s]` — increments over (t − dt, t], body front-right-down.
+//!   As in KF-GINS, an 8th column, when `imudatalen` >= 8, is the odometer
+//!   forward speed in m/s; further columns are ignored.
+//! - **GNSS**, 7 columns: `t, lat [deg], lon [deg], h [m], σN, σE, σD [m]`;
+//!   or 13 columns: `t, lat, lon, h, vN, vE, vD [m/s], σN, σE, σD [m],
+//!   σvN, σvE, σvD [m/s]` (the order KF-GINS's loader reads).
+//! - **.nav**, 11 columns: `week, sow [s], lat, lon [deg], h [m],
+//!   vN, vE, vD [m/s], roll, pitch, yaw [deg]`.
+//! - **std** (written), 22 columns, as KF-GINS: `t, σ(pos NED) m, σ(vel NED)
+//!   m/s, σ(φ) deg, σ(b_g) deg/h, σ(b_a) mGal, σ(s_g) ppm, σ(s_a) ppm`.
+//! - **IMU error** (written), 13 columns: `t, b_g deg/h, b_a mGal, s_g ppm,
+//!   s_a ppm`.
+//!
+//! Records are in SI units (rad, m, m/s): user units are converted here, once.
+//! The internal time `t_s` is the file's seconds-of-week column; the GPS week
+//! is kept aside (from the config, or the first column of a .nav file).
+//!
+//! Readers never panic: every malformed line gives a [`KfginsError::Line`]
+//! naming the file, the 1-based line number and what was expected. Readers
+//! reuse one line buffer, so they do not allocate per record.
+
+use std::fmt;
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Degrees to radians.
+pub const DEG_TO_RAD: f64 = std::f64::consts::PI / 180.0;
+/// Radians to degrees.
+pub const RAD_TO_DEG: f64 = 180.0 / std::f64::consts::PI;
+/// deg/h to rad/s.
+pub const DEG_H_TO_RADPS: f64 = DEG_TO_RAD / 3600.0;
+/// mGal to m/s² (1 Gal = 1 cm/s²).
+pub const MGAL_TO_MPS2: f64 = 1e-5;
+/// ppm to a dimensionless factor.
+pub const PPM: f64 = 1e-6;
+
+/// Maximum number of columns parsed from one line (more are an error).
+pub const MAX_COLUMNS: usize = 32;
+
+/// Errors of the KF-GINS readers and writers.
+#[derive(Debug, thiserror::Error)]
+pub enum KfginsError {
+    /// The file could not be opened, read or written.
+    #[error("{path}: {what}: {source}")]
+    Io {
+        path: PathBuf,
+        what: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A line did not match the expected layout.
+    #[error("{path}:{line}: {msg}")]
+    Line {
+        path: PathBuf,
+        line: u64,
+        msg: String,
+    },
+}
+
+impl KfginsError {
+    /// 1-based line number, for line errors.
+    pub fn line(&self) -> Option<u64> {
+        match self {
+            KfginsError::Line { line, .. } => Some(*line),
+            KfginsError::Io { .. } => None,
+        }
+    }
+}
+
+/// One IMU increment record, SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuRecord {
+    /// Seconds of week, s.
+    pub t_s: f64,
+    /// Angle increment over (t − dt, t], rad.
+    pub dtheta_rad: [f64; 3],
+    /// Velocity increment over (t − dt, t], m/s.
+    pub dvel_mps: [f64; 3],
+    /// t minus the previous record's t, s (0 for the first record).
+    pub dt_s: f64,
+    /// Odometer forward speed (8th column when `imudatalen` >= 8), m/s.
+    pub odo_speed_mps: Option<f64>,
+}
+
+/// One GNSS record, SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GnssRecord {
+    /// Seconds of week, s.
+    pub t_s: f64,
+    pub lat_rad: f64,
+    pub lon_rad: f64,
+    pub h_m: f64,
+    /// Position std north/east/down, m.
+    pub pos_std_ned_m: [f64; 3],
+    /// Velocity NED, m/s (13-column layout only).
+    pub vel_ned_mps: Option<[f64; 3]>,
+    /// Velocity std NED, m/s (13-column layout only).
+    pub vel_std_ned_mps: Option<[f64; 3]>,
+}
+
+/// One .nav record (KF-GINS 11-column layout), SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NavRecord {
+    /// GPS week (0 when unknown, as KF-GINS writes).
+    pub week: u32,
+    /// Seconds of week, s.
+    pub t_s: f64,
+    pub lat_rad: f64,
+    pub lon_rad: f64,
+    pub h_m: f64,
+    pub vel_ned_mps: [f64; 3],
+    /// Roll, pitch, yaw, rad.
+    pub att_rpy_rad: [f64; 3],
+}
+
+/// Line tokenizer and number parser shared by the readers.
+struct LineSource {
+    path: PathBuf,
+    reader: Box<dyn BufRead + Send>,
+    buf: String,
+    line_no: u64,
+    vals: [f64; MAX_COLUMNS],
+}
+
+impl fmt::Debug for LineSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("LineSource")
+            .field("path", &self.path)
+            .field("line_no", &self.line_no)
+            .finish()
+    }
+}
+
+fn is_sep(c: char) -> bool {
+    c == ',' || c == ' ' || c == '\t' || c == '\r' || c == '\n'
+}
+
+impl LineSource {
+    fn open(path: &Path) -> Result<Self, KfginsError> {
+        let f = File::open(path).map_err(|e| KfginsError::Io {
+            path: path.to_path_buf(),
+            what: "cannot open for reading",
+            source: e,
+        })?;
+        Ok(Self::from_reader(
+            path,
+            Box::new(BufReader::with_capacity(1 << 16, f)),
+        ))
+    }
+
+    fn from_reader(path: &Path, reader: Box<dyn BufRead + Send>) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            reader,
+            buf: String::with_capacity(256),
+            line_no: 0,
+            vals: [0.0; MAX_COLUMNS],
+        }
+    }
+
+    fn err(&self, msg: String) -> KfginsError {
+        KfginsError::Line {
+            path: self.path.clone(),
+            line: self.line_no,
+            msg,
+        }
+    }
+
+    /// Reads the next data line and parses its numbers into `self.vals`.
+    /// Returns the number of columns, or None at end of file. `names` gives the
+    /// column meaning for error messages (index beyond: "column N").
+    fn next_line(&mut self, names: &[&str]) -> Option<Result<usize, KfginsError>> {
+        loop {
+            self.buf.clear();
+            match self.reader.read_line(&mut self.buf) {
+                Ok(0) => return None,
+                Ok(_) => {}
+                Err(e) => {
+                    return Some(Err(KfginsError::Io {
+                        path: self.path.clone(),
+                        what: "read error",
+                        source: e,
+                    }))
+                }
+            }
+            self.line_no += 1;
+            let s = self
+                .buf
+                .trim_matches(|c: char| c.is_whitespace() || c == '\u{feff}');
+            if s.is_empty() || s.starts_with('#') || s.starts_with('%') || s.starts_with("//") {
+                continue;
+            }
+            let mut n = 0usize;
+            for tok in s.split(is_sep).filter(|t| !t.is_empty()) {
+                if n >= MAX_COLUMNS {
+                    let msg = format!(
+                        "too many columns (more than {MAX_COLUMNS}); expected {}",
+                        names.len()
+                    );
+                    return Some(Err(self.err(msg)));
+                }
+                match tok.parse::<f64>() {
+                    Ok(v) if v.is_finite() => self.vals[n] = v,
+                    Ok(_) => {
+                        let msg = format!(
+                            "column {} ({}): '{}' is not a finite number",
+                            n + 1,
+                            names.get(n).copied().unwrap_or("extra column"),
+                            tok
+                        );
+                        return Some(Err(self.err(msg)));
+                    }
+                    Err(_) => {
+                        let msg = format!(
+                            "column {} ({}): cannot parse '{}' as a number",
+                            n + 1,
+                            names.get(n).copied().unwrap_or("extra column"),
+                            tok
+                        );
+                        return Some(Err(self.err(msg)));
+                    }
+                }
+                n += 1;
+            }
+            return Some(Ok(n));
+        }
+    }
+}
+
+const IMU_NAMES: [&str; 8] = [
+    "t s",
+    "dθx rad",
+    "dθy rad",
+    "dθz rad",
+    "dvx m/s",
+    "dvy m/s",
+    "dvz m/s",
+    "odometer speed m/s",
+];
+
+/// Streaming reader of a KF-GINS IMU text file.
+#[derive(Debug)]
+pub struct ImuReader {
+    src: LineSource,
+    min_cols: usize,
+    prev_t_s: Option<f64>,
+    failed: bool,
+}
+
+impl ImuReader {
+    /// Opens an IMU file with at least 7 columns.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Self::open_with_len(path, 7)
+    }
+
+    /// Opens an IMU file whose lines have at least `imudatalen` columns
+    /// (KF-GINS `imudatalen`, >= 7). With `imudatalen` >= 8 the 8th column is
+    /// read as the odometer speed.
+    pub fn open_with_len(path: impl AsRef<Path>, imudatalen: usize) -> Result<Self, KfginsError> {
+        let path = path.as_ref();
+        if !(7..=MAX_COLUMNS).contains(&imudatalen) {
+            return Err(KfginsError::Line {
+                path: path.to_path_buf(),
+                line: 0,
+                msg: format!("imudatalen must be in 7..={MAX_COLUMNS}, got {imudatalen}"),
+            });
+        }
+        Ok(Self {
+            src: LineSource::open(path)?,
+            min_cols: imudatalen,
+            prev_t_s: None,
+            failed: false,
+        })
+    }
+
+    /// Reads from any buffered reader; `path` is only used in messages.
+    pub fn from_reader(
+        path: impl AsRef<Path>,
+        reader: Box<dyn BufRead + Send>,
+        imudatalen: usize,
+    ) -> Self {
+        Self {
+            src: LineSource::from_reader(path.as_ref(), reader),
+            min_cols: imudatalen.clamp(7, MAX_COLUMNS),
+            prev_t_s: None,
+            failed: false,
+        }
+    }
+
+    fn next_record(&mut self) -> Option<Result<ImuRecord, KfginsError>> {
+        let n = match self.src.next_line(&IMU_NAMES)? {
+            Ok(n) => n,
+            Err(e) => return Some(Err(e)),
+        };
+        if n < self.min_cols {
+            let msg = if self.min_cols == 7 {
+                format!(
+                    "expected at least 7 columns (t s, dθx dθy dθz rad, dvx dvy dvz m/s), found {n}"
+                )
+            } else {
+                format!(
+                    "expected at least {} columns (imudatalen; t s, dθx dθy dθz rad, dvx dvy dvz m/s, odometer speed m/s, ...), found {n}",
+                    self.min_cols
+                )
+            };
+            return Some(Err(self.src.err(msg)));
+        }
+        let v = &self.src.vals;
+        let t_s = v[0];
+        let dt_s = match self.prev_t_s {
+            None => 0.0,
+            Some(p) if t_s > p => t_s - p,
+            Some(p) => {
+                let msg = format!(
+                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
+                );
+                return Some(Err(self.src.err(msg)));
+            }
+        };
+        self.prev_t_s = Some(t_s);
+        Some(Ok(ImuRecord {
+            t_s,
+            dtheta_rad: [v[1], v[2], v[3]],
+            dvel_mps: [v[4], v[5], v[6]],
+            dt_s,
+            odo_speed_mps: if self.min_cols >= 8 { Some(v[7]) } else { None },
+        }))
+    }
+}
+
+impl Iterator for ImuReader {
+    type Item = Result<ImuRecord, KfginsError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let r = self.next_record();
+        if matches!(r, Some(Err(_))) {
+            self.failed = true;
+        }
+        r
+    }
+}
+
+const GNSS_NAMES_7: [&str; 7] = ["t s", "lat deg", "lon deg", "h m", "σN m", "σE m", "σD m"];
+/// Column names used while parsing, before the layout (7 or 13) is known.
+const GNSS_PARSE_NAMES: [&str; 13] = [
+    "t s",
+    "lat deg",
+    "lon deg",
+    "h m",
+    "σN m (7 col) / vN m/s (13 col)",
+    "σE m (7 col) / vE m/s (13 col)",
+    "σD m (7 col) / vD m/s (13 col)",
+    "σN m",
+    "σE m",
+    "σD m",
+    "σvN m/s",
+    "σvE m/s",
+    "σvD m/s",
+];
+const GNSS_NAMES_13: [&str; 13] = [
+    "t s", "lat deg", "lon deg", "h m", "vN m/s", "vE m/s", "vD m/s", "σN m", "σE m", "σD m",
+    "σvN m/s", "σvE m/s", "σvD m/s",
+];
+
+fn check_latlon(src: &LineSource, lat_deg: f64, lon_deg: f64) -> Result<(), KfginsError> {
+    if !(-90.0..=90.0).contains(&lat_deg) {
+        return Err(src.err(format!(
+            "column 2 (lat deg): {lat_deg} is outside [-90, 90] (expected degrees)"
+        )));
+    }
+    if !(-360.0..=360.0).contains(&lon_deg) {
+        return Err(src.err(format!(
+            "column 3 (lon deg): {lon_deg} is outside [-360, 360] (expected degrees)"
+        )));
+    }
+    Ok(())
+}
+
+/// Streaming reader of a KF-GINS GNSS text file (7 or 13 columns).
+#[derive(Debug)]
+pub struct GnssReader {
+    src: LineSource,
+    prev_t_s: Option<f64>,
+    failed: bool,
+}
+
+impl GnssReader {
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            src: LineSource::open(path.as_ref())?,
+            prev_t_s: None,
+            failed: false,
+        })
+    }
+
+    /// Reads from any buffered reader; `path` is only used in messages.
+    pub fn from_reader(path: impl AsRef<Path>, reader: Box<dyn BufRead + Send>) -> Self {
+        Self {
+            src: LineSource::from_reader(path.as_ref(), reader),
+            prev_t_s: None,
+            failed: false,
+        }
+    }
+
+    fn next_record(&mut self) -> Option<Result<GnssRecord, KfginsError>> {
+        let n = match self.src.next_line(&GNSS_PARSE_NAMES)? {
+            Ok(n) => n,
+            Err(e) => return Some(Err(e)),
+        };
+        if n != 7 && n != 13 {
+            return Some(Err(self.src.err(format!(
+                "expected 7 columns (t s, lat lon deg, h m, σN σE σD m) or 13 columns \
+                 (t, lat, lon, h, vN vE vD m/s, σN σE σD m, σvN σvE σvD m/s), found {n}"
+            ))));
+        }
+        let v = self.src.vals;
+        if let Err(e) = check_latlon(&self.src, v[1], v[2]) {
+            return Some(Err(e));
+        }
+        let (std_at, names): (usize, &[&str]) = if n == 7 {
+            (4, &GNSS_NAMES_7)
+        } else {
+            (7, &GNSS_NAMES_13)
+        };
+        let std_cols: &[usize] = if n == 7 {
+            &[4, 5, 6]
+        } else {
+            &[7, 8, 9, 10, 11, 12]
+        };
+        for &c in std_cols {
+            if v[c] <= 0.0 {
+                return Some(Err(self.src.err(format!(
+                    "column {} ({}): std {} must be positive",
+                    c + 1,
+                    names[c],
+                    v[c]
+                ))));
+            }
+        }
+        let t_s = v[0];
+        if let Some(p) = self.prev_t_s {
+            if t_s <= p {
+                return Some(Err(self.src.err(format!(
+                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
+                ))));
+            }
+        }
+        self.prev_t_s = Some(t_s);
+        let (vel, vel_std) = if n == 13 {
+            (Some([v[4], v[5], v[6]]), Some([v[10], v[11], v[12]]))
+        } else {
+            (None, None)
+        };
+        Some(Ok(GnssRecord {
+            t_s,
+            lat_rad: v[1] * DEG_TO_RAD,
+            lon_rad: v[2] * DEG_TO_RAD,
+            h_m: v[3],
+            pos_std_ned_m: [v[std_at], v[std_at + 1], v[std_at + 2]],
+            vel_ned_mps: vel,
+            vel_std_ned_mps: vel_std,
+        }))
+    }
+}
+
+impl Iterator for GnssReader {
+    type Item = Result<GnssRecord, KfginsError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let r = self.next_record();
+        if matches!(r, Some(Err(_))) {
+            self.failed = true;
+        }
+        r
+    }
+}
+
+const NAV_NAMES: [&str; 11] = [
+    "week",
+    "sow s",
+    "lat deg",
+    "lon deg",
+    "h m",
+    "vN m/s",
+    "vE m/s",
+    "vD m/s",
+    "roll deg",
+    "pitch deg",
+    "yaw deg",
+];
+
+/// Streaming reader of a KF-GINS .nav file (11 columns).
+#[derive(Debug)]
+pub struct NavReader {
+    src: LineSource,
+    failed: bool,
+}
+
+impl NavReader {
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            src: LineSource::open(path.as_ref())?,
+            failed: false,
+        })
+    }
+
+    /// Reads from any buffered reader; `path` is only used in messages.
+    pub fn from_reader(path: impl AsRef<Path>, reader: Box<dyn BufRead + Send>) -> Self {
+        Self {
+            src: LineSource::from_reader(path.as_ref(), reader),
+            failed: false,
+        }
+    }
+
+    fn next_record(&mut self) -> Option<Result<NavRecord, KfginsError>> {
+        let n = match self.src.next_line(&NAV_NAMES)? {
+            Ok(n) => n,
+            Err(e) => return Some(Err(e)),
+        };
+        if n != 11 {
+            return Some(Err(self.src.err(format!(
+                "expected 11 columns (week, sow s, lat lon deg, h m, vN vE vD m/s, roll pitch yaw deg), found {n}"
+            ))));
+        }
+        let v = self.src.vals;
+        let w = v[0];
+        if w < 0.0 || w.fract() != 0.0 || w > u32::MAX as f64 {
+            return Some(Err(self.src.err(format!(
+                "column 1 (week): {w} is not a non-negative integer GPS week"
+            ))));
+        }
+        if let Err(e) = check_latlon(&self.src, v[2], v[3]) {
+            // check_latlon numbers the GNSS columns; renumber for .nav.
+            let msg = match e {
+                KfginsError::Line { msg, .. } => msg
+                    .replace("column 2 (lat", "column 3 (lat")
+                    .replace("column 3 (lon", "column 4 (lon"),
+                other => return Some(Err(other)),
+            };
+            return Some(Err(self.src.err(msg)));
+        }
+        Some(Ok(NavRecord {
+            week: w as u32,
+            t_s: v[1],
+            lat_rad: v[2] * DEG_TO_RAD,
+            lon_rad: v[3] * DEG_TO_RAD,
+            h_m: v[4],
+            vel_ned_mps: [v[5], v[6], v[7]],
+            att_rpy_rad: [v[8] * DEG_TO_RAD, v[9] * DEG_TO_RAD, v[10] * DEG_TO_RAD],
+        }))
+    }
+}
+
+impl Iterator for NavReader {
+    type Item = Result<NavRecord, KfginsError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let r = self.next_record();
+        if matches!(r, Some(Err(_))) {
+            self.failed = true;
+        }
+        r
+    }
+}
+
+/// Buffered text writer with the path kept for error messages.
+#[derive(Debug)]
+struct TextOut {
+    path: PathBuf,
+    w: BufWriter<File>,
+    rows: u64,
+}
+
+impl TextOut {
+    fn create(path: &Path) -> Result<Self, KfginsError> {
+        let f = File::create(path).map_err(|e| KfginsError::Io {
+            path: path.to_path_buf(),
+            what: "cannot create",
+            source: e,
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            w: BufWriter::with_capacity(1 << 16, f),
+            rows: 0,
+        })
+    }
+    fn io(&self, e: std::io::Error) -> KfginsError {
+        KfginsError::Io {
+            path: self.path.clone(),
+            what: "write error",
+            source: e,
+        }
+    }
+    fn flush(&mut self) -> Result<(), KfginsError> {
+        self.w.flush().map_err(|e| self.io(e))
+    }
+}
+
+/// Writer of the KF-GINS 11-column .nav layout.
+///
+/// Format per row: `week sow lat lon h vN vE vD roll pitch yaw` separated by
+/// one space; week as an integer, sow with 6 decimals, lat/lon in degrees with
+/// 12 decimals (1e-12° ≈ 0.1 µm), h with 6 decimals (µm), velocities with 9,
+/// angles in degrees with 9. Deterministic: same input, same bytes.
+#[derive(Debug)]
+pub struct NavWriter {
+    out: TextOut,
+    week: u32,
+}
+
+impl NavWriter {
+    /// Creates (truncates) `path`; `week` is written in the first column.
+    pub fn create(path: impl AsRef<Path>, week: u32) -> Result<Self, KfginsError> {
+        Ok(Self {
+            out: TextOut::create(path.as_ref())?,
+            week,
+        })
+    }
+
+    /// Writes one row. `t_s` is seconds of week.
+    pub fn write(
+        &mut self,
+        t_s: f64,
+        lat_rad: f64,
+        lon_rad: f64,
+        h_m: f64,
+        vel_ned_mps: &[f64; 3],
+        att_rpy_rad: &[f64; 3],
+    ) -> Result<(), KfginsError> {
+        let r = writeln!(
+            self.out.w,
+            "{} {:.6} {:.12} {:.12} {:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            self.week,
+            t_s,
+            lat_rad * RAD_TO_DEG,
+            lon_rad * RAD_TO_DEG,
+            h_m,
+            vel_ned_mps[0],
+            vel_ned_mps[1],
+            vel_ned_mps[2],
+            att_rpy_rad[0] * RAD_TO_DEG,
+            att_rpy_rad[1] * RAD_TO_DEG,
+            att_rpy_rad[2] * RAD_TO_DEG,
+        );
+        r.map_err(|e| self.out.io(e))?;
+        self.out.rows += 1;
+        Ok(())
+    }
+
+    /// Writes a [`NavRecord`] (its `week` is ignored: the writer's week is used).
+    pub fn write_record(&mut self, r: &NavRecord) -> Result<(), KfginsError> {
+        self.write(
+            r.t_s,
+            r.lat_rad,
+            r.lon_rad,
+            r.h_m,
+            &r.vel_ned_mps,
+            &r.att_rpy_rad,
+        )
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.out.rows
+    }
+
+    pub fn flush(&mut self) -> Result<(), KfginsError> {
+        self.out.flush()
+    }
+}
+
+/// Writer of the KF-GINS 22-column std file from the 21 state std (SI:
+/// m, m/s, rad, rad/s, m/s², dimensionless), converted to KF-GINS units
+/// (m, m/s, deg, deg/h, mGal, ppm, ppm).
+#[derive(Debug)]
+pub struct StdWriter {
+    out: TextOut,
+}
+
+/// Factor converting each of the 21 SI std to KF-GINS output units.
+pub const STD_OUTPUT_FACTORS: [f64; 21] = {
+    let mut f = [1.0; 21];
+    let mut i = 6;
+    while i < 9 {
+        f[i] = RAD_TO_DEG;
+        i += 1;
+    }
+    while i < 12 {
+        f[i] = RAD_TO_DEG * 3600.0;
+        i += 1;
+    }
+    while i < 15 {
+        f[i] = 1e5;
+        i += 1;
+    }
+    while i < 21 {
+        f[i] = 1e6;
+        i += 1;
+    }
+    f
+};
+
+impl StdWriter {
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            out: TextOut::create(path.as_ref())?,
+        })
+    }
+
+    /// Writes `t_s` and the 21 std (SI). 12 significant decimals in
+    /// scientific notation, so sub-µm std survive.
+    pub fn write(&mut self, t_s: f64, std_si: &[f64; 21]) -> Result<(), KfginsError> {
+        let w = &mut self.out.w;
+        let mut r = write!(w, "{t_s:.6}");
+        for (s, f) in std_si.iter().zip(STD_OUTPUT_FACTORS.iter()) {
+            if r.is_err() {
+                break;
+            }
+            r = write!(w, " {:.9e}", s * f);
+        }
+        if r.is_ok() {
+            r = writeln!(w);
+        }
+        r.map_err(|e| self.out.io(e))?;
+        self.out.rows += 1;
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.out.rows
+    }
+
+    pub fn flush(&mut self) -> Result<(), KfginsError> {
+        self.out.flush()
+    }
+}
+
+/// Writer of the KF-GINS 13-column IMU error file (deg/h, mGal, ppm, ppm).
+#[derive(Debug)]
+pub struct ImuErrWriter {
+    out: TextOut,
+}
+
+impl ImuErrWriter {
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            out: TextOut::create(path.as_ref())?,
+        })
+    }
+
+    /// Writes one row from SI values (rad/s, m/s², dimensionless).
+    pub fn write(
+        &mut self,
+        t_s: f64,
+        gyro_bias_radps: &[f64; 3],
+        acc_bias_mps2: &[f64; 3],
+        gyro_scale: &[f64; 3],
+        acc_scale: &[f64; 3],
+    ) -> Result<(), KfginsError> {
+        let g = gyro_bias_radps.map(|x| x / DEG_H_TO_RADPS);
+        let a = acc_bias_mps2.map(|x| x / MGAL_TO_MPS2);
+        let sg = gyro_scale.map(|x| x / PPM);
+        let sa = acc_scale.map(|x| x / PPM);
+        let r = writeln!(
+            self.out.w,
+            "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            t_s, g[0], g[1], g[2], a[0], a[1], a[2], sg[0], sg[1], sg[2], sa[0], sa[1], sa[2]
+        );
+        r.map_err(|e| self.out.io(e))?;
+        self.out.rows += 1;
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.out.rows
+    }
+
+    pub fn flush(&mut self) -> Result<(), KfginsError> {
+        self.out.flush()
+    }
+}
+
+/// Reads a whole IMU file into memory (convenience for tools and tests).
+pub fn read_imu_file(
+    path: impl AsRef<Path>,
+    imudatalen: usize,
+) -> Result<Vec<ImuRecord>, KfginsError> {
+    ImuReader::open_with_len(path, imudatalen)?.collect()
+}
+
+/// Reads a whole GNSS file into memory.
+pub fn read_gnss_file(path: impl AsRef<Path>) -> Result<Vec<GnssRecord>, KfginsError> {
+    GnssReader::open(path)?.collect()
+}
+
+/// Reads a whole .nav file into memory.
+pub fn read_nav_file(path: impl AsRef<Path>) -> Result<Vec<NavRecord>, KfginsError> {
+    NavReader::open(path)?.collect()
+}
