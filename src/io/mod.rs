@@ -1,2 +1,3 @@
 //! File formats at the edges: KF-GINS text files and YAML config, MCAP.
+pub mod config;
 pub mod kfgins;

@@ -1,0 +1,402 @@
+//! Config loading: a KF-GINS YAML config as KF-GINS ships it, the extension
+//! keys and their defaults, the TOML form, SI conversion and error messages.
+
+use railnav::io::config::*;
+use std::path::Path;
+
+/// Laid out like KF-GINS's dataset/kf-gins.yaml (same keys, comments, flow
+/// lists, nested imunoise block, commented-out optional std keys).
+const KFGINS_YAML: &str = r#"# KF-GINS configuration file
+
+# When you run KF-GINS under Windows, there should be NO Chinese in the file path.
+
+# imudata and gnssdata filepath
+imupath: "./dataset/Leador-A15.txt"
+gnsspath: "./dataset/GNSS-RTK.txt"
+
+# output folder path
+outputpath: "./dataset"
+
+# IMU data columns, only use the first seven columns
+imudatalen: 7
+# IMU datarate [Hz]
+imudatarate: 200
+
+# processing interval[s]
+# process until the imufile end if set endtime to -1
+starttime: 456300
+endtime: -1
+
+# initial state
+# initial position, latitude, longitude, altitude. [deg, deg, m]
+initpos: [ 30.4447873701, 114.4718632047, 20.899 ]
+
+# initial velocity, speed in the directions of north, east and down. [m/s, m/s, m/s]
+initvel: [ 0.0, 0.0, 0.0 ]
+
+# initial attitude, euler angle(ZYX rotation), roll, pitch, yaw [deg, deg, deg]
+initatt: [ 0.85421502, -2.03480295, 185.70235133 ]
+
+# initial IMU bias and scale error, three axes of the imu (forward, right and down)
+initgyrbias: [ 0, 0, 0 ]    # [deg/h]
+initaccbias: [ 0, 0, 0 ]    # [mGal]
+initgyrscale: [ 0, 0, 0 ]   # [ppm]
+initaccscale: [ 0, 0, 0 ]   # [ppm]
+
+# initial state std
+# initial position std, north, east and down in n-frame. [m, m, m]
+initposstd: [ 0.005, 0.004, 0.008 ]
+
+# initial velocity std, north, east and down speed in n-frame. [m/s, m/s, m/s]
+initvelstd: [ 0.003, 0.004, 0.004 ]
+
+# initial attitude std, roll, pitch and yaw std. [deg, deg, deg]
+initattstd: [ 0.003, 0.003, 0.023 ]
+
+# initial IMU bias and scale error std, thrss axes of the imu
+# default to the noise parameters of IMU bias and scale error.
+#initbgstd: [ 1, 1, 1 ]          # [deg/h]
+#initbastd: [ 50, 50, 50 ]       # [mGal]
+#initsgstd: [ 300, 300, 300 ]    # [ppm]
+#initsastd: [ 300, 300, 300 ]    # [ppm]
+
+# IMU noise parameters
+imunoise:
+  arw: [0.003, 0.003, 0.003]          # [deg/sqrt(hr)]
+  vrw: [0.03, 0.03, 0.03]          # [m/s/sqrt(hr)]
+  gbstd: [0.027, 0.027, 0.027]        # [deg/hr]
+  abstd: [15.0, 15.0, 15.0]     # [mGal]
+  gsstd: [300.0, 300.0, 300.0]  # [ppm]
+  asstd: [300.0, 300.0, 300.0]  # [ppm]
+  corrtime: 4.0                    # [hr]
+
+# antenna lever, forward, right and down in the imu frame. [m]
+antlever:  [ 0.136, -0.301, -0.184 ]
+"#;
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-15 * (1.0 + a.abs().max(b.abs()))
+}
+
+fn load_yaml(text: &str) -> Result<Config, ConfigError> {
+    Config::from_str(Path::new("cfg/kf-gins.yaml"), text, Syntax::Yaml)
+}
+
+#[test]
+fn kfgins_dataset_config_loads_unchanged_in_si() {
+    let c = load_yaml(KFGINS_YAML).unwrap();
+    assert!(c.unknown_keys.is_empty());
+    assert_eq!(c.imu_columns, 7);
+    assert_eq!(c.imu_rate_hz, 200.0);
+    assert_eq!(c.start_time_s, 456300.0);
+    assert_eq!(c.end_time_s, None);
+    assert_eq!(c.gps_week, 0);
+    let d2r = std::f64::consts::PI / 180.0;
+    assert!(close(c.init.lat_rad, 30.4447873701 * d2r));
+    assert!(close(c.init.lon_rad, 114.4718632047 * d2r));
+    assert_eq!(c.init.h_m, 20.899);
+    assert!(close(c.init.att_rpy_rad[2], 185.70235133 * d2r));
+    assert_eq!(c.init_std.pos_ned_m, [0.005, 0.004, 0.008]);
+    assert!(close(c.init_std.att_rad[2], 0.023 * d2r));
+    // ARW deg/sqrt(h) -> rad/sqrt(s): x * (pi/180) / 60
+    assert!(close(c.imu_noise.arw_rad_sqrt_s[0], 0.003 * d2r / 60.0));
+    // VRW m/s/sqrt(h) -> m/s/sqrt(s): / 60
+    assert!(close(c.imu_noise.vrw_mps_sqrt_s[1], 0.03 / 60.0));
+    assert!(close(
+        c.imu_noise.gyro_bias_std_radps[2],
+        0.027 * d2r / 3600.0
+    ));
+    assert!(close(c.imu_noise.acc_bias_std_mps2[0], 15.0e-5));
+    assert!(close(c.imu_noise.gyro_scale_std[0], 300e-6));
+    assert_eq!(c.imu_noise.corr_time_s, 4.0 * 3600.0);
+    // optional init std default to the noise parameters (as KF-GINS)
+    assert_eq!(c.init_std.gyro_bias_radps, c.imu_noise.gyro_bias_std_radps);
+    assert_eq!(c.init_std.acc_bias_mps2, c.imu_noise.acc_bias_std_mps2);
+    assert_eq!(c.init_std.gyro_scale, c.imu_noise.gyro_scale_std);
+    assert_eq!(c.init_std.acc_scale, c.imu_noise.acc_scale_std);
+    assert_eq!(c.ant_lever_m, [0.136, -0.301, -0.184]);
+    // extension defaults
+    assert_eq!(c.mode, Mode::GnssIns);
+    assert_eq!(c.wheel_lever_m, [0.0; 3]);
+    assert_eq!(c.install_angle_rad, [0.0; 3]);
+    assert_eq!(c.nhc_std_mps, DEFAULT_NHC_STD_MPS);
+    assert_eq!(c.nhc_rate_hz, DEFAULT_NHC_RATE_HZ);
+    assert_eq!(c.odo_path, None);
+    assert_eq!(c.odo_std_mps, DEFAULT_ODO_STD_MPS);
+    assert!(!c.gnss_vel);
+    assert_eq!(c.smoother, SmootherKind::Rts);
+    assert_eq!(c.fixed_lag_s, DEFAULT_FIXED_LAG_S);
+    let s = c.init_std.as_state_std();
+    assert_eq!(s[0], 0.005);
+    assert_eq!(s[9], c.imu_noise.gyro_bias_std_radps[0]);
+    assert_eq!(s[20], c.imu_noise.acc_scale_std[2]);
+}
+
+#[test]
+fn optional_init_std_and_extension_keys() {
+    let text = format!(
+        "{KFGINS_YAML}\ninitbgstd: [1, 2, 3]\ninitbastd: [50, 50, 50]\ninitsgstd: [100, 100, 100]\ninitsastd: [200, 200, 200]\n\
+         mode: nhc\nwheellever: [0.1, 0.2, 0.5]\ninstallangle: [0.1, -0.2, 1.5]\nnhcstd: [0.02, 0.03]\nnhcrate: 20\n\
+         odostd: 0.1\ngnssvel: true\nsmoother: fixed_lag\nfixedlag: 45\ngpsweek: 2290\n"
+    );
+    let c = load_yaml(&text).unwrap();
+    let d2r = std::f64::consts::PI / 180.0;
+    assert!(close(c.init_std.gyro_bias_radps[1], 2.0 * d2r / 3600.0));
+    assert!(close(c.init_std.acc_bias_mps2[0], 50e-5));
+    assert!(close(c.init_std.gyro_scale[0], 100e-6));
+    assert!(close(c.init_std.acc_scale[0], 200e-6));
+    assert_eq!(c.mode, Mode::Nhc);
+    assert_eq!(c.wheel_lever_m, [0.1, 0.2, 0.5]);
+    assert!(close(c.install_angle_rad[2], 1.5 * d2r));
+    assert_eq!(c.nhc_std_mps, [0.02, 0.03]);
+    assert_eq!(c.nhc_rate_hz, 20.0);
+    assert_eq!(c.odo_std_mps, 0.1);
+    assert!(c.gnss_vel);
+    assert_eq!(c.smoother, SmootherKind::FixedLag);
+    assert_eq!(c.fixed_lag_s, 45.0);
+    assert_eq!(c.gps_week, 2290);
+}
+
+#[test]
+fn toml_form_round_trips_to_the_same_settings() {
+    let text =
+        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nfixedlag: 20\nendtime: 457000\n")
+            .replace("endtime: -1\n", "");
+    let c = load_yaml(&text).unwrap();
+    let toml_text = c.to_toml();
+    let t = Config::from_str(Path::new("cfg/railnav.toml"), &toml_text, Syntax::Toml).unwrap();
+    let mut t2 = t.clone();
+    t2.source = c.source.clone();
+    // every SI field equal to rounding of the user-unit round trip
+    assert_eq!(t2.imu_path, c.imu_path);
+    assert_eq!(t2.end_time_s, Some(457000.0));
+    assert_eq!(t2.mode, Mode::Nhc);
+    assert_eq!(t2.nhc_std_mps, [0.02, 0.03]);
+    assert_eq!(t2.fixed_lag_s, 20.0);
+    let a = c.init_std.as_state_std();
+    let b = t2.init_std.as_state_std();
+    for (x, y) in a.iter().zip(b.iter()) {
+        assert!((x - y).abs() <= 1e-15 * x.abs().max(1e-30), "{x} vs {y}");
+    }
+    for (x, y) in c
+        .imu_noise
+        .arw_rad_sqrt_s
+        .iter()
+        .zip(t2.imu_noise.arw_rad_sqrt_s)
+    {
+        assert!((x - y).abs() <= 1e-15 * x.abs());
+    }
+    assert!((c.init.lat_rad - t2.init.lat_rad).abs() < 1e-15);
+    assert_eq!(c.ant_lever_m, t2.ant_lever_m);
+}
+
+#[test]
+fn toml_unknown_key_is_an_error_with_line() {
+    let text =
+        "[files]\nimu = \"a\"\ngnss = \"b\"\noutput = \"c\"\n[imu]\ncolumns = 7\nrate = 200\n";
+    let e = Config::from_str(Path::new("x.toml"), text, Syntax::Toml).unwrap_err();
+    assert_eq!(e.to_string(), "x.toml:7: key 'imu.rate': unknown key");
+}
+
+#[test]
+fn toml_missing_key_names_toml_name() {
+    let text = "[files]\nimu = \"a\"\ngnss = \"b\"\noutput = \"c\"\n[imu]\ncolumns = 7\n";
+    let e = Config::from_str(Path::new("x.toml"), text, Syntax::Toml).unwrap_err();
+    assert_eq!(e.key, "imu.rate_hz");
+    assert!(
+        e.to_string().contains("missing (expected a number [Hz])"),
+        "{e}"
+    );
+}
+
+#[test]
+fn toml_syntax_error_has_line() {
+    let e = Config::from_str(Path::new("x.toml"), "[files]\nimu = \n", Syntax::Toml).unwrap_err();
+    assert_eq!(e.line, 2, "{e}");
+    assert!(e.to_string().starts_with("x.toml:2: TOML syntax"), "{e}");
+}
+
+#[test]
+fn yaml_syntax_error_has_line() {
+    let e = load_yaml("imupath: a\ninitpos: [1, 2\nfoo: 3\n").unwrap_err();
+    assert!(e.line >= 2, "{e}");
+    assert!(e.to_string().contains("YAML syntax"), "{e}");
+}
+
+#[test]
+fn wrong_length_list_names_file_line_key() {
+    let text = KFGINS_YAML.replace("initvel: [ 0.0, 0.0, 0.0 ]", "initvel: [ 0.0, 0.0 ]");
+    let e = load_yaml(&text).unwrap_err();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("initvel:"))
+        .unwrap()
+        + 1;
+    assert_eq!(
+        e.to_string(),
+        format!("cfg/kf-gins.yaml:{line}: key 'initvel': expected a list of 3 numbers [vN, vE, vD] m/s, got [0.0,0.0]")
+    );
+}
+
+#[test]
+fn nested_key_error_points_at_nested_line() {
+    let text = KFGINS_YAML.replace("  corrtime: 4.0", "  corrtime: four");
+    let e = load_yaml(&text).unwrap_err();
+    let line = text
+        .lines()
+        .position(|l| l.contains("corrtime: four"))
+        .unwrap()
+        + 1;
+    assert_eq!(e.line, line);
+    assert_eq!(e.key, "imunoise.corrtime");
+    assert!(e.msg.contains("expected a number [h]"), "{e}");
+}
+
+#[test]
+fn missing_required_key() {
+    let text = KFGINS_YAML.replace("antlever:  [ 0.136, -0.301, -0.184 ]", "");
+    let e = load_yaml(&text).unwrap_err();
+    assert_eq!(e.key, "antlever");
+    assert_eq!(e.line, 0);
+    assert_eq!(
+        e.to_string(),
+        "cfg/kf-gins.yaml: key 'antlever': missing (expected a list of 3 numbers [front, right, down] m)"
+    );
+}
+
+#[test]
+fn bad_values_are_rejected_with_key() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("imudatalen: 7", "imudatalen: 6", "imudatalen"),
+        ("imudatarate: 200", "imudatarate: 0", "imudatarate"),
+        ("endtime: -1", "endtime: 100", "endtime"),
+        ("starttime: 456300", "starttime: 700000", "starttime"),
+        ("initpos: [ 30.4447873701", "initpos: [ 95.0", "initpos"),
+        ("initposstd: [ 0.005", "initposstd: [ 0.0", "initposstd"),
+        ("  arw: [0.003", "  arw: [-0.003", "imunoise.arw"),
+        (
+            "  gbstd: [0.027, 0.027, 0.027]",
+            "  gbstd: [0.0, 0.027, 0.027]",
+            "imunoise.gbstd",
+        ),
+        ("  corrtime: 4.0", "  corrtime: 0", "imunoise.corrtime"),
+        (
+            "imupath: \"./dataset/Leador-A15.txt\"",
+            "imupath: 5",
+            "imupath",
+        ),
+        (
+            "imupath: \"./dataset/Leador-A15.txt\"",
+            "imupath: \"\"",
+            "imupath",
+        ),
+    ];
+    for (from, to, key) in cases {
+        let text = KFGINS_YAML.replace(from, to);
+        assert_ne!(text, KFGINS_YAML, "{from}");
+        let e = load_yaml(&text).unwrap_err();
+        assert_eq!(&e.key, key, "{to}: {e}");
+        if *key != "imunoise.gbstd" {
+            let line = text.lines().position(|l| l.starts_with(to)).unwrap() + 1;
+            assert_eq!(e.line, line, "{to}: {e}");
+        }
+    }
+}
+
+#[test]
+fn zero_gbstd_is_allowed_as_noise_but_not_as_default_init_std() {
+    // gbstd 0 is a valid (no) bias instability, but it then also becomes the
+    // initial bias std, which must be > 0: the error names gbstd.
+    let text = KFGINS_YAML.replace(
+        "  gbstd: [0.027, 0.027, 0.027]",
+        "  gbstd: [0.0, 0.027, 0.027]",
+    );
+    let e = load_yaml(&text).unwrap_err();
+    assert_eq!(e.key, "imunoise.gbstd");
+    // with an explicit initbgstd it loads
+    let text = format!("{text}initbgstd: [1, 1, 1]\n");
+    let c = load_yaml(&text).unwrap();
+    assert_eq!(c.imu_noise.gyro_bias_std_radps[0], 0.0);
+}
+
+#[test]
+fn extension_key_errors() {
+    let cases: &[(&str, &str, &str)] = &[
+        (
+            "mode: walk\n",
+            "mode",
+            "expected gnss_ins or nhc, got 'walk'",
+        ),
+        (
+            "smoother: kalman\n",
+            "smoother",
+            "expected none, rts or fixed_lag",
+        ),
+        ("gnssvel: yes please\n", "gnssvel", "expected true or false"),
+        ("nhcstd: [0.01]\n", "nhcstd", "expected a list of 2 numbers"),
+        ("nhcstd: [0.01, 0]\n", "nhcstd", "must be > 0"),
+        ("fixedlag: -3\n", "fixedlag", "must be > 0 s"),
+        (
+            "gpsweek: 12.5\n",
+            "gpsweek",
+            "non-negative integer GPS week",
+        ),
+        ("odostd: 0\n", "odostd", "must be > 0 m/s"),
+        ("nhcrate: 0\n", "nhcrate", "must be > 0 Hz"),
+        (
+            "wheellever: 3\n",
+            "wheellever",
+            "expected a list of 3 numbers",
+        ),
+    ];
+    for (add, key, msg) in cases {
+        let text = format!("{KFGINS_YAML}{add}");
+        let e = load_yaml(&text).unwrap_err();
+        assert_eq!(&e.key, key, "{add}: {e}");
+        assert!(e.msg.contains(msg), "{add}: {e}");
+        let line = text.lines().count();
+        assert_eq!(e.line, line, "{add}: {e}");
+    }
+}
+
+#[test]
+fn unknown_yaml_keys_are_reported_not_fatal() {
+    let text = format!("{KFGINS_YAML}smoothr: rts\n");
+    let c = load_yaml(&text).unwrap();
+    assert_eq!(c.unknown_keys, vec!["smoothr".to_string()]);
+    let text = KFGINS_YAML.replace("  corrtime: 4.0", "  corrtime: 4.0\n  extra: 1");
+    let c = load_yaml(&text).unwrap();
+    assert_eq!(c.unknown_keys, vec!["imunoise.extra".to_string()]);
+}
+
+#[test]
+fn relative_paths_fall_back_to_config_dir() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("imu_unique_cfgtest.txt"), "").unwrap();
+    std::fs::write(d.path().join("gnss_unique_cfgtest.txt"), "").unwrap();
+    let text = KFGINS_YAML
+        .replace("./dataset/Leador-A15.txt", "imu_unique_cfgtest.txt")
+        .replace("./dataset/GNSS-RTK.txt", "gnss_unique_cfgtest.txt")
+        .replace(
+            "outputpath: \"./dataset\"",
+            "outputpath: \"out_unique_cfgtest\"",
+        );
+    let p = d.path().join("c.yaml");
+    std::fs::write(&p, &text).unwrap();
+    let c = Config::load(&p).unwrap();
+    assert_eq!(c.imu_path, d.path().join("imu_unique_cfgtest.txt"));
+    assert_eq!(c.gnss_path, d.path().join("gnss_unique_cfgtest.txt"));
+    // output does not exist yet: follows the inputs' base
+    assert_eq!(c.output_path, d.path().join("out_unique_cfgtest"));
+    assert_eq!(c.source, p);
+}
+
+#[test]
+fn missing_config_file() {
+    let e = Config::load("/nonexistent/dir/c.yaml").unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/dir/c.yaml: cannot read"),
+        "{e}"
+    );
+}
