@@ -1,3 +1,8 @@
 //! Navigation core: a pure library (no IPC).
+pub mod config;
 pub mod earth;
+pub mod ekf;
+pub mod mech;
 pub mod rotation;
+pub mod state;
+pub mod updates;

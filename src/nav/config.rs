@@ -1,0 +1,292 @@
+//! Filter settings, SI units throughout. `io::config` (YAML/TOML, KF-GINS
+//! keys and units) converts into [`FilterConfig`]; nothing here parses files.
+
+use serde::{Deserialize, Serialize};
+
+/// Integration mode (`mode:` extension key).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NavMode {
+    /// GNSS position (and velocity if `gnss_vel`) only.
+    #[default]
+    GnssIns,
+    /// GNSS plus the non-holonomic constraints (paper eq. 20–22).
+    Nhc,
+}
+
+/// How the initial attitude is obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum AlignMode {
+    /// Use `InitState` as given (KF-GINS `initatt`).
+    #[default]
+    Config,
+    /// Accelerometer levelling + gyrocompassing over the first `duration_s`
+    /// seconds (the trolley must stand still; navigation-grade gyros).
+    Static { duration_s: f64 },
+    /// Roll = pitch = 0 (or from levelling if standing still first), yaw from
+    /// the GNSS track once the horizontal speed exceeds `min_speed_mps`.
+    GnssTrack { min_speed_mps: f64 },
+}
+
+/// When the error state is fed back into the nominal.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum FeedbackMode {
+    /// KF-GINS closed loop: after every epoch with an update.
+    Immediate,
+    /// design.md slots: correction s computed at t_s = s·period, applied at
+    /// the first IMU sample after the trigger with t ≥ t_s + delay.
+    Slotted { period_s: f64, delay_s: f64 },
+}
+
+impl Default for FeedbackMode {
+    fn default() -> Self {
+        FeedbackMode::Slotted {
+            period_s: 1.0,
+            delay_s: 0.3,
+        }
+    }
+}
+
+/// Initial navigation state and its uncertainty (1σ).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InitState {
+    /// Time of the initial state, s (GNSS seconds). The filter starts at the
+    /// first IMU sample with t ≥ this (KF-GINS `starttime`).
+    pub t_s: f64,
+    /// lat rad, lon rad, h m.
+    pub blh: [f64; 3],
+    pub vel_ned_mps: [f64; 3],
+    /// roll, pitch, yaw rad.
+    pub att_rpy_rad: [f64; 3],
+    pub gyro_bias_radps: [f64; 3],
+    pub acc_bias_mps2: [f64; 3],
+    pub gyro_scale: [f64; 3],
+    pub acc_scale: [f64; 3],
+    pub pos_std_ned_m: [f64; 3],
+    pub vel_std_ned_mps: [f64; 3],
+    pub att_std_rad: [f64; 3],
+    /// Initial sensor-error std; KF-GINS defaults them to the `imunoise` std.
+    pub gyro_bias_std_radps: [f64; 3],
+    pub acc_bias_std_mps2: [f64; 3],
+    pub gyro_scale_std: [f64; 3],
+    pub acc_scale_std: [f64; 3],
+}
+
+impl Default for InitState {
+    fn default() -> Self {
+        Self {
+            t_s: 0.0,
+            blh: [0.0; 3],
+            vel_ned_mps: [0.0; 3],
+            att_rpy_rad: [0.0; 3],
+            gyro_bias_radps: [0.0; 3],
+            acc_bias_mps2: [0.0; 3],
+            gyro_scale: [0.0; 3],
+            acc_scale: [0.0; 3],
+            pos_std_ned_m: [0.1; 3],
+            vel_std_ned_mps: [0.05; 3],
+            att_std_rad: [
+                0.1f64.to_radians(),
+                0.1f64.to_radians(),
+                0.5f64.to_radians(),
+            ],
+            gyro_bias_std_radps: [0.05f64.to_radians() / 3600.0; 3],
+            acc_bias_std_mps2: [50e-5; 3],
+            gyro_scale_std: [100e-6; 3],
+            acc_scale_std: [100e-6; 3],
+        }
+    }
+}
+
+/// All filter settings (SI).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FilterConfig {
+    pub mode: NavMode,
+    pub init: InitState,
+    pub align: AlignMode,
+    /// Angle random walk, rad/√s (KF-GINS `arw` deg/√h ÷ 60 × π/180).
+    pub arw_rad_sqrt_s: [f64; 3],
+    /// Velocity random walk, m/s/√s (KF-GINS `vrw` m/s/√h ÷ 60).
+    pub vrw_mps_sqrt_s: [f64; 3],
+    /// Gauss–Markov std of the gyro bias, rad/s (`gbstd` deg/h).
+    pub gyro_bias_std_radps: [f64; 3],
+    /// Accelerometer bias GM std, m/s² (`abstd` mGal × 1e-5).
+    pub acc_bias_std_mps2: [f64; 3],
+    /// Gyro scale-factor GM std (`gsstd` ppm × 1e-6).
+    pub gyro_scale_std: [f64; 3],
+    pub acc_scale_std: [f64; 3],
+    /// Correlation times of the four GM processes, s (`corrtime` h × 3600).
+    pub gyro_bias_corr_time_s: f64,
+    pub acc_bias_corr_time_s: f64,
+    pub gyro_scale_corr_time_s: f64,
+    pub acc_scale_corr_time_s: f64,
+    /// IMU centre → GNSS antenna, body FRD, m (`antlever`).
+    pub ant_lever_m: [f64; 3],
+    /// IMU centre → rail contact point, body FRD, m (`wheellever`).
+    pub wheel_lever_m: [f64; 3],
+    /// IMU → trolley-frame mounting angles roll, pitch, yaw, rad (`installangle`).
+    pub install_angle_rad: [f64; 3],
+    /// NHC noise std [lateral, vertical], m/s (`nhcstd`).
+    pub nhc_std_mps: [f64; 2],
+    /// NHC update rate, Hz (applied at covariance epochs).
+    pub nhc_rate_hz: f64,
+    /// Use odometer forward speed updates when odometer data arrive.
+    pub odo_enabled: bool,
+    /// Odometer speed std, m/s (`odostd`).
+    pub odo_std_mps: f64,
+    /// Use the GNSS velocity when the fix has one (`gnssvel`).
+    pub gnss_vel: bool,
+    /// Floor for the GNSS position std, m (0 = use the file's std as is).
+    pub gnss_pos_std_floor_m: f64,
+    /// IMU samples per covariance epoch (1 = every sample, as KF-GINS).
+    pub cov_every_n: u32,
+    /// Zero-velocity updates while standing still.
+    pub zupt_enabled: bool,
+    pub zupt_std_mps: f64,
+    /// Standstill detector: window length, s.
+    pub zupt_window_s: f64,
+    /// Standstill: max std of |f| over the window, m/s².
+    pub zupt_acc_std_max_mps2: f64,
+    /// Standstill: max mean |ω| over the window (Earth rate excluded), rad/s.
+    pub zupt_gyro_max_radps: f64,
+    /// Standstill: max estimated speed, m/s.
+    pub zupt_speed_max_mps: f64,
+    /// Chi-square gate probability (e.g. 0.9999); ≥ 1 disables the gate.
+    pub gate_prob: f64,
+    /// After this many consecutive GNSS rejections, accept the next fix
+    /// (recovers from a wrong state); 0 = never.
+    pub gate_gnss_reset_after: u32,
+    pub feedback: FeedbackMode,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        let d2r = std::f64::consts::PI / 180.0;
+        Self {
+            mode: NavMode::GnssIns,
+            init: InitState::default(),
+            align: AlignMode::Config,
+            arw_rad_sqrt_s: [0.003 * d2r / 60.0; 3],
+            vrw_mps_sqrt_s: [0.03 / 60.0; 3],
+            gyro_bias_std_radps: [0.027 * d2r / 3600.0; 3],
+            acc_bias_std_mps2: [15e-5; 3],
+            gyro_scale_std: [300e-6; 3],
+            acc_scale_std: [300e-6; 3],
+            gyro_bias_corr_time_s: 4.0 * 3600.0,
+            acc_bias_corr_time_s: 4.0 * 3600.0,
+            gyro_scale_corr_time_s: 4.0 * 3600.0,
+            acc_scale_corr_time_s: 4.0 * 3600.0,
+            ant_lever_m: [0.0; 3],
+            wheel_lever_m: [0.0; 3],
+            install_angle_rad: [0.0; 3],
+            nhc_std_mps: [0.01, 0.01],
+            nhc_rate_hz: 10.0,
+            odo_enabled: true,
+            odo_std_mps: 0.05,
+            gnss_vel: false,
+            gnss_pos_std_floor_m: 0.0,
+            cov_every_n: 20,
+            zupt_enabled: true,
+            zupt_std_mps: 0.002,
+            zupt_window_s: 1.0,
+            zupt_acc_std_max_mps2: 0.02,
+            zupt_gyro_max_radps: 0.05f64.to_radians(),
+            zupt_speed_max_mps: 0.05,
+            gate_prob: 0.99999,
+            gate_gnss_reset_after: 5,
+            feedback: FeedbackMode::default(),
+        }
+    }
+}
+
+impl FilterConfig {
+    /// Check the settings; the error names the offending field.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let pos = |name: &str, v: f64| -> anyhow::Result<()> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                anyhow::bail!("filter config: `{name}` must be a positive finite number, got {v}")
+            }
+        };
+        let nonneg = |name: &str, v: &[f64]| -> anyhow::Result<()> {
+            for x in v {
+                if !(x.is_finite() && *x >= 0.0) {
+                    anyhow::bail!("filter config: `{name}` must be finite and >= 0, got {v:?}");
+                }
+            }
+            Ok(())
+        };
+        pos("gyro_bias_corr_time_s", self.gyro_bias_corr_time_s)?;
+        pos("acc_bias_corr_time_s", self.acc_bias_corr_time_s)?;
+        pos("gyro_scale_corr_time_s", self.gyro_scale_corr_time_s)?;
+        pos("acc_scale_corr_time_s", self.acc_scale_corr_time_s)?;
+        nonneg("arw_rad_sqrt_s", &self.arw_rad_sqrt_s)?;
+        nonneg("vrw_mps_sqrt_s", &self.vrw_mps_sqrt_s)?;
+        nonneg("gyro_bias_std_radps", &self.gyro_bias_std_radps)?;
+        nonneg("acc_bias_std_mps2", &self.acc_bias_std_mps2)?;
+        nonneg("gyro_scale_std", &self.gyro_scale_std)?;
+        nonneg("acc_scale_std", &self.acc_scale_std)?;
+        pos("nhc_std_mps[0]", self.nhc_std_mps[0])?;
+        pos("nhc_std_mps[1]", self.nhc_std_mps[1])?;
+        pos("nhc_rate_hz", self.nhc_rate_hz)?;
+        pos("odo_std_mps", self.odo_std_mps)?;
+        pos("zupt_std_mps", self.zupt_std_mps)?;
+        pos("zupt_window_s", self.zupt_window_s)?;
+        if self.cov_every_n == 0 {
+            anyhow::bail!("filter config: `cov_every_n` must be >= 1");
+        }
+        if !(self.gate_prob > 0.5) {
+            anyhow::bail!(
+                "filter config: `gate_prob` must be > 0.5 (>= 1 disables), got {}",
+                self.gate_prob
+            );
+        }
+        let i = &self.init;
+        for (n, v) in [
+            ("init.pos_std_ned_m", i.pos_std_ned_m),
+            ("init.vel_std_ned_mps", i.vel_std_ned_mps),
+            ("init.att_std_rad", i.att_std_rad),
+        ] {
+            for x in v {
+                pos(n, x)?;
+            }
+        }
+        nonneg("init.gyro_bias_std_radps", &i.gyro_bias_std_radps)?;
+        nonneg("init.acc_bias_std_mps2", &i.acc_bias_std_mps2)?;
+        nonneg("init.gyro_scale_std", &i.gyro_scale_std)?;
+        nonneg("init.acc_scale_std", &i.acc_scale_std)?;
+        if let FeedbackMode::Slotted { period_s, delay_s } = self.feedback {
+            pos("feedback.period_s", period_s)?;
+            if !(delay_s.is_finite() && delay_s >= 0.0 && delay_s < period_s) {
+                anyhow::bail!(
+                    "filter config: `feedback.delay_s` must be in [0, period_s), got {delay_s}"
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn default_is_valid_and_bad_values_are_named() {
+        FilterConfig::default().validate().unwrap();
+        let mut c = FilterConfig::default();
+        c.nhc_std_mps[1] = -1.0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("nhc_std_mps[1]"), "{e}");
+        let mut c = FilterConfig::default();
+        c.cov_every_n = 0;
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("cov_every_n"));
+    }
+}

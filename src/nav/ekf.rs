@@ -1,0 +1,537 @@
+//! 21-state error-state EKF, the paper's eq. 17 (phi-angle model), KF-GINS
+//! layout, with first-order Gauss–Markov sensor errors.
+//!
+//! # Error-state sign convention
+//!
+//! Defined once in [`crate::nav::state`] (module doc); in short, every block is
+//! estimate-minus-truth ("what the estimate gets wrong"):
+//! `δr = D_R(p̂ − p)` (NED, m), `δv = v̂ − v`, `Ĉ_bⁿ = (I − φ×)C_bⁿ`, and the
+//! sensor blocks are the residual error of the compensated IMU output
+//! (`ω̂ − ω = δb_g + diag(ω)δs_g`, i.e. `δb = b − b̂`). Feedback is
+//! [`apply_error_state`] (re-exported here), which removes `dx` from the
+//! nominal; after it the filter's `x` is reduced by the same `dx`.
+//!
+//! # Dynamics (eq. 17), written element by element in [`f_slow`] and [`accumulate`]
+//!
+//! `δṙ = F_rr δr + δv`, `δv̇ = F_vr δr + F_vv δv + (C_bⁿ f)×φ + C_bⁿ(δb_a + diag(f)δs_a)`,
+//! `φ̇ = F_φr δr + F_φv δv − (ω_inⁿ×)φ − C_bⁿ(δb_g + diag(ω)δs_g)`,
+//! `ḃ = −b/T + w`, `ṡ = −s/T + w`.
+//!
+//! # Discretisation over a covariance interval of n IMU samples
+//!
+//! `A = Σ F_i Δt_i` where the blocks that move at the IMU rate (those with
+//! C_bⁿ, f, ω) are summed exactly per sample and the slowly varying
+//! position/velocity blocks are evaluated at the interval start;
+//! `Φ = I + A + A²/2` (second order). Process noise
+//! `Q_s = Σ G_i Q_c G_iᵀ Δt_i`, `Q_d = (Φ Q_s Φᵀ + Q_s)/2` (trapezoid).
+//! With n = 1 this is KF-GINS's scheme plus the second-order term.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+use crate::nav::config::FilterConfig;
+use crate::nav::earth;
+use crate::nav::mech::ImuInc;
+use crate::nav::rotation::skew;
+pub use crate::nav::state::apply_error_state;
+use crate::nav::state::{ErrMat, ErrState, Pva, BA_ID, BG_ID, N, PHI_ID, P_ID, SA_ID, SG_ID, V_ID};
+
+#[inline]
+fn set3(m: &mut ErrMat, r: usize, c: usize, b: &Matrix3<f64>) {
+    for i in 0..3 {
+        for j in 0..3 {
+            m[(r + i, c + j)] = b[(i, j)];
+        }
+    }
+}
+
+#[inline]
+fn add3(m: &mut ErrMat, r: usize, c: usize, b: &Matrix3<f64>) {
+    for i in 0..3 {
+        for j in 0..3 {
+            m[(r + i, c + j)] += b[(i, j)];
+        }
+    }
+}
+
+/// The slowly varying part of F (position/velocity-dependent blocks and
+/// −(ω_inⁿ×) for φ), per second, at the state `pva` (KF-GINS `gi_engine`
+/// `insPropagation`, element by element).
+pub fn f_slow(pva: &Pva) -> ErrMat {
+    let mut f = ErrMat::zeros();
+    let lat = pva.blh[0];
+    let h = pva.blh[2];
+    let v = &pva.vel_n;
+    let (rm, rn) = earth::radii_m(lat);
+    let rmh = rm + h;
+    let rnh = rn + h;
+    let (slat, clat) = lat.sin_cos();
+    let tlat = slat / clat;
+    let w = earth::WGS84_WIE_RADPS;
+    let g = earth::gravity_mps2(lat, h);
+
+    // δr rows
+    let mut t = Matrix3::zeros();
+    t[(0, 0)] = -v[2] / rmh;
+    t[(0, 2)] = v[0] / rmh;
+    t[(1, 0)] = v[1] * tlat / rnh;
+    t[(1, 1)] = -(v[2] + v[0] * tlat) / rnh;
+    t[(1, 2)] = v[1] / rnh;
+    set3(&mut f, P_ID, P_ID, &t);
+    set3(&mut f, P_ID, V_ID, &Matrix3::identity());
+
+    // δv rows
+    let mut t = Matrix3::zeros();
+    t[(0, 0)] = -2.0 * v[1] * w * clat / rmh - v[1] * v[1] / (rmh * rnh * clat * clat);
+    t[(0, 2)] = v[0] * v[2] / (rmh * rmh) - v[1] * v[1] * tlat / (rnh * rnh);
+    t[(1, 0)] =
+        2.0 * w * (v[0] * clat - v[2] * slat) / rmh + v[0] * v[1] / (rmh * rnh * clat * clat);
+    t[(1, 2)] = (v[1] * v[2] + v[0] * v[1] * tlat) / (rnh * rnh);
+    t[(2, 0)] = 2.0 * w * v[1] * slat / rmh;
+    t[(2, 2)] =
+        -v[1] * v[1] / (rnh * rnh) - v[0] * v[0] / (rmh * rmh) + 2.0 * g / ((rm * rn).sqrt() + h);
+    set3(&mut f, V_ID, P_ID, &t);
+    let mut t = Matrix3::zeros();
+    t[(0, 0)] = v[2] / rmh;
+    t[(0, 1)] = -2.0 * (w * slat + v[1] * tlat / rnh);
+    t[(0, 2)] = v[0] / rmh;
+    t[(1, 0)] = 2.0 * w * slat + v[1] * tlat / rnh;
+    t[(1, 1)] = (v[2] + v[0] * tlat) / rnh;
+    t[(1, 2)] = 2.0 * w * clat + v[1] / rnh;
+    t[(2, 0)] = -2.0 * v[0] / rmh;
+    t[(2, 1)] = -2.0 * (w * clat + v[1] / rnh);
+    set3(&mut f, V_ID, V_ID, &t);
+
+    // φ rows
+    let mut t = Matrix3::zeros();
+    t[(0, 0)] = -w * slat / rmh;
+    t[(0, 2)] = v[1] / (rnh * rnh);
+    t[(1, 2)] = -v[0] / (rmh * rmh);
+    t[(2, 0)] = -w * clat / rmh - v[1] / (rmh * rnh * clat * clat);
+    t[(2, 2)] = -v[1] * tlat / (rnh * rnh);
+    set3(&mut f, PHI_ID, P_ID, &t);
+    let mut t = Matrix3::zeros();
+    t[(0, 1)] = 1.0 / rnh;
+    t[(1, 0)] = -1.0 / rmh;
+    t[(2, 1)] = -tlat / rnh;
+    set3(&mut f, PHI_ID, V_ID, &t);
+    let win = earth::wie_n(lat) + earth::wen_n(lat, h, v, rm, rn);
+    set3(&mut f, PHI_ID, PHI_ID, &(-skew(&win)));
+    f
+}
+
+/// Per-interval accumulator of the IMU-rate terms of F·Δt and of G Q_c Gᵀ Δt.
+/// Fixed size, no allocation.
+#[derive(Debug, Clone, Copy)]
+pub struct PropAccum {
+    /// State at the interval start (for [`f_slow`]).
+    pub start: Pva,
+    /// Interval length, s.
+    pub dt_s: f64,
+    /// Number of samples accumulated.
+    pub n: u32,
+    /// Σ C_bⁿ Δt.
+    pub c_dt: Matrix3<f64>,
+    /// Σ C_bⁿ Δv (= Σ C_bⁿ f Δt).
+    pub c_dv: Vector3<f64>,
+    /// Σ C_bⁿ diag(Δv).
+    pub c_diag_dv: Matrix3<f64>,
+    /// Σ C_bⁿ diag(Δθ).
+    pub c_diag_dth: Matrix3<f64>,
+    /// Σ C_bⁿ diag(vrw²) C_bⁿᵀ Δt.
+    pub q_v: Matrix3<f64>,
+    /// Σ C_bⁿ diag(arw²) C_bⁿᵀ Δt.
+    pub q_phi: Matrix3<f64>,
+}
+
+impl PropAccum {
+    pub fn new(start: Pva) -> Self {
+        Self {
+            start,
+            dt_s: 0.0,
+            n: 0,
+            c_dt: Matrix3::zeros(),
+            c_dv: Vector3::zeros(),
+            c_diag_dv: Matrix3::zeros(),
+            c_diag_dth: Matrix3::zeros(),
+            q_v: Matrix3::zeros(),
+            q_phi: Matrix3::zeros(),
+        }
+    }
+}
+
+/// Add one IMU sample (compensated increments `imu` over which the attitude
+/// moved from `c_bn_prev` to `c_bn_cur`; the mid-interval C_bⁿ is used).
+#[inline]
+pub fn accumulate(
+    acc: &mut PropAccum,
+    cfg: &FilterConfig,
+    c_bn_prev: &Matrix3<f64>,
+    c_bn_cur: &Matrix3<f64>,
+    imu: &ImuInc,
+) {
+    let c = (c_bn_prev + c_bn_cur) * 0.5;
+    let dt = imu.dt_s;
+    acc.dt_s += dt;
+    acc.n += 1;
+    acc.c_dt += c * dt;
+    acc.c_dv += c * imu.dvel;
+    for j in 0..3 {
+        for i in 0..3 {
+            acc.c_diag_dv[(i, j)] += c[(i, j)] * imu.dvel[j];
+            acc.c_diag_dth[(i, j)] += c[(i, j)] * imu.dtheta[j];
+        }
+    }
+    // C diag(q) Cᵀ Δt
+    for i in 0..3 {
+        for j in 0..3 {
+            let mut sv = 0.0;
+            let mut sp = 0.0;
+            for k in 0..3 {
+                sv += c[(i, k)] * cfg.vrw_mps_sqrt_s[k] * cfg.vrw_mps_sqrt_s[k] * c[(j, k)];
+                sp += c[(i, k)] * cfg.arw_rad_sqrt_s[k] * cfg.arw_rad_sqrt_s[k] * c[(j, k)];
+            }
+            acc.q_v[(i, j)] += sv * dt;
+            acc.q_phi[(i, j)] += sp * dt;
+        }
+    }
+}
+
+/// A = Σ F Δt for the accumulated interval.
+pub fn f_dt(acc: &PropAccum, cfg: &FilterConfig) -> ErrMat {
+    let t = acc.dt_s;
+    let mut a = f_slow(&acc.start) * t;
+    add3(&mut a, V_ID, PHI_ID, &skew(&acc.c_dv));
+    add3(&mut a, V_ID, BA_ID, &acc.c_dt);
+    add3(&mut a, V_ID, SA_ID, &acc.c_diag_dv);
+    add3(&mut a, PHI_ID, BG_ID, &(-acc.c_dt));
+    add3(&mut a, PHI_ID, SG_ID, &(-acc.c_diag_dth));
+    for i in 0..3 {
+        a[(BG_ID + i, BG_ID + i)] = -t / cfg.gyro_bias_corr_time_s;
+        a[(BA_ID + i, BA_ID + i)] = -t / cfg.acc_bias_corr_time_s;
+        a[(SG_ID + i, SG_ID + i)] = -t / cfg.gyro_scale_corr_time_s;
+        a[(SA_ID + i, SA_ID + i)] = -t / cfg.acc_scale_corr_time_s;
+    }
+    a
+}
+
+/// Φ = I + A + A²/2 and Q_d = (Φ Q_s Φᵀ + Q_s)/2.
+pub fn transition(acc: &PropAccum, cfg: &FilterConfig) -> (ErrMat, ErrMat) {
+    let a = f_dt(acc, cfg);
+    let mut phi = ErrMat::identity() + a;
+    phi += a * a * 0.5;
+    let t = acc.dt_s;
+    let mut qs = ErrMat::zeros();
+    set3(&mut qs, V_ID, V_ID, &acc.q_v);
+    set3(&mut qs, PHI_ID, PHI_ID, &acc.q_phi);
+    for i in 0..3 {
+        qs[(BG_ID + i, BG_ID + i)] =
+            2.0 * cfg.gyro_bias_std_radps[i].powi(2) / cfg.gyro_bias_corr_time_s * t;
+        qs[(BA_ID + i, BA_ID + i)] =
+            2.0 * cfg.acc_bias_std_mps2[i].powi(2) / cfg.acc_bias_corr_time_s * t;
+        qs[(SG_ID + i, SG_ID + i)] =
+            2.0 * cfg.gyro_scale_std[i].powi(2) / cfg.gyro_scale_corr_time_s * t;
+        qs[(SA_ID + i, SA_ID + i)] =
+            2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
+    }
+    let mut qd = (phi * qs * phi.transpose() + qs) * 0.5;
+    symmetrize(&mut qd);
+    (phi, qd)
+}
+
+#[inline]
+pub fn symmetrize(p: &mut ErrMat) {
+    for i in 0..N {
+        for j in (i + 1)..N {
+            let m = 0.5 * (p[(i, j)] + p[(j, i)]);
+            p[(i, j)] = m;
+            p[(j, i)] = m;
+        }
+    }
+}
+
+/// Error state and covariance.
+#[derive(Debug, Clone, Copy)]
+pub struct Ekf {
+    pub x: ErrState,
+    pub p: ErrMat,
+}
+
+/// Result of a measurement update attempt.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateOutcome {
+    /// Normalised innovation squared νᵀS⁻¹ν.
+    pub nis: f64,
+    pub accepted: bool,
+}
+
+impl Ekf {
+    pub fn new(p0: ErrMat) -> Self {
+        Self {
+            x: ErrState::zeros(),
+            p: p0,
+        }
+    }
+
+    /// x ← Φx, P ← ΦPΦᵀ + Q.
+    pub fn predict(&mut self, phi: &ErrMat, qd: &ErrMat) {
+        self.x = phi * self.x;
+        self.p = phi * self.p * phi.transpose() + qd;
+        symmetrize(&mut self.p);
+    }
+
+    /// Innovation ν = z − Hx and S = HPHᵀ + R.
+    pub fn innovation<const M: usize>(
+        &self,
+        z: &SVector<f64, M>,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+    ) -> (SVector<f64, M>, SMatrix<f64, M, M>) {
+        let nu = z - h * self.x;
+        let s = h * self.p * h.transpose() + r;
+        (nu, s)
+    }
+
+    /// Gated Joseph-form update. `z` is the measured error (predicted minus
+    /// measured), `gate` the chi-square threshold (∞ disables).
+    pub fn update<const M: usize>(
+        &mut self,
+        z: &SVector<f64, M>,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+        gate: f64,
+        force: bool,
+    ) -> UpdateOutcome {
+        let (nu, s) = self.innovation(z, h, r);
+        let Some(s_inv) = s.try_inverse() else {
+            return UpdateOutcome {
+                nis: f64::INFINITY,
+                accepted: false,
+            };
+        };
+        let nis = (nu.transpose() * s_inv * nu)[(0, 0)];
+        if !(nis.is_finite()) || (nis > gate && !force) {
+            return UpdateOutcome {
+                nis,
+                accepted: false,
+            };
+        }
+        let k = self.p * h.transpose() * s_inv;
+        self.x += k * nu;
+        let ikh = ErrMat::identity() - k * h;
+        self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        symmetrize(&mut self.p);
+        UpdateOutcome {
+            nis,
+            accepted: true,
+        }
+    }
+}
+
+/// Initial covariance from the config (diagonal).
+pub fn initial_covariance(cfg: &FilterConfig) -> ErrMat {
+    let i = &cfg.init;
+    let mut p = ErrMat::zeros();
+    for k in 0..3 {
+        p[(P_ID + k, P_ID + k)] = i.pos_std_ned_m[k].powi(2);
+        p[(V_ID + k, V_ID + k)] = i.vel_std_ned_mps[k].powi(2);
+        p[(PHI_ID + k, PHI_ID + k)] = i.att_std_rad[k].powi(2);
+        p[(BG_ID + k, BG_ID + k)] = i.gyro_bias_std_radps[k].powi(2);
+        p[(BA_ID + k, BA_ID + k)] = i.acc_bias_std_mps2[k].powi(2);
+        p[(SG_ID + k, SG_ID + k)] = i.gyro_scale_std[k].powi(2);
+        p[(SA_ID + k, SA_ID + k)] = i.acc_scale_std[k].powi(2);
+    }
+    p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nav::mech::{compensate, mechanize};
+    use crate::nav::rotation::euler_to_quat;
+    use crate::nav::state::{error_state_between, ImuErrors, Nominal};
+
+    /// A manoeuvring IMU stream (raw increments), deterministic.
+    fn raw_imu(k: usize, dt: f64) -> ImuInc {
+        let t = k as f64 * dt;
+        let w = Vector3::new(
+            0.05 * (0.7 * t).sin(),
+            0.03 * (1.1 * t).cos(),
+            0.1 + 0.05 * (0.3 * t).sin(),
+        );
+        let f = Vector3::new(
+            0.8 * (0.5 * t).cos(),
+            0.4 * (0.9 * t).sin(),
+            -9.79 + 0.1 * (1.3 * t).sin(),
+        );
+        ImuInc {
+            t_s: t,
+            dt_s: dt,
+            dtheta: w * dt,
+            dvel: f * dt,
+        }
+    }
+
+    fn truth0() -> Nominal {
+        Nominal {
+            pva: Pva {
+                t_s: 0.0,
+                blh: Vector3::new(0.7, 2.0, 100.0),
+                vel_n: Vector3::new(15.0, -10.0, 0.5),
+                q_bn: euler_to_quat(&Vector3::new(0.02, -0.03, 0.8)),
+            },
+            imu_err: ImuErrors {
+                gyro_bias_radps: Vector3::new(1e-6, -2e-6, 5e-7),
+                acc_bias_mps2: Vector3::new(1e-4, -1e-4, 2e-4),
+                gyro_scale: Vector3::new(1e-5, 2e-5, -1e-5),
+                acc_scale: Vector3::new(-1e-5, 1e-5, 2e-5),
+            },
+        }
+    }
+
+    fn run(n0: &Nominal, steps: usize, dt: f64) -> Nominal {
+        let mut n = *n0;
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        for k in 1..=steps {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            prev = cur;
+        }
+        n
+    }
+
+    fn cfg_no_gm() -> FilterConfig {
+        let mut c = FilterConfig::default();
+        // long correlation times: the nonlinear reference has constant sensor errors
+        c.gyro_bias_corr_time_s = 1e12;
+        c.acc_bias_corr_time_s = 1e12;
+        c.gyro_scale_corr_time_s = 1e12;
+        c.acc_scale_corr_time_s = 1e12;
+        c
+    }
+
+    /// Φ built per sample along the truth (product of per-sample transitions).
+    fn phi_product(
+        t0: &Nominal,
+        steps: usize,
+        dt: f64,
+        every: usize,
+        cfg: &FilterConfig,
+    ) -> ErrMat {
+        let mut n = *t0;
+        let mut phi_tot = ErrMat::identity();
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        let mut acc = PropAccum::new(n.pva);
+        for k in 1..=steps {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            let c0 = n.pva.c_bn();
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            accumulate(&mut acc, cfg, &c0, &n.pva.c_bn(), &cur);
+            prev = cur;
+            if k % every == 0 {
+                let (phi, _) = transition(&acc, cfg);
+                phi_tot = phi * phi_tot;
+                acc = PropAccum::new(n.pva);
+            }
+        }
+        phi_tot
+    }
+
+    /// Independent check of every column of Φ (hence of F): perturb the truth
+    /// by ε e_j, run both nonlinear mechanizations over 2 s, and compare the
+    /// propagated error state (est ⊖ truth) with Φ ε e_j.
+    #[test]
+    fn transition_matches_nonlinear_propagation() {
+        let dt = 0.005;
+        let steps = 400;
+        let cfg = cfg_no_gm();
+        let t0 = truth0();
+        let t_end = run(&t0, steps, dt);
+        for every in [1, 20] {
+            let phi = phi_product(&t0, steps, dt, every, &cfg);
+            let eps = EPS;
+            for j in 0..N {
+                // est with error +ε e_j: truth = apply(est, dx) → est = apply(truth, −dx) (then measure exactly)
+                let mut dx = ErrState::zeros();
+                dx[j] = -eps[j];
+                let est0 = apply_error_state(&t0, &dx);
+                let dx0 = error_state_between(&est0, &t0);
+                let est_end = run(&est0, steps, dt);
+                let num = error_state_between(&est_end, &t_end) - dx0;
+                let ana = (phi - ErrMat::identity()) * dx0;
+                let scale = ana.amax().max(1e-12);
+                // normalise per block: compare each element relative to the column's magnitude
+                let err = (num - ana).amax();
+                assert!(err < 0.02 * scale + 1e-9, "every {every} column {j}: err {err:e} vs scale {scale:e}\nnum {num:?}\nana {ana:?}");
+            }
+        }
+    }
+
+    const EPS: [f64; N] = [
+        1.0, 1.0, 1.0, 0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3,
+        1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4,
+    ];
+
+    /// The lower covariance rate (Φ from summed F over 20 samples = 10 Hz)
+    /// agrees with the product of per-sample transitions, in units of typical
+    /// error magnitudes (D⁻¹ΔΦD, D = typical errors): ≤ 1e-3 of the coupling.
+    #[test]
+    fn accumulated_transition_matches_per_sample_product() {
+        let dt = 0.005;
+        let cfg = cfg_no_gm();
+        let t0 = truth0();
+        let p1 = phi_product(&t0, 400, dt, 1, &cfg);
+        let p20 = phi_product(&t0, 400, dt, 20, &cfg);
+        let mut worst: f64 = 0.0;
+        let mut off: f64 = 0.0;
+        for i in 0..N {
+            for j in 0..N {
+                let s = EPS[j] / EPS[i];
+                worst = worst.max(((p1 - p20)[(i, j)] * s).abs());
+                off = off.max(((p1 - ErrMat::identity())[(i, j)] * s).abs());
+            }
+        }
+        assert!(worst < 1e-3 * off, "{worst} vs {off}");
+    }
+
+    #[test]
+    fn gauss_markov_discretisation() {
+        // bias-only: Φ = e^{-T/τ} to 2nd order, Q_d ≈ σ²(1 − e^{-2T/τ})
+        let mut cfg = FilterConfig::default();
+        cfg.gyro_bias_corr_time_s = 100.0;
+        cfg.gyro_bias_std_radps = [1e-5; 3];
+        let mut acc = PropAccum::new(truth0().pva);
+        acc.dt_s = 1.0;
+        let (phi, qd) = transition(&acc, &cfg);
+        let e = (-0.01f64).exp();
+        assert!((phi[(BG_ID, BG_ID)] - e).abs() < 2e-7);
+        let q_exact = 1e-10 * (1.0 - (-0.02f64).exp());
+        assert!(
+            (qd[(BG_ID, BG_ID)] - q_exact).abs() < 1e-4 * q_exact,
+            "{} {}",
+            qd[(BG_ID, BG_ID)],
+            q_exact
+        );
+    }
+
+    #[test]
+    fn joseph_update_scalar_closed_form() {
+        let mut p = ErrMat::identity() * 4.0;
+        p[(0, 3)] = 1.0;
+        p[(3, 0)] = 1.0;
+        let mut kf = Ekf::new(p);
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[(0, 0)] = 1.0;
+        let r = SMatrix::<f64, 1, 1>::new(1.0);
+        let z = SVector::<f64, 1>::new(2.0);
+        let o = kf.update(&z, &h, &r, f64::INFINITY, false);
+        assert!(o.accepted && (o.nis - 0.8).abs() < 1e-15);
+        // K = P H/(4+1) = [0.8, .., 0.2 (state 3)]
+        assert!((kf.x[0] - 1.6).abs() < 1e-15 && (kf.x[3] - 0.4).abs() < 1e-15);
+        assert!((kf.p[(0, 0)] - 0.8).abs() < 1e-14);
+        assert!((kf.p[(3, 3)] - (4.0 - 0.2)).abs() < 1e-14);
+        // gate
+        let mut kf2 = Ekf::new(ErrMat::identity() * 1e-6);
+        let o = kf2.update(&z, &h, &SMatrix::<f64, 1, 1>::new(1e-6), 10.0, false);
+        assert!(!o.accepted && kf2.x[0] == 0.0);
+    }
+}
