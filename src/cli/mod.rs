@@ -3,6 +3,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod mcap;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "railnav",
@@ -21,6 +23,9 @@ pub struct Cli {
 pub enum Command {
     /// Print version information.
     Version,
+    /// Inspect and dump MCAP audit recordings (written by `recorder` stages).
+    #[command(subcommand)]
+    Mcap(mcap::McapCommand),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -35,5 +40,6 @@ pub fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Mcap(cmd) => mcap::run(cmd),
     }
 }

@@ -497,6 +497,73 @@ impl McapReader {
     }
 }
 
+/// The railnav channels of a finished file, from its summary section (fast:
+/// reads only the end of the file). Errors if the file has no summary (an
+/// unfinished recording): use [`McapReader`] to read such a file up to its end.
+pub fn summary_channels(path: &Path) -> Result<Vec<ChannelInfo>> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+    use std::io::Seek;
+    let mut file =
+        File::open(path).with_context(|| format!("opening MCAP file {}", path.display()))?;
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| {
+            anyhow!(
+                "MCAP file {}: cannot read the summary section: {e}",
+                path.display()
+            )
+        })? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file
+                    .read(reader.insert(need))
+                    .with_context(|| format!("reading MCAP file {}", path.display()))?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file
+                    .seek(to)
+                    .with_context(|| format!("seeking in MCAP file {}", path.display()))?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    let summary = reader.finish().ok_or_else(|| {
+        anyhow!(
+            "MCAP file {}: no summary section (recording not finished?)",
+            path.display()
+        )
+    })?;
+    let mut out = Vec::new();
+    for (id, c) in &summary.channels {
+        let Some(schema) = &c.schema else { continue };
+        if schema.encoding != RAW_ENCODING {
+            continue;
+        }
+        let kind = raw::kind_from_type_name(&schema.name).ok_or_else(|| {
+            anyhow!(
+                "MCAP file {}: channel {} has unknown railnav schema `{}`",
+                path.display(),
+                c.topic,
+                schema.name
+            )
+        })?;
+        check_schema(kind, &schema.data).map_err(|e| {
+            anyhow!(
+                "MCAP file {}: schema `{}`: {e}",
+                path.display(),
+                schema.name
+            )
+        })?;
+        out.push(ChannelInfo {
+            id: *id,
+            name: c.topic.clone(),
+            kind,
+        });
+    }
+    out.sort_by_key(|c| c.id);
+    Ok(out)
+}
+
 /// The schema stored in a file describes the same layout as this build's.
 fn check_schema(kind: MsgKind, data: &[u8]) -> Result<()> {
     let v: serde_json::Value =

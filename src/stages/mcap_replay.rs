@@ -1,0 +1,376 @@
+//! `mcap_replay`: a source that republishes channels recorded by a
+//! `recorder` stage, as fast as possible or paced at the recorded rate.
+//!
+//! Output port `i` publishes the recorded channel named `outputs[i]` (its
+//! kind must match). Messages are published in file order, i.e. the order the
+//! recorder received them, with their recorded `t_s`, `flags` and `sync`; the
+//! runtime stamps a fresh `seq` (the recorded seq is visible in
+//! `railnav mcap dump`). Recorded channels that no output asks for are
+//! skipped and counted. Pacing uses header `t_s`: message k is published at
+//! `(t_k - t_0) / speed` seconds after the first tick.
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+
+use super::api::{Output, Stage};
+use crate::io::mcap::{summary_channels, McapReader};
+use crate::io::raw::{self, MsgSlots};
+use crate::msg::MsgKind;
+
+/// Kind name in pipeline files.
+pub const KIND: &str = "mcap_replay";
+
+/// Settings keys of an `mcap_replay` stage.
+pub const SETTINGS: &[&str] = &["file", "pace", "speed", "batch"];
+
+/// Default maximum messages published per tick in `fast` mode (keeps the
+/// stage loop responsive: heartbeats, signals).
+pub const DEFAULT_BATCH: usize = 4096;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pace {
+    /// As fast as downstream accepts, `batch` messages per tick.
+    Fast { batch: usize },
+    /// At the recorded rate times `speed` (2.0 = twice as fast).
+    Recorded { speed: f64 },
+}
+
+impl Pace {
+    /// From the `pace` / `speed` / `batch` settings.
+    pub fn from_settings(
+        pace: Option<&str>,
+        speed: Option<f64>,
+        batch: Option<u64>,
+    ) -> Result<Self> {
+        match pace.unwrap_or("fast") {
+            "fast" => Ok(Pace::Fast {
+                batch: batch.map(|b| b as usize).unwrap_or(DEFAULT_BATCH).max(1),
+            }),
+            "recorded" => {
+                let speed = speed.unwrap_or(1.0);
+                if !(speed > 0.0 && speed.is_finite()) {
+                    bail!("`speed` must be a positive number, got {speed}");
+                }
+                Ok(Pace::Recorded { speed })
+            }
+            other => bail!("`pace` must be \"fast\" or \"recorded\", got \"{other}\""),
+        }
+    }
+}
+
+struct Pending {
+    port: usize,
+    kind: MsgKind,
+    t_s: f64,
+}
+
+pub struct McapReplay {
+    reader: McapReader,
+    /// MCAP channel id -> output port
+    route: Vec<Option<usize>>,
+    pace: Pace,
+    slots: MsgSlots,
+    pending: Option<Pending>,
+    pending_bytes: Vec<u8>,
+    start: Option<(f64, f64)>,
+    published: Vec<u64>,
+    skipped: u64,
+    eof: bool,
+}
+
+impl McapReplay {
+    /// Opens `path` and routes recorded channel `outputs[i]` to output port i.
+    /// Each output must exist in the file with kind `outputs[i].1`.
+    pub fn open(path: &Path, outputs: &[(String, MsgKind)], pace: Pace) -> Result<Self> {
+        let chans = summary_channels(path)?;
+        let mut route = vec![None; chans.iter().map(|c| c.id as usize + 1).max().unwrap_or(0)];
+        for (port, (name, kind)) in outputs.iter().enumerate() {
+            let Some(c) = chans.iter().find(|c| &c.name == name) else {
+                let names: Vec<String> = chans
+                    .iter()
+                    .map(|c| format!("{} ({})", c.name, c.kind.name()))
+                    .collect();
+                bail!(
+                    "MCAP file {}: no recorded channel `{name}` (recorded: {})",
+                    path.display(),
+                    names.join(", ")
+                );
+            };
+            if c.kind != *kind {
+                bail!(
+                    "MCAP file {}: channel `{name}` was recorded as `{}`, the output expects `{}`",
+                    path.display(),
+                    c.kind.name(),
+                    kind.name()
+                );
+            }
+            route[c.id as usize] = Some(port);
+        }
+        Ok(Self {
+            reader: McapReader::open(path)?,
+            route,
+            pace,
+            slots: MsgSlots::default(),
+            pending: None,
+            pending_bytes: Vec::with_capacity(16 << 10),
+            start: None,
+            published: vec![0; outputs.len()],
+            skipped: 0,
+            eof: false,
+        })
+    }
+
+    /// Loads the next routed record into `pending`. False at the end.
+    fn fill(&mut self) -> Result<bool> {
+        if self.pending.is_some() {
+            return Ok(true);
+        }
+        while !self.eof {
+            let Some(rec) = self.reader.next_record()? else {
+                self.eof = true;
+                break;
+            };
+            let port = self.route.get(rec.channel.id as usize).copied().flatten();
+            let Some(port) = port else {
+                self.skipped += 1;
+                continue;
+            };
+            let t_s = raw::peek_header(rec.data)
+                .map(|h| h.t_s)
+                .unwrap_or(f64::NAN);
+            self.pending_bytes.clear();
+            self.pending_bytes.extend_from_slice(rec.data);
+            self.pending = Some(Pending {
+                port,
+                kind: rec.channel.kind,
+                t_s,
+            });
+            return Ok(true);
+        }
+        Ok(false)
+    }
+
+    fn publish_pending(&mut self, out: &mut dyn Output) -> Result<()> {
+        if let Some(p) = self.pending.take() {
+            let m = self.slots.decode(p.kind, &self.pending_bytes)?;
+            out.publish(p.port, m);
+            self.published[p.port] += 1;
+        }
+        Ok(())
+    }
+
+    pub fn published(&self) -> &[u64] {
+        &self.published
+    }
+}
+
+impl Stage for McapReplay {
+    fn on_message(
+        &mut self,
+        input: usize,
+        _msg: crate::msg::MsgRef<'_>,
+        _out: &mut dyn Output,
+    ) -> Result<()> {
+        bail!("mcap_replay has no inputs (message on input #{input})")
+    }
+
+    fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> Result<()> {
+        match self.pace {
+            Pace::Fast { batch } => {
+                for _ in 0..batch {
+                    if !self.fill()? {
+                        break;
+                    }
+                    self.publish_pending(out)?;
+                }
+            }
+            Pace::Recorded { speed } => loop {
+                if !self.fill()? {
+                    break;
+                }
+                let t = self.pending.as_ref().map(|p| p.t_s).unwrap_or(f64::NAN);
+                let (wall0, t0) = *self.start.get_or_insert((now_s, t));
+                // NaN times (should not happen after timesync) go out at once.
+                let due = wall0 + (t - t0) / speed;
+                if due.is_nan() || due <= now_s {
+                    self.publish_pending(out)?;
+                } else {
+                    break;
+                }
+            },
+        }
+        Ok(())
+    }
+
+    fn on_end_of_stream(&mut self, _input: usize, _out: &mut dyn Output) -> Result<()> {
+        Ok(())
+    }
+
+    fn finished(&self) -> bool {
+        self.eof && self.pending.is_none()
+    }
+
+    fn summary(&self) -> String {
+        let total: u64 = self.published.iter().sum();
+        format!(
+            "replayed {total} messages from {} (per output: {:?}; {} on unrouted channels skipped)",
+            self.reader.path().display(),
+            self.published,
+            self.skipped
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::mcap::{McapCompression, McapRecorder};
+    use crate::io::raw::msg_bytes;
+    use crate::msg::*;
+
+    #[derive(Default)]
+    struct Collect(Vec<(usize, Vec<u8>)>);
+    impl Output for Collect {
+        fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
+            self.0.push((port, msg_bytes(msg).to_vec()));
+        }
+    }
+
+    fn make(path: &Path) -> Vec<Vec<u8>> {
+        let mut rec = McapRecorder::create(path, McapCompression::Zstd).unwrap();
+        let a = rec.add_channel("imu", MsgKind::Imu).unwrap();
+        let b = rec.add_channel("gnss", MsgKind::Gnss).unwrap();
+        let mut imu_bytes = vec![];
+        for i in 0..100u64 {
+            let mut imu = ImuSample::default();
+            imu.header = Header {
+                seq: i,
+                t_s: 100.0 + i as f64 * 0.01,
+                flags: 0,
+                layout: LAYOUT_VERSION,
+                kind: MsgKind::Imu as u16,
+                sync: [i as u32 / 10, 0],
+            };
+            imu.dtheta_rad = [i as f64, -(i as f64), 1e-3];
+            rec.write(a, imu.msg_ref()).unwrap();
+            imu_bytes.push(msg_bytes(imu.msg_ref()).to_vec());
+            if i % 10 == 0 {
+                let mut g = GnssFix::default();
+                g.header.layout = LAYOUT_VERSION;
+                g.header.kind = MsgKind::Gnss as u16;
+                g.header.t_s = imu.header.t_s;
+                rec.write(b, g.msg_ref()).unwrap();
+            }
+        }
+        rec.finish().unwrap();
+        imu_bytes
+    }
+
+    use crate::io::raw::RawMsg;
+
+    #[test]
+    fn fast_replay_republishes_bit_exactly_in_batches() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        let imu = make(&path);
+        let mut st = McapReplay::open(
+            &path,
+            &[("imu".into(), MsgKind::Imu)],
+            Pace::Fast { batch: 30 },
+        )
+        .unwrap();
+        let mut out = Collect::default();
+        st.on_tick(0.0, &mut out).unwrap();
+        assert_eq!(out.0.len(), 30);
+        let mut ticks = 1;
+        while !st.finished() {
+            st.on_tick(0.0, &mut out).unwrap();
+            ticks += 1;
+            assert!(ticks < 100);
+        }
+        assert_eq!(out.0.len(), 100);
+        assert!(out.0.iter().all(|(p, _)| *p == 0));
+        let got: Vec<Vec<u8>> = out.0.into_iter().map(|x| x.1).collect();
+        assert!(got == imu, "replayed bytes differ");
+        assert!(st.summary().contains("10 on unrouted"), "{}", st.summary());
+    }
+
+    #[test]
+    fn recorded_pace_follows_message_times() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        make(&path);
+        let outs = [
+            ("gnss".to_string(), MsgKind::Gnss),
+            ("imu".to_string(), MsgKind::Imu),
+        ];
+        let mut st = McapReplay::open(&path, &outs, Pace::Recorded { speed: 2.0 }).unwrap();
+        let mut out = Collect::default();
+        // t = 100.00 .. 100.99 at 2x: 0.495 s of wall time.
+        st.on_tick(10.0, &mut out).unwrap();
+        // first imu (t0) and first gnss (same t) are due at once
+        assert_eq!(out.0.len(), 2);
+        assert_eq!(out.0[0].0, 1);
+        assert_eq!(out.0[1].0, 0);
+        st.on_tick(10.1025, &mut out).unwrap();
+        // due: (t - 100)/2 <= 0.1025 => t <= 100.205 => 21 imu, 3 gnss
+        let imu = out.0.iter().filter(|x| x.0 == 1).count();
+        let gnss = out.0.iter().filter(|x| x.0 == 0).count();
+        assert_eq!((imu, gnss), (21, 3));
+        assert!(!st.finished());
+        st.on_tick(10.5, &mut out).unwrap();
+        assert!(st.finished());
+        assert_eq!(st.published(), &[10, 100]);
+    }
+
+    #[test]
+    fn bad_outputs_and_settings_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        make(&path);
+        let e = McapReplay::open(
+            &path,
+            &[("nav".into(), MsgKind::Nav)],
+            Pace::Fast { batch: 1 },
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("no recorded channel `nav`") && e.contains("imu (imu)"),
+            "{e}"
+        );
+        let e = McapReplay::open(
+            &path,
+            &[("imu".into(), MsgKind::Nav)],
+            Pace::Fast { batch: 1 },
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("recorded as `imu`"), "{e}");
+        assert!(Pace::from_settings(Some("slow"), None, None).is_err());
+        assert!(Pace::from_settings(Some("recorded"), Some(0.0), None).is_err());
+        assert_eq!(
+            Pace::from_settings(None, None, None).unwrap(),
+            Pace::Fast {
+                batch: DEFAULT_BATCH
+            }
+        );
+        // An unfinished (truncated) file has no summary: a clear error.
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+        let e = McapReplay::open(
+            &cut,
+            &[("imu".into(), MsgKind::Imu)],
+            Pace::Fast { batch: 1 },
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("cut.mcap"), "{e}");
+        let _ = ImuSample::KIND;
+    }
+}

@@ -1,0 +1,243 @@
+//! `recorder`: a sink that records every message of its inputs to one MCAP
+//! file, `<out>/<stage name>.mcap` (see [`crate::io::mcap`] for the format).
+//!
+//! One MCAP channel per input, named like the railnav channel it reads. The
+//! file is finished (summary written, flushed) once every input delivered its
+//! end-of-stream; a recorder killed before that leaves a file that reads up to
+//! its last complete chunk and then reports "file truncated". A restarted
+//! recorder never overwrites the previous file: restart N writes
+//! `<name>.restart<N>.mcap`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use super::api::{Output, Stage};
+use crate::io::mcap::{McapCompression, McapRecorder, RecChannel, RecordSummary};
+use crate::msg::{MsgKind, MsgRef};
+
+/// Kind name in pipeline files.
+pub const KIND: &str = "recorder";
+
+/// Settings keys of a `recorder` stage.
+pub const SETTINGS: &[&str] = &["compression", "file"];
+
+/// The MCAP path of recorder `name` (restart `restarts`) under `out_dir`.
+/// `file` (a setting) overrides the `<name>.mcap` file name.
+pub fn output_path(out_dir: &Path, name: &str, file: Option<&str>, restarts: u32) -> PathBuf {
+    let base = file
+        .map(str::to_owned)
+        .unwrap_or_else(|| format!("{name}.mcap"));
+    let base = if restarts == 0 {
+        base
+    } else {
+        let stem = base.strip_suffix(".mcap").unwrap_or(&base);
+        format!("{stem}.restart{restarts}.mcap")
+    };
+    out_dir.join(base)
+}
+
+pub struct Recorder {
+    rec: McapRecorder,
+    chans: Vec<RecChannel>,
+    kinds: Vec<MsgKind>,
+    ended: Vec<bool>,
+    done: Option<RecordSummary>,
+    received: u64,
+}
+
+impl Recorder {
+    /// Records `inputs` (channel name, kind; index = input port) to `path`.
+    pub fn create(
+        path: &Path,
+        inputs: &[(String, MsgKind)],
+        compression: McapCompression,
+    ) -> Result<Self> {
+        let mut rec = McapRecorder::create(path, compression)?;
+        let mut chans = Vec::with_capacity(inputs.len());
+        for (name, kind) in inputs {
+            chans.push(rec.add_channel(name, *kind)?);
+        }
+        tracing::info!(
+            "recorder: recording {} channels to {}",
+            inputs.len(),
+            path.display()
+        );
+        Ok(Self {
+            rec,
+            chans,
+            kinds: inputs.iter().map(|i| i.1).collect(),
+            ended: vec![false; inputs.len()],
+            done: None,
+            received: 0,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        self.rec.path()
+    }
+
+    fn finish_if_done(&mut self) -> Result<()> {
+        if self.done.is_none() && self.ended.iter().all(|e| *e) {
+            let s = self.rec.finish()?;
+            tracing::info!(
+                "recorder: {} messages on {} channels written to {}",
+                s.messages,
+                s.channels.len(),
+                s.path.display()
+            );
+            if s.clamped_log_times > 0 {
+                tracing::warn!(
+                    "recorder: {} messages had a time outside the MCAP log_time range \
+                     (log_time clamped; the message bytes keep the true t_s)",
+                    s.clamped_log_times
+                );
+            }
+            self.done = Some(s);
+        }
+        Ok(())
+    }
+}
+
+impl Stage for Recorder {
+    fn on_message(&mut self, input: usize, msg: MsgRef<'_>, _out: &mut dyn Output) -> Result<()> {
+        let ch = *self
+            .chans
+            .get(input)
+            .ok_or_else(|| anyhow::anyhow!("recorder: message on unknown input #{input}"))?;
+        if self.done.is_some() {
+            anyhow::bail!("recorder: message on input #{input} after the recording was finished");
+        }
+        debug_assert_eq!(msg.kind(), self.kinds[input]);
+        self.received += 1;
+        self.rec.write(ch, msg)
+    }
+
+    fn on_end_of_stream(&mut self, input: usize, _out: &mut dyn Output) -> Result<()> {
+        if let Some(e) = self.ended.get_mut(input) {
+            *e = true;
+        }
+        self.finish_if_done()
+    }
+
+    fn finished(&self) -> bool {
+        self.done.is_some()
+    }
+
+    fn summary(&self) -> String {
+        match &self.done {
+            Some(s) => {
+                let per: Vec<String> = s
+                    .channels
+                    .iter()
+                    .map(|(n, _, c)| format!("{n}={c}"))
+                    .collect();
+                format!(
+                    "recorded {} messages to {} ({})",
+                    s.messages,
+                    s.path.display(),
+                    per.join(", ")
+                )
+            }
+            None => format!(
+                "recording to {} not finished ({} messages so far)",
+                self.rec.path().display(),
+                self.received
+            ),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        // Shut down before every end-of-stream (SIGTERM): still finish the
+        // file so that it is complete up to the last message received.
+        if self.done.is_none() {
+            match self.rec.finish() {
+                Ok(s) => tracing::warn!(
+                    "recorder: stopped before end-of-stream on every input; {} messages \
+                     written to {}",
+                    s.messages,
+                    s.path.display()
+                ),
+                Err(e) => tracing::error!("recorder: {e:#}"),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::mcap::McapReader;
+    use crate::msg::*;
+
+    struct NoOut;
+    impl Output for NoOut {
+        fn publish(&mut self, _port: usize, _msg: MsgRef<'_>) {}
+    }
+
+    #[test]
+    fn records_inputs_and_finishes_on_end_of_stream() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = output_path(dir.path(), "rec", None, 0);
+        assert!(path.ends_with("rec.mcap"));
+        let inputs = vec![
+            ("imu".to_string(), MsgKind::Imu),
+            ("nav.filter".to_string(), MsgKind::Nav),
+        ];
+        let mut r = Recorder::create(&path, &inputs, McapCompression::Zstd).unwrap();
+        let mut imu = ImuSample::default();
+        imu.header.layout = LAYOUT_VERSION;
+        imu.header.kind = MsgKind::Imu as u16;
+        let mut nav = NavState::default();
+        nav.header.layout = LAYOUT_VERSION;
+        nav.header.kind = MsgKind::Nav as u16;
+        for i in 0..10 {
+            imu.header.seq = i;
+            imu.header.t_s = i as f64 * 0.01;
+            r.on_message(0, MsgRef::Imu(&imu), &mut NoOut).unwrap();
+            if i % 2 == 0 {
+                nav.header.seq = i / 2;
+                r.on_message(1, MsgRef::Nav(&nav), &mut NoOut).unwrap();
+            }
+        }
+        r.on_end_of_stream(0, &mut NoOut).unwrap();
+        assert!(!r.finished());
+        r.on_end_of_stream(1, &mut NoOut).unwrap();
+        assert!(r.finished());
+        assert!(
+            r.summary().contains("imu=10, nav.filter=5"),
+            "{}",
+            r.summary()
+        );
+        assert!(r.on_message(0, MsgRef::Imu(&imu), &mut NoOut).is_err());
+        drop(r);
+        let mut rd = McapReader::open(&path).unwrap();
+        let mut n = [0; 2];
+        while let Some(rec) = rd.next_record().unwrap() {
+            n[(rec.channel.name == "nav.filter") as usize] += 1;
+        }
+        assert_eq!(n, [10, 5]);
+    }
+
+    #[test]
+    fn restart_never_overwrites_and_drop_finishes_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p1 = output_path(dir.path(), "rec", Some("audit.mcap"), 2);
+        assert!(p1.ends_with("audit.restart2.mcap"));
+        let mut r = Recorder::create(
+            &p1,
+            &[("imu".to_string(), MsgKind::Imu)],
+            McapCompression::None,
+        )
+        .unwrap();
+        let mut imu = ImuSample::default();
+        imu.header.layout = LAYOUT_VERSION;
+        imu.header.kind = MsgKind::Imu as u16;
+        r.on_message(0, MsgRef::Imu(&imu), &mut NoOut).unwrap();
+        drop(r); // no end-of-stream: still a complete file
+        let info = crate::io::mcap::info(&p1).unwrap();
+        assert_eq!(info.messages, 1);
+    }
+}
