@@ -1,1 +1,2 @@
 //! Track geometry: chainage, versines, irregularity indicators (paper section 3).
+pub mod versine;

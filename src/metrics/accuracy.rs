@@ -1,0 +1,253 @@
+//! Relative accuracy of an estimated trajectory against a reference:
+//! errors (estimated − reference, reference interpolated linearly in time to
+//! the estimate's epochs, through exact local NED offsets), track frame,
+//! passes, resampling on the distance grid, and the statistics per pass and
+//! pooled over passes.
+
+use super::distance::{
+    cumulative_distance_m, interp_at, ned_to_track, resample_uniform, speed_mps, split_passes,
+    travel_heading_rad, PassConfig,
+};
+use super::stats::{self, SumSq};
+use crate::nav::earth::ned_offset_m;
+use nalgebra::Vector3;
+
+/// A trajectory in memory (e.g. read from a `.nav` file). Angles in rad.
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory {
+    pub t_s: Vec<f64>,
+    /// (lat rad, lon rad, h m).
+    pub blh: Vec<[f64; 3]>,
+    pub vel_ned_mps: Vec<[f64; 3]>,
+    pub rpy_rad: Vec<[f64; 3]>,
+}
+
+impl Trajectory {
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+    /// Local NED offsets of every epoch from `origin` (lat, lon, h).
+    pub fn ned_from(&self, origin: &[f64; 3]) -> Vec<[f64; 3]> {
+        let o = Vector3::from(*origin);
+        self.blh
+            .iter()
+            .map(|p| {
+                let d = ned_offset_m(&o, &Vector3::from(*p));
+                [d[0], d[1], d[2]]
+            })
+            .collect()
+    }
+}
+
+/// Names of the track-frame axes, in [`crate::msg::axis`] order.
+pub const AXIS_NAMES: [&str; 3] = ["along", "lateral", "vertical"];
+
+#[derive(Debug, Clone)]
+pub struct AccuracyConfig {
+    /// Resampling step, m (0.625 m = sleeper spacing).
+    pub spacing_m: f64,
+    /// Distance scales L, m (each a multiple of `spacing_m`).
+    pub scales_m: Vec<f64>,
+    pub pass: PassConfig,
+    /// σ1 threshold (paper eq. 10), m, at `limit_scale_m`.
+    pub sigma1_limit_m: f64,
+    /// ADEV threshold (paper eq. 16), m, at `limit_scale_m`.
+    pub adev_limit_m: f64,
+    pub limit_scale_m: f64,
+}
+
+impl Default for AccuracyConfig {
+    fn default() -> Self {
+        Self {
+            spacing_m: 0.625,
+            scales_m: vec![0.625, 1.25, 2.5, 5.0, 10.0],
+            pass: PassConfig::default(),
+            sigma1_limit_m: 0.67e-3,
+            adev_limit_m: 0.16e-3,
+            limit_scale_m: 5.0,
+        }
+    }
+}
+
+impl AccuracyConfig {
+    /// Scales as grid steps; error naming the offending scale.
+    pub fn scale_steps(&self) -> anyhow::Result<Vec<usize>> {
+        self.scales_m
+            .iter()
+            .map(|&l| {
+                stats::scale_steps(l, self.spacing_m).ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "distance scale {l} m is not a positive multiple of the grid spacing {} m",
+                        self.spacing_m
+                    )
+                })
+            })
+            .collect()
+    }
+}
+
+/// Accumulated statistics of one axis (pooled form).
+#[derive(Debug, Clone, Default)]
+pub struct AxisAccum {
+    pub rms: SumSq,
+    /// Σ y² with n = N − 1 per pass (eq. 1).
+    pub sigma_eq1: SumSq,
+    pub sigma1: Vec<SumSq>,
+    pub adev: Vec<SumSq>,
+    pub oadev: Vec<SumSq>,
+}
+
+impl AxisAccum {
+    pub fn from_sequence(y: &[f64], steps: &[usize]) -> Self {
+        let r = stats::rms_accum(y);
+        Self {
+            rms: r,
+            sigma_eq1: SumSq {
+                sum: r.sum,
+                n: r.n.saturating_sub(1),
+            },
+            sigma1: steps.iter().map(|&m| stats::sigma1_accum(y, m)).collect(),
+            adev: steps.iter().map(|&m| stats::adev_accum(y, m)).collect(),
+            oadev: steps.iter().map(|&m| stats::oadev_accum(y, m)).collect(),
+        }
+    }
+    pub fn add(&mut self, o: &AxisAccum) {
+        self.rms.add(o.rms);
+        self.sigma_eq1.add(o.sigma_eq1);
+        for (a, b) in [
+            (&mut self.sigma1, &o.sigma1),
+            (&mut self.adev, &o.adev),
+            (&mut self.oadev, &o.oadev),
+        ] {
+            if a.is_empty() {
+                a.resize(b.len(), SumSq::default());
+            }
+            for (x, y) in a.iter_mut().zip(b) {
+                x.add(*y);
+            }
+        }
+    }
+    pub fn result(&self) -> AxisResult {
+        AxisResult {
+            rms_m: self.rms.sqrt_mean(),
+            sigma_eq1_m: self.sigma_eq1.sqrt_mean(),
+            sigma1_m: self.sigma1.iter().map(|s| s.sqrt_mean()).collect(),
+            adev_m: self.adev.iter().map(|s| s.sqrt_mean()).collect(),
+            oadev_m: self.oadev.iter().map(|s| s.sqrt_mean()).collect(),
+        }
+    }
+}
+
+/// Figures of one axis; vectors are indexed like `AccuracyConfig::scales_m`.
+#[derive(Debug, Clone, Default)]
+pub struct AxisResult {
+    pub rms_m: Option<f64>,
+    pub sigma_eq1_m: Option<f64>,
+    pub sigma1_m: Vec<Option<f64>>,
+    pub adev_m: Vec<Option<f64>>,
+    pub oadev_m: Vec<Option<f64>>,
+}
+
+/// One pass resampled on the distance grid.
+#[derive(Debug, Clone)]
+pub struct PassErrors {
+    pub direction: i8,
+    pub t_start_s: f64,
+    pub t_end_s: f64,
+    /// Distance travelled from the start of the run at each grid point, m.
+    pub dist_m: Vec<f64>,
+    /// [along, lateral, vertical] error at each grid point, m.
+    pub err_m: Vec<[f64; 3]>,
+    pub axes: [AxisResult; 3],
+}
+
+#[derive(Debug, Clone)]
+pub struct AccuracyResult {
+    pub passes: Vec<PassErrors>,
+    pub pooled: [AxisResult; 3],
+    /// Estimate epochs outside the reference's time span (not used).
+    pub outside_reference: usize,
+    pub stopped_epochs: usize,
+    pub dropped_short_passes: usize,
+    pub non_increasing_points: usize,
+}
+
+/// Errors (est − reference) of every estimate epoch in the track frame of the
+/// estimate's direction of travel; `None` outside the reference's time span.
+pub fn track_errors(est: &Trajectory, reference: &Trajectory) -> Vec<Option<[f64; 3]>> {
+    let origin = reference.blh[0];
+    let ref_ned = reference.ned_from(&origin);
+    let est_ned = est.ned_from(&origin);
+    let mut cur = 0usize;
+    (0..est.len())
+        .map(|i| {
+            let r = interp_at(&reference.t_s, &ref_ned, est.t_s[i], &mut cur)?;
+            let e = [
+                est_ned[i][0] - r[0],
+                est_ned[i][1] - r[1],
+                est_ned[i][2] - r[2],
+            ];
+            Some(ned_to_track(&e, travel_heading_rad(&est.vel_ned_mps[i])))
+        })
+        .collect()
+}
+
+/// The whole chain. Distance and passes come from the estimate's velocity.
+pub fn compute(
+    est: &Trajectory,
+    reference: &Trajectory,
+    cfg: &AccuracyConfig,
+) -> anyhow::Result<AccuracyResult> {
+    anyhow::ensure!(est.len() >= 2, "estimate has fewer than 2 epochs");
+    anyhow::ensure!(reference.len() >= 2, "reference has fewer than 2 epochs");
+    let steps = cfg.scale_steps()?;
+    let errs = track_errors(est, reference);
+    let outside_reference = errs.iter().filter(|e| e.is_none()).count();
+    let speed: Vec<f64> = est.vel_ned_mps.iter().map(speed_mps).collect();
+    let dist = cumulative_distance_m(&est.t_s, &speed);
+    let split = split_passes(&est.vel_ned_mps, &dist, &cfg.pass);
+    let mut pooled: [AxisAccum; 3] = Default::default();
+    let mut passes = Vec::new();
+    let mut non_increasing = 0;
+    for p in &split.passes {
+        let idx: Vec<usize> = p
+            .epochs
+            .iter()
+            .copied()
+            .filter(|&i| errs[i].is_some())
+            .collect();
+        if idx.len() < 2 {
+            continue;
+        }
+        let x: Vec<f64> = idx.iter().map(|&i| dist[i]).collect();
+        let v: Vec<[f64; 3]> = idx.iter().map(|&i| errs[i].unwrap()).collect();
+        let g = resample_uniform(&x, &v, cfg.spacing_m);
+        non_increasing += g.non_increasing;
+        let mut axes: [AxisResult; 3] = Default::default();
+        for (a, axis) in axes.iter_mut().enumerate() {
+            let y: Vec<f64> = g.values.iter().map(|e| e[a]).collect();
+            let acc = AxisAccum::from_sequence(&y, &steps);
+            pooled[a].add(&acc);
+            *axis = acc.result();
+        }
+        passes.push(PassErrors {
+            direction: p.direction,
+            t_start_s: est.t_s[idx[0]],
+            t_end_s: est.t_s[*idx.last().unwrap()],
+            dist_m: g.x_m,
+            err_m: g.values,
+            axes,
+        });
+    }
+    Ok(AccuracyResult {
+        passes,
+        pooled: [pooled[0].result(), pooled[1].result(), pooled[2].result()],
+        outside_reference,
+        stopped_epochs: split.stopped_epochs,
+        dropped_short_passes: split.dropped_short_passes,
+        non_increasing_points: non_increasing,
+    })
+}
