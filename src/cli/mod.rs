@@ -21,6 +21,29 @@ pub struct Cli {
 pub enum Command {
     /// Print version information.
     Version,
+    /// Run a pipeline file: validate it, start every stage (one process each
+    /// for transport = "shm", threads for "inproc"), supervise, print a summary.
+    Run {
+        /// The pipeline file (TOML), e.g. pipelines/demo.toml.
+        pipeline: std::path::PathBuf,
+        /// Where outputs, recordings and summary.json go (default out/<pipeline name>).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
+    /// Run one stage of a pipeline in this process over iceoryx2 (started by `railnav run`).
+    Stage {
+        /// Stage name in the pipeline file.
+        name: String,
+        /// The pipeline file.
+        #[arg(long)]
+        pipeline: std::path::PathBuf,
+        /// Output directory (as given to `railnav run --out`).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// How often the supervisor has restarted this stage (0 = fresh start).
+        #[arg(long, default_value_t = 0)]
+        restarts: u32,
+    },
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -33,6 +56,25 @@ pub fn main() -> anyhow::Result<()> {
                 env!("CARGO_PKG_VERSION"),
                 crate::msg::LAYOUT_VERSION
             );
+            Ok(())
+        }
+        Command::Run { pipeline, out } => {
+            let code = crate::pipeline::supervisor::run_cli(&pipeline, out)?;
+            if code != 0 {
+                std::process::exit(code);
+            }
+            Ok(())
+        }
+        Command::Stage {
+            name,
+            pipeline,
+            out,
+            restarts,
+        } => {
+            let code = crate::pipeline::supervisor::stage_cli(&name, &pipeline, out, restarts)?;
+            if code != 0 {
+                std::process::exit(code);
+            }
             Ok(())
         }
     }

@@ -26,6 +26,12 @@ pub struct PortSpec {
     /// Input that closes the declared mech↔filter feedback loop: it is allowed
     /// to form a cycle, and the stage does not wait for its end-of-stream.
     pub feedback: bool,
+    /// Wildcard: the pipeline file may connect any number of ports with any
+    /// names, of any message kind (`kind` is then ignored). Generic sinks,
+    /// recorders and passthrough use this. The resolved ports (names, kinds,
+    /// channels) are given in [`StageContext::inputs`] / [`StageContext::outputs`],
+    /// and port indices then refer to that list (in the order of the pipeline file).
+    pub wildcard: bool,
 }
 
 impl PortSpec {
@@ -35,6 +41,7 @@ impl PortSpec {
             kind,
             optional: false,
             feedback: false,
+            wildcard: false,
         }
     }
     pub const fn optional(name: &'static str, kind: MsgKind) -> Self {
@@ -43,6 +50,7 @@ impl PortSpec {
             kind,
             optional: true,
             feedback: false,
+            wildcard: false,
         }
     }
     pub const fn feedback(name: &'static str, kind: MsgKind) -> Self {
@@ -51,7 +59,36 @@ impl PortSpec {
             kind,
             optional: false,
             feedback: true,
+            wildcard: false,
         }
+    }
+    /// Any number (>= 0) of ports of any kind; see [`PortSpec::wildcard`].
+    /// Must be the only port of its direction. `name` is documentation only.
+    pub const fn any(name: &'static str) -> Self {
+        Self {
+            name,
+            kind: MsgKind::Health,
+            optional: true,
+            feedback: false,
+            wildcard: true,
+        }
+    }
+}
+
+/// A resolved port of a stage instance: the pipeline file's port name, the
+/// channel it is connected to and the channel's message kind.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PortInfo {
+    pub name: String,
+    /// Channel name; empty when the (optional) port is unconnected.
+    pub channel: String,
+    pub kind: MsgKind,
+    pub feedback: bool,
+}
+
+impl PortInfo {
+    pub fn connected(&self) -> bool {
+        !self.channel.is_empty()
     }
 }
 
@@ -96,6 +133,126 @@ pub struct StageContext {
     pub outputs_connected: Vec<bool>,
     /// True when run as a live service (sources pace to real time).
     pub live: bool,
+    /// Resolved input ports (index = input port index). For fixed ports this
+    /// follows [`StageSpec::inputs`]; for a wildcard it lists the connected ports.
+    pub inputs: Vec<PortInfo>,
+    /// Resolved output ports, like [`StageContext::inputs`].
+    pub outputs: Vec<PortInfo>,
+    /// How many times the supervisor has restarted this stage instance.
+    pub restarts: u32,
+}
+
+impl Default for StageContext {
+    fn default() -> Self {
+        Self {
+            name: "stage".into(),
+            base_dir: ".".into(),
+            out_dir: ".".into(),
+            inputs_connected: Vec::new(),
+            outputs_connected: Vec::new(),
+            live: false,
+            inputs: Vec::new(),
+            outputs: Vec::new(),
+            restarts: 0,
+        }
+    }
+}
+
+impl StageContext {
+    /// Context for unit tests: every port of `spec` connected to a channel
+    /// named like the port.
+    pub fn for_spec(name: &str, spec: &StageSpec) -> Self {
+        let ports = |ps: &[PortSpec]| -> Vec<PortInfo> {
+            ps.iter()
+                .filter(|p| !p.wildcard)
+                .map(|p| PortInfo {
+                    name: p.name.to_string(),
+                    channel: p.name.to_string(),
+                    kind: p.kind,
+                    feedback: p.feedback,
+                })
+                .collect()
+        };
+        let inputs = ports(spec.inputs);
+        let outputs = ports(spec.outputs);
+        Self {
+            name: name.to_string(),
+            inputs_connected: vec![true; inputs.len()],
+            outputs_connected: vec![true; outputs.len()],
+            inputs,
+            outputs,
+            ..Default::default()
+        }
+    }
+}
+
+/// A bad stage setting. Builders return this (inside `anyhow::Error`) so that
+/// the pipeline loader can name the file and line of `key`.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("setting `{key}`: {message}")]
+pub struct SettingError {
+    pub key: String,
+    pub message: String,
+}
+
+impl SettingError {
+    pub fn new(key: &str, message: impl Into<String>) -> Self {
+        Self {
+            key: key.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Reject settings keys not in `allowed` (builders call this first).
+pub fn check_keys(settings: &toml::Table, allowed: &[&str]) -> Result<(), SettingError> {
+    for k in settings.keys() {
+        if !allowed.contains(&k.as_str()) {
+            return Err(SettingError::new(
+                k,
+                format!("unknown key (expected one of: {})", allowed.join(", ")),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Typed settings accessors that fail with a [`SettingError`].
+pub mod setting {
+    use super::SettingError;
+
+    pub fn str<'a>(t: &'a toml::Table, key: &str) -> Result<Option<&'a str>, SettingError> {
+        match t.get(key) {
+            None => Ok(None),
+            Some(toml::Value::String(s)) => Ok(Some(s)),
+            Some(_) => Err(SettingError::new(key, "expected a string")),
+        }
+    }
+    pub fn req_str<'a>(t: &'a toml::Table, key: &str) -> Result<&'a str, SettingError> {
+        str(t, key)?.ok_or_else(|| SettingError::new(key, "missing (expected a string)"))
+    }
+    pub fn f64(t: &toml::Table, key: &str) -> Result<Option<f64>, SettingError> {
+        match t.get(key) {
+            None => Ok(None),
+            Some(toml::Value::Float(x)) => Ok(Some(*x)),
+            Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
+            Some(_) => Err(SettingError::new(key, "expected a number")),
+        }
+    }
+    pub fn u64(t: &toml::Table, key: &str) -> Result<Option<u64>, SettingError> {
+        match t.get(key) {
+            None => Ok(None),
+            Some(toml::Value::Integer(i)) if *i >= 0 => Ok(Some(*i as u64)),
+            Some(_) => Err(SettingError::new(key, "expected a non-negative integer")),
+        }
+    }
+    pub fn bool(t: &toml::Table, key: &str) -> Result<Option<bool>, SettingError> {
+        match t.get(key) {
+            None => Ok(None),
+            Some(toml::Value::Boolean(b)) => Ok(Some(*b)),
+            Some(_) => Err(SettingError::new(key, "expected true or false")),
+        }
+    }
 }
 
 pub trait Stage: Send {

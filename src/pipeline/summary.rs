@@ -1,0 +1,76 @@
+//! The end-of-run summary: one row per stage.
+
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StageReport {
+    pub name: String,
+    pub kind: String,
+    pub pid: u32,
+    pub msgs_in: u64,
+    pub msgs_out: u64,
+    /// Messages missing in the input sequence numbers.
+    pub gaps: u64,
+    /// Sends that reached fewer consumers than the pipeline has.
+    pub undelivered: u64,
+    pub rejected: u64,
+    pub restarts: u32,
+    pub wall_s: f64,
+    /// "finished", "stopped", "failed: ..."
+    pub ending: String,
+}
+
+/// A plain-text table of the reports.
+pub fn table(reports: &[StageReport]) -> String {
+    let mut s = format!(
+        "{:<14} {:<14} {:>8} {:>10} {:>10} {:>6} {:>11} {:>8} {:>8} {:>8}  {}\n",
+        "stage",
+        "kind",
+        "pid",
+        "msgs_in",
+        "msgs_out",
+        "gaps",
+        "undelivered",
+        "rejected",
+        "restarts",
+        "wall_s",
+        "ending"
+    );
+    for r in reports {
+        s += &format!(
+            "{:<14} {:<14} {:>8} {:>10} {:>10} {:>6} {:>11} {:>8} {:>8} {:>8.2}  {}\n",
+            r.name,
+            r.kind,
+            r.pid,
+            r.msgs_in,
+            r.msgs_out,
+            r.gaps,
+            r.undelivered,
+            r.rejected,
+            r.restarts,
+            r.wall_s,
+            r.ending
+        );
+    }
+    s
+}
+
+/// Write `summary.json` (the reports) into `dir`.
+pub fn write_json(
+    dir: &std::path::Path,
+    pipeline: &str,
+    transport: &str,
+    reports: &[StageReport],
+    ok: bool,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let v = serde_json::json!({
+        "pipeline": pipeline,
+        "transport": transport,
+        "ok": ok,
+        "stages": reports,
+    });
+    let path = dir.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&v)?)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}

@@ -1,0 +1,499 @@
+//! `kfgins_source`: reads a KF-GINS IMU text file (and optionally a GNSS text
+//! file) and publishes `ImuSample` / `GnssFix` (and `OdoSample` from the IMU
+//! file's 8th column when `imudatalen = 8`), merged in time order.
+//!
+//! Settings: `imu_file` (required), `gnss_file`, `imudatalen` (7 or 8,
+//! default 7), `gps_week` (t_s = week·604800 + seconds of week; default: no
+//! week, t_s = seconds of week), `batch` (records per wake, default 1024),
+//! `realtime` (pace to the file's time, default false = as fast as the
+//! channels accept).
+//!
+//! File layouts (KF-GINS): IMU `t dθx dθy dθz [rad] dvx dvy dvz [m/s] [odo m/s]`,
+//! GNSS `t lat lon [deg] h [m] σN σE σD [m]` (7 columns) or with velocity
+//! `t lat lon h vN vE vD σN σE σD σvN σvE σvD` (13 columns).
+//!
+//! NOTE: parsing uses a minimal private reader until `io::kfgins` (helper
+//! "navsmooth") is merged into main; then `records()` switches to
+//! `io::kfgins::{ImuReader, GnssReader}` and the private reader goes away.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use crate::msg::*;
+use crate::stages::api::{
+    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+};
+
+pub const OUT_IMU: usize = 0;
+pub const OUT_GNSS: usize = 1;
+pub const OUT_ODO: usize = 2;
+
+pub const SPEC: StageSpec = StageSpec {
+    kind: "kfgins_source",
+    description: "replay KF-GINS IMU + GNSS text files",
+    inputs: &[],
+    outputs: &[
+        PortSpec::required("imu", MsgKind::Imu),
+        PortSpec::optional("gnss", MsgKind::Gnss),
+        PortSpec::optional("odo", MsgKind::Odo),
+    ],
+    role: Role::Source,
+};
+
+const DEG: f64 = std::f64::consts::PI / 180.0;
+const WEEK_S: f64 = 604_800.0;
+
+/// Minimal line reader: whitespace/comma separated floats, `#` comments.
+struct Lines {
+    path: PathBuf,
+    r: std::io::BufReader<std::fs::File>,
+    buf: String,
+    line: u64,
+    vals: [f64; 16],
+}
+
+impl Lines {
+    fn open(path: &Path) -> anyhow::Result<Self> {
+        let f = std::fs::File::open(path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            r: std::io::BufReader::with_capacity(1 << 16, f),
+            buf: String::with_capacity(256),
+            line: 0,
+            vals: [0.0; 16],
+        })
+    }
+    /// Next data line: number of columns parsed into `vals`.
+    fn next(&mut self) -> anyhow::Result<Option<usize>> {
+        loop {
+            self.buf.clear();
+            let n = self.r.read_line(&mut self.buf).map_err(|e| {
+                anyhow::anyhow!("{}:{}: read error: {e}", self.path.display(), self.line + 1)
+            })?;
+            if n == 0 {
+                return Ok(None);
+            }
+            self.line += 1;
+            let s = self.buf.trim();
+            if s.is_empty() || s.starts_with('#') || s.starts_with('%') || s.starts_with("//") {
+                continue;
+            }
+            let mut k = 0;
+            for tok in s
+                .split(|c: char| c == ',' || c.is_whitespace())
+                .filter(|t| !t.is_empty())
+            {
+                if k >= self.vals.len() {
+                    anyhow::bail!(
+                        "{}:{}: too many columns (at most {})",
+                        self.path.display(),
+                        self.line,
+                        self.vals.len()
+                    );
+                }
+                self.vals[k] = tok.parse::<f64>().map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}:{}: column {}: `{tok}` is not a number",
+                        self.path.display(),
+                        self.line,
+                        k + 1
+                    )
+                })?;
+                if !self.vals[k].is_finite() {
+                    anyhow::bail!(
+                        "{}:{}: column {}: not finite",
+                        self.path.display(),
+                        self.line,
+                        k + 1
+                    );
+                }
+                k += 1;
+            }
+            return Ok(Some(k));
+        }
+    }
+    fn err(&self, msg: impl std::fmt::Display) -> anyhow::Error {
+        anyhow::anyhow!("{}:{}: {msg}", self.path.display(), self.line)
+    }
+}
+
+pub struct KfginsSource {
+    imu: Lines,
+    gnss: Option<Lines>,
+    imudatalen: usize,
+    week_s: f64,
+    batch: usize,
+    realtime: bool,
+    publish_odo: bool,
+    next_imu: Option<(ImuSample, Option<OdoSample>)>,
+    next_gnss: Option<GnssFix>,
+    prev_imu_t: Option<f64>,
+    prev_gnss_t: Option<f64>,
+    imu_done: bool,
+    gnss_done: bool,
+    start: Option<(f64, f64)>,
+    n_imu: u64,
+    n_gnss: u64,
+    n_odo: u64,
+}
+
+impl KfginsSource {
+    pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        check_keys(
+            settings,
+            &[
+                "imu_file",
+                "gnss_file",
+                "imudatalen",
+                "gps_week",
+                "batch",
+                "realtime",
+            ],
+        )?;
+        let resolve = |p: &str| -> PathBuf {
+            let p = Path::new(p);
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                ctx.base_dir.join(p)
+            }
+        };
+        let imu_path = resolve(setting::req_str(settings, "imu_file")?);
+        let imu =
+            Lines::open(&imu_path).map_err(|e| SettingError::new("imu_file", format!("{e:#}")))?;
+        let gnss = match setting::str(settings, "gnss_file")? {
+            Some(g) => Some(
+                Lines::open(&resolve(g))
+                    .map_err(|e| SettingError::new("gnss_file", format!("{e:#}")))?,
+            ),
+            None => None,
+        };
+        let gnss_connected = ctx
+            .outputs_connected
+            .get(OUT_GNSS)
+            .copied()
+            .unwrap_or(false);
+        if gnss.is_some() && !gnss_connected {
+            return Err(
+                SettingError::new("gnss_file", "given but output `gnss` is not connected").into(),
+            );
+        }
+        let imudatalen = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
+        if imudatalen != 7 && imudatalen != 8 {
+            return Err(SettingError::new(
+                "imudatalen",
+                "expected 7 or 8 (8: odometer speed column)",
+            )
+            .into());
+        }
+        let odo_connected = ctx.outputs_connected.get(OUT_ODO).copied().unwrap_or(false);
+        if odo_connected && imudatalen != 8 {
+            return Err(
+                SettingError::new("imudatalen", "output `odo` needs imudatalen = 8").into(),
+            );
+        }
+        let week_s = setting::u64(settings, "gps_week")?
+            .map(|w| w as f64 * WEEK_S)
+            .unwrap_or(0.0);
+        Ok(Self {
+            imu,
+            gnss_done: gnss.is_none(),
+            gnss,
+            imudatalen,
+            week_s,
+            batch: setting::u64(settings, "batch")?.unwrap_or(1024).max(1) as usize,
+            realtime: setting::bool(settings, "realtime")?.unwrap_or(false) || ctx.live,
+            publish_odo: odo_connected,
+            next_imu: None,
+            next_gnss: None,
+            prev_imu_t: None,
+            prev_gnss_t: None,
+            imu_done: false,
+            start: None,
+            n_imu: 0,
+            n_gnss: 0,
+            n_odo: 0,
+        })
+    }
+
+    fn read_imu(&mut self) -> anyhow::Result<()> {
+        if self.next_imu.is_some() || self.imu_done {
+            return Ok(());
+        }
+        let Some(n) = self.imu.next()? else {
+            self.imu_done = true;
+            return Ok(());
+        };
+        if n < self.imudatalen {
+            return Err(self.imu.err(format!(
+                "expected {} columns (t s, dθ xyz rad, dv xyz m/s{}), found {n}",
+                self.imudatalen,
+                if self.imudatalen == 8 {
+                    ", odo m/s"
+                } else {
+                    ""
+                }
+            )));
+        }
+        let v = self.imu.vals;
+        let t = v[0] + self.week_s;
+        let dt = match self.prev_imu_t {
+            Some(p) if t <= p => {
+                return Err(self.imu.err(format!(
+                    "time {} s is not after the previous {} s",
+                    v[0],
+                    p - self.week_s
+                )))
+            }
+            Some(p) => t - p,
+            None => 0.0,
+        };
+        self.prev_imu_t = Some(t);
+        let header = Header {
+            t_s: t,
+            ..Default::default()
+        };
+        let imu = ImuSample {
+            header,
+            dtheta_rad: [v[1], v[2], v[3]],
+            dvel_mps: [v[4], v[5], v[6]],
+            dt_s: dt,
+            status: 0,
+            _pad: 0,
+        };
+        let odo = (self.imudatalen == 8).then(|| OdoSample {
+            header,
+            ddist_m: v[7] * dt,
+            dt_s: dt,
+            speed_mps: v[7],
+            status: 0,
+            _pad: 0,
+        });
+        self.next_imu = Some((imu, odo));
+        Ok(())
+    }
+
+    fn read_gnss(&mut self) -> anyhow::Result<()> {
+        if self.next_gnss.is_some() || self.gnss_done {
+            return Ok(());
+        }
+        let Some(g) = self.gnss.as_mut() else {
+            return Ok(());
+        };
+        let Some(n) = g.next()? else {
+            self.gnss_done = true;
+            return Ok(());
+        };
+        if n != 7 && n != 13 {
+            return Err(g.err(format!(
+                "expected 7 columns (t, lat lon deg, h m, σN σE σD m) or 13 (with vN vE vD m/s before the σ, σv after), found {n}"
+            )));
+        }
+        let v = g.vals;
+        if !(-90.0..=90.0).contains(&v[1]) || !(-360.0..=360.0).contains(&v[2]) {
+            return Err(g.err("latitude/longitude out of range (expected degrees)"));
+        }
+        let t = v[0] + self.week_s;
+        if let Some(p) = self.prev_gnss_t {
+            if t <= p {
+                return Err(g.err(format!(
+                    "time {} s is not after the previous {} s",
+                    v[0],
+                    p - self.week_s
+                )));
+            }
+        }
+        self.prev_gnss_t = Some(t);
+        let (std_at, has_vel) = if n == 7 { (4, false) } else { (7, true) };
+        let mut fix = GnssFix {
+            header: Header {
+                t_s: t,
+                ..Default::default()
+            },
+            lat_rad: v[1] * DEG,
+            lon_rad: v[2] * DEG,
+            h_m: v[3],
+            pos_std_ned_m: [v[std_at], v[std_at + 1], v[std_at + 2]],
+            quality: gnss_quality::RTK_FIXED,
+            ..Default::default()
+        };
+        if has_vel {
+            fix.has_vel = 1;
+            fix.vel_ned_mps = [v[4], v[5], v[6]];
+            fix.vel_std_ned_mps = [v[10], v[11], v[12]];
+        }
+        if fix.pos_std_ned_m.iter().any(|s| *s <= 0.0) {
+            return Err(g.err("position std must be positive (m)"));
+        }
+        self.next_gnss = Some(fix);
+        Ok(())
+    }
+}
+
+impl Stage for KfginsSource {
+    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
+        for _ in 0..self.batch {
+            self.read_imu()?;
+            self.read_gnss()?;
+            let ti = self.next_imu.as_ref().map(|x| x.0.header.t_s);
+            let tg = self.next_gnss.as_ref().map(|x| x.header.t_s);
+            let t = match (ti, tg) {
+                (None, None) => return Ok(()),
+                (Some(a), Some(b)) => a.min(b),
+                (Some(a), None) => a,
+                (None, Some(b)) => b,
+            };
+            if self.realtime {
+                let (w0, d0) = *self.start.get_or_insert((now_s, t));
+                if t - d0 > now_s - w0 {
+                    return Ok(()); // not due yet
+                }
+            }
+            // GNSS first on equal times (the fix belongs to that epoch).
+            if tg.is_some() && tg <= ti.or(Some(f64::INFINITY)) {
+                if let Some(g) = self.next_gnss.take() {
+                    out.publish(OUT_GNSS, MsgRef::Gnss(&g));
+                    self.n_gnss += 1;
+                }
+            } else if let Some((imu, odo)) = self.next_imu.take() {
+                out.publish(OUT_IMU, MsgRef::Imu(&imu));
+                self.n_imu += 1;
+                if let (true, Some(o)) = (self.publish_odo, odo) {
+                    out.publish(OUT_ODO, MsgRef::Odo(&o));
+                    self.n_odo += 1;
+                }
+            }
+        }
+        Ok(())
+    }
+    fn finished(&self) -> bool {
+        self.imu_done && self.gnss_done && self.next_imu.is_none() && self.next_gnss.is_none()
+    }
+    fn summary(&self) -> String {
+        format!("imu {} gnss {} odo {}", self.n_imu, self.n_gnss, self.n_odo)
+    }
+}
+
+/// Write a small KF-GINS IMU + GNSS file pair (static trolley, then moving
+/// north at `speed_mps`) for tests and the demo. Returns (imu, gnss) paths.
+pub fn write_sample_pair(
+    dir: &Path,
+    seconds: f64,
+    imu_hz: f64,
+    speed_mps: f64,
+) -> std::io::Result<(PathBuf, PathBuf)> {
+    use std::io::Write;
+    let imu_path = dir.join("imu.txt");
+    let gnss_path = dir.join("gnss.txt");
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&imu_path)?);
+    let dt = 1.0 / imu_hz;
+    let n = (seconds * imu_hz).round() as u64;
+    let sow0 = 345_600.0;
+    for i in 0..=n {
+        let t = sow0 + i as f64 * dt;
+        // gravity reaction on z (FRD: specific force -g), earth rate ignored
+        writeln!(
+            w,
+            "{t:.6} {:.12e} {:.12e} {:.12e} {:.12e} {:.12e} {:.12e}",
+            1e-7,
+            -2e-7,
+            3e-7,
+            1e-5,
+            -1e-5,
+            -9.80665 * dt
+        )?;
+    }
+    w.flush()?;
+    let mut g = std::io::BufWriter::new(std::fs::File::create(&gnss_path)?);
+    let lat0 = 30.5;
+    let lon0 = 114.3;
+    let m_per_deg = 111_320.0;
+    let n_g = seconds.floor() as u64;
+    for k in 0..=n_g {
+        let t = sow0 + k as f64;
+        let lat = lat0 + speed_mps * k as f64 / m_per_deg;
+        writeln!(g, "{t:.3} {lat:.10} {lon0:.10} 20.000 0.010 0.010 0.020")?;
+    }
+    g.flush()?;
+    Ok((imu_path, gnss_path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Default)]
+    struct Rec(Vec<(usize, f64)>);
+    impl Output for Rec {
+        fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
+            self.0.push((port, msg.header().t_s));
+        }
+    }
+
+    fn ctx(dir: &Path) -> StageContext {
+        StageContext {
+            base_dir: dir.to_path_buf(),
+            outputs_connected: vec![true, true, false],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn replays_both_files_merged_in_time_order() {
+        let d = tempfile::tempdir().unwrap();
+        write_sample_pair(d.path(), 2.0, 100.0, 1.0).unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
+        let mut out = Rec::default();
+        while !s.finished() {
+            s.on_tick(0.0, &mut out).unwrap();
+        }
+        let n_imu = out.0.iter().filter(|e| e.0 == OUT_IMU).count();
+        let n_gnss = out.0.iter().filter(|e| e.0 == OUT_GNSS).count();
+        assert_eq!((n_imu, n_gnss), (201, 3));
+        for w in out.0.windows(2) {
+            assert!(w[0].1 <= w[1].1);
+        }
+        // gnss before imu at equal time
+        assert_eq!(out.0[0].0, OUT_GNSS);
+    }
+
+    #[test]
+    fn a_bad_line_names_file_and_line() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(
+            d.path().join("imu.txt"),
+            "# header\n1.0 0 0 0 0 0 0\n1.01 0 0 x 0 0 0\n",
+        )
+        .unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        let c = StageContext {
+            base_dir: d.path().to_path_buf(),
+            outputs_connected: vec![true, false, false],
+            ..Default::default()
+        };
+        let mut s = KfginsSource::new(&set, &c).unwrap();
+        let mut out = Rec::default();
+        let e = s.on_tick(0.0, &mut out).unwrap_err().to_string();
+        assert!(e.contains("imu.txt:3: column 4"), "{e}");
+    }
+
+    #[test]
+    fn missing_file_is_a_setting_error() {
+        let d = tempfile::tempdir().unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "nope.txt".into());
+        let e = KfginsSource::new(&set, &ctx(d.path())).err().unwrap();
+        assert_eq!(e.downcast_ref::<SettingError>().unwrap().key, "imu_file");
+    }
+}

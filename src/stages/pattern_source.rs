@@ -1,0 +1,103 @@
+//! `pattern_source`: a synthetic IMU source for soak tests and benchmarks.
+//! Publishes `count` ImuSamples at `t = t0_s + i * dt_s` with a deterministic
+//! increment pattern; `rate_hz = 0` (default) publishes as fast as the
+//! channel accepts, otherwise paced to the wall clock. `batch` bounds the
+//! samples per loop wake (default 1024).
+
+use crate::msg::*;
+use crate::stages::api::{
+    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+};
+
+pub const SPEC: StageSpec = StageSpec {
+    kind: "pattern_source",
+    description: "synthetic IMU samples (soak tests, benchmarks)",
+    inputs: &[],
+    outputs: &[PortSpec::required("imu", MsgKind::Imu)],
+    role: Role::Source,
+};
+
+pub struct PatternSource {
+    count: u64,
+    dt_s: f64,
+    t0_s: f64,
+    rate_hz: f64,
+    batch: u64,
+    next: u64,
+    start_s: Option<f64>,
+}
+
+impl PatternSource {
+    pub fn new(settings: &toml::Table, _ctx: &StageContext) -> anyhow::Result<Self> {
+        check_keys(settings, &["count", "dt_s", "t0_s", "rate_hz", "batch"])?;
+        let count = setting::u64(settings, "count")?.unwrap_or(1000);
+        let dt_s = setting::f64(settings, "dt_s")?.unwrap_or(0.005);
+        if !(dt_s > 0.0) {
+            return Err(
+                SettingError::new("dt_s", "expected a positive interval in seconds").into(),
+            );
+        }
+        let rate_hz = setting::f64(settings, "rate_hz")?.unwrap_or(0.0);
+        if !(rate_hz >= 0.0) {
+            return Err(
+                SettingError::new("rate_hz", "expected >= 0 (0 = as fast as possible)").into(),
+            );
+        }
+        let batch = setting::u64(settings, "batch")?.unwrap_or(1024).max(1);
+        Ok(Self {
+            count,
+            dt_s,
+            t0_s: setting::f64(settings, "t0_s")?.unwrap_or(0.0),
+            rate_hz,
+            batch,
+            next: 0,
+            start_s: None,
+        })
+    }
+
+    /// The i-th sample (pure function of i: deterministic across transports).
+    pub fn sample(&self, i: u64) -> ImuSample {
+        let x = i as f64;
+        ImuSample {
+            header: Header {
+                t_s: self.t0_s + x * self.dt_s,
+                ..Default::default()
+            },
+            dtheta_rad: [1e-5 * (x * 0.01).sin(), 2e-5, -1e-5 * (x * 0.02).cos()],
+            dvel_mps: [1e-3, 0.0, -9.80665 * self.dt_s],
+            dt_s: if i == 0 { 0.0 } else { self.dt_s },
+            status: 0,
+            _pad: 0,
+        }
+    }
+}
+
+impl Stage for PatternSource {
+    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
+        let start = *self.start_s.get_or_insert(now_s);
+        let due = if self.rate_hz > 0.0 {
+            (((now_s - start) * self.rate_hz) as u64 + 1).min(self.count)
+        } else {
+            self.count
+        };
+        let end = due.min(self.next + self.batch);
+        while self.next < end {
+            let s = self.sample(self.next);
+            out.publish(0, MsgRef::Imu(&s));
+            self.next += 1;
+        }
+        Ok(())
+    }
+    fn finished(&self) -> bool {
+        self.next >= self.count
+    }
+    fn summary(&self) -> String {
+        format!("published {} samples", self.next)
+    }
+}

@@ -1,0 +1,359 @@
+//! Runtime counters of one stage instance: per-port sequence numbers, gaps,
+//! undelivered sends, and the `Health` message built from them.
+//!
+//! The counters live in a [`Persisted`] block. Under `shm` that block is a
+//! memory-mapped file (`<run dir>/<stage>.state`), so a stage restarted after
+//! `kill -9` continues its output sequence numbers and its counters, and the
+//! messages it lost while dead show up as a sequence gap on its inputs
+//! (reported, not hidden). Updating it is a plain store: no syscall.
+
+use crate::msg::{flags, stage_state, Header, Health, MsgKind, LAYOUT_VERSION, MAX_PORTS};
+
+const MAGIC: u64 = 0x7261_696c_6e61_7601; // "railnav\x01"
+/// "No message seen yet" in [`Persisted::in_expected`].
+pub const NONE: u64 = u64::MAX;
+
+/// Counters that survive a restart of the stage process.
+#[derive(Debug, Clone, Copy)]
+#[repr(C)]
+pub struct Persisted {
+    pub magic: u64,
+    pub in_received: [u64; MAX_PORTS],
+    pub in_gap: [u64; MAX_PORTS],
+    /// Next expected sequence number per input ([`NONE`] before the first).
+    pub in_expected: [u64; MAX_PORTS],
+    pub in_duplicates: [u64; MAX_PORTS],
+    pub out_published: [u64; MAX_PORTS],
+    pub out_undelivered: [u64; MAX_PORTS],
+    pub out_next_seq: [u64; MAX_PORTS],
+    pub health_seq: u64,
+}
+
+impl Persisted {
+    pub fn fresh() -> Self {
+        Self {
+            magic: MAGIC,
+            in_received: [0; MAX_PORTS],
+            in_gap: [0; MAX_PORTS],
+            in_expected: [NONE; MAX_PORTS],
+            in_duplicates: [0; MAX_PORTS],
+            out_published: [0; MAX_PORTS],
+            out_undelivered: [0; MAX_PORTS],
+            out_next_seq: [0; MAX_PORTS],
+            health_seq: 0,
+        }
+    }
+}
+
+/// Where the [`Persisted`] block lives.
+enum Store {
+    Heap(Box<Persisted>),
+    Mapped(*mut Persisted),
+}
+
+// SAFETY: the mapping is private to this stage (one thread uses it).
+unsafe impl Send for Store {}
+
+/// What receiving one message meant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Received {
+    Data,
+    EndOfStream,
+    /// Older than already seen (e.g. history replay after a restart): skipped.
+    Duplicate,
+}
+
+pub struct Counters {
+    store: Store,
+    pub stage: [u8; 32],
+    pub n_inputs: usize,
+    pub n_outputs: usize,
+    pub restarts: u32,
+    pub state: u8,
+    /// Output ports that still owe their first message after a restart.
+    restarted_pending: [bool; MAX_PORTS],
+    /// Last `t_s` published per output (stamped on end-of-stream).
+    pub last_t_out: [f64; MAX_PORTS],
+    pub eos_seen: [bool; MAX_PORTS],
+}
+
+impl Counters {
+    fn base(name: &str, n_inputs: usize, n_outputs: usize, restarts: u32, store: Store) -> Self {
+        let mut stage = [0u8; 32];
+        let b = name.as_bytes();
+        let n = b.len().min(32);
+        stage[..n].copy_from_slice(&b[..n]);
+        Self {
+            store,
+            stage,
+            n_inputs,
+            n_outputs,
+            restarts,
+            state: stage_state::STARTING,
+            restarted_pending: [restarts > 0; MAX_PORTS],
+            last_t_out: [0.0; MAX_PORTS],
+            eos_seen: [false; MAX_PORTS],
+        }
+    }
+
+    /// Counters on the heap (inproc, tests).
+    pub fn in_memory(name: &str, n_inputs: usize, n_outputs: usize) -> Self {
+        Self::base(
+            name,
+            n_inputs,
+            n_outputs,
+            0,
+            Store::Heap(Box::new(Persisted::fresh())),
+        )
+    }
+
+    /// Counters in a memory-mapped state file. `restarts == 0` starts fresh;
+    /// otherwise the file's counters are continued (if valid).
+    pub fn mapped(
+        path: &std::path::Path,
+        name: &str,
+        n_inputs: usize,
+        n_outputs: usize,
+        restarts: u32,
+    ) -> anyhow::Result<Self> {
+        use std::os::unix::io::AsRawFd;
+        if let Some(d) = path.parent() {
+            std::fs::create_dir_all(d)?;
+        }
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot open state file: {e}", path.display()))?;
+        let size = core::mem::size_of::<Persisted>();
+        f.set_len(size as u64)?;
+        // SAFETY: a fresh shared mapping of a file of exactly `size` bytes.
+        let p = unsafe {
+            libc::mmap(
+                core::ptr::null_mut(),
+                size,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                f.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            anyhow::bail!(
+                "{}: mmap failed: {}",
+                path.display(),
+                std::io::Error::last_os_error()
+            );
+        }
+        let p = p.cast::<Persisted>();
+        // SAFETY: p is valid for `size` bytes, page-aligned.
+        unsafe {
+            if restarts == 0 || (*p).magic != MAGIC {
+                p.write(Persisted::fresh());
+            }
+        }
+        Ok(Self::base(
+            name,
+            n_inputs,
+            n_outputs,
+            restarts,
+            Store::Mapped(p),
+        ))
+    }
+
+    #[inline]
+    pub fn p(&self) -> &Persisted {
+        match &self.store {
+            Store::Heap(b) => b,
+            // SAFETY: mapping valid for the lifetime of self.
+            Store::Mapped(p) => unsafe { &**p },
+        }
+    }
+    #[inline]
+    fn pm(&mut self) -> &mut Persisted {
+        match &mut self.store {
+            Store::Heap(b) => b,
+            // SAFETY: as above; only this thread accesses it.
+            Store::Mapped(p) => unsafe { &mut **p },
+        }
+    }
+
+    /// Account for one received message on input `i`.
+    #[inline]
+    pub fn on_receive(&mut self, i: usize, h: &Header) -> Received {
+        let p = self.pm();
+        let exp = p.in_expected[i];
+        if exp != NONE && h.seq < exp {
+            p.in_duplicates[i] += 1;
+            return Received::Duplicate;
+        }
+        if exp != NONE && h.seq > exp {
+            p.in_gap[i] += h.seq - exp;
+        } else if exp == NONE && h.seq > 0 && h.flags & flags::RESTARTED == 0 {
+            // First message ever seen, but the publisher had sent before:
+            // those were lost to us.
+            p.in_gap[i] += h.seq;
+        }
+        p.in_expected[i] = h.seq + 1;
+        if h.flags & flags::END_OF_STREAM != 0 {
+            self.eos_seen[i] = true;
+            Received::EndOfStream
+        } else {
+            p.in_received[i] += 1;
+            Received::Data
+        }
+    }
+
+    /// Stamp the runtime-owned header fields of a message about to be sent
+    /// on output `o`.
+    #[inline]
+    pub fn stamp(&mut self, o: usize, kind: MsgKind, h: &mut Header) {
+        let p = self.pm();
+        h.seq = p.out_next_seq[o];
+        p.out_next_seq[o] += 1;
+        h.layout = LAYOUT_VERSION;
+        h.kind = kind as u16;
+        h.flags &= !flags::END_OF_STREAM;
+        if self.restarted_pending[o] {
+            h.flags |= flags::RESTARTED;
+            self.restarted_pending[o] = false;
+        }
+        self.last_t_out[o] = h.t_s;
+    }
+
+    /// Stamp an end-of-stream header for output `o` (not counted as published).
+    pub fn stamp_eos(&mut self, o: usize, kind: MsgKind, h: &mut Header) {
+        let t = self.last_t_out[o];
+        self.stamp(o, kind, h);
+        h.t_s = t;
+        h.flags |= flags::END_OF_STREAM;
+    }
+
+    /// Account for a send that reached `recipients` of `expected` consumers.
+    #[inline]
+    pub fn on_sent(&mut self, o: usize, recipients: usize, expected: usize, eos: bool) -> bool {
+        let p = self.pm();
+        if !eos {
+            p.out_published[o] += 1;
+        }
+        if recipients < expected {
+            p.out_undelivered[o] += 1;
+            return false;
+        }
+        true
+    }
+
+    pub fn health(&mut self, pid: u32, rejected: u64, t_s: f64) -> Health {
+        let (ni, no, st, rs) = (self.n_inputs, self.n_outputs, self.state, self.restarts);
+        let stage = self.stage;
+        let p = self.pm();
+        let mut h = Health {
+            stage,
+            pid,
+            state: st,
+            n_inputs: ni.min(MAX_PORTS) as u8,
+            n_outputs: no.min(MAX_PORTS) as u8,
+            rejected,
+            restarts: rs,
+            ..Default::default()
+        };
+        h.received = p.in_received;
+        h.gap_msgs = p.in_gap;
+        h.published = p.out_published;
+        h.undelivered = p.out_undelivered;
+        h.header.seq = p.health_seq;
+        p.health_seq += 1;
+        h.header.t_s = t_s;
+        h.header.layout = LAYOUT_VERSION;
+        h.header.kind = MsgKind::Health as u16;
+        h
+    }
+
+    pub fn total_in(&self) -> u64 {
+        self.p().in_received.iter().sum()
+    }
+    pub fn total_out(&self) -> u64 {
+        self.p().out_published.iter().sum()
+    }
+    pub fn total_gaps(&self) -> u64 {
+        self.p().in_gap.iter().sum()
+    }
+    pub fn total_undelivered(&self) -> u64 {
+        self.p().out_undelivered.iter().sum()
+    }
+}
+
+/// Stage name from a `Health::stage` field.
+pub fn stage_name(h: &Health) -> String {
+    let n = h
+        .stage
+        .iter()
+        .position(|&b| b == 0)
+        .unwrap_or(h.stage.len());
+    String::from_utf8_lossy(&h.stage[..n]).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hdr(seq: u64, fl: u32) -> Header {
+        Header {
+            seq,
+            flags: fl,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn counts_sequence_gaps_and_end_of_stream() {
+        let mut c = Counters::in_memory("x", 1, 1);
+        assert_eq!(c.on_receive(0, &hdr(0, 0)), Received::Data);
+        assert_eq!(c.on_receive(0, &hdr(1, 0)), Received::Data);
+        assert_eq!(c.on_receive(0, &hdr(5, 0)), Received::Data);
+        assert_eq!(c.p().in_gap[0], 3);
+        assert_eq!(c.on_receive(0, &hdr(3, 0)), Received::Duplicate);
+        assert_eq!(
+            c.on_receive(0, &hdr(6, flags::END_OF_STREAM)),
+            Received::EndOfStream
+        );
+        assert_eq!(c.p().in_received[0], 3);
+        assert_eq!(c.p().in_gap[0], 3);
+    }
+
+    #[test]
+    fn first_message_after_missed_start_is_a_gap() {
+        let mut c = Counters::in_memory("x", 1, 0);
+        c.on_receive(0, &hdr(10, 0));
+        assert_eq!(c.p().in_gap[0], 10);
+    }
+
+    #[test]
+    fn mapped_counters_survive_a_restart() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("s.state");
+        {
+            let mut c = Counters::mapped(&path, "s", 1, 1, 0).unwrap();
+            c.on_receive(0, &hdr(0, 0));
+            c.on_receive(0, &hdr(1, 0));
+            let mut h = Header::default();
+            c.stamp(0, MsgKind::Imu, &mut h);
+            assert_eq!(h.seq, 0);
+            c.on_sent(0, 1, 1, false);
+        }
+        let mut c = Counters::mapped(&path, "s", 1, 1, 1).unwrap();
+        // the restarted stage missed seq 2..=4
+        c.on_receive(0, &hdr(5, 0));
+        assert_eq!(c.p().in_gap[0], 3);
+        assert_eq!(c.p().in_received[0], 3);
+        let mut h = Header::default();
+        c.stamp(0, MsgKind::Imu, &mut h);
+        assert_eq!(h.seq, 1, "output sequence continues after restart");
+        assert!(h.flags & flags::RESTARTED != 0);
+        // a fresh run (restarts = 0) starts from zero
+        let c = Counters::mapped(&path, "s", 1, 1, 0).unwrap();
+        assert_eq!(c.p().in_received[0], 0);
+    }
+}

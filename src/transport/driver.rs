@@ -1,0 +1,321 @@
+//! The stage loop shared by both transports (notes/iceoryx2-0.10.md):
+//!
+//! 1. wait for an input event OR the interval tick (10–50 ms), whichever first;
+//! 2. consume the pending events;
+//! 3. drain every accepting input until it returns nothing;
+//! 4. call `on_tick`;
+//! 5. publish `Health` about once a second;
+//! 6. end only when the stage says it is finished (after the END_OF_STREAM of
+//!    its inputs) or on a stop request (signal): then END_OF_STREAM goes out on
+//!    every output and a final `Health` (state FINISHED).
+//!
+//! Silence is never taken as the end of a stream; a watchdog logs it.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use super::counters::{Counters, Received};
+use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
+use crate::stages::api::{Output, Role, Stage};
+
+/// One input port of a transport.
+pub trait InPort {
+    /// Take one message if there is one and hand it to `f`. Ok(false) if empty.
+    fn recv_one(&mut self, f: &mut dyn FnMut(MsgRef<'_>)) -> anyhow::Result<bool>;
+}
+
+/// One output port of a transport.
+pub trait OutPort {
+    fn kind(&self) -> MsgKind;
+    /// Send a copy of `msg` after `stamp` fixed its header; returns the number
+    /// of internal consumers it reached.
+    fn send(
+        &mut self,
+        msg: MsgRef<'_>,
+        stamp: &mut dyn FnMut(&mut Header),
+    ) -> anyhow::Result<usize>;
+    /// Internal (pipeline) consumers this port should reach.
+    fn expected(&self) -> usize;
+    /// Wake the consumers (after a batch of sends).
+    fn notify(&mut self) {}
+}
+
+/// Sink for `Health` messages (the `health` channel, or a test collector).
+pub trait HealthPort {
+    fn send(&mut self, h: &Health);
+}
+
+/// Messages drained from one input per wake before the loop lets the others
+/// and `on_tick` run (fairness, bounded latency of health).
+const MAX_BATCH: usize = 4096;
+/// Messages taken from one input before the next input gets its turn.
+const ROUND: usize = 64;
+/// A source that published at least this many messages in one wake is
+/// called again at once (it has a backlog); otherwise the loop sleeps.
+const SOURCE_BACKLOG: usize = 64;
+
+/// Outputs seen by the stage: stamps headers, counts, remembers errors.
+pub struct Outputs<'c, 'p> {
+    pub ports: Vec<Option<Box<dyn OutPort + 'p>>>,
+    pub counters: &'c mut Counters,
+    pub error: Option<anyhow::Error>,
+    pub sent_this_wake: usize,
+    name: &'c str,
+    alarm_at: Instant,
+    alarms_suppressed: u64,
+}
+
+impl Output for Outputs<'_, '_> {
+    #[inline]
+    fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
+        let Some(Some(p)) = self.ports.get_mut(port) else {
+            return; // unconnected optional port: no-op
+        };
+        if msg.kind() != p.kind() {
+            if self.error.is_none() {
+                self.error = Some(anyhow::anyhow!(
+                    "stage `{}` published a {} message on output {port} of kind {}",
+                    self.name,
+                    msg.kind().name(),
+                    p.kind().name()
+                ));
+            }
+            return;
+        }
+        let kind = p.kind();
+        let counters = &mut *self.counters;
+        match p.send(msg, &mut |h| counters.stamp(port, kind, h)) {
+            Ok(n) => {
+                let expected = p.expected();
+                if !self.counters.on_sent(port, n, expected, false) {
+                    self.alarm(port, n, expected);
+                }
+                self.sent_this_wake += 1;
+            }
+            Err(e) => {
+                if self.error.is_none() {
+                    self.error = Some(e);
+                }
+            }
+        }
+    }
+}
+
+impl Outputs<'_, '_> {
+    fn alarm(&mut self, port: usize, n: usize, expected: usize) {
+        // Logged at most once per second (no formatting on the hot path otherwise).
+        let now = Instant::now();
+        if now >= self.alarm_at {
+            tracing::warn!(
+                stage = self.name,
+                port,
+                recipients = n,
+                expected,
+                undelivered_total = self.counters.p().out_undelivered[port],
+                suppressed = self.alarms_suppressed,
+                "ALARM: send reached fewer consumers than expected (undelivered)"
+            );
+            self.alarm_at = now + Duration::from_secs(1);
+            self.alarms_suppressed = 0;
+        } else {
+            self.alarms_suppressed += 1;
+        }
+    }
+
+    fn notify_all(&mut self) {
+        for p in self.ports.iter_mut().flatten() {
+            p.notify();
+        }
+    }
+
+    fn send_eos(&mut self) -> anyhow::Result<()> {
+        for (o, p) in self.ports.iter_mut().enumerate() {
+            let Some(p) = p else { continue };
+            let kind = p.kind();
+            let counters = &mut *self.counters;
+            let msg = crate::with_msg_type!(kind, T => {
+                let v = T::default();
+                p.send(crate::transport::Message::as_msg_ref(&v), &mut |h| counters.stamp_eos(o, kind, h))?
+            });
+            self.counters.on_sent(o, msg, p.expected(), true);
+            p.notify();
+        }
+        Ok(())
+    }
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// The stage finished (its inputs ended, or a source ran out).
+    Finished,
+    /// A stop was requested (signal).
+    Stopped,
+}
+
+pub struct LoopConfig<'a> {
+    pub name: &'a str,
+    pub role: Role,
+    pub tick: Duration,
+    pub health_period: Duration,
+    /// Log a warning when no input arrived for this long (watchdog).
+    pub silence_warn: Duration,
+    pub stop: &'a AtomicBool,
+}
+
+/// Run a stage until it finishes or `stop` is set.
+///
+/// `wait(timeout)` blocks until an input event or `timeout`, and consumes the
+/// pending events; it is called with `Duration::ZERO` when there is more work.
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop<'p>(
+    cfg: &LoopConfig<'_>,
+    stage: &mut dyn Stage,
+    inputs: &mut [Option<Box<dyn InPort + 'p>>],
+    outputs: Vec<Option<Box<dyn OutPort + 'p>>>,
+    counters: &mut Counters,
+    health: &mut dyn HealthPort,
+    wait: &mut dyn FnMut(Duration, &[bool]) -> anyhow::Result<()>,
+) -> anyhow::Result<Ending> {
+    let pid = std::process::id();
+    let t0 = Instant::now();
+    let mut outs = Outputs {
+        ports: outputs,
+        counters,
+        error: None,
+        sent_this_wake: 0,
+        name: cfg.name,
+        alarm_at: Instant::now(),
+        alarms_suppressed: 0,
+    };
+    let n_in = inputs.len();
+    let mut ended = vec![false; n_in];
+    for (i, p) in inputs.iter().enumerate() {
+        if p.is_none() {
+            ended[i] = true;
+        }
+    }
+    let mut accepting = vec![true; n_in];
+    let mut next_health = Instant::now() + cfg.health_period;
+    let mut last_input = Instant::now();
+    let mut silence_logged = false;
+    let mut busy = false;
+    let wall = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0)
+    };
+    outs.counters.state = stage_state::RUNNING;
+    let ending = loop {
+        if cfg.stop.load(Ordering::Relaxed) {
+            break Ending::Stopped;
+        }
+        for i in 0..n_in {
+            accepting[i] = !ended[i] && stage.accepts(i);
+        }
+        wait(if busy { Duration::ZERO } else { cfg.tick }, &accepting)?;
+        busy = false;
+        outs.sent_this_wake = 0;
+        let mut got_any = false;
+        // Round-robin in slices of ROUND so that no input runs far ahead of
+        // the others (timesync's ordering relies on it), at most MAX_BATCH
+        // per input per wake.
+        let mut taken = [0usize; crate::msg::MAX_PORTS];
+        loop {
+            let mut progressed = false;
+            for i in 0..n_in {
+                let Some(port) = inputs[i].as_mut() else {
+                    continue;
+                };
+                let mut n = 0usize;
+                while n < ROUND && !ended[i] && stage.accepts(i) {
+                    let mut res: anyhow::Result<()> = Ok(());
+                    let got =
+                        port.recv_one(&mut |m| match outs.counters.on_receive(i, m.header()) {
+                            Received::Data => res = stage.on_message(i, m, &mut outs),
+                            Received::EndOfStream => {
+                                ended[i] = true;
+                                res = stage.on_end_of_stream(i, &mut outs);
+                            }
+                            Received::Duplicate => {}
+                        })?;
+                    res?;
+                    if let Some(e) = outs.error.take() {
+                        return Err(e);
+                    }
+                    if !got {
+                        break;
+                    }
+                    n += 1;
+                }
+                if n > 0 {
+                    got_any = true;
+                    taken[i] += n;
+                    if n == ROUND && taken[i] < MAX_BATCH {
+                        progressed = true;
+                    } else if n == ROUND {
+                        busy = true;
+                    }
+                }
+            }
+            if !progressed {
+                break;
+            }
+        }
+        let now_s = t0.elapsed().as_secs_f64();
+        stage.on_tick(now_s, &mut outs)?;
+        if let Some(e) = outs.error.take() {
+            return Err(e);
+        }
+        if outs.sent_this_wake > 0 {
+            outs.notify_all();
+            if cfg.role == Role::Source && outs.sent_this_wake >= SOURCE_BACKLOG {
+                busy = true; // a source with a backlog: do not sleep
+            }
+        }
+        let now = Instant::now();
+        if got_any {
+            last_input = now;
+            silence_logged = false;
+        } else if n_in > 0
+            && !silence_logged
+            && now.duration_since(last_input) > cfg.silence_warn
+            && ended.iter().any(|e| !e)
+        {
+            tracing::warn!(
+                stage = cfg.name,
+                silent_s = now.duration_since(last_input).as_secs_f64(),
+                "watchdog: no input (still waiting for END_OF_STREAM)"
+            );
+            silence_logged = true;
+        }
+        if now >= next_health {
+            let h = outs.counters.health(pid, stage.rejected(), wall());
+            health.send(&h);
+            next_health = now + cfg.health_period;
+        }
+        if stage.finished() {
+            break Ending::Finished;
+        }
+    };
+    outs.counters.state = stage_state::DRAINING;
+    outs.send_eos()?;
+    outs.counters.state = stage_state::FINISHED;
+    let h = outs.counters.health(pid, stage.rejected(), wall());
+    health.send(&h);
+    let summary = stage.summary();
+    tracing::info!(
+        stage = cfg.name,
+        ending = ?ending,
+        msgs_in = outs.counters.total_in(),
+        msgs_out = outs.counters.total_out(),
+        gaps = outs.counters.total_gaps(),
+        undelivered = outs.counters.total_undelivered(),
+        wall_s = t0.elapsed().as_secs_f64(),
+        summary = summary.as_str(),
+        "stage finished"
+    );
+    let _ = outs.notify_all();
+    Ok(ending)
+}

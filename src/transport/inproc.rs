@@ -1,0 +1,304 @@
+//! `inproc` transport: every stage a thread of one process, channels over
+//! crossbeam. The same stage code and the same loop ([`super::driver`]) as
+//! `shm`; each consumer has its own bounded queue (`buffer`), and a per-stage
+//! doorbell (bounded(1) channel) plays the role of the iceoryx2 event.
+//!
+//! Overflow: `block` waits up to `block_timeout_ms` (then counts undelivered),
+//! `drop_newest` drops the new sample for a full consumer, `drop_oldest`
+//! removes that consumer's oldest sample first.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crossbeam::channel::{
+    bounded, Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError,
+};
+
+use super::counters::Counters;
+use super::driver::{self, Ending, HealthPort, InPort, LoopConfig, OutPort};
+use super::Message;
+use crate::msg::{Header, Health, MsgKind, MsgRef};
+use crate::pipeline::file::{Overflow, Pipeline};
+use crate::pipeline::summary::StageReport;
+use crate::stages::api::Role;
+
+struct Consumer<T> {
+    tx: Sender<T>,
+    rx: Receiver<T>,
+    bell: Sender<()>,
+}
+
+struct InprocOut<T> {
+    consumers: Vec<Consumer<T>>,
+    overflow: Overflow,
+    timeout: Duration,
+    stop: Arc<AtomicBool>,
+}
+
+impl<T: Message> OutPort for InprocOut<T> {
+    fn kind(&self) -> MsgKind {
+        T::KIND
+    }
+    fn send(
+        &mut self,
+        msg: MsgRef<'_>,
+        stamp: &mut dyn FnMut(&mut Header),
+    ) -> anyhow::Result<usize> {
+        let Some(v) = T::from_msg_ref(msg) else {
+            anyhow::bail!(
+                "{} message on a {} channel",
+                msg.kind().name(),
+                T::KIND.name()
+            );
+        };
+        let mut v = *v;
+        stamp(v.header_mut());
+        let mut n = 0;
+        for c in &self.consumers {
+            let ok = match self.overflow {
+                Overflow::Block => {
+                    // wait in slices so a stop request is honoured
+                    let t0 = Instant::now();
+                    let mut item = v;
+                    loop {
+                        match c.tx.send_timeout(item, Duration::from_millis(20)) {
+                            Ok(()) => break true,
+                            Err(SendTimeoutError::Timeout(x)) => {
+                                if t0.elapsed() >= self.timeout || self.stop.load(Ordering::Relaxed)
+                                {
+                                    break false;
+                                }
+                                let _ = c.bell.try_send(());
+                                item = x;
+                            }
+                            Err(SendTimeoutError::Disconnected(_)) => break false,
+                        }
+                    }
+                }
+                Overflow::DropNewest => c.tx.try_send(v).is_ok(),
+                Overflow::DropOldest => loop {
+                    match c.tx.try_send(v) {
+                        Ok(()) => break true,
+                        Err(TrySendError::Full(_)) => {
+                            let _ = c.rx.try_recv();
+                        }
+                        Err(TrySendError::Disconnected(_)) => break false,
+                    }
+                },
+            };
+            if ok {
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+    fn expected(&self) -> usize {
+        self.consumers.len()
+    }
+    fn notify(&mut self) {
+        for c in &self.consumers {
+            let _ = c.bell.try_send(());
+        }
+    }
+}
+
+struct InprocIn<T> {
+    rx: Receiver<T>,
+}
+
+impl<T: Message> InPort for InprocIn<T> {
+    fn recv_one(&mut self, f: &mut dyn FnMut(MsgRef<'_>)) -> anyhow::Result<bool> {
+        match self.rx.try_recv() {
+            Ok(v) => {
+                f(v.as_msg_ref());
+                Ok(true)
+            }
+            Err(_) => Ok(false),
+        }
+    }
+}
+
+struct CollectHealth {
+    slot: usize,
+    all: Arc<Mutex<Vec<Option<Health>>>>,
+}
+
+impl HealthPort for CollectHealth {
+    fn send(&mut self, h: &Health) {
+        if let Ok(mut v) = self.all.lock() {
+            v[self.slot] = Some(*h);
+        }
+    }
+}
+
+type InBox = Box<dyn InPort + Send>;
+type OutBox = Box<dyn OutPort + Send>;
+
+/// Run the whole pipeline as threads. `stop` (e.g. set by a signal) stops the
+/// sources first; the others drain through END_OF_STREAM, and are stopped
+/// after `drain_timeout` if they do not.
+pub fn run_pipeline(
+    p: &Pipeline,
+    out_dir: &std::path::Path,
+    stop: &AtomicBool,
+    drain_timeout: Duration,
+) -> anyhow::Result<Vec<StageReport>> {
+    let n = p.stages.len();
+    let stop_sources = Arc::new(AtomicBool::new(false));
+    let stop_all = Arc::new(AtomicBool::new(false));
+    let bells: Vec<(Sender<()>, Receiver<()>)> = (0..n).map(|_| bounded(1)).collect();
+    let mut ins: Vec<Vec<Option<InBox>>> = p
+        .stages
+        .iter()
+        .map(|s| s.inputs.iter().map(|_| None).collect())
+        .collect();
+    let mut outs: Vec<Vec<Option<OutBox>>> = p
+        .stages
+        .iter()
+        .map(|s| s.outputs.iter().map(|_| None).collect())
+        .collect();
+    for ch in p.channels.values() {
+        let (ps, po) = ch.publisher;
+        crate::with_msg_type!(ch.kind, T => {
+            let mut consumers = Vec::new();
+            for &(cs, cp) in &ch.consumers {
+                let (tx, rx) = bounded::<T>(ch.buffer);
+                ins[cs][cp] = Some(Box::new(InprocIn::<T> { rx: rx.clone() }) as InBox);
+                consumers.push(Consumer { tx, rx, bell: bells[cs].0.clone() });
+            }
+            outs[ps][po] = Some(Box::new(InprocOut::<T> {
+                consumers,
+                overflow: ch.overflow,
+                timeout: Duration::from_millis(ch.block_timeout_ms),
+                stop: stop_all.clone(),
+            }) as OutBox);
+        });
+    }
+    let health = Arc::new(Mutex::new(vec![None; n]));
+    let mut handles = Vec::new();
+    for (si, st) in p.stages.iter().enumerate() {
+        let ctx = p.context(si, out_dir, 0);
+        let stage = crate::stages::build(&st.kind, &st.settings, &ctx).map_err(|e| {
+            let (line, key, msg) = p.describe_build_error(si, &e);
+            anyhow::anyhow!("{}:{line}: `{key}`: {msg}", p.path.display())
+        })?;
+        let inputs = std::mem::take(&mut ins[si]);
+        let outputs = std::mem::take(&mut outs[si]);
+        let bell = bells[si].1.clone();
+        let stop_flag = if st.role == Role::Source {
+            stop_sources.clone()
+        } else {
+            stop_all.clone()
+        };
+        let name = st.name.clone();
+        let kind = st.kind.clone();
+        let role = st.role;
+        let tick = Duration::from_millis(p.tick_ms);
+        let health_period = Duration::from_millis(p.health_ms);
+        let hp = CollectHealth {
+            slot: si,
+            all: health.clone(),
+        };
+        let h = std::thread::Builder::new()
+            .name(format!("stage-{name}"))
+            .spawn(move || -> anyhow::Result<StageReport> {
+                let mut stage = stage;
+                let t0 = Instant::now();
+                let mut inputs: Vec<Option<Box<dyn InPort>>> = inputs
+                    .into_iter()
+                    .map(|x| x.map(|b| b as Box<dyn InPort>))
+                    .collect();
+                let outputs: Vec<Option<Box<dyn OutPort>>> = outputs
+                    .into_iter()
+                    .map(|x| x.map(|b| b as Box<dyn OutPort>))
+                    .collect();
+                let mut counters = Counters::in_memory(&name, inputs.len(), outputs.len());
+                let mut hp = hp;
+                let cfg = LoopConfig {
+                    name: &name,
+                    role,
+                    tick,
+                    health_period,
+                    silence_warn: Duration::from_secs(10),
+                    stop: &stop_flag,
+                };
+                let mut wait = |timeout: Duration, _acc: &[bool]| -> anyhow::Result<()> {
+                    if timeout.is_zero() {
+                        let _ = bell.try_recv();
+                    } else {
+                        match bell.recv_timeout(timeout) {
+                            Ok(()) | Err(RecvTimeoutError::Timeout) => {}
+                            Err(RecvTimeoutError::Disconnected) => {}
+                        }
+                    }
+                    Ok(())
+                };
+                tracing::info!(
+                    stage = name.as_str(),
+                    kind = kind.as_str(),
+                    "stage start (inproc thread)"
+                );
+                let ending = driver::run_loop(
+                    &cfg,
+                    stage.as_mut(),
+                    &mut inputs,
+                    outputs,
+                    &mut counters,
+                    &mut hp,
+                    &mut wait,
+                )?;
+                drop(stage);
+                Ok(StageReport {
+                    name: name.clone(),
+                    kind,
+                    pid: std::process::id(),
+                    msgs_in: counters.total_in(),
+                    msgs_out: counters.total_out(),
+                    gaps: counters.total_gaps(),
+                    undelivered: counters.total_undelivered(),
+                    rejected: 0,
+                    restarts: 0,
+                    wall_s: t0.elapsed().as_secs_f64(),
+                    ending: match ending {
+                        Ending::Finished => "finished".into(),
+                        Ending::Stopped => "stopped".into(),
+                    },
+                })
+            })?;
+        handles.push(h);
+    }
+    // Watch: signal -> stop the sources; then give the rest time to drain.
+    let mut stop_seen: Option<Instant> = None;
+    while handles.iter().any(|h| !h.is_finished()) {
+        if stop.load(Ordering::Relaxed) && stop_seen.is_none() {
+            tracing::info!("stop requested: stopping sources, draining downstream");
+            stop_sources.store(true, Ordering::Relaxed);
+            stop_seen = Some(Instant::now());
+        }
+        if let Some(t) = stop_seen {
+            if t.elapsed() > drain_timeout {
+                stop_all.store(true, Ordering::Relaxed);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut reports = Vec::new();
+    let mut errors = Vec::new();
+    for (si, h) in handles.into_iter().enumerate() {
+        match h.join() {
+            Ok(Ok(mut r)) => {
+                if let Some(hh) = health.lock().ok().and_then(|v| v[si]) {
+                    r.rejected = hh.rejected;
+                }
+                reports.push(r)
+            }
+            Ok(Err(e)) => errors.push(format!("stage `{}`: {e:#}", p.stages[si].name)),
+            Err(_) => errors.push(format!("stage `{}` panicked", p.stages[si].name)),
+        }
+    }
+    if !errors.is_empty() {
+        anyhow::bail!("{}", errors.join("; "));
+    }
+    Ok(reports)
+}
