@@ -363,3 +363,51 @@ fn dump_csv_and_json_show_exact_values() {
     let e = dump(&path, Some("nope"), DumpFormat::Csv, &mut Vec::new()).unwrap_err();
     assert!(e.to_string().contains("imu, health"), "{e}");
 }
+
+/// An uncompressed chunk without CRC whose last record claims to extend past
+/// the chunk: mcap 0.26 overflows on this internally; the reader reports an
+/// error naming the file and record instead of panicking.
+#[test]
+fn record_longer_than_its_chunk_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("nocrc.mcap");
+    let schema = serde_json::to_vec(&raw::schema_json(MsgKind::Imu)).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .calculate_chunk_crcs(false)
+        .create(std::io::BufWriter::new(std::fs::File::create(&p).unwrap()))
+        .unwrap();
+    let sid = w
+        .add_schema("railnav.ImuSample.v1", raw::RAW_ENCODING, &schema)
+        .unwrap();
+    let cid = w
+        .add_channel(sid, "imu", raw::RAW_ENCODING, &BTreeMap::new())
+        .unwrap();
+    let mut rng = Rng(11);
+    let m: ImuSample = random_msg(&mut rng, 0);
+    let hdr = mcap::records::MessageHeader {
+        channel_id: cid,
+        sequence: 0,
+        log_time: 0,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&hdr, msg_bytes(m.msg_ref()))
+        .unwrap();
+    w.write_to_known_channel(&hdr, msg_bytes(m.msg_ref()))
+        .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let mut b = std::fs::read(&p).unwrap();
+    // The last message record in the chunk: opcode 0x05, length 22 + 96.
+    let pat: Vec<u8> = std::iter::once(5u8)
+        .chain((22u64 + 96).to_le_bytes())
+        .collect();
+    let at = b
+        .windows(pat.len())
+        .rposition(|w| w == pat.as_slice())
+        .expect("message record");
+    b[at + 1..at + 9].copy_from_slice(&(22u64 + 96 + 64).to_le_bytes());
+    std::fs::write(&p, &b).unwrap();
+    let e = format!("{:#}", read_all(&p).unwrap_err());
+    assert!(e.contains("nocrc.mcap") && e.contains("record"), "{e}");
+}

@@ -33,6 +33,10 @@ use crate::msg::{MsgKind, MsgRef, LAYOUT_VERSION};
 /// MCAP profile written by railnav.
 pub const PROFILE: &str = "railnav";
 
+/// Name of the metadata record that tells which channels ended with
+/// END_OF_STREAM before the recording was finished (`channel -> "yes"|"no"`).
+pub const EOS_METADATA: &str = "railnav.end_of_stream";
+
 /// Compression of MCAP chunks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum McapCompression {
@@ -77,6 +81,7 @@ pub struct McapRecorder {
     writer: Option<mcap::Writer<BufWriter<File>>>,
     schema_ids: [u16; 16],
     channels: Vec<(String, MsgKind, u16, u64)>,
+    ended: Vec<bool>,
     messages: u64,
     clamped: u64,
 }
@@ -137,6 +142,7 @@ impl McapRecorder {
             writer: Some(writer),
             schema_ids: [0; 16],
             channels: Vec::new(),
+            ended: Vec::new(),
             messages: 0,
             clamped: 0,
         })
@@ -181,6 +187,7 @@ impl McapRecorder {
             .add_channel(schema, name, RAW_ENCODING, &meta)
             .with_context(|| format!("MCAP file {path}: adding channel {name}"))?;
         self.channels.push((name.to_string(), kind, id, 0));
+        self.ended.push(false);
         Ok(RecChannel(self.channels.len() - 1))
     }
 
@@ -217,8 +224,32 @@ impl McapRecorder {
         Ok(())
     }
 
-    /// Writes the summary and closes the file.
+    /// Notes that `ch` delivered its END_OF_STREAM (an EOS message carries
+    /// no data and is not recorded as a message): written at [`Self::finish`]
+    /// as the metadata record [`EOS_METADATA`], `channel -> "yes" | "no"`.
+    pub fn mark_end_of_stream(&mut self, ch: RecChannel) {
+        if let Some(e) = self.ended.get_mut(ch.0) {
+            *e = true;
+        }
+    }
+
+    /// Writes the end-of-stream metadata and the summary, and closes the file.
     pub fn finish(&mut self) -> Result<RecordSummary> {
+        if self.writer.is_some() {
+            let meta: BTreeMap<String, String> = self
+                .channels
+                .iter()
+                .zip(&self.ended)
+                .map(|(c, e)| (c.0.clone(), if *e { "yes" } else { "no" }.to_string()))
+                .collect();
+            let path = self.path.display().to_string();
+            self.writer()?
+                .write_metadata(&mcap::records::Metadata {
+                    name: EOS_METADATA.into(),
+                    metadata: meta,
+                })
+                .with_context(|| format!("writing MCAP metadata to {path}"))?;
+        }
         if let Some(mut w) = self.writer.take() {
             w.finish()
                 .with_context(|| format!("finishing MCAP file {}", self.path.display()))?;
@@ -290,22 +321,35 @@ pub struct McapReader {
     /// channels in order of appearance
     order: Vec<u16>,
     buf: Vec<u8>,
+    /// body of the current record (copied out of the parser)
+    scratch: Vec<u8>,
     records: u64,
     messages: u64,
     /// messages on channels that are not railnav channels (foreign schema)
     skipped_foreign: u64,
+    ended: BTreeMap<String, bool>,
     current: Option<(u16, u64, u64, u32)>,
     done: bool,
 }
 
-/// Records larger than this are rejected as corrupt (largest message: 11 KB).
-const RECORD_LIMIT: usize = 256 << 20;
+enum Event {
+    Read(usize),
+    Record(u8),
+}
+
+/// Records (and, with chunk CRC pre-validation, chunks) larger than this are
+/// rejected as corrupt: the largest message is 11 KB, chunks are ~1 MiB.
+const RECORD_LIMIT: usize = 64 << 20;
 
 impl McapReader {
     pub fn open(path: &Path) -> Result<Self> {
         let file =
             File::open(path).with_context(|| format!("opening MCAP file {}", path.display()))?;
+        // Chunk CRCs are checked before any record of the chunk is parsed:
+        // mcap 0.26 can panic (subtract with overflow) on a corrupted record
+        // length inside an uncompressed chunk; the CRC catches that first.
         let opts = LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
             .with_validate_chunk_crcs(true)
             .with_validate_data_section_crc(true)
             .with_validate_summary_section_crc(true)
@@ -318,9 +362,11 @@ impl McapReader {
             channels: HashMap::new(),
             order: Vec::new(),
             buf: Vec::with_capacity(16 << 10),
+            scratch: Vec::with_capacity(16 << 10),
             records: 0,
             messages: 0,
             skipped_foreign: 0,
+            ended: BTreeMap::new(),
             current: None,
             done: false,
         })
@@ -334,6 +380,12 @@ impl McapReader {
     /// file was read to the end; railnav writes them before their messages).
     pub fn channels(&self) -> Vec<&ChannelInfo> {
         self.order.iter().map(|id| &self.channels[id]).collect()
+    }
+
+    /// Channels the recorder saw end with END_OF_STREAM (from the
+    /// [`EOS_METADATA`] record; complete once the file was read to the end).
+    pub fn ended_channels(&self) -> &BTreeMap<String, bool> {
+        &self.ended
     }
 
     /// Messages skipped because their channel is not a railnav-raw-v1 channel.
@@ -355,7 +407,29 @@ impl McapReader {
             return Ok(None);
         }
         loop {
-            let event = match self.reader.next_event() {
+            // Last-resort guard: a panic inside the mcap crate on hostile
+            // input (a chunk without CRC) becomes an error naming the record.
+            let reader = &mut self.reader;
+            let scratch = &mut self.scratch;
+            let next = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                match reader.next_event()? {
+                    Ok(LinearReadEvent::ReadRequest(n)) => Some(Ok(Event::Read(n))),
+                    Ok(LinearReadEvent::Record { opcode, data }) => {
+                        scratch.clear();
+                        scratch.extend_from_slice(data);
+                        Some(Ok(Event::Record(opcode)))
+                    }
+                    Err(e) => Some(Err(e)),
+                }
+            }));
+            let next = match next {
+                Ok(n) => n,
+                Err(_) => {
+                    self.done = true;
+                    return Err(self.err("corrupt record (the MCAP parser failed on it)"));
+                }
+            };
+            let event = match next {
                 None => {
                     self.done = true;
                     return Ok(None);
@@ -370,8 +444,8 @@ impl McapReader {
                 }
                 Some(Ok(ev)) => ev,
             };
-            let (opcode, body) = match event {
-                LinearReadEvent::ReadRequest(n) => {
+            let opcode = match event {
+                Event::Read(n) => {
                     let buf = self.reader.insert(n);
                     let got = match self.file.read(buf) {
                         Ok(g) => g,
@@ -386,8 +460,9 @@ impl McapReader {
                     self.reader.notify_read(got);
                     continue;
                 }
-                LinearReadEvent::Record { opcode, data } => (opcode, data),
+                Event::Record(opcode) => opcode,
             };
+            let body = &self.scratch[..];
             let record = match mcap::parse_record(opcode, body) {
                 Ok(r) => r,
                 Err(e) => {
@@ -480,6 +555,11 @@ impl McapReader {
                         header.sequence,
                     ));
                     break;
+                }
+                Record::Metadata(m) if m.name == EOS_METADATA => {
+                    for (k, v) in m.metadata {
+                        self.ended.insert(k, v == "yes");
+                    }
                 }
                 _ => {}
             }
@@ -643,6 +723,9 @@ pub fn info(path: &Path) -> Result<FileInfo> {
         entry.1 = Some(h.seq);
         s.eos |= h.flags & crate::msg::flags::END_OF_STREAM != 0;
     }
+    for s in stats.iter_mut() {
+        s.eos |= r.ended_channels().get(&s.name).copied().unwrap_or(false);
+    }
     // Channels declared but without messages.
     for c in r.channels() {
         if !index.contains_key(&c.id) {
@@ -653,7 +736,7 @@ pub fn info(path: &Path) -> Result<FileInfo> {
                 first_t_s: f64::NAN,
                 last_t_s: f64::NAN,
                 seq_gaps: 0,
-                eos: false,
+                eos: r.ended_channels().get(&c.name).copied().unwrap_or(false),
             });
         }
     }

@@ -117,6 +117,9 @@ impl Stage for Recorder {
         if let Some(e) = self.ended.get_mut(input) {
             *e = true;
         }
+        if let Some(ch) = self.chans.get(input) {
+            self.rec.mark_end_of_stream(*ch);
+        }
         self.finish_if_done()
     }
 
@@ -213,6 +216,8 @@ mod tests {
         );
         assert!(r.on_message(0, MsgRef::Imu(&imu), &mut NoOut).is_err());
         drop(r);
+        let info = crate::io::mcap::info(&path).unwrap();
+        assert!(info.channels.iter().all(|c| c.eos), "{info}");
         let mut rd = McapReader::open(&path).unwrap();
         let mut n = [0; 2];
         while let Some(rec) = rd.next_record().unwrap() {
@@ -239,5 +244,6 @@ mod tests {
         drop(r); // no end-of-stream: still a complete file
         let info = crate::io::mcap::info(&p1).unwrap();
         assert_eq!(info.messages, 1);
+        assert!(!info.channels[0].eos, "no end-of-stream was seen");
     }
 }
