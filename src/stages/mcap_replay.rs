@@ -22,7 +22,7 @@ use crate::msg::MsgKind;
 pub const KIND: &str = "mcap_replay";
 
 /// Settings keys of an `mcap_replay` stage.
-pub const SETTINGS: &[&str] = &["file", "pace", "speed", "batch"];
+pub const SETTINGS: &[&str] = &["file", "pace", "speed", "batch", "on_truncation"];
 
 /// Default maximum messages published per tick in `fast` mode (keeps the
 /// stage loop responsive: heartbeats, signals).
@@ -59,6 +59,21 @@ impl Pace {
     }
 }
 
+/// The railnav channels of an unfinished file, by reading it up to its end or
+/// its first damaged record.
+fn scan_channels(path: &Path) -> Result<Vec<crate::io::mcap::ChannelInfo>> {
+    let mut r = McapReader::open(path)?;
+    while let Ok(Some(_)) = r.next_record() {}
+    let chans: Vec<_> = r.channels().into_iter().cloned().collect();
+    if chans.is_empty() {
+        bail!(
+            "MCAP file {}: no railnav channel before the damage",
+            path.display()
+        );
+    }
+    Ok(chans)
+}
+
 struct Pending {
     port: usize,
     kind: MsgKind,
@@ -77,13 +92,37 @@ pub struct McapReplay {
     published: Vec<u64>,
     skipped: u64,
     eof: bool,
+    /// Replay an unfinished (truncated) recording up to the damage.
+    stop_at_truncation: bool,
+    /// The error at which a truncated file stopped, if any.
+    truncated: Option<String>,
 }
 
 impl McapReplay {
     /// Opens `path` and routes recorded channel `outputs[i]` to output port i.
     /// Each output must exist in the file with kind `outputs[i].1`.
     pub fn open(path: &Path, outputs: &[(String, MsgKind)], pace: Pace) -> Result<Self> {
-        let chans = summary_channels(path)?;
+        Self::open_with(path, outputs, pace, false)
+    }
+
+    /// Like [`Self::open`]; with `stop_at_truncation`, an unfinished
+    /// recording (a recorder killed mid-run: no summary, damaged tail) is
+    /// replayed up to its last intact record, and the damage is logged and
+    /// reported in the summary instead of failing the stage.
+    pub fn open_with(
+        path: &Path,
+        outputs: &[(String, MsgKind)],
+        pace: Pace,
+        stop_at_truncation: bool,
+    ) -> Result<Self> {
+        let chans = match summary_channels(path) {
+            Ok(c) => c,
+            Err(e) if stop_at_truncation => {
+                tracing::warn!("{e:#}; scanning the file for its channels");
+                scan_channels(path)?
+            }
+            Err(e) => return Err(e),
+        };
         let mut route = vec![None; chans.iter().map(|c| c.id as usize + 1).max().unwrap_or(0)];
         for (port, (name, kind)) in outputs.iter().enumerate() {
             let Some(c) = chans.iter().find(|c| &c.name == name) else {
@@ -118,7 +157,14 @@ impl McapReplay {
             published: vec![0; outputs.len()],
             skipped: 0,
             eof: false,
+            stop_at_truncation,
+            truncated: None,
         })
+    }
+
+    /// The error at which an unfinished recording stopped (with `stop_at_truncation`).
+    pub fn truncated(&self) -> Option<&str> {
+        self.truncated.as_deref()
     }
 
     /// Loads the next routed record into `pending`. False at the end.
@@ -127,9 +173,19 @@ impl McapReplay {
             return Ok(true);
         }
         while !self.eof {
-            let Some(rec) = self.reader.next_record()? else {
-                self.eof = true;
-                break;
+            let rec = match self.reader.next_record() {
+                Ok(Some(r)) => r,
+                Ok(None) => {
+                    self.eof = true;
+                    break;
+                }
+                Err(e) if self.stop_at_truncation => {
+                    tracing::warn!("mcap_replay: stopping at the damage: {e:#}");
+                    self.truncated = Some(format!("{e:#}"));
+                    self.eof = true;
+                    break;
+                }
+                Err(e) => return Err(e),
             };
             let port = self.route.get(rec.channel.id as usize).copied().flatten();
             let Some(port) = port else {
@@ -213,12 +269,16 @@ impl Stage for McapReplay {
 
     fn summary(&self) -> String {
         let total: u64 = self.published.iter().sum();
-        format!(
+        let mut s = format!(
             "replayed {total} messages from {} (per output: {:?}; {} on unrouted channels skipped)",
             self.reader.path().display(),
             self.published,
             self.skipped
-        )
+        );
+        if let Some(t) = &self.truncated {
+            s.push_str(&format!("; STOPPED EARLY at a damaged record: {t}"));
+        }
+        s
     }
 }
 
@@ -371,6 +431,21 @@ mod tests {
         .unwrap()
         .to_string();
         assert!(e.contains("cut.mcap"), "{e}");
+        // ... unless asked to replay up to the damage.
+        let mut st = McapReplay::open_with(
+            &cut,
+            &[("imu".into(), MsgKind::Imu)],
+            Pace::Fast { batch: 1000 },
+            true,
+        )
+        .unwrap();
+        let mut out = Collect::default();
+        while !st.finished() {
+            st.on_tick(0.0, &mut out).unwrap();
+        }
+        assert!(st.truncated().is_some());
+        assert!(st.summary().contains("STOPPED EARLY"), "{}", st.summary());
+        assert!(out.0.len() <= 100);
         let _ = ImuSample::KIND;
     }
 }
