@@ -38,48 +38,75 @@ pub fn output_path(out_dir: &Path, name: &str, file: Option<&str>, restarts: u32
 }
 
 pub struct Recorder {
-    rec: McapRecorder,
+    path: PathBuf,
+    inputs: Vec<(String, MsgKind)>,
+    compression: McapCompression,
+    /// Opened on the first tick or message (so that validating a pipeline,
+    /// which builds every stage once, creates no file).
+    rec: Option<McapRecorder>,
     chans: Vec<RecChannel>,
-    kinds: Vec<MsgKind>,
     ended: Vec<bool>,
     done: Option<RecordSummary>,
     received: u64,
 }
 
 impl Recorder {
-    /// Records `inputs` (channel name, kind; index = input port) to `path`.
-    pub fn create(
+    /// A recorder of `inputs` (channel name, kind; index = input port) to
+    /// `path`; the file is created on the first tick or message.
+    pub fn new_lazy(
         path: &Path,
         inputs: &[(String, MsgKind)],
         compression: McapCompression,
     ) -> Result<Self> {
-        let mut rec = McapRecorder::create(path, compression)?;
-        let mut chans = Vec::with_capacity(inputs.len());
-        for (name, kind) in inputs {
-            chans.push(rec.add_channel(name, *kind)?);
+        if inputs.is_empty() {
+            anyhow::bail!("recorder: no inputs to record (connect at least one channel)");
         }
-        tracing::info!(
-            "recorder: recording {} channels to {}",
-            inputs.len(),
-            path.display()
-        );
         Ok(Self {
-            rec,
-            chans,
-            kinds: inputs.iter().map(|i| i.1).collect(),
+            path: path.to_path_buf(),
+            inputs: inputs.to_vec(),
+            compression,
+            rec: None,
+            chans: Vec::new(),
             ended: vec![false; inputs.len()],
             done: None,
             received: 0,
         })
     }
 
+    /// Like [`Self::new_lazy`], creating the file at once.
+    pub fn create(
+        path: &Path,
+        inputs: &[(String, MsgKind)],
+        compression: McapCompression,
+    ) -> Result<Self> {
+        let mut r = Self::new_lazy(path, inputs, compression)?;
+        r.open()?;
+        Ok(r)
+    }
+
     pub fn path(&self) -> &Path {
-        self.rec.path()
+        &self.path
+    }
+
+    fn open(&mut self) -> Result<&mut McapRecorder> {
+        if self.rec.is_none() {
+            let mut rec = McapRecorder::create(&self.path, self.compression)?;
+            for (name, kind) in &self.inputs {
+                self.chans.push(rec.add_channel(name, *kind)?);
+            }
+            tracing::info!(
+                "recorder: recording {} channels to {}",
+                self.inputs.len(),
+                self.path.display()
+            );
+            self.rec = Some(rec);
+        }
+        Ok(self.rec.as_mut().expect("just opened"))
     }
 
     fn finish_if_done(&mut self) -> Result<()> {
         if self.done.is_none() && self.ended.iter().all(|e| *e) {
-            let s = self.rec.finish()?;
+            let s = self.open()?.finish()?;
             tracing::info!(
                 "recorder: {} messages on {} channels written to {}",
                 s.messages,
@@ -101,24 +128,41 @@ impl Recorder {
 
 impl Stage for Recorder {
     fn on_message(&mut self, input: usize, msg: MsgRef<'_>, _out: &mut dyn Output) -> Result<()> {
-        let ch = *self
-            .chans
-            .get(input)
-            .ok_or_else(|| anyhow::anyhow!("recorder: message on unknown input #{input}"))?;
         if self.done.is_some() {
             anyhow::bail!("recorder: message on input #{input} after the recording was finished");
         }
-        debug_assert_eq!(msg.kind(), self.kinds[input]);
+        let kind = self
+            .inputs
+            .get(input)
+            .map(|i| i.1)
+            .ok_or_else(|| anyhow::anyhow!("recorder: message on unknown input #{input}"))?;
+        if msg.kind() != kind {
+            anyhow::bail!(
+                "recorder: a `{}` message on input #{input} of kind `{}`",
+                msg.kind().name(),
+                kind.name()
+            );
+        }
+        self.open()?;
         self.received += 1;
-        self.rec.write(ch, msg)
+        let ch = self.chans[input];
+        self.rec.as_mut().expect("open").write(ch, msg)
+    }
+
+    fn on_tick(&mut self, _now_s: f64, _out: &mut dyn Output) -> Result<()> {
+        if self.done.is_none() {
+            self.open()?;
+        }
+        Ok(())
     }
 
     fn on_end_of_stream(&mut self, input: usize, _out: &mut dyn Output) -> Result<()> {
         if let Some(e) = self.ended.get_mut(input) {
             *e = true;
         }
-        if let Some(ch) = self.chans.get(input) {
-            self.rec.mark_end_of_stream(*ch);
+        self.open()?;
+        if let Some(ch) = self.chans.get(input).copied() {
+            self.rec.as_mut().expect("open").mark_end_of_stream(ch);
         }
         self.finish_if_done()
     }
@@ -144,7 +188,7 @@ impl Stage for Recorder {
             }
             None => format!(
                 "recording to {} not finished ({} messages so far)",
-                self.rec.path().display(),
+                self.path.display(),
                 self.received
             ),
         }
@@ -153,17 +197,19 @@ impl Stage for Recorder {
 
 impl Drop for Recorder {
     fn drop(&mut self) {
-        // Shut down before every end-of-stream (SIGTERM): still finish the
-        // file so that it is complete up to the last message received.
+        // Stopped before every end-of-stream (SIGTERM): still finish the file
+        // so that it is complete up to the last message received.
         if self.done.is_none() {
-            match self.rec.finish() {
-                Ok(s) => tracing::warn!(
-                    "recorder: stopped before end-of-stream on every input; {} messages \
-                     written to {}",
-                    s.messages,
-                    s.path.display()
-                ),
-                Err(e) => tracing::error!("recorder: {e:#}"),
+            if let Some(rec) = self.rec.as_mut() {
+                match rec.finish() {
+                    Ok(s) => tracing::warn!(
+                        "recorder: stopped before end-of-stream on every input; {} messages \
+                         written to {}",
+                        s.messages,
+                        s.path.display()
+                    ),
+                    Err(e) => tracing::error!("recorder: {e:#}"),
+                }
             }
         }
     }
@@ -224,6 +270,23 @@ mod tests {
             n[(rec.channel.name == "nav.filter") as usize] += 1;
         }
         assert_eq!(n, [10, 5]);
+    }
+
+    #[test]
+    fn lazy_recorder_creates_no_file_until_it_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub/lazy.mcap");
+        let inputs = [("imu".to_string(), MsgKind::Imu)];
+        let r = Recorder::new_lazy(&path, &inputs, McapCompression::Zstd).unwrap();
+        drop(r); // e.g. built once by pipeline validation
+        assert!(!path.exists());
+        let mut r = Recorder::new_lazy(&path, &inputs, McapCompression::Zstd).unwrap();
+        r.on_tick(0.0, &mut NoOut).unwrap();
+        assert!(path.exists());
+        // A message of the wrong kind is an error, not a silent drop.
+        let nav = NavState::default();
+        assert!(r.on_message(0, MsgRef::Nav(&nav), &mut NoOut).is_err());
+        assert!(Recorder::new_lazy(&path, &[], McapCompression::Zstd).is_err());
     }
 
     #[test]
