@@ -21,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Print version information.
     Version,
+    /// Simulate a trolley survey with truth (KF-GINS files, track truth, config).
+    Sim(crate::sim::cli::SimArgs),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -35,5 +37,6 @@ pub fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Sim(a) => crate::sim::cli::run(a),
     }
 }

@@ -1,1 +1,18 @@
 //! Trolley survey simulator with known truth.
+//!
+//! - [`taylor`]: truncated Taylor series (forward-mode chain rule in the chainage);
+//! - [`track`]: alignment, vertical profile, cant, irregularities, chainage;
+//! - [`motion`]: the C² speed profile s(t) with stops and round trips;
+//! - [`kinematics`]: body motion, mounting, lever arms, exact IMU physics;
+//! - [`sensors`]: IMU/GNSS/odometer error models and the `config/imu` profiles;
+//! - [`scenario`]: the named scenarios; [`engine`]: the streaming generator;
+//! - [`output`]: KF-GINS files, track truth, design, config.yaml; [`cli`]: `railnav sim`.
+pub mod cli;
+pub mod engine;
+pub mod kinematics;
+pub mod motion;
+pub mod output;
+pub mod scenario;
+pub mod sensors;
+pub mod taylor;
+pub mod track;
