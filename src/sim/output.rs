@@ -3,7 +3,10 @@
 //! put in), irregularities.csv (the spectra components), design.csv,
 //! chainage.txt, sensor_truth.txt, gnss_truth.txt, config.yaml, scenario.json.
 //!
-//! File formats (space separated, no header, as KF-GINS reads them):
+//! File formats (space separated, no header, as KF-GINS reads them). Times
+//! have 4 decimals (IMU rates up to 10 kHz); IMU increments 14 significant
+//! digits (relative rounding 5e-15: far below any sensor error);
+//! lat/lon 11 decimals of a degree (≈ 1 µm):
 //! - imu.txt: t_sow, Δθx, Δθy, Δθz [rad], Δvx, Δvy, Δvz [m/s]; body FRD,
 //!   increments over (t − dt, t] (see [`super::engine`]);
 //! - gnss.txt: t_sow, lat_deg, lon_deg, h_m, std_n_m, std_e_m, std_d_m (antenna);
@@ -67,7 +70,7 @@ pub fn write_imu_row(
 ) -> std::io::Result<()> {
     writeln!(
         w,
-        "{:.6} {:.15e} {:.15e} {:.15e} {:.15e} {:.15e} {:.15e}",
+        "{:.4} {:.13e} {:.13e} {:.13e} {:.13e} {:.13e} {:.13e}",
         t_sow, dth[0], dth[1], dth[2], dv[0], dv[1], dv[2]
     )
 }
@@ -78,15 +81,15 @@ pub fn write_nav_row(w: &mut impl Write, week: u32, e: &Epoch) -> std::io::Resul
     let t = &e.truth;
     writeln!(
         w,
-        "{} {:.6} {:.12} {:.12} {:.6} {:.7} {:.7} {:.7} {:.9} {:.9} {:.9}",
+        "{} {:.4} {:.11} {:.11} {:.5} {:.6} {:.6} {:.6} {:.8} {:.8} {:.8}",
         week,
         e.t_sow_s,
         deg(t.blh[0]),
         deg(t.blh[1]),
         t.blh[2],
-        t.vel_ned_mps[0],
-        t.vel_ned_mps[1],
-        t.vel_ned_mps[2],
+        t.vel_ned_mps[0] + 0.0,
+        t.vel_ned_mps[1] + 0.0,
+        t.vel_ned_mps[2] + 0.0,
         deg(t.rpy_rad[0]),
         deg(t.rpy_rad[1]),
         deg(t.rpy_rad[2])
@@ -134,7 +137,7 @@ pub fn write_survey(
         write_nav_row(&mut nav, week, &e)?;
         writeln!(
             chain,
-            "{:.6} {:.6} {:.6} {:.6}",
+            "{:.4} {:.5} {:.5} {:.5}",
             e.t_sow_s, e.motion.s, e.dist_m, e.kin.rail_speed_mps
         )?;
         if let Some(g) = &e.gnss {
