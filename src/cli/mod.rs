@@ -3,6 +3,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod mcap;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "railnav",
@@ -23,6 +25,9 @@ pub enum Command {
     Version,
     /// Simulate a trolley survey with truth (KF-GINS files, track truth, config).
     Sim(crate::sim::cli::SimArgs),
+    /// Inspect and dump MCAP audit recordings (written by `recorder` stages).
+    #[command(subcommand)]
+    Mcap(mcap::McapCommand),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -38,5 +43,6 @@ pub fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Sim(a) => crate::sim::cli::run(a),
+        Command::Mcap(cmd) => mcap::run(cmd),
     }
 }
