@@ -23,6 +23,8 @@ pub struct Cli {
 pub enum Command {
     /// Print version information.
     Version,
+    /// Simulate a trolley survey with truth (KF-GINS files, track truth, config).
+    Sim(crate::sim::cli::SimArgs),
     /// Inspect and dump MCAP audit recordings (written by `recorder` stages).
     #[command(subcommand)]
     Mcap(mcap::McapCommand),
@@ -63,6 +65,7 @@ pub fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Sim(a) => crate::sim::cli::run(a),
         Command::Mcap(cmd) => mcap::run(cmd),
         Command::Run { pipeline, out } => {
             let code = crate::pipeline::supervisor::run_cli(&pipeline, out)?;

@@ -4,6 +4,7 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
+pub mod sim_source;
 pub mod mcap_replay;
 pub mod recorder;
 pub mod kfgins_source;
