@@ -198,8 +198,13 @@ pub fn accumulate(
 
 /// A = Σ F Δt for the accumulated interval.
 pub fn f_dt(acc: &PropAccum, cfg: &FilterConfig) -> ErrMat {
+    f_dt_with_fslow(acc, cfg, &f_slow(&acc.start))
+}
+
+/// A = Σ F Δt with a precomputed `f_slow(&acc.start)`.
+pub fn f_dt_with_fslow(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat) -> ErrMat {
     let t = acc.dt_s;
-    let mut a = f_slow(&acc.start) * t;
+    let mut a = fslow * t;
     add3(&mut a, V_ID, PHI_ID, &skew(&acc.c_dv));
     add3(&mut a, V_ID, BA_ID, &acc.c_dt);
     add3(&mut a, V_ID, SA_ID, &acc.c_diag_dv);
@@ -216,7 +221,46 @@ pub fn f_dt(acc: &PropAccum, cfg: &FilterConfig) -> ErrMat {
 
 /// Φ = I + A + A²/2 and Q_d = (Φ Q_s Φᵀ + Q_s)/2.
 pub fn transition(acc: &PropAccum, cfg: &FilterConfig) -> (ErrMat, ErrMat) {
-    let a = f_dt(acc, cfg);
+    transition_with_fslow(acc, cfg, &f_slow(&acc.start))
+}
+
+/// A·x without forming A (per-sample output between epochs): the slow
+/// blocks live in the top-left 9×9 of `fslow`.
+pub fn a_mul(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat, x: &ErrState) -> ErrState {
+    let t = acc.dt_s;
+    let mut y = ErrState::zeros();
+    for i in 0..9 {
+        let mut s = 0.0;
+        for j in 0..9 {
+            s += fslow[(i, j)] * x[j];
+        }
+        y[i] = s * t;
+    }
+    let phi = Vector3::new(x[PHI_ID], x[PHI_ID + 1], x[PHI_ID + 2]);
+    let bg = Vector3::new(x[BG_ID], x[BG_ID + 1], x[BG_ID + 2]);
+    let ba = Vector3::new(x[BA_ID], x[BA_ID + 1], x[BA_ID + 2]);
+    let sg = Vector3::new(x[SG_ID], x[SG_ID + 1], x[SG_ID + 2]);
+    let sa = Vector3::new(x[SA_ID], x[SA_ID + 1], x[SA_ID + 2]);
+    let yv = acc.c_dv.cross(&phi) + acc.c_dt * ba + acc.c_diag_dv * sa;
+    let yp = -(acc.c_dt * bg) - acc.c_diag_dth * sg;
+    for i in 0..3 {
+        y[V_ID + i] += yv[i];
+        y[PHI_ID + i] += yp[i];
+        y[BG_ID + i] = -t / cfg.gyro_bias_corr_time_s * bg[i];
+        y[BA_ID + i] = -t / cfg.acc_bias_corr_time_s * ba[i];
+        y[SG_ID + i] = -t / cfg.gyro_scale_corr_time_s * sg[i];
+        y[SA_ID + i] = -t / cfg.acc_scale_corr_time_s * sa[i];
+    }
+    y
+}
+
+/// [`transition`] with a precomputed `f_slow(&acc.start)`.
+pub fn transition_with_fslow(
+    acc: &PropAccum,
+    cfg: &FilterConfig,
+    fslow: &ErrMat,
+) -> (ErrMat, ErrMat) {
+    let a = f_dt_with_fslow(acc, cfg, fslow);
     let mut phi = ErrMat::identity() + a;
     phi += a * a * 0.5;
     let t = acc.dt_s;
@@ -491,6 +535,35 @@ mod tests {
             }
         }
         assert!(worst < 1e-3 * off, "{worst} vs {off}");
+    }
+
+    #[test]
+    fn a_mul_equals_dense_product() {
+        let dt = 0.005;
+        let cfg = FilterConfig::default();
+        let t0 = truth0();
+        let mut acc = PropAccum::new(t0.pva);
+        let mut n = t0;
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        for k in 1..=17 {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            let c0 = n.pva.c_bn();
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
+            prev = cur;
+        }
+        let fs = f_slow(&acc.start);
+        let mut x = ErrState::zeros();
+        for i in 0..N {
+            x[i] = EPS[i] * (1.0 + i as f64).sin();
+        }
+        let dense = f_dt(&acc, &cfg) * x;
+        let fast = a_mul(&acc, &cfg, &fs, &x);
+        assert!(
+            (dense - fast).amax() < 1e-15 * dense.amax().max(1.0),
+            "{}",
+            (dense - fast).amax()
+        );
     }
 
     #[test]

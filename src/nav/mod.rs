@@ -2,6 +2,8 @@
 pub mod config;
 pub mod earth;
 pub mod ekf;
+pub mod engine;
+pub mod feedback;
 pub mod mech;
 pub mod rotation;
 pub mod state;

@@ -1,0 +1,905 @@
+//! The forward navigation engine: mechanization ([`MechCore`]) and the
+//! error-state filter ([`FilterCore`]) as separable cores, and [`Engine`],
+//! which runs both in one process.
+//!
+//! # Data flow (identical in the engine and in the mech/filter stages)
+//!
+//! `MechCore::step(raw IMU)` → `NavState` (nav.ins: the nominal at t_k,
+//! *before* any correction at k, with bias-compensated ω and f). The filter
+//! consumes exactly that message (`FilterCore::step_nav`), so the engine and
+//! the two-process pipeline compute the same bits. Corrections returned by the
+//! filter for sample k are applied by mech to its state at t_k after
+//! publishing nav.ins(k) ([`MechCore::apply`]).
+//!
+//! # Covariance epochs and what the smoother gets
+//!
+//! Epochs are at IMU sample times every `cov_every_n` samples, and also at:
+//! each GNSS time (the IMU interval is split by interpolating the increments,
+//! KF-GINS `imuInterpolate`; the nominal at t_g is mechanized over the first
+//! part, the mainline nominal is not split), the sample after a split, the
+//! aux (NHC/odo/ZUPT) update times, and the feedback slot trigger/apply
+//! samples. Per epoch k one `FilterEpoch` is emitted with
+//! `x_minus(k) = Φ(k)·(x_plus(k−1) − dx_fed_back(k−1))`,
+//! `P_minus(k) = Φ(k) P_plus(k−1) Φ(k)ᵀ + Q(k)` (feedback does not change P),
+//! `x_plus/P_plus` after the updates at k, and the nominal *after* the
+//! feedback `dx_fed_back(k)` was applied. A smoothed error x_s(k) (same frame
+//! as x_plus(k), i.e. relative to the nominal before feedback) gives the
+//! smoothed state `apply_error_state(nominal(k), x_s(k) − dx_fed_back(k))`.
+//! Between epochs, the per-sample output (nav.filter) is
+//! `apply_error_state(nominal(t), x(t))` with `x(t) = x + A x + A(Ax)/2`
+//! over the partial interval ("corrected at once").
+
+use nalgebra::{Matrix3, SMatrix, Vector3};
+
+use crate::msg::{
+    self, Correction, FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, N_STATES,
+};
+use crate::nav::config::{FeedbackMode, FilterConfig, NavMode};
+use crate::nav::ekf::{self, Ekf, PropAccum};
+use crate::nav::feedback::SlotTracker;
+use crate::nav::mech::{compensate, mechanize, split, ImuInc};
+use crate::nav::rotation;
+use crate::nav::state::{
+    apply_error_state, pva_from_nav_msg, to_nav_msg, ErrMat, ErrState, ImuErrors, Nominal, Pva,
+    BA_ID, BG_ID, N, PHI_ID, SA_ID, SG_ID, V_ID,
+};
+use crate::nav::updates::gate::{kind, Gate, GateStats};
+use crate::nav::updates::zupt::StandstillDetector;
+use crate::nav::updates::{gnss, nhc, odo, zupt, Linearized};
+
+/// Where the filter's outputs go.
+pub trait FilterSink {
+    /// Corrected navigation state per IMU epoch (nav.filter).
+    fn nav(&mut self, _nav: &NavState) {}
+    /// One per covariance epoch (filter.epoch).
+    fn epoch(&mut self, _ep: &FilterEpoch) {}
+    /// Feedback correction (filter.correction), slotted mode only.
+    fn correction(&mut self, _c: &Correction) {}
+}
+
+/// A sink that drops everything (benchmarks of the filter alone).
+pub struct NullSink;
+impl FilterSink for NullSink {}
+
+/// Initial nominal state from the config.
+pub fn initial_nominal(cfg: &FilterConfig) -> Nominal {
+    let i = &cfg.init;
+    Nominal {
+        pva: Pva {
+            t_s: i.t_s,
+            blh: Vector3::from(i.blh),
+            vel_n: Vector3::from(i.vel_ned_mps),
+            q_bn: rotation::euler_to_quat(&Vector3::from(i.att_rpy_rad)),
+        },
+        imu_err: ImuErrors {
+            gyro_bias_radps: Vector3::from(i.gyro_bias_radps),
+            acc_bias_mps2: Vector3::from(i.acc_bias_mps2),
+            gyro_scale: Vector3::from(i.gyro_scale),
+            acc_scale: Vector3::from(i.acc_scale),
+        },
+    }
+}
+
+// ------------------------------------------------------------------ mech
+
+/// Mainline strapdown integration of raw IMU samples with the current IMU
+/// error estimates, and the feedback application.
+#[derive(Debug, Clone)]
+pub struct MechCore {
+    nominal: Nominal,
+    prev_inc: ImuInc,
+    started: bool,
+    start_t_s: f64,
+    dist_m: f64,
+    /// Samples with t ≤ previous t (dropped, counted).
+    pub dropped_nonincreasing: u64,
+    /// Samples before the start time (skipped, counted).
+    pub skipped_before_start: u64,
+    /// Intervals longer than 1.5× the sample's own dt (gaps), counted.
+    pub gaps: u64,
+}
+
+impl MechCore {
+    pub fn new(init: Nominal, start_t_s: f64) -> Self {
+        Self {
+            nominal: init,
+            prev_inc: ImuInc::default(),
+            started: false,
+            start_t_s,
+            dist_m: 0.0,
+            dropped_nonincreasing: 0,
+            skipped_before_start: 0,
+            gaps: 0,
+        }
+    }
+
+    pub fn nominal(&self) -> &Nominal {
+        &self.nominal
+    }
+
+    pub fn started(&self) -> bool {
+        self.started
+    }
+
+    /// Integrate one raw sample; returns nav.ins for it (None when skipped).
+    pub fn step(&mut self, raw: &ImuSample) -> Option<NavState> {
+        let t = raw.header.t_s;
+        let mut flags = 0;
+        let cur = if !self.started {
+            if t < self.start_t_s - 1e-9 || !t.is_finite() {
+                self.skipped_before_start += 1;
+                return None;
+            }
+            self.started = true;
+            self.nominal.pva.t_s = t;
+            let inc = ImuInc {
+                t_s: t,
+                dt_s: raw.dt_s,
+                dtheta: Vector3::from(raw.dtheta_rad),
+                dvel: Vector3::from(raw.dvel_mps),
+            };
+            let c = compensate(&inc, &self.nominal.imu_err);
+            self.prev_inc = c;
+            c
+        } else {
+            let dt = t - self.nominal.pva.t_s;
+            if !(dt > 0.0) || !dt.is_finite() {
+                self.dropped_nonincreasing += 1;
+                return None;
+            }
+            if raw.dt_s > 0.0 && dt > 1.5 * raw.dt_s {
+                self.gaps += 1;
+                flags |= msg::flags::AFTER_GAP;
+            }
+            let inc = ImuInc {
+                t_s: t,
+                dt_s: dt,
+                dtheta: Vector3::from(raw.dtheta_rad),
+                dvel: Vector3::from(raw.dvel_mps),
+            };
+            let c = compensate(&inc, &self.nominal.imu_err);
+            let prev = self.nominal.pva;
+            self.nominal.pva = mechanize(&prev, &self.prev_inc, &c);
+            self.dist_m += 0.5 * (prev.vel_n.norm() + self.nominal.pva.vel_n.norm()) * dt;
+            self.prev_inc = c;
+            c
+        };
+        let mut m = to_nav_msg(&self.nominal.pva, raw.header.sync);
+        m.header.flags = flags;
+        if cur.dt_s > 0.0 {
+            for i in 0..3 {
+                m.omega_ib_b_radps[i] = cur.dtheta[i] / cur.dt_s;
+                m.f_b_mps2[i] = cur.dvel[i] / cur.dt_s;
+            }
+        }
+        m.dist_m = self.dist_m;
+        m.status = msg::nav_status::ALIGNED;
+        Some(m)
+    }
+
+    /// Feedback into the state at the last sample.
+    pub fn apply(&mut self, dx: &ErrState) {
+        self.nominal = apply_error_state(&self.nominal, dx);
+    }
+}
+
+// ------------------------------------------------------------------ ring
+
+/// Fixed-capacity FIFO (no allocation after construction).
+#[derive(Debug, Clone)]
+pub struct Ring<T: Copy + Default, const C: usize> {
+    buf: Box<[T; C]>,
+    head: usize,
+    len: usize,
+}
+
+impl<T: Copy + Default, const C: usize> Default for Ring<T, C> {
+    fn default() -> Self {
+        Self {
+            buf: Box::new([T::default(); C]),
+            head: 0,
+            len: 0,
+        }
+    }
+}
+
+impl<T: Copy + Default, const C: usize> Ring<T, C> {
+    pub fn push(&mut self, v: T) -> bool {
+        if self.len == C {
+            return false;
+        }
+        self.buf[(self.head + self.len) % C] = v;
+        self.len += 1;
+        true
+    }
+    pub fn front(&self) -> Option<&T> {
+        (self.len > 0).then(|| &self.buf[self.head])
+    }
+    pub fn pop(&mut self) -> Option<T> {
+        if self.len == 0 {
+            return None;
+        }
+        let v = self.buf[self.head];
+        self.head = (self.head + 1) % C;
+        self.len -= 1;
+        Some(v)
+    }
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    pub fn is_full(&self) -> bool {
+        self.len == C
+    }
+}
+
+/// Capacity of the measurement queues of the filter.
+pub const MEAS_QUEUE: usize = 512;
+
+// ------------------------------------------------------------------ filter
+
+/// Counters of the filter (all drops and rejections).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FilterStats {
+    pub gate: GateStats,
+    pub samples: u64,
+    pub epochs: u64,
+    pub corrections_sent: u64,
+    /// Measurement queue overflow (should be 0; back-pressure prevents it).
+    pub queue_overflow: u64,
+}
+
+/// The error-state filter driven by nav.ins messages and measurements.
+pub struct FilterCore {
+    cfg: FilterConfig,
+    gate: Gate,
+    c_bv: Matrix3<f64>,
+    ant_lever: Vector3<f64>,
+    wheel_lever: Vector3<f64>,
+    ekf: Ekf,
+    /// Filter's copy of the nominal at the last sample (after feedback).
+    nominal: Nominal,
+    prev_inc: ImuInc,
+    started: bool,
+    sample_idx: u64,
+    acc: PropAccum,
+    fslow: ErrMat,
+    acc_since_epoch: u32,
+    force_next_epoch: bool,
+    gnss: Ring<GnssFix, MEAS_QUEUE>,
+    odo: Ring<OdoSample, MEAS_QUEUE>,
+    odo_dist_m: f64,
+    odo_dt_s: f64,
+    last_aux_t: f64,
+    zupt_det: StandstillDetector,
+    gnss_consec_reject: u32,
+    slots: Option<SlotTracker>,
+    sent: [(u64, ErrState); crate::nav::feedback::CAP],
+    n_sent: usize,
+    epoch_status: u32,
+    ep: Box<FilterEpoch>,
+    last_epoch_t: f64,
+    pub stats: FilterStats,
+    dist_m: f64,
+}
+
+/// What the owner of the mainline nominal must apply at the current sample.
+#[derive(Debug, Clone, Copy)]
+pub struct StepResult {
+    /// Sum of the corrections to apply to the state at this sample.
+    pub feedback: Option<ErrState>,
+}
+
+impl FilterCore {
+    pub fn new(cfg: &FilterConfig) -> anyhow::Result<Self> {
+        cfg.validate()?;
+        let init = initial_nominal(cfg);
+        Ok(Self {
+            cfg: *cfg,
+            gate: Gate::new(cfg.gate_prob),
+            c_bv: nhc::c_bv(&Vector3::from(cfg.install_angle_rad)),
+            ant_lever: Vector3::from(cfg.ant_lever_m),
+            wheel_lever: Vector3::from(cfg.wheel_lever_m),
+            ekf: Ekf::new(ekf::initial_covariance(cfg)),
+            nominal: init,
+            prev_inc: ImuInc::default(),
+            started: false,
+            sample_idx: 0,
+            acc: PropAccum::new(init.pva),
+            fslow: ErrMat::zeros(),
+            acc_since_epoch: 0,
+            force_next_epoch: false,
+            gnss: Ring::default(),
+            odo: Ring::default(),
+            odo_dist_m: 0.0,
+            odo_dt_s: 0.0,
+            last_aux_t: f64::NEG_INFINITY,
+            zupt_det: StandstillDetector::new(
+                cfg.zupt_window_s,
+                cfg.zupt_acc_std_max_mps2,
+                cfg.zupt_gyro_max_radps,
+            ),
+            gnss_consec_reject: 0,
+            slots: None,
+            sent: [(0, ErrState::zeros()); crate::nav::feedback::CAP],
+            n_sent: 0,
+            epoch_status: 0,
+            ep: Box::default(),
+            last_epoch_t: 0.0,
+            stats: FilterStats::default(),
+            dist_m: 0.0,
+        })
+    }
+
+    pub fn config(&self) -> &FilterConfig {
+        &self.cfg
+    }
+    pub fn ekf(&self) -> &Ekf {
+        &self.ekf
+    }
+    pub fn nominal(&self) -> &Nominal {
+        &self.nominal
+    }
+    pub fn gnss_queue_full(&self) -> bool {
+        self.gnss.is_full()
+    }
+    pub fn odo_queue_full(&self) -> bool {
+        self.odo.is_full()
+    }
+
+    /// Queue a GNSS fix (processed when the IMU passes its time).
+    pub fn add_gnss(&mut self, fix: &GnssFix) {
+        if !self.gnss.push(*fix) {
+            self.stats.queue_overflow += 1;
+            self.stats.gate.skipped[kind::GNSS_POS] += 1;
+        }
+    }
+
+    pub fn add_odo(&mut self, o: &OdoSample) {
+        if !self.odo.push(*o) {
+            self.stats.queue_overflow += 1;
+            self.stats.gate.skipped[kind::ODO] += 1;
+        }
+    }
+
+    /// Process nav.ins of sample k. All measurements with t ≤ t_k must have
+    /// been added before (the stage guarantees it with the sync counters).
+    pub fn step_nav(
+        &mut self,
+        nav: &NavState,
+        sink: &mut dyn FilterSink,
+    ) -> anyhow::Result<StepResult> {
+        let pva_k = pva_from_nav_msg(nav);
+        let t_k = pva_k.t_s;
+        let dt_rates = |dt: f64| ImuInc {
+            t_s: t_k,
+            dt_s: dt,
+            dtheta: Vector3::from(nav.omega_ib_b_radps) * dt,
+            dvel: Vector3::from(nav.f_b_mps2) * dt,
+        };
+        self.dist_m = nav.dist_m;
+        if !self.started {
+            self.started = true;
+            self.nominal.pva = pva_k;
+            self.prev_inc = dt_rates(0.0);
+            self.acc = PropAccum::new(pva_k);
+            self.fslow = ekf::f_slow(&pva_k);
+            self.last_epoch_t = t_k;
+            if let FeedbackMode::Slotted { period_s, delay_s } = self.cfg.feedback {
+                let mut st = SlotTracker::new(period_s, delay_s, t_k);
+                st.trigger(0, t_k)?;
+                self.slots = Some(st);
+            }
+            self.sample_idx = 0;
+            // drop measurements before the start
+            while self
+                .gnss
+                .front()
+                .is_some_and(|g| g.header.t_s <= t_k + 1e-9)
+            {
+                self.gnss.pop();
+                self.stats.gate.skipped[kind::GNSS_POS] += 1;
+            }
+            while self.odo.front().is_some_and(|o| o.header.t_s <= t_k + 1e-9) {
+                self.odo.pop();
+            }
+            // epoch 0: the prior
+            let phi = ErrMat::identity();
+            let x = self.ekf.x;
+            let p = self.ekf.p;
+            self.fill_epoch(
+                t_k,
+                0.0,
+                &self.nominal.clone(),
+                &x,
+                &p,
+                &x,
+                &p,
+                &phi,
+                &ErrState::zeros(),
+            );
+            sink.epoch(&self.ep);
+            self.stats.epochs += 1;
+            self.emit_nav(nav, sink);
+            self.stats.samples += 1;
+            return Ok(StepResult { feedback: None });
+        }
+        self.sample_idx += 1;
+        self.stats.samples += 1;
+        let k = self.sample_idx;
+        let t_prev = self.nominal.pva.t_s;
+        let dt = t_k - t_prev;
+        if !(dt > 0.0) {
+            anyhow::bail!("filter: nav.ins time {t_k} not after the previous {t_prev}");
+        }
+        let cur = dt_rates(dt);
+        let nom_k = Nominal {
+            pva: pva_k,
+            imu_err: self.nominal.imu_err,
+        };
+
+        // ---- GNSS inside (t_prev, t_k): split the interval
+        let mut part_prev_pva = self.nominal.pva;
+        let mut part_prev_inc = self.prev_inc;
+        let mut rem = cur;
+        let mut split_done = false;
+        let mut gnss_at_k: Option<GnssFix> = None;
+        while let Some(g) = self.gnss.front().copied() {
+            let tg = g.header.t_s;
+            if tg > t_k + 1e-9 {
+                break;
+            }
+            self.gnss.pop();
+            if tg <= part_prev_pva.t_s + 1e-9 {
+                // late: its time is already behind the filter
+                self.stats.gate.skipped[kind::GNSS_POS] += 1;
+                continue;
+            }
+            if tg >= t_k - 1e-9 {
+                gnss_at_k = Some(g);
+                break;
+            }
+            let (a, b) = split(part_prev_pva.t_s, &rem, tg);
+            let pva_g = mechanize(&part_prev_pva, &part_prev_inc, &a);
+            ekf::accumulate(
+                &mut self.acc,
+                &self.cfg,
+                &part_prev_pva.c_bn(),
+                &pva_g.c_bn(),
+                &a,
+            );
+            let nom_g = Nominal {
+                pva: pva_g,
+                imu_err: self.nominal.imu_err,
+            };
+            let w = a.dtheta / a.dt_s;
+            self.epoch_status = 0;
+            let (xm, pm, phi) = self.predict();
+            self.update_gnss(&nom_g, &w, &g);
+            let (x, p) = (self.ekf.x, self.ekf.p);
+            self.fill_epoch(
+                tg,
+                self.acc_dt_prev(),
+                &nom_g,
+                &xm,
+                &pm,
+                &x,
+                &p,
+                &phi,
+                &ErrState::zeros(),
+            );
+            sink.epoch(&self.ep);
+            self.stats.epochs += 1;
+            self.start_interval(&pva_g);
+            part_prev_pva = pva_g;
+            part_prev_inc = a;
+            rem = b;
+            split_done = true;
+        }
+        ekf::accumulate(
+            &mut self.acc,
+            &self.cfg,
+            &part_prev_pva.c_bn(),
+            &pva_k.c_bn(),
+            &rem,
+        );
+        self.acc_since_epoch += 1;
+
+        // ---- odometer samples up to t_k
+        while let Some(o) = self.odo.front().copied() {
+            if o.header.t_s > t_k + 1e-9 {
+                break;
+            }
+            self.odo.pop();
+            if o.dt_s > 0.0 && o.ddist_m.is_finite() {
+                self.odo_dist_m += o.ddist_m;
+                self.odo_dt_s += o.dt_s;
+            } else {
+                self.stats.gate.skipped[kind::ODO] += 1;
+            }
+        }
+        let still = self.zupt_det.add(
+            dt,
+            &Vector3::from(nav.f_b_mps2),
+            &Vector3::from(nav.omega_ib_b_radps),
+        );
+
+        // ---- is t_k an epoch?
+        let aux_due = t_k - self.last_aux_t >= 1.0 / self.cfg.nhc_rate_hz - 1e-9;
+        let slot_due = self
+            .slots
+            .as_ref()
+            .is_some_and(|s| s.peek_due(k, t_k).is_some());
+        let slot_trig = self
+            .slots
+            .as_ref()
+            .is_some_and(|s| t_k >= s.next_slot_time() - crate::nav::feedback::TOL_S);
+        let epoch = split_done
+            || gnss_at_k.is_some()
+            || aux_due
+            || slot_due
+            || slot_trig
+            || self.force_next_epoch
+            || self.acc_since_epoch >= self.cfg.cov_every_n;
+        self.force_next_epoch = false;
+
+        let mut result = StepResult { feedback: None };
+        self.nominal = nom_k;
+        self.prev_inc = cur;
+        if !epoch {
+            self.emit_nav(nav, sink);
+            return Ok(result);
+        }
+
+        self.epoch_status = 0;
+        let (xm, pm, phi) = self.predict();
+        if let Some(g) = gnss_at_k {
+            let w = cur.dtheta / cur.dt_s;
+            self.update_gnss(&nom_k, &w, &g);
+        }
+        if aux_due {
+            self.last_aux_t = t_k;
+            let w = cur.dtheta / cur.dt_s;
+            self.update_aux(&nom_k, &w, still);
+        }
+        let (xp, pp) = (self.ekf.x, self.ekf.p);
+
+        // ---- feedback
+        let mut fed = ErrState::zeros();
+        match self.cfg.feedback {
+            FeedbackMode::Immediate => {
+                if self.ekf.x.iter().any(|v| *v != 0.0) {
+                    fed = self.ekf.x;
+                    self.ekf.x = ErrState::zeros();
+                }
+            }
+            FeedbackMode::Slotted { delay_s, .. } => {
+                let mut st = self.slots.take().expect("slotted mode has a tracker");
+                while let Some(s) = st.peek_due(k, t_k) {
+                    let pos = self.sent[..self.n_sent].iter().position(|(ss, _)| *ss == s);
+                    let Some(pos) = pos else {
+                        anyhow::bail!("filter: correction for slot {s} due but never sent");
+                    };
+                    let dx = self.sent[pos].1;
+                    self.sent.copy_within(pos + 1..self.n_sent, pos);
+                    self.n_sent -= 1;
+                    self.ekf.x -= dx;
+                    fed += dx;
+                    st.pop();
+                }
+                if let Some(s) = st.trigger(k, t_k)? {
+                    let dx = self.predicted_correction(delay_s);
+                    if self.n_sent == self.sent.len() {
+                        anyhow::bail!("filter: too many corrections in flight");
+                    }
+                    self.sent[self.n_sent] = (s, dx);
+                    self.n_sent += 1;
+                    let c = Correction {
+                        header: msg::Header {
+                            t_s: t_k,
+                            ..Default::default()
+                        },
+                        slot: s,
+                        t_apply_s: st.apply_time(s),
+                        dx: dx.as_slice().try_into().expect("21 states"),
+                    };
+                    sink.correction(&c);
+                    self.stats.corrections_sent += 1;
+                }
+                self.slots = Some(st);
+            }
+        }
+        if fed.iter().any(|v| *v != 0.0) {
+            self.nominal = apply_error_state(&self.nominal, &fed);
+            self.epoch_status |= msg::nav_status::CORRECTED;
+            result.feedback = Some(fed);
+        }
+        let nomc = self.nominal;
+        self.fill_epoch(
+            t_k,
+            self.acc_dt_prev(),
+            &nomc,
+            &xm,
+            &pm,
+            &xp,
+            &pp,
+            &phi,
+            &fed,
+        );
+        sink.epoch(&self.ep);
+        self.stats.epochs += 1;
+        self.start_interval(&self.nominal.pva.clone());
+        self.acc_since_epoch = 0;
+        self.emit_nav(nav, sink);
+        Ok(result)
+    }
+
+    fn acc_dt_prev(&self) -> f64 {
+        self.acc.dt_s
+    }
+
+    fn start_interval(&mut self, pva: &Pva) {
+        self.acc = PropAccum::new(*pva);
+        self.fslow = ekf::f_slow(pva);
+        self.last_epoch_t = pva.t_s;
+    }
+
+    /// Predict over the accumulated interval; returns (x⁻, P⁻, Φ).
+    fn predict(&mut self) -> (ErrState, ErrMat, ErrMat) {
+        let (phi, qd) = ekf::transition_with_fslow(&self.acc, &self.cfg, &self.fslow);
+        self.ekf.predict(&phi, &qd);
+        (self.ekf.x, self.ekf.p, phi)
+    }
+
+    /// Φ_pred(D)·x with F̄ = A/T of the interval just closed (slotted feedback).
+    fn predicted_correction(&self, delay_s: f64) -> ErrState {
+        if self.acc.dt_s <= 0.0 || delay_s <= 0.0 {
+            return self.ekf.x;
+        }
+        let a = ekf::f_dt_with_fslow(&self.acc, &self.cfg, &self.fslow) * (delay_s / self.acc.dt_s);
+        let ax = a * self.ekf.x;
+        self.ekf.x + ax + a * ax * 0.5
+    }
+
+    fn apply_update<const M: usize>(
+        &mut self,
+        lin: &Linearized<M>,
+        kind_id: usize,
+        force: bool,
+    ) -> bool {
+        let gate = self.gate.threshold(M);
+        let o = self.ekf.update(&lin.z, &lin.h, &lin.r, gate, force);
+        if o.accepted {
+            self.stats.gate.accepted[kind_id] += 1;
+        } else {
+            self.stats.gate.rejected[kind_id] += 1;
+        }
+        o.accepted
+    }
+
+    fn update_gnss(&mut self, nom: &Nominal, w: &Vector3<f64>, g: &GnssFix) {
+        let mut std = Vector3::from(g.pos_std_ned_m);
+        for i in 0..3 {
+            std[i] = std[i].max(self.cfg.gnss_pos_std_floor_m);
+        }
+        if g.quality == msg::gnss_quality::NONE || !std.iter().all(|s| s.is_finite() && *s > 0.0) {
+            self.stats.gate.skipped[kind::GNSS_POS] += 1;
+            return;
+        }
+        let meas = Vector3::new(g.lat_rad, g.lon_rad, g.h_m);
+        let lin = gnss::position(&nom.pva, &self.ant_lever, &meas, &std);
+        let force = self.cfg.gate_gnss_reset_after > 0
+            && self.gnss_consec_reject >= self.cfg.gate_gnss_reset_after;
+        if self.apply_update(&lin, kind::GNSS_POS, force) {
+            self.gnss_consec_reject = 0;
+            self.epoch_status |= msg::nav_status::GNSS_UPDATED;
+        } else {
+            self.gnss_consec_reject += 1;
+        }
+        if self.cfg.gnss_vel && g.has_vel != 0 {
+            let vs = Vector3::from(g.vel_std_ned_mps);
+            if vs.iter().all(|s| s.is_finite() && *s > 0.0) {
+                let lin = gnss::velocity(
+                    &nom.pva,
+                    &self.ant_lever,
+                    w,
+                    &Vector3::from(g.vel_ned_mps),
+                    &vs,
+                );
+                if self.apply_update(&lin, kind::GNSS_VEL, false) {
+                    self.epoch_status |= msg::nav_status::GNSS_UPDATED;
+                }
+            } else {
+                self.stats.gate.skipped[kind::GNSS_VEL] += 1;
+            }
+        }
+    }
+
+    fn update_aux(&mut self, nom: &Nominal, w: &Vector3<f64>, still: bool) {
+        // the nominal at this epoch carries the error x⁻; the linearisation is at the nominal
+        let speed = nom.pva.vel_n.norm();
+        if self.cfg.zupt_enabled && still && speed < self.cfg.zupt_speed_max_mps {
+            let lin = zupt::zupt(&nom.pva, self.cfg.zupt_std_mps);
+            if self.apply_update(&lin, kind::ZUPT, false) {
+                self.epoch_status |= msg::nav_status::ZUPT_UPDATED;
+            }
+            self.odo_dist_m = 0.0;
+            self.odo_dt_s = 0.0;
+            return;
+        }
+        if self.cfg.mode == NavMode::Nhc {
+            let lin = nhc::nhc(
+                &nom.pva,
+                w,
+                &self.c_bv,
+                &self.wheel_lever,
+                &self.cfg.nhc_std_mps,
+            );
+            if self.apply_update(&lin, kind::NHC, false) {
+                self.epoch_status |= msg::nav_status::NHC_UPDATED;
+            }
+        }
+        if self.cfg.odo_enabled && self.odo_dt_s > 0.0 {
+            let v = self.odo_dist_m / self.odo_dt_s;
+            let lin = odo::forward_speed(
+                &nom.pva,
+                w,
+                &self.c_bv,
+                &self.wheel_lever,
+                v,
+                self.cfg.odo_std_mps,
+            );
+            if self.apply_update(&lin, kind::ODO, false) {
+                self.epoch_status |= msg::nav_status::ODO_UPDATED;
+            }
+        }
+        self.odo_dist_m = 0.0;
+        self.odo_dt_s = 0.0;
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn fill_epoch(
+        &mut self,
+        t: f64,
+        dt: f64,
+        nom: &Nominal,
+        xm: &ErrState,
+        pm: &ErrMat,
+        xp: &ErrState,
+        pp: &ErrMat,
+        phi: &ErrMat,
+        fed: &ErrState,
+    ) {
+        let e = &mut *self.ep;
+        e.header = msg::Header {
+            t_s: t,
+            ..Default::default()
+        };
+        e.dt_s = dt;
+        e.lat_rad = nom.pva.blh[0];
+        e.lon_rad = nom.pva.blh[1];
+        e.h_m = nom.pva.blh[2];
+        e.vel_ned_mps = [nom.pva.vel_n[0], nom.pva.vel_n[1], nom.pva.vel_n[2]];
+        let q = nom.pva.q_bn.into_inner();
+        e.q_nb = [q.w, q.i, q.j, q.k];
+        e.gyro_bias_radps = nom.imu_err.gyro_bias_radps.into();
+        e.acc_bias_mps2 = nom.imu_err.acc_bias_mps2.into();
+        e.gyro_scale = nom.imu_err.gyro_scale.into();
+        e.acc_scale = nom.imu_err.acc_scale.into();
+        e.x_minus.copy_from_slice(xm.as_slice());
+        e.x_plus.copy_from_slice(xp.as_slice());
+        e.dx_fed_back.copy_from_slice(fed.as_slice());
+        e.p_minus.copy_from_slice(pm.as_slice());
+        e.p_plus.copy_from_slice(pp.as_slice());
+        e.phi.copy_from_slice(phi.as_slice());
+        e.dist_m = self.dist_m;
+        e.status = self.epoch_status | msg::nav_status::ALIGNED;
+    }
+
+    /// nav.filter for the current sample: nominal corrected by x(t).
+    fn emit_nav(&mut self, nav_in: &NavState, sink: &mut dyn FilterSink) {
+        let x = &self.ekf.x;
+        let corrected = if x.iter().all(|v| *v == 0.0) {
+            self.nominal
+        } else if self.acc.dt_s > 0.0 {
+            let ax = ekf::a_mul(&self.acc, &self.cfg, &self.fslow, x);
+            let aax = ekf::a_mul(&self.acc, &self.cfg, &self.fslow, &ax);
+            apply_error_state(&self.nominal, &(x + ax + aax * 0.5))
+        } else {
+            apply_error_state(&self.nominal, x)
+        };
+        let mut m = to_nav_msg(&corrected.pva, nav_in.header.sync);
+        m.header.flags = nav_in.header.flags;
+        let p = &self.ekf.p;
+        for i in 0..3 {
+            m.pos_std_ned_m[i] = p[(i, i)].max(0.0).sqrt();
+            m.vel_std_ned_mps[i] = p[(V_ID + i, V_ID + i)].max(0.0).sqrt();
+            m.att_std_rad[i] = p[(PHI_ID + i, PHI_ID + i)].max(0.0).sqrt();
+        }
+        // bias-compensated rates with the corrected sensor errors (first order)
+        for i in 0..3 {
+            m.omega_ib_b_radps[i] = nav_in.omega_ib_b_radps[i]
+                - x[BG_ID + i]
+                - x[SG_ID + i] * nav_in.omega_ib_b_radps[i];
+            m.f_b_mps2[i] = nav_in.f_b_mps2[i] - x[BA_ID + i] - x[SA_ID + i] * nav_in.f_b_mps2[i];
+        }
+        m.dist_m = nav_in.dist_m;
+        m.status = nav_in.status | self.epoch_status;
+        self.epoch_status = 0;
+        sink.nav(&m);
+    }
+
+    /// Latest error state and covariance (tests, NEES).
+    pub fn state(&self) -> (&ErrState, &ErrMat) {
+        (&self.ekf.x, &self.ekf.p)
+    }
+}
+
+/// Covariance slice helper for consumers: P as an SMatrix from a message slice.
+pub fn mat_from_slice(s: &[f64; msg::N_STATES_SQ]) -> SMatrix<f64, N_STATES, N_STATES> {
+    SMatrix::<f64, N_STATES, N_STATES>::from_column_slice(s)
+}
+
+// ------------------------------------------------------------------ engine
+
+/// Forward filter over a stream in one process: add measurements in time
+/// order with the IMU (every measurement with t ≤ t_imu before `add_imu`).
+pub struct Engine {
+    pub mech: MechCore,
+    pub filter: FilterCore,
+}
+
+impl Engine {
+    pub fn new(cfg: &FilterConfig) -> anyhow::Result<Self> {
+        let init = initial_nominal(cfg);
+        Ok(Self {
+            mech: MechCore::new(init, cfg.init.t_s),
+            filter: FilterCore::new(cfg)?,
+        })
+    }
+
+    pub fn add_gnss(&mut self, fix: &GnssFix) {
+        self.filter.add_gnss(fix);
+    }
+
+    pub fn add_odo(&mut self, o: &OdoSample) {
+        self.filter.add_odo(o);
+    }
+
+    /// One raw IMU sample through mech and filter.
+    pub fn add_imu(&mut self, imu: &ImuSample, sink: &mut dyn FilterSink) -> anyhow::Result<()> {
+        let Some(nav) = self.mech.step(imu) else {
+            return Ok(());
+        };
+        let r = self.filter.step_nav(&nav, sink)?;
+        if let Some(dx) = r.feedback {
+            self.mech.apply(&dx);
+        }
+        Ok(())
+    }
+
+    pub fn stats(&self) -> &FilterStats {
+        &self.filter.stats
+    }
+
+    pub fn summary(&self) -> String {
+        format!(
+            "samples {} epochs {} corrections {} | {} | imu skipped {} dropped {} gaps {}",
+            self.filter.stats.samples,
+            self.filter.stats.epochs,
+            self.filter.stats.corrections_sent,
+            self.filter.stats.gate.summary(),
+            self.mech.skipped_before_start,
+            self.mech.dropped_nonincreasing,
+            self.mech.gaps
+        )
+    }
+}
+
+#[allow(dead_code)]
+const _ASSERT_INDICES: () = {
+    assert!(SA_ID + 3 == N);
+    assert!(N == N_STATES);
+};
