@@ -1,0 +1,193 @@
+//! Forward filter on synthetic trolley data with known truth.
+mod nav_support;
+
+use nalgebra::Vector3;
+use nav_support::*;
+use railnav::nav::config::{FeedbackMode, NavMode};
+use railnav::nav::updates::gate::kind;
+
+fn summary(tr: &Traj, c: &Collect, after: f64) -> (f64, f64, f64, f64) {
+    let e = errors(tr, &c.nav);
+    let sel: Vec<_> = e.iter().filter(|x| x.0 >= after).collect();
+    let lat = rms(sel.iter().map(|x| lat_vert(tr.heading_rad, &x.1).0));
+    let vert = rms(sel.iter().map(|x| lat_vert(tr.heading_rad, &x.1).1));
+    let vel = rms(sel.iter().map(|x| x.2.norm()));
+    let att = rms(sel.iter().map(|x| x.3.norm()));
+    (lat, vert, vel, att)
+}
+
+#[test]
+fn gnss_ins_straight_line_noise_free_imu() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let d = generate(&tr, &ImuModel::default(), &g, 200.0, 1.0, 1);
+    let cfg = config_for(&tr, &g, 1.0, NavMode::GnssIns);
+    let (c, e) = run_engine(&cfg, &d, false);
+    let (lat, vert, vel, att) = summary(&tr, &c, 30.0);
+    eprintln!(
+        "gnss_ins: lateral {lat:.2e} vertical {vert:.2e} vel {vel:.2e} att {att:.2e}; {}",
+        e.summary()
+    );
+    assert_eq!(c.nav.len(), d.imu.len());
+    assert!(lat < 0.01 && vert < 0.015, "lateral {lat} vertical {vert}");
+    let st = e.stats().gate;
+    assert!(st.accepted[kind::GNSS_POS] as usize >= d.gnss.len() - 2);
+    assert_eq!(st.rejected[kind::GNSS_POS], 0);
+}
+
+#[test]
+fn nhc_mode_with_backwards_pass_beats_gnss_only() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let imu = ImuModel {
+        gyro_bias: Vector3::new(0.01, -0.01, 0.02) * (std::f64::consts::PI / 180.0 / 3600.0),
+        acc_bias: Vector3::new(5e-5, -5e-5, 1e-4),
+        arw: 0.003f64.to_radians() / 60.0,
+        vrw: 0.03 / 60.0,
+    };
+    let d = generate(&tr, &imu, &g, 200.0, 1.0, 2);
+    let cg = config_for(&tr, &g, 1.0, NavMode::GnssIns);
+    let cn = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    let (a, _) = run_engine(&cg, &d, false);
+    let (b, eb) = run_engine(&cn, &d, false);
+    let sa = summary(&tr, &a, 30.0);
+    let sb = summary(&tr, &b, 30.0);
+    eprintln!(
+        "gnss_ins lat {:.2e} vert {:.2e} | nhc lat {:.2e} vert {:.2e} | {}",
+        sa.0,
+        sa.1,
+        sb.0,
+        sb.1,
+        eb.summary()
+    );
+    let st = eb.stats().gate;
+    assert!(st.accepted[kind::NHC] > 1000, "{}", st.summary());
+    // the backwards pass must not make NHC reject (it holds in both directions)
+    assert!(
+        st.rejected[kind::NHC] * 100 < st.accepted[kind::NHC],
+        "{}",
+        st.summary()
+    );
+    assert!(
+        sb.0 < sa.0 && sb.1 < sa.1,
+        "NHC gave no gain: {sa:?} vs {sb:?}"
+    );
+}
+
+/// A GNSS epoch between IMU samples is applied at its exact time: with
+/// noise-free data and fixes at t = k + 2.5 ms, the error stays at the µm
+/// level (applied at the nearest sample it would be v·2.5 ms = 7.5 mm).
+#[test]
+fn gnss_between_samples_applied_at_exact_time() {
+    let tr = Traj::default();
+    let mut g = GnssModel::default();
+    g.offset_s = 0.0025;
+    g.std_h_m = 1e-9;
+    g.std_v_m = 1e-9;
+    let d = generate(&tr, &ImuModel::default(), &g, 200.0, 1.0, 3);
+    let mut cfg = config_for(&tr, &g, 1.0, NavMode::GnssIns);
+    // the filter is told 1 mm so it does not over-trust
+    cfg.gnss_pos_std_floor_m = 1e-3;
+    let (c, e) = run_engine(&cfg, &d, false);
+    let err = errors(&tr, &c.nav);
+    let worst = err
+        .iter()
+        .filter(|x| x.0 > 30.0)
+        .map(|x| x.1.norm())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "exact-time GNSS: worst position error {worst:.2e} m; {}",
+        e.summary()
+    );
+    assert!(worst < 1e-3, "worst {worst}");
+    assert!(c.epochs > d.gnss.len() * 2);
+}
+
+/// Covariance at 10 Hz (Φ accumulated over 20 samples) vs every sample:
+/// the solutions agree to far below the error level.
+#[test]
+fn covariance_rate_does_not_change_accuracy() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let imu = ImuModel {
+        arw: 0.003f64.to_radians() / 60.0,
+        vrw: 0.03 / 60.0,
+        ..Default::default()
+    };
+    let d = generate(&tr, &imu, &g, 200.0, 1.0, 4);
+    let mut c1 = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    c1.cov_every_n = 1;
+    c1.nhc_rate_hz = 10.0;
+    let mut c20 = c1;
+    c20.cov_every_n = 20;
+    let mut c40 = c1;
+    c40.cov_every_n = 40;
+    c40.nhc_rate_hz = 5.0; // NHC epochs would otherwise force 10 Hz
+    let (a, _) = run_engine(&c1, &d, false);
+    let (b, _) = run_engine(&c20, &d, false);
+    let (c, _) = run_engine(&c40, &d, false);
+    let sa = summary(&tr, &a, 30.0);
+    let sb = summary(&tr, &b, 30.0);
+    let sc = summary(&tr, &c, 30.0);
+    let diff = a
+        .nav
+        .iter()
+        .zip(&b.nav)
+        .map(|(x, y)| {
+            railnav::nav::earth::ned_offset_m(
+                &Vector3::new(x.lat_rad, x.lon_rad, x.h_m),
+                &Vector3::new(y.lat_rad, y.lon_rad, y.h_m),
+            )
+            .norm()
+        })
+        .fold(0.0, f64::max);
+    eprintln!("cov every 1: {sa:?}\ncov every 20: {sb:?}\ncov every 40 (NHC 5 Hz): {sc:?}\nmax |Δpos| 1 vs 20: {diff:.2e} m");
+    assert!(diff < 1e-4, "{diff}");
+    assert!((sb.0 - sa.0).abs() < 0.05 * sa.0 + 1e-5 && (sb.1 - sa.1).abs() < 0.05 * sa.1 + 1e-5);
+}
+
+/// Slotted (design.md) feedback gives the same accuracy as the immediate one.
+#[test]
+fn slotted_feedback_matches_immediate() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let d = generate(&tr, &ImuModel::default(), &g, 200.0, 1.0, 5);
+    let ci = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    let mut cs = ci;
+    cs.feedback = FeedbackMode::Slotted {
+        period_s: 1.0,
+        delay_s: 0.3,
+    };
+    let (a, _) = run_engine(&ci, &d, false);
+    let (b, eb) = run_engine(&cs, &d, false);
+    let sa = summary(&tr, &a, 30.0);
+    let sb = summary(&tr, &b, 30.0);
+    eprintln!(
+        "immediate {sa:?}\nslotted {sb:?}\ncorrections {}",
+        b.corrections
+    );
+    assert!(b.corrections as u64 == eb.stats().corrections_sent && b.corrections > 200);
+    assert!((sb.0 - sa.0).abs() < 0.1 * sa.0 + 1e-4 && (sb.1 - sa.1).abs() < 0.1 * sa.1 + 1e-4);
+}
+
+#[test]
+fn odometer_and_zupt_are_used() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let imu = ImuModel {
+        arw: 0.003f64.to_radians() / 60.0,
+        vrw: 0.03 / 60.0,
+        ..Default::default()
+    };
+    let d = generate(&tr, &imu, &g, 200.0, 1.0, 6);
+    let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    cfg.odo_enabled = true;
+    cfg.odo_std_mps = 0.01;
+    let (c, e) = run_engine(&cfg, &d, true);
+    let st = e.stats().gate;
+    eprintln!("{}", st.summary());
+    assert!(st.accepted[kind::ODO] > 1000);
+    assert!(st.accepted[kind::ZUPT] > 100, "{}", st.summary());
+    let s = summary(&tr, &c, 30.0);
+    assert!(s.0 < 0.01 && s.1 < 0.01, "{s:?}");
+}
