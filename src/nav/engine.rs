@@ -215,6 +215,10 @@ impl<T: Copy + Default, const C: usize> Ring<T, C> {
     pub fn front(&self) -> Option<&T> {
         (self.len > 0).then(|| &self.buf[self.head])
     }
+    /// The i-th element from the front.
+    pub fn get(&self, i: usize) -> Option<&T> {
+        (i < self.len).then(|| &self.buf[(self.head + i) % C])
+    }
     pub fn pop(&mut self) -> Option<T> {
         if self.len == 0 {
             return None;
@@ -285,11 +289,31 @@ pub struct FilterCore {
     dist_m: f64,
 }
 
-/// What the owner of the mainline nominal must apply at the current sample.
+/// What the owner of the mainline nominal must apply at the current sample:
+/// `feedback[..n]`, each with [`apply_error_state`], in order (the mech
+/// stage applies the same corrections one by one, so the bits agree).
 #[derive(Debug, Clone, Copy)]
 pub struct StepResult {
-    /// Sum of the corrections to apply to the state at this sample.
-    pub feedback: Option<ErrState>,
+    pub feedback: [ErrState; crate::nav::feedback::CAP],
+    pub n: usize,
+}
+
+impl StepResult {
+    fn none() -> Self {
+        Self {
+            feedback: [ErrState::zeros(); crate::nav::feedback::CAP],
+            n: 0,
+        }
+    }
+    fn push(&mut self, dx: &ErrState) {
+        if self.n < self.feedback.len() {
+            self.feedback[self.n] = *dx;
+            self.n += 1;
+        }
+    }
+    pub fn corrections(&self) -> &[ErrState] {
+        &self.feedback[..self.n]
+    }
 }
 
 impl FilterCore {
@@ -424,7 +448,7 @@ impl FilterCore {
             self.stats.epochs += 1;
             self.emit_nav(nav, sink);
             self.stats.samples += 1;
-            return Ok(StepResult { feedback: None });
+            return Ok(StepResult::none());
         }
         self.sample_idx += 1;
         self.stats.samples += 1;
@@ -545,7 +569,7 @@ impl FilterCore {
             || self.acc_since_epoch >= self.cfg.cov_every_n;
         self.force_next_epoch = false;
 
-        let mut result = StepResult { feedback: None };
+        let mut result = StepResult::none();
         self.nominal = nom_k;
         self.prev_inc = cur;
         if !epoch {
@@ -573,6 +597,8 @@ impl FilterCore {
                 if self.ekf.x.iter().any(|v| *v != 0.0) {
                     fed = self.ekf.x;
                     self.ekf.x = ErrState::zeros();
+                    self.nominal = apply_error_state(&self.nominal, &fed);
+                    result.push(&fed);
                 }
             }
             FeedbackMode::Slotted { delay_s, .. } => {
@@ -587,6 +613,8 @@ impl FilterCore {
                     self.n_sent -= 1;
                     self.ekf.x -= dx;
                     fed += dx;
+                    self.nominal = apply_error_state(&self.nominal, &dx);
+                    result.push(&dx);
                     st.pop();
                 }
                 if let Some(s) = st.trigger(k, t_k)? {
@@ -611,10 +639,8 @@ impl FilterCore {
                 self.slots = Some(st);
             }
         }
-        if fed.iter().any(|v| *v != 0.0) {
-            self.nominal = apply_error_state(&self.nominal, &fed);
+        if result.n > 0 {
             self.epoch_status |= msg::nav_status::CORRECTED;
-            result.feedback = Some(fed);
         }
         let nomc = self.nominal;
         self.fill_epoch(
@@ -874,8 +900,8 @@ impl Engine {
             return Ok(());
         };
         let r = self.filter.step_nav(&nav, sink)?;
-        if let Some(dx) = r.feedback {
-            self.mech.apply(&dx);
+        for dx in r.corrections() {
+            self.mech.apply(dx);
         }
         Ok(())
     }

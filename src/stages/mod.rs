@@ -1,2 +1,4 @@
 //! Stage kinds, one file each, all implementing [`api::Stage`].
 pub mod api;
+pub mod filter;
+pub mod mech;

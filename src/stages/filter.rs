@@ -1,0 +1,197 @@
+//! `filter`: the 21-state error-state EKF over `nav_ins` (from mech), GNSS
+//! and odometer; publishes `nav_filter` (per IMU epoch, corrected at once),
+//! `epoch` (one `FilterEpoch` per covariance epoch) and `correction` (one per
+//! feedback slot, zero when there is nothing to correct).
+//!
+//! Determinism: nav.ins(k) is processed only once every GNSS/odometer
+//! message that timesync emitted before nav.ins(k+1) has arrived
+//! (`Header.sync` of the *next* sample, or the input's end-of-stream), so a
+//! measurement stamped exactly t_k — which timesync emits after imu(t_k) — is
+//! in as well. What is processed at each sample therefore depends only on the
+//! data. Mech never waits on sample k+1 for a correction triggered at k, so
+//! the one-sample look-ahead cannot deadlock.
+
+use crate::msg::{Correction, FilterEpoch, MsgKind, MsgRef, NavState};
+use crate::nav::config::{FeedbackMode, FilterConfig};
+use crate::nav::engine::{FilterCore, FilterSink, Ring};
+use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+
+pub const IN_NAV_INS: usize = 0;
+pub const IN_GNSS: usize = 1;
+pub const IN_ODO: usize = 2;
+pub const OUT_NAV_FILTER: usize = 0;
+pub const OUT_EPOCH: usize = 1;
+pub const OUT_CORRECTION: usize = 2;
+
+pub const SPEC: StageSpec = StageSpec {
+    kind: "filter",
+    description: "21-state error-state EKF (GNSS, NHC, odometer, ZUPT), slotted feedback to mech",
+    inputs: &[
+        PortSpec::required("nav_ins", MsgKind::Nav),
+        PortSpec::optional("gnss", MsgKind::Gnss),
+        PortSpec::optional("odo", MsgKind::Odo),
+    ],
+    outputs: &[
+        PortSpec::optional("nav_filter", MsgKind::Nav),
+        PortSpec::optional("epoch", MsgKind::FilterEpoch),
+        PortSpec::required("correction", MsgKind::Correction),
+    ],
+    role: Role::Transform,
+};
+
+/// nav.ins messages held until their measurements are in.
+pub const NAV_QUEUE: usize = 2048;
+
+pub struct FilterStage {
+    core: FilterCore,
+    queue: Ring<NavState, NAV_QUEUE>,
+    eos: EosTracker,
+    gnss_connected: bool,
+    odo_connected: bool,
+    gnss_received: u64,
+    odo_received: u64,
+    nav_ended: bool,
+}
+
+struct OutSink<'a> {
+    out: &'a mut dyn Output,
+}
+
+impl FilterSink for OutSink<'_> {
+    fn nav(&mut self, nav: &NavState) {
+        self.out.publish(OUT_NAV_FILTER, MsgRef::Nav(nav));
+    }
+    fn epoch(&mut self, ep: &FilterEpoch) {
+        self.out.publish(OUT_EPOCH, MsgRef::FilterEpoch(ep));
+    }
+    fn correction(&mut self, c: &Correction) {
+        self.out.publish(OUT_CORRECTION, MsgRef::Correction(c));
+    }
+}
+
+impl FilterStage {
+    /// `inputs_connected`: which of (nav_ins, gnss, odo) are connected.
+    pub fn new(cfg: &FilterConfig, inputs_connected: &[bool]) -> anyhow::Result<Self> {
+        if !matches!(cfg.feedback, FeedbackMode::Slotted { .. }) {
+            anyhow::bail!(
+                "filter stage: `feedback` must be slotted (period_s, delay_s) across stages"
+            );
+        }
+        let conn = |i: usize| inputs_connected.get(i).copied().unwrap_or(false);
+        Ok(Self {
+            core: FilterCore::new(cfg)?,
+            queue: Ring::default(),
+            eos: EosTracker::new(&SPEC, inputs_connected),
+            gnss_connected: conn(IN_GNSS),
+            odo_connected: conn(IN_ODO),
+            gnss_received: 0,
+            odo_received: 0,
+            nav_ended: false,
+        })
+    }
+
+    /// Build from pipeline settings: the table is a [`FilterConfig`].
+    pub fn from_settings(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        let cfg: FilterConfig = toml::Value::Table(settings.clone())
+            .try_into()
+            .map_err(|e| anyhow::anyhow!("filter settings: {e}"))?;
+        Self::new(&cfg, &ctx.inputs_connected)
+    }
+
+    pub fn core(&self) -> &FilterCore {
+        &self.core
+    }
+
+    fn aux_complete(&self, sync: Option<[u32; 2]>) -> bool {
+        let gnss_ok = !self.gnss_connected
+            || self.eos.has_ended(IN_GNSS)
+            || sync.is_some_and(|s| self.gnss_received >= s[0] as u64);
+        let odo_ok = !self.odo_connected
+            || self.eos.has_ended(IN_ODO)
+            || sync.is_some_and(|s| self.odo_received >= s[1] as u64);
+        gnss_ok && odo_ok
+    }
+
+    fn pump(&mut self, out: &mut dyn Output) -> anyhow::Result<()> {
+        loop {
+            let Some(cur) = self.queue.front().copied() else {
+                return Ok(());
+            };
+            // sync of the next sample, or (after the last one) the end of the aux streams
+            let next_sync = self.queue.get(1).map(|n| n.header.sync);
+            if next_sync.is_none() && !self.nav_ended {
+                return Ok(());
+            }
+            if !self.aux_complete(next_sync) {
+                return Ok(());
+            }
+            self.queue.pop();
+            let mut sink = OutSink { out };
+            self.core.step_nav(&cur, &mut sink)?;
+        }
+    }
+}
+
+impl Stage for FilterStage {
+    fn on_message(
+        &mut self,
+        input: usize,
+        msg: MsgRef<'_>,
+        out: &mut dyn Output,
+    ) -> anyhow::Result<()> {
+        match (input, msg) {
+            (IN_NAV_INS, MsgRef::Nav(n)) => {
+                if !self.queue.push(*n) {
+                    anyhow::bail!("filter: nav_ins queue full ({NAV_QUEUE})");
+                }
+            }
+            (IN_GNSS, MsgRef::Gnss(g)) => {
+                self.gnss_received += 1;
+                self.core.add_gnss(g);
+            }
+            (IN_ODO, MsgRef::Odo(o)) => {
+                self.odo_received += 1;
+                self.core.add_odo(o);
+            }
+            (i, m) => anyhow::bail!("filter: unexpected {:?} message on input {i}", m.kind()),
+        }
+        self.pump(out)
+    }
+
+    fn on_end_of_stream(&mut self, input: usize, out: &mut dyn Output) -> anyhow::Result<()> {
+        self.eos.end(input);
+        if input == IN_NAV_INS {
+            self.nav_ended = true;
+        }
+        self.pump(out)
+    }
+
+    fn accepts(&self, input: usize) -> bool {
+        match input {
+            IN_NAV_INS => !self.queue.is_full(),
+            IN_GNSS => !self.core.gnss_queue_full(),
+            IN_ODO => !self.core.odo_queue_full(),
+            _ => true,
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.eos.all_ended() && self.queue.is_empty()
+    }
+
+    fn rejected(&self) -> u64 {
+        self.core.stats.gate.total_rejected()
+    }
+
+    fn summary(&self) -> String {
+        let s = &self.core.stats;
+        format!(
+            "filter: samples {} epochs {} corrections {} queue overflow {} | {}",
+            s.samples,
+            s.epochs,
+            s.corrections_sent,
+            s.queue_overflow,
+            s.gate.summary()
+        )
+    }
+}
