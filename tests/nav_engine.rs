@@ -191,3 +191,65 @@ fn odometer_and_zupt_are_used() {
     let s = summary(&tr, &c, 30.0);
     assert!(s.0 < 0.01 && s.1 < 0.01, "{s:?}");
 }
+
+#[test]
+fn static_alignment_then_navigation() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let imu = ImuModel {
+        gyro_bias: Vector3::new(0.005, -0.005, 0.005) * (std::f64::consts::PI / 180.0 / 3600.0),
+        acc_bias: Vector3::new(2e-5, -2e-5, 3e-5),
+        arw: 0.003f64.to_radians() / 60.0,
+        vrw: 0.03 / 60.0,
+    };
+    let d = generate(&tr, &imu, &g, 200.0, 1.0, 7);
+    let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    cfg.init.att_rpy_rad = [0.0, 0.0, 0.0]; // wrong on purpose: alignment must find it
+    cfg.align = railnav::nav::config::AlignMode::Static { duration_s: 15.0 };
+    cfg.init.att_std_rad = [1e-3, 1e-3, 0.02];
+    let (c, e) = run_engine(&cfg, &d, false);
+    let first = c.nav.first().unwrap();
+    let err = errors(&tr, std::slice::from_ref(first));
+    eprintln!(
+        "static alignment: attitude error at start {:.3e} rad (yaw {:.3e}); {}",
+        err[0].3.norm(),
+        err[0].3[2],
+        e.summary()
+    );
+    assert!((first.header.t_s - 16.0).abs() < 0.01);
+    assert!(err[0].3.norm() < 5e-3, "{}", err[0].3);
+    let s = summary(&tr, &c, 60.0);
+    assert!(s.0 < 0.01 && s.1 < 0.01, "{s:?}");
+}
+
+#[test]
+fn gnss_track_alignment_in_motion() {
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let imu = ImuModel {
+        arw: 0.003f64.to_radians() / 60.0,
+        vrw: 0.03 / 60.0,
+        ..Default::default()
+    };
+    let d = generate(&tr, &imu, &g, 200.0, 1.0, 8);
+    let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    cfg.init.att_rpy_rad = [0.0, 0.0, 0.0];
+    cfg.align = railnav::nav::config::AlignMode::GnssTrack { min_speed_mps: 1.0 };
+    cfg.init.att_std_rad = [0.01, 0.01, 0.05];
+    cfg.init.vel_std_ned_mps = [0.1; 3];
+    let (c, e) = run_engine(&cfg, &d, false);
+    let first = c.nav.first().unwrap();
+    let err = errors(&tr, std::slice::from_ref(first));
+    eprintln!(
+        "track alignment at t = {}: att error {:?} rad, vel error {:?}, pos error {:?}; {}",
+        first.header.t_s,
+        err[0].3,
+        err[0].2,
+        err[0].1,
+        e.summary()
+    );
+    assert!(first.header.t_s > 20.0 && first.header.t_s < 30.0);
+    assert!(err[0].3.norm() < 0.03);
+    let s = summary(&tr, &c, 60.0);
+    assert!(s.0 < 0.01 && s.1 < 0.015, "{s:?}");
+}

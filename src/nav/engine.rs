@@ -87,6 +87,8 @@ pub fn initial_nominal(cfg: &FilterConfig) -> Nominal {
 #[derive(Debug, Clone)]
 pub struct MechCore {
     nominal: Nominal,
+    /// Static alignment still collecting (window length s, rates so far).
+    static_align: Option<(f64, crate::nav::align::MeanRates)>,
     prev_inc: ImuInc,
     started: bool,
     start_t_s: f64,
@@ -103,6 +105,7 @@ impl MechCore {
     pub fn new(init: Nominal, start_t_s: f64) -> Self {
         Self {
             nominal: init,
+            static_align: None,
             prev_inc: ImuInc::default(),
             started: false,
             start_t_s,
@@ -111,6 +114,15 @@ impl MechCore {
             skipped_before_start: 0,
             gaps: 0,
         }
+    }
+
+    /// Start with a static alignment over `duration_s` (the trolley must
+    /// stand still): roll/pitch by levelling, yaw by gyrocompassing, v = 0.
+    /// Navigation starts at the last sample of the window.
+    pub fn new_static(init: Nominal, start_t_s: f64, duration_s: f64) -> Self {
+        let mut m = Self::new(init, start_t_s);
+        m.static_align = Some((duration_s, crate::nav::align::MeanRates::default()));
+        m
     }
 
     pub fn nominal(&self) -> &Nominal {
@@ -129,6 +141,32 @@ impl MechCore {
             if t < self.start_t_s - 1e-9 || !t.is_finite() {
                 self.skipped_before_start += 1;
                 return None;
+            }
+            if let Some((dur, mut acc)) = self.static_align.take() {
+                let raw_inc = ImuInc {
+                    t_s: t,
+                    dt_s: raw.dt_s,
+                    dtheta: Vector3::from(raw.dtheta_rad),
+                    dvel: Vector3::from(raw.dvel_mps),
+                };
+                let c = compensate(&raw_inc, &self.nominal.imu_err);
+                acc.add(&c.dtheta, &c.dvel, raw.dt_s);
+                if acc.t_s + 1e-9 < dur {
+                    self.static_align = Some((dur, acc));
+                    self.skipped_before_start += 1;
+                    return None;
+                }
+                let (w, f) = acc.mean().unwrap_or((Vector3::zeros(), Vector3::zeros()));
+                let att = crate::nav::align::static_alignment(&f, &w);
+                self.nominal.pva.q_bn = rotation::euler_to_quat(&att);
+                self.nominal.pva.vel_n = Vector3::zeros();
+                tracing::info!(
+                    roll_deg = att[0].to_degrees(),
+                    pitch_deg = att[1].to_degrees(),
+                    yaw_deg = att[2].to_degrees(),
+                    samples = acc.n,
+                    "static alignment"
+                );
             }
             self.started = true;
             self.nominal.pva.t_s = t;
@@ -872,30 +910,157 @@ pub fn mat_from_slice(s: &[f64; msg::N_STATES_SQ]) -> SMatrix<f64, N_STATES, N_S
 
 /// Forward filter over a stream in one process: add measurements in time
 /// order with the IMU (every measurement with t ≤ t_imu before `add_imu`).
+/// Alignment per `cfg.align`: from the config, static (in mech), or from the
+/// GNSS track (the engine waits for two consecutive fixes at least
+/// max(min_speed·Δt, 0.5 m) apart, assumes the
+/// trolley moves forward, levels with the IMU's mean specific force over the
+/// last second, and starts at the second fix).
 pub struct Engine {
     pub mech: MechCore,
     pub filter: FilterCore,
+    cfg: FilterConfig,
+    track: Option<TrackAlign>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct TrackAlign {
+    min_speed_mps: f64,
+    first: Option<GnssFix>,
+    window: crate::nav::align::MeanRates,
+    last_window: crate::nav::align::MeanRates,
+    /// Last complete IMU window while GNSS showed no motion (levelling).
+    still: Option<crate::nav::align::MeanRates>,
+    /// Previous fix-to-fix mean velocity (NED) and its mid time.
+    prev_vel: Option<(Vector3<f64>, f64)>,
+    /// Fixes seen during alignment (not used by the filter, counted).
+    used: u64,
 }
 
 impl Engine {
     pub fn new(cfg: &FilterConfig) -> anyhow::Result<Self> {
         let init = initial_nominal(cfg);
+        let (mech, track) = match cfg.align {
+            crate::nav::config::AlignMode::Config => (MechCore::new(init, cfg.init.t_s), None),
+            crate::nav::config::AlignMode::Static { duration_s } => {
+                if !(duration_s > 0.0) {
+                    anyhow::bail!("filter config: align.duration_s must be > 0, got {duration_s}");
+                }
+                (MechCore::new_static(init, cfg.init.t_s, duration_s), None)
+            }
+            crate::nav::config::AlignMode::GnssTrack { min_speed_mps } => (
+                MechCore::new(init, f64::INFINITY),
+                Some(TrackAlign {
+                    min_speed_mps,
+                    first: None,
+                    window: Default::default(),
+                    last_window: Default::default(),
+                    still: None,
+                    prev_vel: None,
+                    used: 0,
+                }),
+            ),
+        };
         Ok(Self {
-            mech: MechCore::new(init, cfg.init.t_s),
+            mech,
             filter: FilterCore::new(cfg)?,
+            cfg: *cfg,
+            track,
         })
     }
 
     pub fn add_gnss(&mut self, fix: &GnssFix) {
+        if let Some(tr) = self.track.as_mut() {
+            tr.used += 1;
+            let Some(first) = tr.first else {
+                tr.first = Some(*fix);
+                return;
+            };
+            let b0 = Vector3::new(first.lat_rad, first.lon_rad, first.h_m);
+            let b1 = Vector3::new(fix.lat_rad, fix.lon_rad, fix.h_m);
+            let dt = fix.header.t_s - first.header.t_s;
+            let min_d = (tr.min_speed_mps * dt).max(0.5);
+            let disp = crate::nav::earth::ned_offset_m(&b0, &b1);
+            let vmean = if dt > 0.0 {
+                disp / dt
+            } else {
+                Vector3::zeros()
+            };
+            let t_mid = 0.5 * (fix.header.t_s + first.header.t_s);
+            match crate::nav::align::track_heading(&b0, &b1, min_d) {
+                Some(yaw) if dt > 0.0 => {
+                    // level with a window from standstill; while moving, the
+                    // along-track acceleration would tilt the solution by a/g
+                    let w = match tr.still {
+                        Some(w) => w,
+                        None => {
+                            tracing::warn!("GNSS track alignment without a standstill before: levelling while moving");
+                            tr.last_window
+                        }
+                    };
+                    let (roll, pitch) = w
+                        .mean()
+                        .map(|(_, f)| crate::nav::align::level(&f))
+                        .unwrap_or((0.0, 0.0));
+                    let mut init = initial_nominal(&self.cfg);
+                    init.pva.q_bn = rotation::euler_to_quat(&Vector3::new(roll, pitch, yaw));
+                    let lever = init.pva.c_bn() * Vector3::from(self.cfg.ant_lever_m);
+                    init.pva.blh = b1 - crate::nav::earth::dr_inv_matrix(&b1) * lever;
+                    // mean velocity over the last interval, extrapolated to its
+                    // end with the acceleration from the interval before
+                    init.pva.vel_n = match tr.prev_vel {
+                        Some((v0, t0)) if t_mid > t0 => {
+                            vmean + (vmean - v0) / (t_mid - t0) * (dt / 2.0)
+                        }
+                        _ => vmean,
+                    };
+                    tracing::info!(
+                        yaw_deg = yaw.to_degrees(),
+                        t = fix.header.t_s,
+                        "GNSS track alignment"
+                    );
+                    self.mech = MechCore::new(init, fix.header.t_s);
+                    self.track = None;
+                }
+                _ => {
+                    // not moving enough: compare the next fix with this one,
+                    // and keep the last full IMU window for levelling
+                    tr.first = Some(*fix);
+                    if dt > 0.0 && disp.norm() < 0.05 * dt && tr.last_window.t_s >= 0.99 {
+                        tr.still = Some(tr.last_window);
+                    }
+                    tr.prev_vel = (dt > 0.0).then_some((vmean, t_mid));
+                }
+            }
+            return;
+        }
         self.filter.add_gnss(fix);
     }
 
     pub fn add_odo(&mut self, o: &OdoSample) {
-        self.filter.add_odo(o);
+        if self.track.is_none() {
+            self.filter.add_odo(o);
+        }
+    }
+
+    /// True once the initial state is known and the filter runs.
+    pub fn aligned(&self) -> bool {
+        self.track.is_none() && self.mech.started()
     }
 
     /// One raw IMU sample through mech and filter.
     pub fn add_imu(&mut self, imu: &ImuSample, sink: &mut dyn FilterSink) -> anyhow::Result<()> {
+        if let Some(tr) = self.track.as_mut() {
+            tr.window.add(
+                &Vector3::from(imu.dtheta_rad),
+                &Vector3::from(imu.dvel_mps),
+                imu.dt_s,
+            );
+            if tr.window.t_s >= 1.0 {
+                tr.last_window = tr.window;
+                tr.window = Default::default();
+            }
+            return Ok(());
+        }
         let Some(nav) = self.mech.step(imu) else {
             return Ok(());
         };

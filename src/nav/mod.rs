@@ -1,4 +1,5 @@
 //! Navigation core: a pure library (no IPC).
+pub mod align;
 pub mod config;
 pub mod earth;
 pub mod ekf;

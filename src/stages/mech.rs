@@ -10,7 +10,7 @@
 //! buffer. The output depends only on the data, never on scheduling.
 
 use crate::msg::{Correction, ImuSample, MsgKind, MsgRef};
-use crate::nav::config::{FeedbackMode, FilterConfig};
+use crate::nav::config::{AlignMode, FeedbackMode, FilterConfig};
 use crate::nav::engine::{initial_nominal, MechCore, Ring};
 use crate::nav::feedback::SlotTracker;
 use crate::nav::state::ErrState;
@@ -61,8 +61,17 @@ impl MechStage {
                 "mech stage: `feedback` must be slotted (period_s, delay_s) across stages"
             );
         };
+        let core = match cfg.align {
+            AlignMode::Config => MechCore::new(initial_nominal(cfg), cfg.init.t_s),
+            AlignMode::Static { duration_s } => {
+                MechCore::new_static(initial_nominal(cfg), cfg.init.t_s, duration_s)
+            }
+            AlignMode::GnssTrack { .. } => {
+                anyhow::bail!("mech stage: align `gnss_track` needs GNSS; use `config` or `static` in the pipeline")
+            }
+        };
         Ok(Self {
-            core: MechCore::new(initial_nominal(cfg), cfg.init.t_s),
+            core,
             slots: None,
             period_s,
             delay_s,
