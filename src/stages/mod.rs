@@ -58,3 +58,5 @@ pub fn build(
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
+pub mod filter;
+pub mod mech;
