@@ -241,7 +241,8 @@ fn check_against_batch<const N: usize>(m: &Model<N>, run: &Run<N>, tol: f64) {
     let mut max_cov_err: f64 = 0.0;
     for k in 0..sm.len() {
         max_err = max_err.max((tot[k] - bm[k]).amax());
-        max_cov_err = max_cov_err.max((sm[k].p_smoothed - bc[k]).amax() / bc[k].amax());
+        max_cov_err = max_cov_err
+            .max((sm[k].p_smoothed_diag - bc[k].diagonal()).amax() / bc[k].diagonal().amax());
         assert_eq!(sm[k].index, k as u64);
     }
     assert!(max_err < tol, "max |RTS − batch| = {max_err:e}");
@@ -354,9 +355,7 @@ fn fixed_lag_equals_full_rts_over_data_received_so_far() {
             );
             assert_eq!(bits(&s.corr_plus), bits(&f.corr_plus));
             assert_eq!(bits(&s.corr_minus), bits(&f.corr_minus));
-            let pb: Vec<u64> = s.p_smoothed.iter().map(|x| x.to_bits()).collect();
-            let fb: Vec<u64> = f.p_smoothed.iter().map(|x| x.to_bits()).collect();
-            assert_eq!(pb, fb);
+            assert_eq!(bits(&s.p_smoothed_diag), bits(&f.p_smoothed_diag));
             // the lag is respected (except the final flush)
             if (*mi) < last {
                 assert!(s.lag_s >= lag - 1e-9, "lag {} < {}", s.lag_s, lag);

@@ -113,8 +113,8 @@ pub struct SmoothedEpoch<const N: usize> {
     pub corr_plus: SVector<f64, N>,
     /// Smoothing correction at t_k⁻ (relative to the prediction): y_k − x⁻_k.
     pub corr_minus: SVector<f64, N>,
-    /// Smoothed covariance (valid when `has_cov`).
-    pub p_smoothed: SMatrix<f64, N, N>,
+    /// Diagonal of the smoothed covariance (valid when `has_cov`).
+    pub p_smoothed_diag: SVector<f64, N>,
     pub has_cov: bool,
     /// Newest epoch time used for this state minus t_s (the lag), s.
     pub lag_s: f64,
@@ -306,7 +306,7 @@ fn backward_pass<const N: usize, E, C>(
         dx_smoothed: y - e.dx_fed,
         corr_plus: y - e.x_plus,
         corr_minus: y - e.x_minus,
-        p_smoothed: *ps,
+        p_smoothed_diag: ps.diagonal(),
         has_cov: covs.is_some(),
         lag_s: t_new - e.t_s,
     };
@@ -528,5 +528,373 @@ pub fn epoch_input_from_msg(m: &crate::msg::FilterEpoch) -> EpochInput<{ crate::
         p_minus: SMatrix::<f64, NS, NS>::from_column_slice(&m.p_minus),
         p_plus: SMatrix::<f64, NS, NS>::from_column_slice(&m.p_plus),
         phi: SMatrix::<f64, NS, NS>::from_column_slice(&m.phi),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Navigation-level smoother: FilterEpoch + per-IMU NavState in, SmoothedState
+// out. Shared by the smoother stage and `railnav process` (same code, same
+// bytes).
+// ---------------------------------------------------------------------------
+
+use crate::msg::{nav_status, FilterEpoch, NavState, SmoothedState, N_STATES};
+
+/// 21-state vector and matrix.
+pub type Vec21 = SVector<f64, N_STATES>;
+pub type Mat21 = SMatrix<f64, N_STATES, N_STATES>;
+
+/// Applies an error state to a navigation state (feedback: `nav ⊖ dx`); the
+/// filter's `apply_error_state` on the PVA part.
+pub type ApplyFn = fn(&NavState, &Vec21) -> NavState;
+
+/// Which smoother a [`NavSmoother`] runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NavSmootherKind {
+    /// Full-run RTS: everything is emitted at the end.
+    Rts,
+    /// Fixed-lag RTS with `lag_s`, a backward pass every `block_s`.
+    FixedLag { lag_s: f64, block_s: f64 },
+}
+
+/// Per-epoch data kept beside the smoother to build the outputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct EpochAux {
+    index: u64,
+    /// Nominal biases after feedback (rad/s, m/s²).
+    gyro_bias_radps: [f64; 3],
+    acc_bias_mps2: [f64; 3],
+    /// Nominal navigation state after feedback (per-epoch output only).
+    nominal: NavState,
+}
+
+/// Counters of a [`NavSmoother`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NavSmootherStats {
+    pub epochs_in: u64,
+    pub navs_in: u64,
+    /// Smoothed states emitted.
+    pub out: u64,
+    /// Navigation states before the first filter epoch (corrected with the
+    /// first epoch's prediction correction).
+    pub navs_before_first_epoch: u64,
+    /// Navigation states after the last filter epoch (no smoothing
+    /// information beyond it: corrected with the last epoch's correction).
+    pub navs_after_last_epoch: u64,
+    /// Navigation states emitted unsmoothed because no filter epoch came at all.
+    pub navs_without_epochs: u64,
+    /// Navigation states whose time was not after the previous one's
+    /// (rejected, not emitted).
+    pub navs_out_of_order: u64,
+}
+
+/// Where the smoothed states are produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NavOutput {
+    /// One per navigation state (IMU epoch) received.
+    PerNav,
+    /// One per filter epoch (when no per-IMU navigation states are available).
+    PerEpoch,
+}
+
+/// Smooths a run: filter epochs drive the RTS / fixed-lag smoother; with
+/// [`NavOutput::PerNav`], each per-IMU navigation state is corrected by the
+/// smoothing correction interpolated between its bracketing epochs
+/// ([`SmoothedEpoch::correction_at`]). The result does not depend on how the
+/// two input streams interleave (only on the data).
+pub struct NavSmoother {
+    kind: NavSmootherKind,
+    output: NavOutput,
+    apply: ApplyFn,
+    rts: Option<RtsSmoother<N_STATES>>,
+    fl: Option<FixedLagSmoother<N_STATES>>,
+    /// Aux of the epochs not yet smoothed (index order).
+    aux: VecDeque<EpochAux>,
+    /// Smoothed epochs not yet passed by the navigation queue (with aux).
+    smoothed: VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    /// Navigation states waiting for their bracketing smoothed epochs.
+    navs: VecDeque<NavState>,
+    last_nav_t_s: f64,
+    finished: bool,
+    stats: NavSmootherStats,
+}
+
+impl std::fmt::Debug for NavSmoother {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NavSmoother")
+            .field("kind", &self.kind)
+            .field("output", &self.output)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+/// Moves the freshly smoothed epoch `s` with its aux into `sm_q`.
+fn take_smoothed(
+    aux_q: &mut VecDeque<EpochAux>,
+    sm_q: &mut VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    s: &SmoothedEpoch<N_STATES>,
+) {
+    // aux entries are in index order and every epoch is smoothed once, in order
+    while let Some(a) = aux_q.pop_front() {
+        if a.index == s.index {
+            sm_q.push_back((*s, a));
+            break;
+        }
+    }
+}
+
+/// The nominal navigation state of a filter epoch, as a NavState.
+pub fn nominal_nav_of_epoch(m: &FilterEpoch) -> NavState {
+    let q = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+        m.q_nb[0], m.q_nb[1], m.q_nb[2], m.q_nb[3],
+    ));
+    let rpy = crate::nav::rotation::quat_to_euler(&q);
+    let mut n = NavState {
+        header: m.header,
+        lat_rad: m.lat_rad,
+        lon_rad: m.lon_rad,
+        h_m: m.h_m,
+        vel_ned_mps: m.vel_ned_mps,
+        att_rpy_rad: [rpy[0], rpy[1], rpy[2]],
+        q_nb: m.q_nb,
+        dist_m: m.dist_m,
+        status: m.status,
+        ..Default::default()
+    };
+    for i in 0..3 {
+        n.pos_std_ned_m[i] = m.p_plus[i * N_STATES + i].max(0.0).sqrt();
+        n.vel_std_ned_mps[i] = m.p_plus[(3 + i) * N_STATES + 3 + i].max(0.0).sqrt();
+        n.att_std_rad[i] = m.p_plus[(6 + i) * N_STATES + 6 + i].max(0.0).sqrt();
+    }
+    n
+}
+
+impl NavSmoother {
+    /// `epoch_rate_hz` and `nav_rate_hz` reserve the buffers (the full-run
+    /// smoother reserves `expected_duration_s` of data). `with_cov` also
+    /// smooths the covariance (std of the outputs; otherwise they carry the
+    /// filter's std).
+    pub fn new(
+        kind: NavSmootherKind,
+        output: NavOutput,
+        apply: ApplyFn,
+        epoch_rate_hz: f64,
+        nav_rate_hz: f64,
+        expected_duration_s: f64,
+        with_cov: bool,
+    ) -> Self {
+        let span_s = match kind {
+            NavSmootherKind::Rts => expected_duration_s,
+            NavSmootherKind::FixedLag { lag_s, block_s } => lag_s + block_s + 1.0,
+        };
+        let n_ep = ((span_s * epoch_rate_hz).ceil() as usize).saturating_add(16);
+        let n_nav = match output {
+            NavOutput::PerNav => ((span_s * nav_rate_hz).ceil() as usize).saturating_add(64),
+            NavOutput::PerEpoch => 0,
+        };
+        Self {
+            kind,
+            output,
+            apply,
+            rts: matches!(kind, NavSmootherKind::Rts).then(|| RtsSmoother::new(with_cov, n_ep)),
+            fl: match kind {
+                NavSmootherKind::FixedLag { lag_s, block_s } => Some(FixedLagSmoother::new(
+                    lag_s,
+                    block_s,
+                    epoch_rate_hz,
+                    with_cov,
+                )),
+                NavSmootherKind::Rts => None,
+            },
+            aux: VecDeque::with_capacity(n_ep),
+            smoothed: VecDeque::with_capacity(match kind {
+                NavSmootherKind::Rts => n_ep,
+                NavSmootherKind::FixedLag { .. } => n_ep,
+            }),
+            navs: VecDeque::with_capacity(n_nav),
+            last_nav_t_s: f64::NEG_INFINITY,
+            finished: false,
+            stats: NavSmootherStats::default(),
+        }
+    }
+
+    pub fn kind(&self) -> NavSmootherKind {
+        self.kind
+    }
+
+    pub fn stats(&self) -> NavSmootherStats {
+        self.stats
+    }
+
+    /// Stats of the underlying fixed-lag smoother (None for full-run RTS).
+    pub fn fixed_lag_stats(&self) -> Option<FixedLagStats> {
+        self.fl.as_ref().map(|f| f.stats())
+    }
+
+    /// A filter epoch arrived.
+    pub fn on_epoch(
+        &mut self,
+        m: &FilterEpoch,
+        out: &mut dyn FnMut(&SmoothedState),
+    ) -> Result<(), SmootherError> {
+        let input = epoch_input_from_msg(m);
+        let aux = EpochAux {
+            index: self.stats.epochs_in,
+            gyro_bias_radps: m.gyro_bias_radps,
+            acc_bias_mps2: m.acc_bias_mps2,
+            nominal: if self.output == NavOutput::PerEpoch {
+                nominal_nav_of_epoch(m)
+            } else {
+                NavState::default()
+            },
+        };
+        if let Some(r) = &mut self.rts {
+            r.push(&input)?;
+            self.aux.push_back(aux);
+        } else if let Some(fl) = &mut self.fl {
+            self.aux.push_back(aux);
+            let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
+            if let Err(e) = fl.push(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
+                self.aux.pop_back();
+                return Err(e);
+            }
+            self.drain(false, out);
+        }
+        self.stats.epochs_in += 1;
+        Ok(())
+    }
+
+    /// A navigation state (one per IMU epoch) arrived. Ignored (counted as
+    /// received) with [`NavOutput::PerEpoch`].
+    pub fn on_nav(&mut self, n: &NavState, out: &mut dyn FnMut(&SmoothedState)) {
+        self.stats.navs_in += 1;
+        if self.output == NavOutput::PerEpoch {
+            return;
+        }
+        if n.header.t_s <= self.last_nav_t_s {
+            self.stats.navs_out_of_order += 1;
+            return;
+        }
+        self.last_nav_t_s = n.header.t_s;
+        self.navs.push_back(*n);
+        if self.fl.is_some() {
+            self.drain(false, out);
+        }
+    }
+
+    /// End of both inputs: smooth what is left and emit every state.
+    pub fn finish(&mut self, out: &mut dyn FnMut(&SmoothedState)) {
+        if self.finished {
+            return;
+        }
+        self.finished = true;
+        let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
+        if let Some(r) = &self.rts {
+            r.smooth(&mut |s| take_smoothed(aux_q, sm_q, s));
+        } else if let Some(fl) = &mut self.fl {
+            fl.finish(&mut |s| take_smoothed(aux_q, sm_q, s));
+        }
+        self.drain(true, out);
+    }
+
+    fn drain(&mut self, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
+        match self.output {
+            NavOutput::PerEpoch => {
+                while let Some((ep, aux)) = self.smoothed.pop_front() {
+                    let mut s = SmoothedState {
+                        nav: (self.apply)(&aux.nominal, &ep.dx_smoothed),
+                        lag_s: ep.lag_s,
+                        gyro_bias_radps: aux.gyro_bias_radps,
+                        acc_bias_mps2: aux.acc_bias_mps2,
+                    };
+                    for i in 0..3 {
+                        s.gyro_bias_radps[i] += ep.dx_smoothed[9 + i];
+                        s.acc_bias_mps2[i] += ep.dx_smoothed[12 + i];
+                    }
+                    self.finalize(&mut s, &aux.nominal, &ep);
+                    out(&s);
+                }
+            }
+            NavOutput::PerNav => self.drain_navs(at_end, out),
+        }
+    }
+
+    /// Header, status, distance and std of an output state.
+    fn finalize(&mut self, s: &mut SmoothedState, src: &NavState, ep: &SmoothedEpoch<N_STATES>) {
+        s.nav.header = src.header;
+        s.nav.status = src.status | nav_status::SMOOTHED;
+        s.nav.dist_m = src.dist_m;
+        s.nav.omega_ib_b_radps = src.omega_ib_b_radps;
+        s.nav.f_b_mps2 = src.f_b_mps2;
+        if ep.has_cov {
+            let p = &ep.p_smoothed_diag;
+            for i in 0..3 {
+                s.nav.pos_std_ned_m[i] = p[i].max(0.0).sqrt();
+                s.nav.vel_std_ned_mps[i] = p[3 + i].max(0.0).sqrt();
+                s.nav.att_std_rad[i] = p[6 + i].max(0.0).sqrt();
+            }
+        } else {
+            s.nav.pos_std_ned_m = src.pos_std_ned_m;
+            s.nav.vel_std_ned_mps = src.vel_std_ned_mps;
+            s.nav.att_std_rad = src.att_std_rad;
+        }
+        self.stats.out += 1;
+    }
+
+    /// Emits the queued navigation states whose bracketing smoothed epochs
+    /// are known (all of them when `at_end`).
+    fn drain_navs(&mut self, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
+        while let Some(&nav) = self.navs.front() {
+            let t = nav.header.t_s;
+            // epoch k is no longer needed once epoch k+1 is at or before t
+            while self.smoothed.len() >= 2 && self.smoothed[1].0.t_s <= t {
+                self.smoothed.pop_front();
+            }
+            let Some(&(ep, aux)) = self.smoothed.front() else {
+                if !at_end {
+                    return;
+                }
+                // no filter epoch at all: emitted as filtered, counted
+                self.navs.pop_front();
+                self.stats.navs_without_epochs += 1;
+                let mut s = SmoothedState {
+                    nav,
+                    ..Default::default()
+                };
+                s.nav.status |= nav_status::SMOOTHED;
+                self.stats.out += 1;
+                out(&s);
+                continue;
+            };
+            let (corr, lag_s) = if t < ep.t_s {
+                self.stats.navs_before_first_epoch += 1;
+                (ep.corr_minus, ep.t_s + ep.lag_s - t)
+            } else if let Some((next, _)) = self.smoothed.get(1) {
+                (ep.correction_at(Some(next), t), next.t_s + next.lag_s - t)
+            } else if at_end {
+                if t > ep.t_s {
+                    self.stats.navs_after_last_epoch += 1;
+                }
+                (ep.corr_plus, ep.t_s + ep.lag_s - t)
+            } else {
+                return; // wait for epoch k+1
+            };
+            self.navs.pop_front();
+            // smoothed sensor errors: nominal + filtered error + correction
+            let mut bg = aux.gyro_bias_radps;
+            let mut ba = aux.acc_bias_mps2;
+            for i in 0..3 {
+                bg[i] += ep.dx_smoothed[9 + i] - ep.corr_plus[9 + i] + corr[9 + i];
+                ba[i] += ep.dx_smoothed[12 + i] - ep.corr_plus[12 + i] + corr[12 + i];
+            }
+            let mut s = SmoothedState {
+                nav: (self.apply)(&nav, &corr),
+                lag_s: lag_s.max(0.0),
+                gyro_bias_radps: bg,
+                acc_bias_mps2: ba,
+            };
+            self.finalize(&mut s, &nav, &ep);
+            out(&s);
+        }
     }
 }
