@@ -341,7 +341,11 @@ fn extension_key_errors() {
             "gpsweek",
             "non-negative integer GPS week",
         ),
-        ("odostd: 0\n", "odostd", "must be > 0 m/s"),
+        (
+            "odopath: \"odo.txt\"\nodostd: 0\n",
+            "odostd",
+            "must be > 0 m/s",
+        ),
         ("nhcrate: 0\n", "nhcrate", "must be > 0 Hz"),
         (
             "wheellever: 3\n",
@@ -399,4 +403,37 @@ fn missing_config_file() {
             .starts_with("/nonexistent/dir/c.yaml: cannot read"),
         "{e}"
     );
+}
+
+#[test]
+fn sim_style_no_odometer_and_truthpath() {
+    // the simulator writes `odopath: ""` + `odostd: 0.0` when there is no
+    // odometer, and a `truthpath`
+    let text = format!("{KFGINS_YAML}odopath: \"\"\nodostd: 0.0\ntruthpath: \"truth.nav\"\n");
+    let c = load_yaml(&text).unwrap();
+    assert_eq!(c.odo_path, None);
+    assert_eq!(c.truth_path, Some(std::path::PathBuf::from("truth.nav")));
+    assert!(c.unknown_keys.is_empty());
+}
+
+#[test]
+fn converts_into_the_filter_config() {
+    let text =
+        format!("{KFGINS_YAML}mode: nhc\nwheellever: [0.1, 0.2, 0.5]\nnhcstd: [0.02, 0.03]\n");
+    let c = load_yaml(&text).unwrap();
+    let f = c.to_filter_config();
+    f.validate().unwrap();
+    assert_eq!(f.mode, railnav::nav::config::NavMode::Nhc);
+    assert_eq!(f.init.t_s, 456300.0);
+    assert_eq!(f.init.blh, [c.init.lat_rad, c.init.lon_rad, c.init.h_m]);
+    assert_eq!(f.init.att_std_rad, c.init_std.att_rad);
+    assert_eq!(f.init.gyro_bias_std_radps, c.init_std.gyro_bias_radps);
+    assert_eq!(f.arw_rad_sqrt_s, c.imu_noise.arw_rad_sqrt_s);
+    assert_eq!(f.gyro_bias_corr_time_s, 4.0 * 3600.0);
+    assert_eq!(f.acc_scale_corr_time_s, 4.0 * 3600.0);
+    assert_eq!(f.ant_lever_m, [0.136, -0.301, -0.184]);
+    assert_eq!(f.wheel_lever_m, [0.1, 0.2, 0.5]);
+    assert_eq!(f.nhc_std_mps, [0.02, 0.03]);
+    assert!(!f.odo_enabled);
+    assert!(!f.gnss_vel);
 }

@@ -433,3 +433,54 @@ fn create_in_missing_dir_is_an_error() {
     assert!(StdWriter::create(&p).is_err());
     assert!(ImuErrWriter::create(&p).is_err());
 }
+
+#[test]
+fn odo_two_and_three_columns() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write_tmp(d.path(), "odo.txt", "1.0 0.0 3.0\n1.1 0.3 3.0\n");
+    let r: Vec<_> = OdoReader::open(&p).unwrap().map(|x| x.unwrap()).collect();
+    assert_eq!(r[1].ddist_m, 0.3);
+    assert_eq!(r[1].speed_mps, 3.0);
+    assert!((r[1].dt_s - 0.1).abs() < 1e-12);
+    let p = write_tmp(d.path(), "odo2.txt", "1.0,2.0\n1.5,2.0\n");
+    let r: Vec<_> = OdoReader::open(&p).unwrap().map(|x| x.unwrap()).collect();
+    assert_eq!(r[0].ddist_m, 0.0);
+    assert!((r[1].ddist_m - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn odo_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write_tmp(d.path(), "odo.txt", "1.0 0.0 3.0 4.0\n");
+    let e = first_err(OdoReader::open(&p).unwrap());
+    assert_err(
+        &e,
+        &p,
+        1,
+        "expected 3 columns (t s, ddist m, speed m/s) or 2 columns",
+    );
+    let p = write_tmp(d.path(), "odo.txt", "1.0 0.0 3.0\n0.5 0.0 3.0\n");
+    let e = first_err(OdoReader::open(&p).unwrap());
+    assert_err(&e, &p, 2, "expected strictly increasing time");
+    let p = write_tmp(d.path(), "odo.txt", "1.0 zz 3.0\n");
+    let e = first_err(OdoReader::open(&p).unwrap());
+    assert_err(
+        &e,
+        &p,
+        1,
+        "column 2 (ddist m (3 col) / speed m/s (2 col)): cannot parse 'zz'",
+    );
+}
+
+#[test]
+fn last_time_reads_the_tail() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write_tmp(
+        d.path(),
+        "imu.txt",
+        "1 0 0 0 0 0 0\n2.5 0 0 0 0 0 0\n\n# end\n",
+    );
+    assert_eq!(last_time_of_file(&p).unwrap(), Some(2.5));
+    let p = write_tmp(d.path(), "empty.txt", "");
+    assert_eq!(last_time_of_file(&p).unwrap(), None);
+}

@@ -303,3 +303,24 @@ fn out_of_order_navs_are_counted_and_navs_without_epochs_still_emitted() {
     assert_eq!(st.navs_without_epochs, 1);
     assert_eq!(out.len(), 1);
 }
+
+#[test]
+fn apply_to_nav_uses_the_filter_feedback_convention() {
+    let mut n = NavState::default();
+    n.lat_rad = 0.5;
+    n.lon_rad = 2.0;
+    n.h_m = 10.0;
+    n.q_nb = [1.0, 0.0, 0.0, 0.0];
+    n.vel_ned_mps = [3.0, 0.0, 0.0];
+    n.dist_m = 7.0;
+    let mut dx = V::zeros();
+    dx[2] = 0.5; // δr_D = +0.5: estimate 0.5 m too low -> truth higher
+    dx[3] = 0.1; // δv_N
+    dx[8] = 1e-3; // φ_D
+    let o = apply_to_nav(&n, &dx);
+    assert!((o.h_m - 10.5).abs() < 1e-12);
+    assert!((o.vel_ned_mps[0] - 2.9).abs() < 1e-15);
+    assert!((o.att_rpy_rad[2] - 1e-3).abs() < 1e-12);
+    assert_eq!(o.dist_m, 7.0);
+    assert_eq!(o.lat_rad, 0.5);
+}

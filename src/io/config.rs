@@ -38,8 +38,9 @@
 //! | `installangle` | [roll, pitch, yaw] deg, IMU to trolley frame | [0, 0, 0] |
 //! | `nhcstd` | [lateral, vertical] m/s | [0.01, 0.01] |
 //! | `nhcrate` | Hz (NHC update rate) | 10 |
-//! | `odopath` | path of an odometer file (empty = none) | none |
-//! | `odostd` | m/s | 0.05 |
+//! | `odopath` | path of an odometer file `t, ddist m, speed m/s` (empty = none) | none |
+//! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
+//! | `truthpath` | reference .nav (IMU centre) for accuracy figures (empty = none) | none |
 //! | `gnssvel` | true \| false (use GNSS velocity of 13-column files) | false (as KF-GINS) |
 //! | `smoother` | `none` \| `rts` \| `fixed_lag` | `rts` |
 //! | `fixedlag` | s (lag of the fixed-lag smoother) | 30 |
@@ -152,6 +153,8 @@ pub struct Config {
     pub gnss_path: PathBuf,
     pub output_path: PathBuf,
     pub odo_path: Option<PathBuf>,
+    /// Reference trajectory (.nav, IMU centre) for accuracy figures (`truthpath`).
+    pub truth_path: Option<PathBuf>,
     /// Columns of the IMU file (`imudatalen`).
     pub imu_columns: usize,
     pub imu_rate_hz: f64,
@@ -224,6 +227,7 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("gnsspath", "files.gnss"),
     ("outputpath", "files.output"),
     ("odopath", "files.odo"),
+    ("truthpath", "files.truth"),
     ("imudatalen", "imu.columns"),
     ("imudatarate", "imu.rate_hz"),
     ("starttime", "time.start_s"),
@@ -574,6 +578,9 @@ impl Config {
         if let Some(o) = &self.odo_path {
             let _ = writeln!(s, "odo = {}", p(o));
         }
+        if let Some(o) = &self.truth_path {
+            let _ = writeln!(s, "truth = {}", p(o));
+        }
         let _ = writeln!(
             s,
             "\n[imu]\ncolumns = {}\nrate_hz = {:?}",
@@ -768,6 +775,10 @@ impl<'a> Doc<'a> {
             Some(s) if !s.trim().is_empty() => Some(self.resolve_input(&s).0),
             _ => None,
         };
+        let truth_path = match self.string("truthpath")? {
+            Some(s) if !s.trim().is_empty() => Some(self.resolve_input(&s).0),
+            _ => None,
+        };
 
         let len = self.req_num("imudatalen", "columns")?;
         if len.fract() != 0.0 || !(7.0..=32.0).contains(&len) {
@@ -957,7 +968,9 @@ impl<'a> Doc<'a> {
             return Err(self.err("nhcrate", format!("must be > 0 Hz, got {nhc_rate_hz}")));
         }
         let odo_std_mps = self.num("odostd", "m/s")?.unwrap_or(DEFAULT_ODO_STD_MPS);
-        if odo_std_mps <= 0.0 {
+        // only checked when an odometer file is used (`odostd: 0` with an
+        // empty `odopath` is how "no odometer" is often written)
+        if odo_path.is_some() && odo_std_mps <= 0.0 {
             return Err(self.err("odostd", format!("must be > 0 m/s, got {odo_std_mps}")));
         }
         let gnss_vel = self.boolean("gnssvel")?.unwrap_or(false);
@@ -983,6 +996,7 @@ impl<'a> Doc<'a> {
             gnss_path,
             output_path,
             odo_path,
+            truth_path,
             imu_columns: len as usize,
             imu_rate_hz: rate,
             start_time_s: start,
@@ -1003,5 +1017,63 @@ impl<'a> Doc<'a> {
             fixed_lag_s,
             unknown_keys,
         })
+    }
+}
+
+impl Config {
+    /// The filter settings (SI, already converted): every config field is
+    /// copied into navfilter's [`crate::nav::config::FilterConfig`]; the
+    /// filter settings railnav's config does not expose keep their defaults.
+    pub fn to_filter_config(&self) -> crate::nav::config::FilterConfig {
+        use crate::nav::config::{FilterConfig, InitState as FInit, NavMode};
+        let i = &self.init;
+        let s = &self.init_std;
+        let n = &self.imu_noise;
+        FilterConfig {
+            mode: match self.mode {
+                Mode::GnssIns => NavMode::GnssIns,
+                Mode::Nhc => NavMode::Nhc,
+            },
+            init: FInit {
+                t_s: self.start_time_s,
+                blh: [i.lat_rad, i.lon_rad, i.h_m],
+                vel_ned_mps: i.vel_ned_mps,
+                att_rpy_rad: i.att_rpy_rad,
+                gyro_bias_radps: i.gyro_bias_radps,
+                acc_bias_mps2: i.acc_bias_mps2,
+                gyro_scale: i.gyro_scale,
+                acc_scale: i.acc_scale,
+                pos_std_ned_m: s.pos_ned_m,
+                vel_std_ned_mps: s.vel_ned_mps,
+                att_std_rad: s.att_rad,
+                gyro_bias_std_radps: s.gyro_bias_radps,
+                acc_bias_std_mps2: s.acc_bias_mps2,
+                gyro_scale_std: s.gyro_scale,
+                acc_scale_std: s.acc_scale,
+            },
+            arw_rad_sqrt_s: n.arw_rad_sqrt_s,
+            vrw_mps_sqrt_s: n.vrw_mps_sqrt_s,
+            gyro_bias_std_radps: n.gyro_bias_std_radps,
+            acc_bias_std_mps2: n.acc_bias_std_mps2,
+            gyro_scale_std: n.gyro_scale_std,
+            acc_scale_std: n.acc_scale_std,
+            gyro_bias_corr_time_s: n.corr_time_s,
+            acc_bias_corr_time_s: n.corr_time_s,
+            gyro_scale_corr_time_s: n.corr_time_s,
+            acc_scale_corr_time_s: n.corr_time_s,
+            ant_lever_m: self.ant_lever_m,
+            wheel_lever_m: self.wheel_lever_m,
+            install_angle_rad: self.install_angle_rad,
+            nhc_std_mps: self.nhc_std_mps,
+            nhc_rate_hz: self.nhc_rate_hz,
+            odo_enabled: self.odo_path.is_some(),
+            odo_std_mps: if self.odo_path.is_some() {
+                self.odo_std_mps
+            } else {
+                DEFAULT_ODO_STD_MPS
+            },
+            gnss_vel: self.gnss_vel,
+            ..FilterConfig::default()
+        }
     }
 }

@@ -11,6 +11,8 @@
 //! - **GNSS**, 7 columns: `t, lat [deg], lon [deg], h [m], σN, σE, σD [m]`;
 //!   or 13 columns: `t, lat, lon, h, vN, vE, vD [m/s], σN, σE, σD [m],
 //!   σvN, σvE, σvD [m/s]` (the order KF-GINS's loader reads).
+//! - **odometer** (railnav), 3 columns: `t, ddist [m] (signed distance over
+//!   (t − dt, t]), speed [m/s]`, or 2 columns `t, speed [m/s]` (ddist = speed·dt).
 //! - **.nav**, 11 columns: `week, sow [s], lat, lon [deg], h [m],
 //!   vN, vE, vD [m/s], roll, pitch, yaw [deg]`.
 //! - **std** (written), 22 columns, as KF-GINS: `t, σ(pos NED) m, σ(vel NED)
@@ -485,6 +487,123 @@ impl Iterator for GnssReader {
         }
         r
     }
+}
+
+const ODO_NAMES: [&str; 3] = ["t s", "ddist m (3 col) / speed m/s (2 col)", "speed m/s"];
+
+/// One odometer record, SI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OdoRecord {
+    /// Seconds of week, s.
+    pub t_s: f64,
+    /// Signed distance over (t − dt, t], m.
+    pub ddist_m: f64,
+    /// t minus the previous record's t (0 for the first), s.
+    pub dt_s: f64,
+    /// Forward speed, m/s.
+    pub speed_mps: f64,
+}
+
+/// Streaming reader of an odometer text file (2 or 3 columns).
+#[derive(Debug)]
+pub struct OdoReader {
+    src: LineSource,
+    prev_t_s: Option<f64>,
+    failed: bool,
+}
+
+impl OdoReader {
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            src: LineSource::open(path.as_ref())?,
+            prev_t_s: None,
+            failed: false,
+        })
+    }
+
+    fn next_record(&mut self) -> Option<Result<OdoRecord, KfginsError>> {
+        let n = match self.src.next_line(&ODO_NAMES)? {
+            Ok(n) => n,
+            Err(e) => return Some(Err(e)),
+        };
+        if n != 2 && n != 3 {
+            return Some(Err(self.src.err(format!(
+                "expected 3 columns (t s, ddist m, speed m/s) or 2 columns (t s, speed m/s), found {n}"
+            ))));
+        }
+        let v = self.src.vals;
+        let t_s = v[0];
+        let dt_s = match self.prev_t_s {
+            None => 0.0,
+            Some(p) if t_s > p => t_s - p,
+            Some(p) => {
+                return Some(Err(self.src.err(format!(
+                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
+                ))))
+            }
+        };
+        self.prev_t_s = Some(t_s);
+        let (ddist_m, speed_mps) = if n == 3 {
+            (v[1], v[2])
+        } else {
+            (v[1] * dt_s, v[1])
+        };
+        Some(Ok(OdoRecord {
+            t_s,
+            ddist_m,
+            dt_s,
+            speed_mps,
+        }))
+    }
+}
+
+impl Iterator for OdoReader {
+    type Item = Result<OdoRecord, KfginsError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let r = self.next_record();
+        if matches!(r, Some(Err(_))) {
+            self.failed = true;
+        }
+        r
+    }
+}
+
+/// Time (first column) of the last data line of a text file, reading only
+/// its tail (KF-GINS `endtime()`); None for a file without data lines.
+pub fn last_time_of_file(path: impl AsRef<Path>) -> Result<Option<f64>, KfginsError> {
+    use std::io::{Read, Seek, SeekFrom};
+    let path = path.as_ref();
+    let io = |what: &'static str| {
+        move |e| KfginsError::Io {
+            path: path.to_path_buf(),
+            what,
+            source: e,
+        }
+    };
+    let mut f = File::open(path).map_err(io("cannot open for reading"))?;
+    let len = f.metadata().map_err(io("cannot stat"))?.len();
+    let take = len.min(64 * 1024);
+    f.seek(SeekFrom::Start(len - take))
+        .map_err(io("cannot seek"))?;
+    let mut buf = Vec::with_capacity(take as usize);
+    f.read_to_end(&mut buf).map_err(io("read error"))?;
+    let text = String::from_utf8_lossy(&buf);
+    for line in text.lines().rev() {
+        let t = line.trim();
+        if t.is_empty() || t.starts_with('#') || t.starts_with('%') || t.starts_with("//") {
+            continue;
+        }
+        if let Some(tok) = t.split(is_sep).find(|x| !x.is_empty()) {
+            if let Ok(v) = tok.parse::<f64>() {
+                return Ok(Some(v));
+            }
+        }
+        return Ok(None);
+    }
+    Ok(None)
 }
 
 const NAV_NAMES: [&str; 11] = [

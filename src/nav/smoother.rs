@@ -898,3 +898,23 @@ impl NavSmoother {
         }
     }
 }
+
+/// [`ApplyFn`] of the navigation filter: `apply_error_state` of
+/// [`crate::nav::state`] on the PVA of `n` (other fields kept).
+pub fn apply_to_nav(n: &NavState, dx: &Vec21) -> NavState {
+    use crate::nav::state::{apply_error_state, pva_from_nav_msg, to_nav_msg, ImuErrors, Nominal};
+    let nom = Nominal {
+        pva: pva_from_nav_msg(n),
+        imu_err: ImuErrors::default(),
+    };
+    let c = apply_error_state(&nom, dx);
+    let m = to_nav_msg(&c.pva, n.header.sync);
+    let mut o = *n;
+    o.lat_rad = m.lat_rad;
+    o.lon_rad = m.lon_rad;
+    o.h_m = m.h_m;
+    o.vel_ned_mps = m.vel_ned_mps;
+    o.att_rpy_rad = m.att_rpy_rad;
+    o.q_nb = m.q_nb;
+    o
+}
