@@ -2,3 +2,4 @@
 pub mod api;
 pub mod mcap_replay;
 pub mod recorder;
+pub mod smoother;

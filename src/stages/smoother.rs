@@ -1,0 +1,261 @@
+//! `smoother`: RTS / fixed-lag smoothing of what the filter publishes.
+//!
+//! Inputs: `epoch` (filter.epoch, [`FilterEpoch`], required) and `nav`
+//! (nav.filter, [`NavState`] per IMU epoch, optional). Output: `smoothed`
+//! (nav.smoothed, [`SmoothedState`]): one per nav.filter state when `nav` is
+//! connected, else one per filter epoch. The work is done by
+//! [`crate::nav::smoother::NavSmoother`], the same code `railnav process`
+//! runs directly, so both give the same bits.
+//!
+//! Settings (all optional):
+//! | key | meaning | default |
+//! |---|---|---|
+//! | `smoother` | `"fixed_lag"` or `"rts"` (full run, emitted at end of stream) | `"fixed_lag"` |
+//! | `lag_s` | fixed-lag lag, s | 30 |
+//! | `block_s` | data between backward passes, s | 1 |
+//! | `epoch_rate_hz` | covariance epoch rate (buffer reservation) | 10 |
+//! | `nav_rate_hz` | nav.filter rate (buffer reservation) | 200 |
+//! | `expected_duration_s` | run length reserved by `rts` | 3600 |
+//! | `smoothed_cov` | smooth the covariance (std of the outputs) | false |
+
+use crate::msg::{FilterEpoch, MsgKind, MsgRef, NavState, SmoothedState};
+use crate::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
+use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+
+pub const SPEC: StageSpec = StageSpec {
+    kind: "smoother",
+    description:
+        "fixed-lag or full-run RTS smoother over filter.epoch (+ nav.filter per IMU epoch)",
+    inputs: &[
+        PortSpec::required("epoch", MsgKind::FilterEpoch),
+        PortSpec::optional("nav", MsgKind::Nav),
+    ],
+    outputs: &[PortSpec::required("smoothed", MsgKind::Smoothed)],
+    role: Role::Transform,
+};
+
+const IN_EPOCH: usize = 0;
+const IN_NAV: usize = 1;
+const OUT_SMOOTHED: usize = 0;
+
+const KEYS: &[&str] = &[
+    "smoother",
+    "lag_s",
+    "block_s",
+    "epoch_rate_hz",
+    "nav_rate_hz",
+    "expected_duration_s",
+    "smoothed_cov",
+];
+
+/// Settings of the smoother stage (SI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SmootherSettings {
+    pub kind: NavSmootherKind,
+    pub epoch_rate_hz: f64,
+    pub nav_rate_hz: f64,
+    pub expected_duration_s: f64,
+    pub smoothed_cov: bool,
+}
+
+impl Default for SmootherSettings {
+    fn default() -> Self {
+        Self {
+            kind: NavSmootherKind::FixedLag {
+                lag_s: 30.0,
+                block_s: 1.0,
+            },
+            epoch_rate_hz: 10.0,
+            nav_rate_hz: 200.0,
+            expected_duration_s: 3600.0,
+            smoothed_cov: false,
+        }
+    }
+}
+
+fn num(t: &toml::Table, key: &str) -> anyhow::Result<Option<f64>> {
+    match t.get(key) {
+        None => Ok(None),
+        Some(toml::Value::Float(x)) => Ok(Some(*x)),
+        Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
+        Some(v) => anyhow::bail!("setting `{key}`: expected a number, got {v}"),
+    }
+}
+
+fn positive(t: &toml::Table, key: &str, default: f64) -> anyhow::Result<f64> {
+    let v = num(t, key)?.unwrap_or(default);
+    if !(v.is_finite() && v > 0.0) {
+        anyhow::bail!("setting `{key}`: must be a positive number, got {v}");
+    }
+    Ok(v)
+}
+
+impl SmootherSettings {
+    /// Parses the stage table (pipeline file); unknown keys are an error.
+    pub fn from_table(t: &toml::Table) -> anyhow::Result<Self> {
+        for k in t.keys() {
+            if !KEYS.contains(&k.as_str()) {
+                anyhow::bail!(
+                    "setting `{k}`: unknown key (expected one of: {})",
+                    KEYS.join(", ")
+                );
+            }
+        }
+        let d = Self::default();
+        let lag_s = positive(t, "lag_s", 30.0)?;
+        let block_s = positive(t, "block_s", 1.0)?;
+        let kind = match t.get("smoother") {
+            None => d.kind,
+            Some(toml::Value::String(s)) if s == "fixed_lag" => {
+                NavSmootherKind::FixedLag { lag_s, block_s }
+            }
+            Some(toml::Value::String(s)) if s == "rts" => NavSmootherKind::Rts,
+            Some(v) => {
+                anyhow::bail!("setting `smoother`: expected \"fixed_lag\" or \"rts\", got {v}")
+            }
+        };
+        let kind = match kind {
+            NavSmootherKind::FixedLag { .. } => NavSmootherKind::FixedLag { lag_s, block_s },
+            k => k,
+        };
+        let smoothed_cov = match t.get("smoothed_cov") {
+            None => false,
+            Some(toml::Value::Boolean(b)) => *b,
+            Some(v) => anyhow::bail!("setting `smoothed_cov`: expected true or false, got {v}"),
+        };
+        Ok(Self {
+            kind,
+            epoch_rate_hz: positive(t, "epoch_rate_hz", d.epoch_rate_hz)?,
+            nav_rate_hz: positive(t, "nav_rate_hz", d.nav_rate_hz)?,
+            expected_duration_s: positive(t, "expected_duration_s", d.expected_duration_s)?,
+            smoothed_cov,
+        })
+    }
+
+    /// The library smoother these settings describe.
+    pub fn build(&self, per_nav: bool) -> NavSmoother {
+        NavSmoother::new(
+            self.kind,
+            if per_nav {
+                NavOutput::PerNav
+            } else {
+                NavOutput::PerEpoch
+            },
+            apply_to_nav,
+            self.epoch_rate_hz,
+            self.nav_rate_hz,
+            self.expected_duration_s,
+            self.smoothed_cov,
+        )
+    }
+}
+
+/// The smoother stage.
+pub struct SmootherStage {
+    smoother: NavSmoother,
+    eos: EosTracker,
+    done: bool,
+    /// First error of the smoother (the stage then fails).
+    error: Option<String>,
+}
+
+impl std::fmt::Debug for SmootherStage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SmootherStage")
+            .field("smoother", &self.smoother)
+            .field("done", &self.done)
+            .finish()
+    }
+}
+
+impl SmootherStage {
+    pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        let s = SmootherSettings::from_table(settings)?;
+        Ok(Self::with_settings(&s, ctx))
+    }
+
+    pub fn with_settings(s: &SmootherSettings, ctx: &StageContext) -> Self {
+        let per_nav = ctx.inputs_connected.get(IN_NAV).copied().unwrap_or(false);
+        Self {
+            smoother: s.build(per_nav),
+            eos: EosTracker::new(&SPEC, &ctx.inputs_connected),
+            done: false,
+            error: None,
+        }
+    }
+
+    pub fn smoother(&self) -> &NavSmoother {
+        &self.smoother
+    }
+}
+
+fn publish(out: &mut dyn Output) -> impl FnMut(&SmoothedState) + '_ {
+    move |s: &SmoothedState| out.publish(OUT_SMOOTHED, MsgRef::Smoothed(s))
+}
+
+impl Stage for SmootherStage {
+    fn on_message(
+        &mut self,
+        input: usize,
+        msg: MsgRef<'_>,
+        out: &mut dyn Output,
+    ) -> anyhow::Result<()> {
+        match (input, msg) {
+            (IN_EPOCH, MsgRef::FilterEpoch(e)) => {
+                let e: &FilterEpoch = e;
+                if let Err(err) = self.smoother.on_epoch(e, &mut publish(out)) {
+                    self.error = Some(err.to_string());
+                    return Err(err.into());
+                }
+            }
+            (IN_NAV, MsgRef::Nav(n)) => {
+                let n: &NavState = n;
+                self.smoother.on_nav(n, &mut publish(out));
+            }
+            (i, m) => anyhow::bail!(
+                "smoother: unexpected {} message on input {i}",
+                m.kind().name()
+            ),
+        }
+        Ok(())
+    }
+
+    fn on_end_of_stream(&mut self, input: usize, out: &mut dyn Output) -> anyhow::Result<()> {
+        self.eos.end(input);
+        if self.eos.all_ended() && !self.done {
+            self.smoother.finish(&mut publish(out));
+            self.done = true;
+        }
+        Ok(())
+    }
+
+    fn finished(&self) -> bool {
+        self.done
+    }
+
+    fn rejected(&self) -> u64 {
+        self.smoother.stats().navs_out_of_order
+    }
+
+    fn summary(&self) -> String {
+        let s = self.smoother.stats();
+        let mut line = format!(
+            "smoother {:?}: epochs {} navs {} out {} | before first epoch {} after last {} without epochs {} out-of-order {}",
+            self.smoother.kind(),
+            s.epochs_in,
+            s.navs_in,
+            s.out,
+            s.navs_before_first_epoch,
+            s.navs_after_last_epoch,
+            s.navs_without_epochs,
+            s.navs_out_of_order
+        );
+        if let Some(f) = self.smoother.fixed_lag_stats() {
+            line += &format!(" | passes {} ring grown {}", f.passes, f.ring_grown);
+        }
+        if let Some(e) = &self.error {
+            line += &format!(" | error: {e}");
+        }
+        line
+    }
+}
