@@ -60,3 +60,4 @@ pub fn build(
 }
 pub mod filter;
 pub mod mech;
+pub mod smoother;
