@@ -21,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Print version information.
     Version,
+    /// Relative accuracy and track-irregularity report from .nav outputs.
+    Report(crate::report::ReportArgs),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -35,5 +37,6 @@ pub fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Report(args) => crate::report::run(&args),
     }
 }

@@ -1,0 +1,784 @@
+//! `railnav report`: relative accuracy and track irregularity of one or more
+//! estimated trajectories (`.nav`), against an optional reference (truth
+//! `.nav`, or rail-contact-point survey points at sleepers `track.csv`), with
+//! an optional design (`--design`). Writes `report.json`, CSVs and PNG plots.
+//!
+//! report.json (read by scripts): top-level `along`, `lateral`, `vertical`,
+//! each `{ "rms_mm", "sigma_eq1_mm", "sigma1_mm": {"0.625": .., …},
+//! "adev_mm": {…}, "oadev_mm": {…} }` for the first `--est`; `modes` holds the
+//! same per `--est` (keyed by mode name), with `thresholds`, `passes`,
+//! `counts` and `irregularity`. Values are null where undefined (no reference,
+//! too short a pass; `along` is null against a track.csv reference, which has
+//! no along-track information).
+
+pub mod navfile;
+pub mod plot;
+
+use crate::geometry::chainage::{contact_point_ned, Polyline};
+use crate::geometry::design::DesignFile;
+use crate::geometry::irregularity::{
+    self, channel_name, indicator_name, DesignSource, IrrConfig, PassIrregularity,
+};
+use crate::metrics::accuracy::{
+    self, AccuracyConfig, AccuracyResult, AxisAccum, AxisResult, PassErrors, Trajectory, AXIS_NAMES,
+};
+use crate::metrics::distance::{cumulative_distance_m, speed_mps, split_passes};
+use crate::nav::earth::{blh_from_ned_offset, ned_offset_m};
+use anyhow::Context;
+use nalgebra::Vector3;
+use serde_json::{json, Map, Value};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReportArgs {
+    /// Estimated trajectory (KF-GINS .nav). Repeat for several modes (e.g.
+    /// GNSS/INS and motion-constrained); the mode name is the file stem or --label.
+    #[arg(long, required = true, num_args = 1)]
+    pub est: Vec<PathBuf>,
+    /// Mode labels, one per --est, in order.
+    #[arg(long)]
+    pub label: Vec<String>,
+    /// Reference trajectory (truth .nav of the IMU centre).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Rail-contact-point reference at sleepers (CSV: chainage_m, lat_deg, lon_deg, h_m).
+    #[arg(long)]
+    pub track: Option<PathBuf>,
+    /// Design geometry CSV (chainage_m + lat_deg,lon_deg,h_m | curv_h_1pm,curv_v_1pm | v10_h_m,v10_v_m).
+    #[arg(long)]
+    pub design: Option<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Lever arm IMU → rail contact point, body front-right-down, m: "x,y,z".
+    #[arg(long, default_value = "0,0,0")]
+    pub lever_arm: String,
+    /// Distance scales, m (multiples of the 0.625 m grid).
+    #[arg(long, default_value = "0.625,1.25,2.5,5,10")]
+    pub scales: String,
+    #[arg(long, default_value_t = 0.67)]
+    pub sigma1_limit_mm: f64,
+    #[arg(long, default_value_t = 0.16)]
+    pub adev_limit_mm: f64,
+    /// Scale at which the thresholds apply, m.
+    #[arg(long, default_value_t = 5.0)]
+    pub limit_scale_m: f64,
+    /// Stops: epochs slower than this are excluded, m/s.
+    #[arg(long, default_value_t = 0.2)]
+    pub min_speed_mps: f64,
+    /// Half window of the fitted design line when there is no --design, m.
+    #[arg(long, default_value_t = 150.0)]
+    pub fit_half_window_m: f64,
+    /// Optional limit on the 10 m mid-chord versine deviation, mm.
+    #[arg(long)]
+    pub midchord_limit_mm: Option<f64>,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+fn parse_list(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(|x| {
+            x.trim().parse::<f64>().map_err(|_| {
+                anyhow::anyhow!("--{what}: expected comma-separated numbers, found {x:?}")
+            })
+        })
+        .collect()
+}
+
+/// Scale key as written in report.json ("0.625", "5", "10").
+pub fn scale_key(l: f64) -> String {
+    format!("{l}")
+}
+
+/// Everything computed for one mode.
+pub struct ModeResult {
+    pub name: String,
+    pub accuracy: Option<AccuracyResult>,
+    pub reference: &'static str,
+    pub irregularity: Vec<PassIrregularity>,
+    /// Irregularity of the truth trajectory (same passes), for comparison.
+    pub truth_irregularity: Vec<PassIrregularity>,
+    pub irr_origin: [f64; 3],
+}
+
+fn mm(v: Option<f64>) -> Value {
+    v.map(|x| json!(x * 1e3)).unwrap_or(Value::Null)
+}
+
+fn axis_json(a: &AxisResult, scales: &[f64]) -> Value {
+    let per = |v: &Vec<Option<f64>>| {
+        let mut m = Map::new();
+        for (k, l) in scales.iter().enumerate() {
+            m.insert(scale_key(*l), mm(v.get(k).copied().flatten()));
+        }
+        Value::Object(m)
+    };
+    json!({
+        "rms_mm": mm(a.rms_m),
+        "sigma_eq1_mm": mm(a.sigma_eq1_m),
+        "sigma1_mm": per(&a.sigma1_m),
+        "adev_mm": per(&a.adev_m),
+        "oadev_mm": per(&a.oadev_m),
+    })
+}
+
+/// Contact points (NED from `origin`) of the moving epochs of each pass.
+fn passes_contact(
+    tr: &Trajectory,
+    origin: &[f64; 3],
+    lever: &[f64; 3],
+    cfg: &AccuracyConfig,
+) -> (Vec<Vec<[f64; 3]>>, Vec<i8>) {
+    let ned = tr.ned_from(origin);
+    let sp: Vec<f64> = tr.vel_ned_mps.iter().map(speed_mps).collect();
+    let d = cumulative_distance_m(&tr.t_s, &sp);
+    let split = split_passes(&tr.vel_ned_mps, &d, &cfg.pass);
+    let pts = split
+        .passes
+        .iter()
+        .map(|p| {
+            p.epochs
+                .iter()
+                .map(|&i| contact_point_ned(&ned[i], &tr.rpy_rad[i], lever))
+                .collect()
+        })
+        .collect();
+    (pts, split.passes.iter().map(|p| p.direction).collect())
+}
+
+/// Lateral and vertical errors of the contact points against survey points
+/// at sleepers: lateral = horizontal offset from the surveyed line (right of
+/// the direction of travel), vertical = height difference at the same
+/// chainage. No along-track error (null).
+fn accuracy_vs_track(
+    passes: &[Vec<[f64; 3]>],
+    track: &Polyline,
+    track_up: &[f64],
+    cfg: &AccuracyConfig,
+) -> anyhow::Result<AccuracyResult> {
+    let steps = cfg.scale_steps()?;
+    let mut pooled: [AxisAccum; 3] = Default::default();
+    let mut out = Vec::new();
+    let mut non_inc = 0;
+    for pts in passes {
+        let mut ch = Vec::with_capacity(pts.len());
+        let mut hint = None;
+        for p in pts {
+            let pr = track
+                .project(&[p[0], p[1]], hint, 64)
+                .context("track polyline")?;
+            hint = Some(pr.segment);
+            ch.push(pr.chainage_m);
+        }
+        if ch.len() < 2 {
+            continue;
+        }
+        let dir = if ch[ch.len() - 1] >= ch[0] { 1.0 } else { -1.0 };
+        let (g, ni) = irregularity::GeomGrid::from_points(&ch, pts, cfg.spacing_m);
+        non_inc += ni;
+        let mut err = Vec::with_capacity(g.len());
+        let mut dist = Vec::with_capacity(g.len());
+        let mut hint = None;
+        for i in 0..g.len() {
+            let c = g.chainage_m[i];
+            let (Some(pr), Some(u)) = (
+                track.project(&g.ne_m[i], hint, 64),
+                crate::geometry::design::interp_sorted(
+                    &track.chainage_m,
+                    &track_up.iter().map(|u| [*u]).collect::<Vec<_>>(),
+                    c,
+                ),
+            ) else {
+                continue;
+            };
+            hint = Some(pr.segment);
+            err.push([f64::NAN, dir * pr.offset_m, g.up_m[i] - u[0]]);
+            dist.push(c);
+        }
+        let mut axes: [AxisResult; 3] = Default::default();
+        for a in 1..3 {
+            let y: Vec<f64> = err.iter().map(|e| e[a]).collect();
+            let acc = AxisAccum::from_sequence(&y, &steps);
+            pooled[a].add(&acc);
+            axes[a] = acc.result();
+        }
+        out.push(PassErrors {
+            direction: dir as i8,
+            t_start_s: f64::NAN,
+            t_end_s: f64::NAN,
+            dist_m: dist,
+            err_m: err,
+            axes,
+        });
+    }
+    Ok(AccuracyResult {
+        passes: out,
+        pooled: [
+            AxisResult::default(),
+            pooled[1].result(),
+            pooled[2].result(),
+        ],
+        outside_reference: 0,
+        stopped_epochs: 0,
+        dropped_short_passes: 0,
+        non_increasing_points: non_inc,
+    })
+}
+
+pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
+    let lever_v = parse_list(&args.lever_arm, "lever-arm")?;
+    anyhow::ensure!(
+        lever_v.len() == 3,
+        "--lever-arm: expected 3 numbers x,y,z (m), found {}",
+        lever_v.len()
+    );
+    let lever = [lever_v[0], lever_v[1], lever_v[2]];
+    let mut acfg = AccuracyConfig {
+        scales_m: parse_list(&args.scales, "scales")?,
+        sigma1_limit_m: args.sigma1_limit_mm * 1e-3,
+        adev_limit_m: args.adev_limit_mm * 1e-3,
+        limit_scale_m: args.limit_scale_m,
+        ..Default::default()
+    };
+    acfg.pass.min_speed_mps = args.min_speed_mps;
+    acfg.scale_steps()?;
+    let icfg = IrrConfig {
+        fit_half_window_m: args.fit_half_window_m,
+        midchord_limit_m: args.midchord_limit_mm.map(|x| x * 1e-3),
+        ..Default::default()
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+
+    let truth = args.truth.as_deref().map(navfile::read_nav).transpose()?;
+    let track = args
+        .track
+        .as_deref()
+        .map(navfile::read_track_csv)
+        .transpose()?;
+    let design_file = args.design.as_deref().map(DesignFile::read).transpose()?;
+    let mut ests = Vec::new();
+    for (k, p) in args.est.iter().enumerate() {
+        let name = args.label.get(k).cloned().unwrap_or_else(|| {
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| format!("est{k}"))
+        });
+        ests.push((name, navfile::read_nav(p)?));
+    }
+    let origin = truth.as_ref().map(|t| t.blh[0]).unwrap_or(ests[0].1.blh[0]);
+    let to_ned = |blh: &[f64; 3]| {
+        let d = ned_offset_m(&Vector3::from(origin), &Vector3::from(*blh));
+        [d[0], d[1], d[2]]
+    };
+    // reference line for chainage and the design
+    let track_ned: Option<(Polyline, Vec<f64>)> = track.as_ref().map(|t| {
+        let ned: Vec<[f64; 3]> = t.blh.iter().map(to_ned).collect();
+        (
+            Polyline {
+                chainage_m: t.chainage_m.clone(),
+                ne_m: ned.iter().map(|p| [p[0], p[1]]).collect(),
+            },
+            ned.iter().map(|p| -p[2]).collect(),
+        )
+    });
+    let design = match &design_file {
+        None => DesignSource::Fitted,
+        Some(DesignFile::Coordinates { chainage_m, blh }) => DesignSource::Coordinates {
+            chainage_m: chainage_m.clone(),
+            ned_m: blh.iter().map(to_ned).collect(),
+        },
+        Some(DesignFile::Curvature {
+            chainage_m,
+            curv_1pm,
+        }) => DesignSource::Curvature {
+            chainage_m: chainage_m.clone(),
+            curv_1pm: curv_1pm.clone(),
+        },
+    };
+    let first_passes = passes_contact(&ests[0].1, &origin, &lever, &acfg).0;
+    let reference_line = if let Some((pl, _)) = &track_ned {
+        pl.clone()
+    } else if let DesignSource::Coordinates { chainage_m, ned_m } = &design {
+        Polyline {
+            chainage_m: chainage_m.clone(),
+            ne_m: ned_m.iter().map(|p| [p[0], p[1]]).collect(),
+        }
+    } else {
+        let p0 = first_passes
+            .first()
+            .context("the first --est has no pass (never moving faster than --min-speed-mps)")?;
+        Polyline::from_points(p0.iter().map(|p| [p[0], p[1]]), 0.0, 0.05)
+    };
+
+    let mut modes = Vec::new();
+    for (name, est) in &ests {
+        let (passes, _dirs) = passes_contact(est, &origin, &lever, &acfg);
+        let (accuracy, reference) = if let Some(t) = &truth {
+            (Some(accuracy::compute(est, t, &acfg)?), "truth")
+        } else if let Some((pl, up)) = &track_ned {
+            (Some(accuracy_vs_track(&passes, pl, up, &acfg)?), "track")
+        } else {
+            (None, "none")
+        };
+        let mut irr = Vec::new();
+        for p in &passes {
+            irr.push(
+                irregularity::analyse_pass(p, &reference_line, &design, &icfg)
+                    .with_context(|| format!("mode {name}"))?,
+            );
+        }
+        let mut tirr = Vec::new();
+        if let Some(t) = &truth {
+            for p in passes_contact(t, &origin, &lever, &acfg).0 {
+                tirr.push(irregularity::analyse_pass(
+                    &p,
+                    &reference_line,
+                    &design,
+                    &icfg,
+                )?);
+            }
+        }
+        tracing::info!(mode = %name, passes = irr.len(), reference, "mode analysed");
+        modes.push(ModeResult {
+            name: name.clone(),
+            accuracy,
+            reference,
+            irregularity: irr,
+            truth_irregularity: tirr,
+            irr_origin: origin,
+        });
+    }
+    write_outputs(args, &acfg, &icfg, &modes, design_file.is_some())?;
+    if !args.no_plots {
+        plot::write_all(&args.out, &acfg, &icfg, &modes)?;
+    }
+    print_summary(&acfg, &modes);
+    Ok(())
+}
+
+fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
+    let mut events = Vec::new();
+    let mut max_mm = Map::new();
+    let mut counts = Map::new();
+    for (pi, p) in m.irregularity.iter().enumerate() {
+        for e in &p.events {
+            let g = &p.grid;
+            let i = e.grid_index;
+            let blh = blh_from_ned_offset(
+                &Vector3::from(m.irr_origin),
+                &Vector3::new(g.ne_m[i][0], g.ne_m[i][1], -g.up_m[i]),
+            );
+            events.push(json!({
+                "pass": pi, "chainage_m": e.chainage_m,
+                "lat_deg": blh[0].to_degrees(), "lon_deg": blh[1].to_degrees(), "h_m": blh[2],
+                "value_mm": e.value_m * 1e3, "limit_mm": e.limit_m * 1e3, "run_m": e.run_m,
+                "indicator": indicator_name(e.indicator), "channel": channel_name(e.channel),
+            }));
+            let k = format!(
+                "{}_{}",
+                indicator_name(e.indicator),
+                channel_name(e.channel)
+            );
+            let c = counts.entry(k).or_insert(json!(0));
+            *c = json!(c.as_u64().unwrap_or(0) + 1);
+        }
+        for (c, ch) in p.channels.iter().enumerate() {
+            for (ind, s) in [
+                ("shortwave_30m", &ch.dv_short_m),
+                ("longwave_300m", &ch.dv_long_m),
+                ("midchord_10m_dev", &ch.v_mid_dev_m),
+            ] {
+                let k = format!("{ind}_{}", channel_name(c as u8));
+                let mx = s.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs())) * 1e3;
+                let cur = max_mm.get(&k).and_then(|v| v.as_f64()).unwrap_or(0.0);
+                max_mm.insert(k, json!(cur.max(mx)));
+            }
+        }
+    }
+    let sections: Vec<Value> = m
+        .irregularity
+        .iter()
+        .enumerate()
+        .flat_map(|(pi, p)| {
+            p.sections.iter().map(move |s| {
+                json!({"pass": pi, "start_m": s.start_m, "end_m": s.end_m, "channel": channel_name(s.channel), "n": s.n,
+                       "residual_std_mm": mm(s.residual_std_m), "midchord_10m_dev_std_mm": mm(s.v_mid_dev_std_m)})
+            })
+        })
+        .collect();
+    // comparison with the truth's own indicators (same design): ΔV error
+    let mut dv_err = Map::new();
+    if !m.truth_irregularity.is_empty() {
+        for c in 0..2 {
+            let mut acc = crate::metrics::stats::SumSq::default();
+            let mut mx = 0.0f64;
+            for (p, t) in m.irregularity.iter().zip(&m.truth_irregularity) {
+                for (i, c_m) in p.grid.chainage_m.iter().enumerate() {
+                    let Some(j) = t
+                        .grid
+                        .chainage_m
+                        .iter()
+                        .position(|x| (x - c_m).abs() < 1e-6)
+                    else {
+                        continue;
+                    };
+                    if let (Some(a), Some(b)) =
+                        (p.channels[c].dv_short_m[i], t.channels[c].dv_short_m[j])
+                    {
+                        acc.sum += (a - b).powi(2);
+                        acc.n += 1;
+                        mx = mx.max((a - b).abs());
+                    }
+                }
+            }
+            dv_err.insert(
+                channel_name(c as u8).into(),
+                json!({"rms_mm": mm(acc.sqrt_mean()), "max_abs_mm": mx * 1e3, "n": acc.n}),
+            );
+        }
+    }
+    json!({
+        "n_passes": m.irregularity.len(),
+        "limits_mm": {"shortwave_30m": icfg.short_limit_m * 1e3, "longwave_300m": icfg.long_limit_m * 1e3,
+                      "midchord_10m": icfg.midchord_limit_m.map(|x| x * 1e3)},
+        "n_events": counts, "max_mm": max_mm, "events": events, "sections": sections,
+        "shortwave_error_vs_truth": if dv_err.is_empty() { Value::Null } else { Value::Object(dv_err) },
+    })
+}
+
+fn mode_json(m: &ModeResult, acfg: &AccuracyConfig, icfg: &IrrConfig) -> Value {
+    let mut o = Map::new();
+    let empty = AxisResult::default();
+    for (a, name) in AXIS_NAMES.iter().enumerate() {
+        let r = m.accuracy.as_ref().map(|x| &x.pooled[a]).unwrap_or(&empty);
+        o.insert((*name).into(), axis_json(r, &acfg.scales_m));
+    }
+    o.insert("reference".into(), json!(m.reference));
+    let li = acfg
+        .scales_m
+        .iter()
+        .position(|&l| (l - acfg.limit_scale_m).abs() < 1e-9);
+    let mut verdict = Map::new();
+    if let (Some(acc), Some(li)) = (&m.accuracy, li) {
+        for (a, name) in AXIS_NAMES.iter().enumerate() {
+            let s1 = acc.pooled[a].sigma1_m.get(li).copied().flatten();
+            let ad = acc.pooled[a].adev_m.get(li).copied().flatten();
+            verdict.insert(
+                (*name).into(),
+                json!({"sigma1_ok": s1.map(|v| v <= acfg.sigma1_limit_m), "adev_ok": ad.map(|v| v <= acfg.adev_limit_m)}),
+            );
+        }
+    }
+    o.insert("verdict".into(), Value::Object(verdict));
+    if let Some(acc) = &m.accuracy {
+        let passes: Vec<Value> = acc
+            .passes
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let mut pm = Map::new();
+                pm.insert("index".into(), json!(i));
+                pm.insert("direction".into(), json!(p.direction));
+                pm.insert(
+                    "t_start_s".into(),
+                    if p.t_start_s.is_finite() {
+                        json!(p.t_start_s)
+                    } else {
+                        Value::Null
+                    },
+                );
+                pm.insert(
+                    "t_end_s".into(),
+                    if p.t_end_s.is_finite() {
+                        json!(p.t_end_s)
+                    } else {
+                        Value::Null
+                    },
+                );
+                pm.insert("n_grid".into(), json!(p.dist_m.len()));
+                pm.insert(
+                    "length_m".into(),
+                    json!(p.dist_m.len().saturating_sub(1) as f64 * acfg.spacing_m),
+                );
+                for (a, name) in AXIS_NAMES.iter().enumerate() {
+                    pm.insert((*name).into(), axis_json(&p.axes[a], &acfg.scales_m));
+                }
+                Value::Object(pm)
+            })
+            .collect();
+        o.insert("passes".into(), json!(passes));
+        o.insert(
+            "counts".into(),
+            json!({"epochs_outside_reference": acc.outside_reference, "stopped_epochs": acc.stopped_epochs,
+                   "dropped_short_passes": acc.dropped_short_passes, "non_increasing_points": acc.non_increasing_points}),
+        );
+    }
+    o.insert("irregularity".into(), irregularity_json(m, icfg));
+    Value::Object(o)
+}
+
+fn fmt_opt_mm(v: Option<f64>) -> String {
+    v.map(|x| format!("{:.4}", x * 1e3))
+        .unwrap_or_else(|| "".into())
+}
+
+/// Table-3-like rows: mode, axis, RMS, σ1(L), ADEV(L) (mm) at the limit scale.
+pub fn table3_rows(acfg: &AccuracyConfig, modes: &[ModeResult]) -> Vec<[String; 5]> {
+    let li = acfg
+        .scales_m
+        .iter()
+        .position(|&l| (l - acfg.limit_scale_m).abs() < 1e-9);
+    let mut rows = Vec::new();
+    for m in modes {
+        for (a, name) in AXIS_NAMES.iter().enumerate() {
+            let r = m
+                .accuracy
+                .as_ref()
+                .map(|x| x.pooled[a].clone())
+                .unwrap_or_default();
+            let at = |v: &Vec<Option<f64>>| li.and_then(|i| v.get(i).copied().flatten());
+            rows.push([
+                m.name.clone(),
+                (*name).into(),
+                fmt_opt_mm(r.rms_m),
+                fmt_opt_mm(at(&r.sigma1_m)),
+                fmt_opt_mm(at(&r.adev_m)),
+            ]);
+        }
+    }
+    rows
+}
+
+fn write_outputs(
+    args: &ReportArgs,
+    acfg: &AccuracyConfig,
+    icfg: &IrrConfig,
+    modes: &[ModeResult],
+    design_given: bool,
+) -> anyhow::Result<()> {
+    let out = &args.out;
+    let mut top = match mode_json(&modes[0], acfg, icfg) {
+        Value::Object(m) => m,
+        _ => unreachable!(),
+    };
+    let mut mm_ = Map::new();
+    for m in modes {
+        mm_.insert(m.name.clone(), mode_json(m, acfg, icfg));
+    }
+    top.insert("modes".into(), Value::Object(mm_));
+    top.insert("mode".into(), json!(modes[0].name));
+    top.insert(
+        "thresholds".into(),
+        json!({"sigma1_mm": acfg.sigma1_limit_m * 1e3, "adev_mm": acfg.adev_limit_m * 1e3, "scale_m": acfg.limit_scale_m,
+               "shortwave_30m_mm": icfg.short_limit_m * 1e3, "longwave_300m_mm": icfg.long_limit_m * 1e3}),
+    );
+    top.insert(
+        "config".into(),
+        json!({"grid_m": acfg.spacing_m, "scales_m": acfg.scales_m, "min_speed_mps": acfg.pass.min_speed_mps,
+               "min_pass_length_m": acfg.pass.min_length_m, "lever_arm_m": args.lever_arm,
+               "design": if design_given { "file" } else { "fitted_local_cubic" }, "fit_half_window_m": icfg.fit_half_window_m,
+               "track_frame": "along = direction of travel, lateral = horizontal, positive right of travel, vertical = positive up; error = estimated - reference"}),
+    );
+    top.insert(
+        "inputs".into(),
+        json!({"est": args.est, "truth": args.truth, "track": args.track, "design": args.design}),
+    );
+    top.insert(
+        "generator".into(),
+        json!(format!("railnav {} report", env!("CARGO_PKG_VERSION"))),
+    );
+    let p = out.join("report.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&Value::Object(top))?)
+        .with_context(|| format!("writing {}", p.display()))?;
+
+    let csv = |name: &str| -> anyhow::Result<std::io::BufWriter<std::fs::File>> {
+        let p = out.join(name);
+        Ok(std::io::BufWriter::new(
+            std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?,
+        ))
+    };
+    // errors.csv, relative_accuracy.csv
+    let mut f = csv("errors.csv")?;
+    writeln!(
+        f,
+        "mode,pass,direction,dist_m,along_mm,lateral_mm,vertical_mm"
+    )?;
+    let mut g = csv("relative_accuracy.csv")?;
+    writeln!(g, "mode,axis,scale_m,sigma1_mm,adev_mm,oadev_mm")?;
+    for m in modes {
+        if let Some(acc) = &m.accuracy {
+            for (pi, p) in acc.passes.iter().enumerate() {
+                for (d, e) in p.dist_m.iter().zip(&p.err_m) {
+                    let v = |x: f64| {
+                        if x.is_finite() {
+                            format!("{:.6}", x * 1e3)
+                        } else {
+                            String::new()
+                        }
+                    };
+                    writeln!(
+                        f,
+                        "{},{pi},{},{d:.3},{},{},{}",
+                        m.name,
+                        p.direction,
+                        v(e[0]),
+                        v(e[1]),
+                        v(e[2])
+                    )?;
+                }
+            }
+            for (a, name) in AXIS_NAMES.iter().enumerate() {
+                for (k, l) in acfg.scales_m.iter().enumerate() {
+                    let r = &acc.pooled[a];
+                    let at = |v: &Vec<Option<f64>>| fmt_opt_mm(v.get(k).copied().flatten());
+                    writeln!(
+                        g,
+                        "{},{name},{l},{},{},{}",
+                        m.name,
+                        at(&r.sigma1_m),
+                        at(&r.adev_m),
+                        at(&r.oadev_m)
+                    )?;
+                }
+            }
+        }
+    }
+    f.flush()?;
+    g.flush()?;
+    // irregularity.csv, events.csv, sections.csv
+    let mut f = csv("irregularity.csv")?;
+    writeln!(f, "mode,pass,chainage_m,dv30_vertical_mm,dv30_lateral_mm,dv300_vertical_mm,dv300_lateral_mm,v10_vertical_mm,v10_lateral_mm,v10dev_vertical_mm,v10dev_lateral_mm,residual_vertical_mm,residual_lateral_mm")?;
+    let mut e = csv("events.csv")?;
+    writeln!(
+        e,
+        "mode,pass,indicator,channel,chainage_m,lat_deg,lon_deg,h_m,value_mm,limit_mm,run_m"
+    )?;
+    let mut s = csv("sections.csv")?;
+    writeln!(
+        s,
+        "mode,pass,channel,start_m,end_m,n,residual_std_mm,midchord_10m_dev_std_mm"
+    )?;
+    for m in modes {
+        for (pi, p) in m.irregularity.iter().enumerate() {
+            let o = |v: Option<f64>| v.map(|x| format!("{:.5}", x * 1e3)).unwrap_or_default();
+            let (v, l) = (&p.channels[0], &p.channels[1]);
+            for i in 0..p.grid.len() {
+                writeln!(
+                    f,
+                    "{},{pi},{:.3},{},{},{},{},{},{},{},{},{},{}",
+                    m.name,
+                    p.grid.chainage_m[i],
+                    o(v.dv_short_m[i]),
+                    o(l.dv_short_m[i]),
+                    o(v.dv_long_m[i]),
+                    o(l.dv_long_m[i]),
+                    o(v.v_mid_m[i]),
+                    o(l.v_mid_m[i]),
+                    o(v.v_mid_dev_m[i]),
+                    o(l.v_mid_dev_m[i]),
+                    o(v.residual_m[i]),
+                    o(l.residual_m[i])
+                )?;
+            }
+            for ev in &p.events {
+                let i = ev.grid_index;
+                let blh = blh_from_ned_offset(
+                    &Vector3::from(m.irr_origin),
+                    &Vector3::new(p.grid.ne_m[i][0], p.grid.ne_m[i][1], -p.grid.up_m[i]),
+                );
+                writeln!(
+                    e,
+                    "{},{pi},{},{},{:.3},{:.11},{:.11},{:.4},{:.4},{:.3},{:.3}",
+                    m.name,
+                    indicator_name(ev.indicator),
+                    channel_name(ev.channel),
+                    ev.chainage_m,
+                    blh[0].to_degrees(),
+                    blh[1].to_degrees(),
+                    blh[2],
+                    ev.value_m * 1e3,
+                    ev.limit_m * 1e3,
+                    ev.run_m
+                )?;
+            }
+            for sec in &p.sections {
+                writeln!(
+                    s,
+                    "{},{pi},{},{},{},{},{},{}",
+                    m.name,
+                    channel_name(sec.channel),
+                    sec.start_m,
+                    sec.end_m,
+                    sec.n,
+                    o(sec.residual_std_m),
+                    o(sec.v_mid_dev_std_m)
+                )?;
+            }
+        }
+    }
+    f.flush()?;
+    e.flush()?;
+    s.flush()?;
+    // summary (Table 3 like)
+    let rows = table3_rows(acfg, modes);
+    let l = acfg.limit_scale_m;
+    let mut t = csv("summary.csv")?;
+    writeln!(t, "mode,axis,rms_mm,sigma1_{l}m_mm,adev_{l}m_mm")?;
+    let mut md = csv("summary.md")?;
+    writeln!(
+        md,
+        "| Mode | Axis | RMS (mm) | σ1({l} m) (mm) | ADEV({l} m) (mm) |"
+    )?;
+    writeln!(md, "|---|---|---:|---:|---:|")?;
+    for r in &rows {
+        writeln!(t, "{}", r.join(","))?;
+        writeln!(md, "| {} |", r.join(" | "))?;
+    }
+    writeln!(
+        md,
+        "\nThresholds: σ1({l} m) ≤ {:.2} mm, ADEV({l} m) ≤ {:.2} mm (paper eq. 10, 16).",
+        acfg.sigma1_limit_m * 1e3,
+        acfg.adev_limit_m * 1e3
+    )?;
+    t.flush()?;
+    md.flush()?;
+    Ok(())
+}
+
+fn print_summary(acfg: &AccuracyConfig, modes: &[ModeResult]) {
+    let l = acfg.limit_scale_m;
+    println!(
+        "{:<20} {:<9} {:>10} {:>13} {:>13}",
+        "mode",
+        "axis",
+        "rms_mm",
+        format!("sigma1({l})mm"),
+        format!("adev({l})mm")
+    );
+    for r in table3_rows(acfg, modes) {
+        println!(
+            "{:<20} {:<9} {:>10} {:>13} {:>13}",
+            r[0], r[1], r[2], r[3], r[4]
+        );
+    }
+    for m in modes {
+        let n: usize = m.irregularity.iter().map(|p| p.events.len()).sum();
+        println!(
+            "{}: {} passes, {} irregularity events",
+            m.name,
+            m.irregularity.len(),
+            n
+        );
+    }
+}
+
+/// Used by tests: read report.json.
+pub fn read_report(dir: &Path) -> anyhow::Result<Value> {
+    let p = dir.join("report.json");
+    Ok(serde_json::from_str(
+        &std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?,
+    )?)
+}

@@ -1,0 +1,152 @@
+//! Private reader for KF-GINS `.nav` files (11 columns: GPS week, seconds of
+//! week, lat, lon (deg), h (m), vN, vE, vD (m/s), roll, pitch, yaw (deg)),
+//! separated by spaces, tabs or commas. Extra columns are ignored.
+//!
+//! Temporary: the project's reader is `io::kfgins::NavReader` (helper
+//! navsmooth); the report switches to it once it is in main.
+
+use crate::metrics::accuracy::Trajectory;
+use anyhow::{bail, Context};
+use std::path::Path;
+
+pub const GPS_WEEK_S: f64 = 604_800.0;
+
+pub fn read_nav(path: &Path) -> anyhow::Result<Trajectory> {
+    let txt =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut tr = Trajectory::default();
+    for (ln, line) in txt.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+            continue;
+        }
+        let f: Vec<&str> = line
+            .split([' ', '\t', ','])
+            .filter(|s| !s.is_empty())
+            .collect();
+        if f.len() < 11 {
+            // tolerate one header line
+            if tr.is_empty() && f.iter().any(|s| s.parse::<f64>().is_err()) {
+                continue;
+            }
+            bail!(
+                "{}:{}: expected 11 columns (week sow lat lon h vN vE vD roll pitch yaw), found {}",
+                path.display(),
+                ln + 1,
+                f.len()
+            );
+        }
+        let mut v = [0.0f64; 11];
+        for (k, s) in f.iter().take(11).enumerate() {
+            v[k] = s.parse().map_err(|_| {
+                anyhow::anyhow!(
+                    "{}:{}: column {}: expected a number, found {s:?}",
+                    path.display(),
+                    ln + 1,
+                    k + 1
+                )
+            })?;
+        }
+        let t = v[0] * GPS_WEEK_S + v[1];
+        if let Some(&prev) = tr.t_s.last() {
+            if t <= prev {
+                bail!(
+                    "{}:{}: time {t} s does not increase (previous {prev} s)",
+                    path.display(),
+                    ln + 1
+                );
+            }
+        }
+        tr.t_s.push(t);
+        tr.blh.push([v[2].to_radians(), v[3].to_radians(), v[4]]);
+        tr.vel_ned_mps.push([v[5], v[6], v[7]]);
+        tr.rpy_rad
+            .push([v[8].to_radians(), v[9].to_radians(), v[10].to_radians()]);
+    }
+    if tr.len() < 2 {
+        bail!("{}: fewer than 2 epochs", path.display());
+    }
+    Ok(tr)
+}
+
+/// Rail-contact-point truth / survey points at sleepers (track.csv):
+/// header with `chainage_m`, `lat_deg`, `lon_deg`, `h_m` (other columns ignored).
+#[derive(Debug, Clone)]
+pub struct TrackPoints {
+    pub chainage_m: Vec<f64>,
+    pub blh: Vec<[f64; 3]>,
+}
+
+pub fn read_track_csv(path: &Path) -> anyhow::Result<TrackPoints> {
+    use crate::geometry::design::{find_col, read_csv};
+    let (h, rows, lines) = read_csv(path)?;
+    let hs: Vec<&str> = h.iter().map(String::as_str).collect();
+    let need = |names: &[&str]| {
+        find_col(&hs, names).with_context(|| {
+            format!(
+                "{}:1: expected a column {} in the header (found {})",
+                path.display(),
+                names[0],
+                h.join(",")
+            )
+        })
+    };
+    let (c, la, lo, hh) = (
+        need(&["chainage_m", "chainage", "s_m"])?,
+        need(&["lat_deg", "lat"])?,
+        need(&["lon_deg", "lon"])?,
+        need(&["h_m", "height_m", "h"])?,
+    );
+    let mut tp = TrackPoints {
+        chainage_m: vec![],
+        blh: vec![],
+    };
+    for (r, ln) in rows.iter().zip(&lines) {
+        if let Some(&p) = tp.chainage_m.last() {
+            if r[c] <= p {
+                bail!(
+                    "{}:{}: chainage_m must increase ({} after {p})",
+                    path.display(),
+                    ln,
+                    r[c]
+                );
+            }
+        }
+        tp.chainage_m.push(r[c]);
+        tp.blh.push([r[la].to_radians(), r[lo].to_radians(), r[hh]]);
+    }
+    if tp.chainage_m.len() < 2 {
+        bail!("{}: fewer than 2 track points", path.display());
+    }
+    Ok(tp)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_and_reports_errors_with_line() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.nav");
+        std::fs::write(&p, "2300 100.0 30.5 114.25 20.0 1 2 3 0 0 90\n2300 100.005 30.5 114.25 20.0 1 2 3 0 0 90\n").unwrap();
+        let t = read_nav(&p).unwrap();
+        assert_eq!(t.len(), 2);
+        assert!((t.t_s[0] - (2300.0 * 604800.0 + 100.0)).abs() < 1e-6);
+        assert!((t.rpy_rad[0][2] - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        std::fs::write(
+            &p,
+            "2300 100.0 30.5 114.25 20.0 1 2 3 0 0 90\n2300 100.0 30.5 x 20 1 2 3 0 0 90\n",
+        )
+        .unwrap();
+        let e = read_nav(&p).unwrap_err().to_string();
+        assert!(e.contains("a.nav:2") && e.contains("column 4"), "{e}");
+        std::fs::write(
+            &p,
+            "2300 100.0 30.5 114.25 20.0 1 2 3 0 0 90\n2300 100.0 30.5\n",
+        )
+        .unwrap();
+        let e = read_nav(&p).unwrap_err().to_string();
+        assert!(e.contains("a.nav:2") && e.contains("11 columns"), "{e}");
+    }
+}
