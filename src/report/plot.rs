@@ -123,6 +123,7 @@ fn errors_plot(path: &Path, m: &ModeResult) -> anyhow::Result<()> {
         ch.configure_mesh()
             .x_desc("distance travelled (m)")
             .y_desc(format!("{} error (mm)", AXIS_NAMES[a]))
+            .y_label_formatter(&|v| format!("{v:.3}"))
             .label_style(("sans-serif", 16))
             .axis_desc_style(("sans-serif", 18))
             .draw()
