@@ -93,6 +93,34 @@ pub fn delta_v_series(
     out
 }
 
+/// ΔV at one grid point `mid` (the value [`delta_v_series`] holds there),
+/// without allocation: the largest |dev(a) − dev(a+S)| over the pairs whose
+/// mid point is `mid`, on every chord that fits in 0..n.
+pub fn delta_v_at(
+    n: usize,
+    spec: ChordSpec,
+    mid: usize,
+    dev: impl Fn(usize, usize, usize) -> f64,
+) -> Option<f64> {
+    let (c, s) = (spec.chord, spec.spacing);
+    let mut best: Option<f64> = None;
+    for k in 0..c / s {
+        let off = k * s + s / 2;
+        if mid < off || mid - off + c >= n {
+            continue;
+        }
+        let j = mid - off;
+        let (a, b) = (j + k * s, j + (k + 1) * s);
+        let da = if a == j { 0.0 } else { dev(j, j + c, a) };
+        let db = if b == j + c { 0.0 } else { dev(j, j + c, b) };
+        let v = (da - db).abs();
+        if best.is_none_or(|x| v > x) {
+            best = Some(v);
+        }
+    }
+    best
+}
+
 /// Mid-chord versine deviation series for a symmetric chord of 2h steps:
 /// `dev(i−h, i+h, i)` at each i with both ends on the grid.
 pub fn midchord_series(
@@ -210,6 +238,17 @@ mod tests {
                 best = best.max((e(j, a) - e(j, a + 5.0)).abs());
             }
             assert!((dv[mid].unwrap() - best).abs() < 1e-12, "mid {mid}");
+        }
+        // the single-point form used by the monitor gives the same series
+        for mid in 0..n {
+            let at = delta_v_at(n, spec, mid, |i0, i1, i| {
+                versine_vertical(&meas, i0, i1, i) - versine_vertical(&des, i0, i1, i)
+            });
+            match (at, dv[mid]) {
+                (Some(a), Some(b)) => assert!((a - b).abs() < 1e-15),
+                (None, None) => {}
+                x => panic!("mid {mid}: {x:?}"),
+            }
         }
         // the 1.5 mm, 20 m sinusoid exceeds the 2 mm limit somewhere
         let mx = dv.iter().flatten().cloned().fold(0.0, f64::max);
