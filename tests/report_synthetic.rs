@@ -112,6 +112,25 @@ fn write_survey(dir: &Path) {
             .unwrap();
         }
     }
+    // track.csv: rail-contact-point truth at every sleeper (lever arm 0 here)
+    let mut track = String::from("chainage_m,lat_deg,lon_deg,h_m\n");
+    for k in 0..=1600 {
+        let s = k as f64 * 0.625;
+        let up = 0.003 * s + s * s / 60000.0 + bump(s, 400.0, 3e-3);
+        let p = blh_from_ned_offset(
+            &origin,
+            &nalgebra::Vector3::new(s, bump(s, 650.0, 2.5e-3), -up),
+        );
+        writeln!(
+            track,
+            "{s:.3},{:.12},{:.12},{:.6}",
+            p[0].to_degrees(),
+            p[1].to_degrees(),
+            p[2]
+        )
+        .unwrap();
+    }
+    std::fs::write(dir.join("track.csv"), track).unwrap();
     std::fs::write(dir.join("truth.nav"), truth).unwrap();
     std::fs::write(dir.join("est.nav"), est).unwrap();
 }
@@ -229,6 +248,26 @@ fn report_on_synthetic_survey_matches_closed_forms() {
     // ΔV error vs the truth's own ΔV is bounded by the relative error at 5 m
     let dv = &r["irregularity"]["shortwave_error_vs_truth"]["lateral"]["max_abs_mm"];
     assert!(dv.as_f64().unwrap() < 0.6, "{dv}");
+
+    // against the sleeper points (track.csv): lateral and vertical as above,
+    // along is null (no along-track information in survey points)
+    let mut c = args(dir, false);
+    c.track = Some(dir.join("track.csv"));
+    c.out = dir.join("out_track");
+    run(&c).unwrap();
+    let r = read_report(&c.out).unwrap();
+    assert_eq!(r["reference"], "track");
+    assert!(r["along"]["sigma1_mm"]["5"].is_null());
+    for (axis, amp, lam) in [("lateral", A_LAT, L_LAT), ("vertical", B_VERT, L_VERT)] {
+        let x = PI * 5.0 / lam;
+        let s1 = 2f64.sqrt() * amp * x.sin().abs() * 1e3;
+        let got = r[axis]["sigma1_mm"]["5"].as_f64().unwrap();
+        assert!(
+            (got - s1).abs() < 0.03 * s1,
+            "track ref {axis} σ1(5) {got} vs {s1}"
+        );
+    }
+    assert!((r["vertical"]["rms_mm"].as_f64().unwrap() - v_rms).abs() < 5e-3);
 
     // without a reference: axes are null, irregularity still there
     let b = args(dir, false);
