@@ -238,3 +238,54 @@ fn bad_settings_are_errors() {
     let t: toml::Table = toml::from_str("scales_m = [0.625, 1.25, 2.5, 5.0, 7.0]\nlimit_scale_m = 5.0\nreference_nav = \"nope.nav\"").unwrap();
     assert!(MonitorStage::new(&t, &ctx).is_err());
 }
+
+#[test]
+fn live_metrics_against_sleeper_points() {
+    // levelling / total-station points at every sleeper of the same line
+    let tmp = tempfile::tempdir().unwrap();
+    let origin = nalgebra::Vector3::new(0.6, 2.0, 50.0);
+    let mut csv = String::from("chainage_m,lat_deg,lon_deg,h_m\n");
+    for k in 0..=3000 {
+        let s = k as f64 * 0.625;
+        let p = blh_from_ned_offset(
+            &origin,
+            &nalgebra::Vector3::new(s, 0.0, -bump(s, 300.0, 3e-3)),
+        );
+        csv.push_str(&format!(
+            "{s:.3},{:.12},{:.12},{:.6}\n",
+            p[0].to_degrees(),
+            p[1].to_degrees(),
+            p[2]
+        ));
+    }
+    std::fs::write(tmp.path().join("sleepers.csv"), csv).unwrap();
+    let set = MonitorSettings {
+        reference_points: Some("sleepers.csv".into()),
+        ..Default::default()
+    };
+    let mut m = MonitorStage::from_parts(set, tmp.path(), &[true, false], &[true, true]).unwrap();
+    let mut out = Collect::default();
+    for k in 0..30_000 {
+        let (_, sm) = sample(k, 5e-3);
+        m.on_message(0, MsgRef::Smoothed(&sm), &mut out).unwrap();
+    }
+    let x = PI * 5.0 / L_LAT;
+    let s1 = 2f64.sqrt() * A_LAT * x.sin();
+    let full: Vec<_> = out.reports.iter().filter(|r| r.n_points == 321).collect();
+    assert!(full.len() > 50);
+    for r in full {
+        assert_eq!(r.with_reference, 1);
+        assert!(
+            r.sigma1_m[axis::ALONG][3].is_nan(),
+            "no along-track error against sleeper points"
+        );
+        assert!(
+            (r.sigma1_m[axis::LATERAL][3] - s1).abs() < 0.03 * s1,
+            "{} vs {s1}",
+            r.sigma1_m[axis::LATERAL][3]
+        );
+        assert!(r.sigma1_m[axis::VERTICAL][3] < 1e-6);
+        // chainage from the survey: the window spans 200 m of surveyed chainage
+        assert!((r.chainage_end_m - r.chainage_start_m - 200.0).abs() < 1e-3);
+    }
+}

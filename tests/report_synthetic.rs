@@ -160,7 +160,10 @@ fn report_on_synthetic_survey_matches_closed_forms() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     write_survey(dir);
-    let a = args(dir, true);
+    let mut a = args(dir, true);
+    // two modes, as in the paper's Table 3: the estimate and a perfect one
+    a.est.push(dir.join("truth.nav"));
+    a.label.push("perfect".into());
     run(&a).unwrap();
     let r = read_report(&a.out).unwrap();
     for f in [
