@@ -51,6 +51,8 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         restarts: u32,
     },
+    /// Relative accuracy and track-irregularity report from .nav outputs.
+    Report(crate::report::ReportArgs),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -86,5 +88,6 @@ pub fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Report(args) => crate::report::run(&args),
     }
 }

@@ -61,3 +61,4 @@ pub fn build(
 pub mod filter;
 pub mod mech;
 pub mod smoother;
+pub mod monitor;
