@@ -24,6 +24,11 @@ pub fn kinds() -> Vec<&'static str> {
         timesync::SPEC.kind,
         kfgins_source::SPEC.kind,
         pattern_source::SPEC.kind,
+        mech::SPEC.kind,
+        filter::SPEC.kind,
+        smoother::SPEC.kind,
+        monitor::SPEC.kind,
+        sim_source::SPEC.kind,
     ]
 }
 
@@ -36,6 +41,11 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "timesync" => Some(timesync::SPEC),
         "kfgins_source" => Some(kfgins_source::SPEC),
         "pattern_source" => Some(pattern_source::SPEC),
+        "mech" => Some(mech::SPEC),
+        "filter" => Some(filter::SPEC),
+        "smoother" => Some(smoother::SPEC),
+        "monitor" => Some(monitor::SPEC),
+        "sim_source" => Some(sim_source::SPEC),
         _ => None,
     }
 }
@@ -55,6 +65,14 @@ pub fn build(
         "timesync" => Ok(Box::new(timesync::TimeSync::new(settings, ctx)?)),
         "kfgins_source" => Ok(Box::new(kfgins_source::KfginsSource::new(settings, ctx)?)),
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
+        "mech" => Ok(Box::new(mech::MechStage::new(&nav_config(settings, ctx)?)?)),
+        "filter" => Ok(Box::new(filter::FilterStage::new(
+            &nav_config(settings, ctx)?,
+            &ctx.inputs_connected,
+        )?)),
+        "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
+        "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
+        "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
@@ -62,3 +80,33 @@ pub mod filter;
 pub mod mech;
 pub mod smoother;
 pub mod monitor;
+
+/// Navigation settings of the `mech` and `filter` stages. Both stages of a
+/// pipeline must see the same settings, so the usual form is
+/// `config = "path/to/config.yaml"`: a KF-GINS YAML (or railnav TOML) config,
+/// resolved relative to the pipeline file and converted to SI by
+/// [`crate::io::config`]. Without `config`, the table itself is a
+/// [`crate::nav::config::FilterConfig`] in SI keys.
+pub fn nav_config(
+    settings: &toml::Table,
+    ctx: &StageContext,
+) -> anyhow::Result<crate::nav::config::FilterConfig> {
+    if let Some(v) = settings.get("config") {
+        let rel = v
+            .as_str()
+            .ok_or_else(|| anyhow::anyhow!("`config` must be a path string, got {v}"))?;
+        if settings.len() > 1 {
+            let extra: Vec<&String> = settings.keys().filter(|k| *k != "config").collect();
+            anyhow::bail!(
+                "with `config` set, the navigation settings come from that file; unexpected keys {extra:?}"
+            );
+        }
+        let path = ctx.base_dir.join(rel);
+        let cfg = crate::io::config::Config::load(&path)?;
+        Ok(cfg.to_filter_config())
+    } else {
+        toml::Value::Table(settings.clone())
+            .try_into()
+            .map_err(|e| anyhow::anyhow!("navigation settings: {e}"))
+    }
+}
