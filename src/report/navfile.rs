@@ -47,7 +47,9 @@ pub fn read_nav(path: &Path) -> anyhow::Result<Trajectory> {
                 )
             })?;
         }
-        let t = v[0] * GPS_WEEK_S + v[1];
+        // Time base: seconds of week, as io::kfgins and the pipeline streams
+        // (KF-GINS writes week 0 in its own outputs, so the week is not compared).
+        let t = v[1];
         if let Some(&prev) = tr.t_s.last() {
             if t <= prev {
                 bail!(
@@ -132,7 +134,7 @@ mod tests {
         std::fs::write(&p, "2300 100.0 30.5 114.25 20.0 1 2 3 0 0 90\n2300 100.005 30.5 114.25 20.0 1 2 3 0 0 90\n").unwrap();
         let t = read_nav(&p).unwrap();
         assert_eq!(t.len(), 2);
-        assert!((t.t_s[0] - (2300.0 * 604800.0 + 100.0)).abs() < 1e-6);
+        assert!((t.t_s[0] - 100.0).abs() < 1e-12);
         assert!((t.rpy_rad[0][2] - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
         std::fs::write(
             &p,
