@@ -21,7 +21,11 @@
 //! kind = "kfgins_source"
 //! outputs = { imu = "imu.raw", gnss = "gnss.raw" }
 //! imu_file = "data/imu.txt"    # kind-specific settings: passed to the builder
+//! # feedback = ["port"]        # wildcard-input kinds only: inputs closing a declared loop
 //! ```
+//!
+//! Cycles are rejected unless an edge of the cycle enters through an input
+//! port declared `feedback` (the mech<->filter correction loop).
 //!
 //! Every error names the file, the line and the key.
 
@@ -469,6 +473,7 @@ impl Pipeline {
                     settings.remove("kind");
                     settings.remove("inputs");
                     settings.remove("outputs");
+                    settings.remove("feedback");
                     for (k, _) in st.iter() {
                         lines.insert(format!("{skey}.{k}"), key_line(&c, st, k));
                     }
@@ -568,7 +573,31 @@ impl Pipeline {
                         }
                         out
                     };
-                    let ins = ports("inputs", spec.inputs, &mut c);
+                    let mut ins = ports("inputs", spec.inputs, &mut c);
+                    // `feedback = ["port", ...]`: wildcard inputs that close a
+                    // declared loop (fixed ports get this from their spec).
+                    if let Some(item) = st.get("feedback") {
+                        let fl = key_line(&c, st, "feedback");
+                        let fkey = format!("{skey}.feedback");
+                        let wildcard = spec.inputs.iter().any(|p| p.wildcard);
+                        match item.as_array() {
+                            _ if !wildcard => c.err(fl, &fkey, format!(
+                                "only stages with wildcard inputs take `feedback`; kind `{kind}` declares its feedback ports itself"
+                            )),
+                            None => c.err(fl, &fkey, "expected an array of input port names"),
+                            Some(a) => {
+                                for v in a.iter() {
+                                    match v.as_str().and_then(|n| ins.iter_mut().find(|(p, _)| p.name == n)) {
+                                        Some((p, _)) => p.feedback = true,
+                                        None => c.err(fl, &fkey, format!(
+                                            "`{}` is not an input port of this stage",
+                                            v.as_str().unwrap_or("?")
+                                        )),
+                                    }
+                                }
+                            }
+                        }
+                    }
                     let outs = ports("outputs", spec.outputs, &mut c);
                     for (pi, (p, l)) in ins.iter().enumerate() {
                         if p.connected() {

@@ -356,8 +356,9 @@ impl Stage for KfginsSource {
                     return Ok(()); // not due yet
                 }
             }
-            // GNSS first on equal times (the fix belongs to that epoch).
-            if tg.is_some() && tg <= ti.or(Some(f64::INFINITY)) {
+            // IMU first on equal times: the sample at t brings the state to t,
+            // then the fix at t updates it (timesync orders ties the same way).
+            if tg.is_some() && tg < ti.or(Some(f64::INFINITY)) {
                 if let Some(g) = self.next_gnss.take() {
                     out.publish(OUT_GNSS, MsgRef::Gnss(&g));
                     self.n_gnss += 1;
@@ -463,8 +464,8 @@ mod tests {
         for w in out.0.windows(2) {
             assert!(w[0].1 <= w[1].1);
         }
-        // gnss before imu at equal time
-        assert_eq!(out.0[0].0, OUT_GNSS);
+        // imu before gnss at equal time
+        assert_eq!((out.0[0].0, out.0[1].0), (OUT_IMU, OUT_GNSS));
     }
 
     #[test]

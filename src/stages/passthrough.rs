@@ -13,7 +13,8 @@
 //! | nav/smoothed → accuracy | header; chainage start = end = dist_m, 1 point |
 //!
 //! Other inputs are consumed (counted) and not forwarded. Header `t_s`,
-//! `flags` and `sync` are kept. The stage ends when all inputs ended.
+//! `flags` and `sync` are kept. The stage ends when all inputs ended, except
+//! those listed in the stage's `feedback = [...]` (not waited for).
 
 use crate::msg::*;
 use crate::stages::api::{
@@ -83,7 +84,8 @@ impl Passthrough {
         Ok(Self {
             primary,
             out_kind: to,
-            ended: vec![false; ctx.inputs.len()],
+            // feedback inputs are not waited for
+            ended: ctx.inputs.iter().map(|p| p.feedback).collect(),
             forwarded: 0,
             consumed: 0,
         })

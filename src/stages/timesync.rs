@@ -12,12 +12,24 @@
 //!
 //! A buffered sample at t is emitted once every live input's watermark
 //! (newest time minus `window_s`) has passed t, smallest (t, input, arrival)
-//! first. An input that ended has an infinite watermark; an input lagging more
-//! than `max_wait_s` behind the newest input is treated as stalled (its
-//! watermark is the newest minus `max_wait_s`), which bounds the delay through
-//! a GNSS outage. The emitted order therefore depends only on the data, not on
-//! the arrival interleaving (given no stall), which the transport-equivalence
-//! test relies on.
+//! first; an input that ended has an infinite watermark. The emitted order
+//! therefore depends only on the data, not on the arrival interleaving, which
+//! the transport-equivalence test relies on.
+//!
+//! Back-pressure keeps the streams level: an input more than `max_lead_s`
+//! ahead of another live input is not read (`accepts` = false) until the
+//! other catches up. If the lagging input delivers nothing for
+//! `stall_timeout_s` of wall time while another is held back (a GNSS outage
+//! in the file, a dead receiver), it is declared *stalled* and no longer holds
+//! the others back, until it delivers again:
+//! - replay (default): emission still waits for its watermark (the samples
+//!   buffer here, up to `max_buffer`), so the output stays deterministic;
+//! - live (`live = true`, or a live pipeline): its watermark is ignored too,
+//!   bounding the latency through an outage; samples it later delivers older
+//!   than what was emitted are counted late.
+//!
+//! When the buffer exceeds `max_buffer` the oldest sample is emitted anyway
+//! (counted as `forced`). Stalls and forced emissions are counted and logged.
 //!
 //! `Header.sync` of every emitted message = number of messages emitted on the
 //! `gnss` output (`sync[0]`) and the `odo` output (`sync[1]`) before it.
@@ -96,7 +108,14 @@ pub struct SyncStats {
 pub struct TimeSync {
     offset_s: [f64; 3],
     window_s: f64,
-    max_wait_s: f64,
+    max_lead_s: f64,
+    stall_timeout_s: f64,
+    stalled: [bool; 3],
+    blocked_since: Option<f64>,
+    pub stalls: u64,
+    pub forced: u64,
+    live_mode: bool,
+    max_buffer: usize,
     connected: [bool; 3],
     ended: [bool; 3],
     newest: [f64; 3],
@@ -117,7 +136,10 @@ impl TimeSync {
             settings,
             &[
                 "window_s",
-                "max_wait_s",
+                "max_lead_s",
+                "stall_timeout_s",
+                "live",
+                "max_buffer",
                 "imu_offset_s",
                 "gnss_offset_s",
                 "odo_offset_s",
@@ -127,9 +149,17 @@ impl TimeSync {
         if !(0.0..=60.0).contains(&window_s) {
             return Err(SettingError::new("window_s", "expected a reorder window 0..=60 s").into());
         }
-        let max_wait_s = setting::f64(settings, "max_wait_s")?.unwrap_or(5.0);
-        if !(max_wait_s > window_s) {
-            return Err(SettingError::new("max_wait_s", "expected a time > window_s, s").into());
+        let max_lead_s = setting::f64(settings, "max_lead_s")?.unwrap_or(2.0);
+        if !(max_lead_s > window_s) {
+            return Err(SettingError::new("max_lead_s", "expected a time > window_s, s").into());
+        }
+        let stall_timeout_s = setting::f64(settings, "stall_timeout_s")?.unwrap_or(1.0);
+        if !(stall_timeout_s > 0.0) {
+            return Err(SettingError::new(
+                "stall_timeout_s",
+                "expected a positive wall-clock time, s",
+            )
+            .into());
         }
         let mut connected = [false; 3];
         for (i, c) in connected.iter_mut().enumerate() {
@@ -157,7 +187,16 @@ impl TimeSync {
                 setting::f64(settings, "odo_offset_s")?.unwrap_or(0.0),
             ],
             window_s,
-            max_wait_s,
+            max_lead_s,
+            stall_timeout_s,
+            stalled: [false; 3],
+            blocked_since: None,
+            stalls: 0,
+            forced: 0,
+            live_mode: setting::bool(settings, "live")?.unwrap_or(ctx.live),
+            max_buffer: setting::u64(settings, "max_buffer")?
+                .unwrap_or(1 << 18)
+                .max(16) as usize,
             connected,
             ended: [false; 3],
             newest: [f64::NEG_INFINITY; 3],
@@ -173,32 +212,54 @@ impl TimeSync {
         })
     }
 
+    /// Input `i` holds the others back (back-pressure).
+    fn live(&self, i: usize) -> bool {
+        self.connected[i] && !self.ended[i] && !self.stalled[i]
+    }
+
+    /// Emission waits for input `i`'s watermark.
+    fn waited_for(&self, i: usize) -> bool {
+        self.connected[i] && !self.ended[i] && !(self.stalled[i] && self.live_mode)
+    }
+
     fn watermark(&self) -> f64 {
-        let mut newest_all = f64::NEG_INFINITY;
-        for i in 0..3 {
-            if self.connected[i] && !self.ended[i] && self.seen[i] {
-                newest_all = newest_all.max(self.newest[i]);
-            }
-        }
         let mut w = f64::INFINITY;
         for i in 0..3 {
-            if !self.connected[i] || self.ended[i] {
-                continue;
+            if self.waited_for(i) {
+                w = w.min(self.newest[i] - self.window_s);
             }
-            let mut wi = self.newest[i] - self.window_s;
-            if newest_all - self.max_wait_s > wi {
-                wi = newest_all - self.max_wait_s; // stalled stream
-            }
-            w = w.min(wi);
         }
         w
+    }
+
+    /// Input `i` is held back: it leads a live input by more than max_lead_s
+    /// (or that input has not delivered anything yet).
+    fn held_back(&self, i: usize) -> bool {
+        if !self.seen[i] {
+            return false;
+        }
+        (0..3).any(|j| {
+            j != i
+                && self.live(j)
+                && (!self.seen[j] || self.newest[i] - self.newest[j] > self.max_lead_s)
+        })
     }
 
     fn emit(&mut self, out: &mut dyn Output) {
         let w = self.watermark();
         while let Some(top) = self.heap.peek() {
             if top.t > w {
-                break;
+                if self.heap.len() <= self.max_buffer {
+                    break;
+                }
+                self.forced += 1;
+                if self.forced == 1 || self.forced % 10_000 == 0 {
+                    tracing::warn!(
+                        forced = self.forced,
+                        max_buffer = self.max_buffer,
+                        "timesync: buffer full, emitting before the watermark"
+                    );
+                }
             }
             let Some(e) = self.heap.pop() else { break };
             self.emitted_t = e.t;
@@ -224,6 +285,10 @@ impl TimeSync {
     }
 
     fn accept(&mut self, input: usize, t: f64, payload: Payload) {
+        if self.stalled[input] {
+            self.stalled[input] = false;
+            tracing::info!(input, t_s = t, "timesync: stalled input delivers again");
+        }
         let st = &mut self.stats[input];
         if self.seen[input] && t == self.last_t[input] {
             st.duplicate += 1;
@@ -293,17 +358,56 @@ impl Stage for TimeSync {
         Ok(())
     }
 
+    fn accepts(&self, input: usize) -> bool {
+        input >= 3 || !self.held_back(input)
+    }
+
+    fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
+        let blocked = (0..3).any(|i| self.connected[i] && !self.ended[i] && self.held_back(i));
+        if !blocked {
+            self.blocked_since = None;
+            return Ok(());
+        }
+        let since = *self.blocked_since.get_or_insert(now_s);
+        if now_s - since < self.stall_timeout_s {
+            return Ok(());
+        }
+        // The laggards (live, behind a held-back input) are declared stalled.
+        let lead = (0..3)
+            .filter(|&i| self.connected[i] && !self.ended[i] && self.seen[i])
+            .map(|i| self.newest[i])
+            .fold(f64::NEG_INFINITY, f64::max);
+        for j in 0..3 {
+            if self.live(j) && (!self.seen[j] || lead - self.newest[j] > self.max_lead_s) {
+                self.stalled[j] = true;
+                self.stalls += 1;
+                tracing::warn!(
+                    input = j,
+                    newest_t_s = self.newest[j],
+                    lead_t_s = lead,
+                    "timesync: input silent while others wait: declared stalled"
+                );
+            }
+        }
+        self.blocked_since = None;
+        self.emit(out);
+        Ok(())
+    }
+
     fn finished(&self) -> bool {
         (0..3).all(|i| !self.connected[i] || self.ended[i]) && self.heap.is_empty()
     }
 
     fn rejected(&self) -> u64 {
-        self.stats.iter().map(|s| s.late + s.duplicate).sum()
+        self.stats.iter().map(|s| s.late + s.duplicate).sum::<u64>() + self.forced
     }
 
     fn summary(&self) -> String {
         let n = ["imu", "gnss", "odo"];
-        let mut s = format!("emitted {}", self.emitted);
+        let mut s = format!(
+            "emitted {}, stalls {}, forced {}",
+            self.emitted, self.stalls, self.forced
+        );
         for i in 0..3 {
             if self.connected[i] {
                 let st = self.stats[i];
@@ -348,8 +452,12 @@ mod tests {
         }
     }
     fn ts(window: f64) -> TimeSync {
+        ts_mode(window, false)
+    }
+    fn ts_mode(window: f64, live: bool) -> TimeSync {
         let mut set = toml::Table::new();
         set.insert("window_s".into(), toml::Value::Float(window));
+        set.insert("live".into(), toml::Value::Boolean(live));
         let ctx = StageContext {
             inputs_connected: vec![true, true, false],
             outputs_connected: vec![true, true, false],
@@ -428,16 +536,78 @@ mod tests {
     }
 
     #[test]
-    fn a_stalled_stream_does_not_hold_the_others_forever() {
+    fn a_leading_stream_is_held_back_until_the_other_catches_up() {
         let mut s = ts(0.05);
         let mut out = Rec::default();
         s.on_message(1, MsgRef::Gnss(&gnss(0.0)), &mut out).unwrap();
-        for i in 0..1000 {
+        let mut i = 0;
+        while s.accepts(0) {
+            s.on_message(0, MsgRef::Imu(&imu(i as f64 * 0.01)), &mut out)
+                .unwrap();
+            i += 1;
+        }
+        // max_lead 2 s: imu is held back just after 2 s ahead of the gnss at 0
+        assert_eq!(i, 202);
+        s.on_message(1, MsgRef::Gnss(&gnss(1.0)), &mut out).unwrap();
+        assert!(s.accepts(0));
+        assert!(!s.accepts(1) || s.newest[1] - s.newest[0] <= s.max_lead_s);
+    }
+
+    fn fill_until_held_back(s: &mut TimeSync, out: &mut Rec) -> usize {
+        s.on_message(1, MsgRef::Gnss(&gnss(0.0)), out).unwrap();
+        let mut i = 0;
+        while s.accepts(0) {
+            s.on_message(0, MsgRef::Imu(&imu(i as f64 * 0.01)), out)
+                .unwrap();
+            i += 1;
+        }
+        i
+    }
+
+    #[test]
+    fn live_a_silent_stream_is_declared_stalled_and_ignored() {
+        let mut s = ts_mode(0.05, true);
+        let mut out = Rec::default();
+        fill_until_held_back(&mut s, &mut out);
+        let before = out.0.len();
+        s.on_tick(10.0, &mut out).unwrap();
+        s.on_tick(10.5, &mut out).unwrap();
+        assert!(!s.accepts(0), "not yet: 0.5 s < stall timeout");
+        s.on_tick(11.1, &mut out).unwrap();
+        assert_eq!(s.stalls, 1);
+        assert!(s.accepts(0), "imu flows again");
+        assert!(
+            out.0.len() > before,
+            "buffered imu emitted up to its own watermark"
+        );
+        // gnss comes back with an old fix: late, counted
+        s.on_message(1, MsgRef::Gnss(&gnss(0.5)), &mut out).unwrap();
+        assert_eq!(s.stats[1].late, 1);
+    }
+
+    #[test]
+    fn replay_a_silent_stream_is_stalled_but_still_waited_for() {
+        let mut s = ts(0.05);
+        let mut out = Rec::default();
+        fill_until_held_back(&mut s, &mut out);
+        s.on_tick(10.0, &mut out).unwrap();
+        s.on_tick(11.1, &mut out).unwrap();
+        assert_eq!(s.stalls, 1);
+        assert!(s.accepts(0), "reading resumes");
+        let before = out.0.len();
+        for i in 300..400 {
             s.on_message(0, MsgRef::Imu(&imu(i as f64 * 0.01)), &mut out)
                 .unwrap();
         }
-        // newest imu 9.99; gnss stalled at 0: watermark 9.99 - max_wait 5
-        let last = out.0.last().unwrap().1;
-        assert!(last > 4.9 && last <= 4.99 + 1e-9, "last emitted {last}");
+        assert_eq!(out.0.len(), before, "emission waits for the gnss watermark");
+        // the late-starting gnss arrives: nothing is late, order is by time
+        s.on_message(1, MsgRef::Gnss(&gnss(0.5)), &mut out).unwrap();
+        assert_eq!(s.stats[1].late, 0);
+        s.on_end_of_stream(0, &mut out).unwrap();
+        s.on_end_of_stream(1, &mut out).unwrap();
+        for w in out.0.windows(2) {
+            assert!(w[0].1 <= w[1].1);
+        }
+        assert!(s.finished());
     }
 }

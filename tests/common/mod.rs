@@ -1,0 +1,99 @@
+//! Helpers shared by the multi-process integration tests.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+pub fn railnav() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_railnav"))
+}
+
+/// A pipeline name unique to this test process and `tag` (iceoryx2 service
+/// names are global on the machine).
+pub fn unique(tag: &str) -> String {
+    format!("t{}-{tag}", std::process::id())
+}
+
+/// `railnav run FILE --out OUT`, waiting for the end.
+pub fn run(file: &Path, out: &Path) -> Output {
+    Command::new(railnav())
+        .arg("run")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("RUST_LOG", "info")
+        .output()
+        .expect("spawn railnav run")
+}
+
+/// `railnav run` in the background (stdout/stderr to files in `out`).
+pub fn spawn(file: &Path, out: &Path) -> Child {
+    std::fs::create_dir_all(out).unwrap();
+    let so = std::fs::File::create(out.join("run.stdout")).unwrap();
+    let se = std::fs::File::create(out.join("run.stderr")).unwrap();
+    Command::new(railnav())
+        .arg("run")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::from(so))
+        .stderr(Stdio::from(se))
+        .spawn()
+        .expect("spawn railnav run")
+}
+
+pub fn summary(out: &Path) -> serde_json::Value {
+    let s = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&s).unwrap()
+}
+
+pub fn stage<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    summary["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("no stage {name} in {summary}"))
+}
+
+pub fn u(v: &serde_json::Value, key: &str) -> u64 {
+    v[key].as_u64().unwrap_or_else(|| panic!("{key} in {v}"))
+}
+
+pub fn show(o: &Output) -> String {
+    format!(
+        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// PIDs of running `railnav stage NAME --pipeline FILE` processes.
+pub fn stage_pids(name: &str, file: &Path) -> Vec<u32> {
+    let mut v = Vec::new();
+    let want = file.to_string_lossy().to_string();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args.len() > 3
+            && args[1] == "stage"
+            && args[2] == name
+            && args.iter().any(|a| *a == want)
+        {
+            v.push(pid);
+        }
+    }
+    v
+}
