@@ -97,3 +97,25 @@ pub fn stage_pids(name: &str, file: &Path) -> Vec<u32> {
     }
     v
 }
+
+/// `s` without ANSI escape sequences (log colours).
+pub fn plain(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut it = s.chars().peekable();
+    while let Some(c) = it.next() {
+        if c == '\u{1b}' {
+            // ESC [ ... final byte in @..~
+            if it.peek() == Some(&'[') {
+                it.next();
+                for d in it.by_ref() {
+                    if ('@'..='~').contains(&d) {
+                        break;
+                    }
+                }
+            }
+            continue;
+        }
+        out.push(c);
+    }
+    out
+}

@@ -1,0 +1,198 @@
+//! Promises (issue 2, fault test): `kill -9` of a middle stage during a live
+//! run -> the supervisor cleans up its dead iceoryx2 node and restarts it,
+//! output resumes to the end of the stream, and the lost messages are
+//! reported (sequence gaps / undelivered sends), not hidden. And: a stage
+//! that cannot be kept alive makes `railnav run` exit non-zero with the reason.
+
+mod common;
+use common::*;
+use std::time::{Duration, Instant};
+
+const COUNT: u64 = 6000;
+
+fn chain(name: &str) -> String {
+    format!(
+        r#"[pipeline]
+name = "{name}"
+tick_ms = 10
+max_restarts = 2
+restart_backoff_ms = 100
+
+[channels.a]
+type = "imu"
+block_timeout_ms = 300
+[channels.b]
+type = "imu"
+block_timeout_ms = 300
+
+[stages.src]
+kind = "pattern_source"
+outputs = {{ imu = "src" }}
+count = {COUNT}
+rate_hz = 1000.0
+
+[stages.a]
+kind = "passthrough"
+inputs = {{ in = "src" }}
+outputs = {{ out = "a" }}
+
+[stages.b]
+kind = "passthrough"
+inputs = {{ in = "a" }}
+outputs = {{ out = "b" }}
+
+[stages.c]
+kind = "passthrough"
+inputs = {{ in = "b" }}
+outputs = {{ out = "c" }}
+
+[channels.c]
+type = "imu"
+[channels.src]
+type = "imu"
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ c = "c" }}
+"#
+    )
+}
+
+#[test]
+fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("crash.toml");
+    std::fs::write(&file, chain(&unique("crash"))).unwrap();
+    let out = dir.path().join("out");
+    let mut run = spawn(&file, &out);
+
+    // wait until b runs and data flows, then kill -9 it
+    let t0 = Instant::now();
+    let victim = loop {
+        let pids = stage_pids("b", &file);
+        if let Some(&p) = pids.first() {
+            if t0.elapsed() > Duration::from_millis(2500) {
+                break p;
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "stage b never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // SAFETY: kill(2) on a pid we found as our own pipeline's stage
+    assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
+
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(90) {
+            let _ = run.kill();
+            panic!("pipeline did not finish after the crash");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let stderr = std::fs::read_to_string(out.join("run.stderr")).unwrap();
+    let stdout = std::fs::read_to_string(out.join("run.stdout")).unwrap();
+    assert!(status.success(), "{status:?}\n{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("stage crashed; restart scheduled"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("stage restart"), "{stderr}");
+
+    let s = summary(&out);
+    let b = stage(&s, "b");
+    assert_eq!(u(b, "restarts"), 1, "{s}");
+    assert_ne!(u(b, "pid"), victim as u64, "a new process");
+
+    // output resumed: the sink saw the stream up to its very last sample
+    let st: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap())
+            .unwrap();
+    let c = &st["c"];
+    assert_eq!(c["ended"], true, "{st}");
+    let last_t = c["last_t_s"].as_f64().unwrap();
+    assert!(
+        (last_t - (COUNT - 1) as f64 * 0.005).abs() < 1e-9,
+        "last sample reached the sink: {st}"
+    );
+    let received = c["count"].as_u64().unwrap();
+
+    // nothing hidden: what the sink misses is reported as gaps or undelivered
+    let lost = COUNT - received;
+    let gaps: u64 = ["b", "c", "sink"]
+        .iter()
+        .map(|n| u(stage(&s, n), "gaps"))
+        .sum();
+    let undelivered: u64 = ["a", "b"]
+        .iter()
+        .map(|n| u(stage(&s, n), "undelivered"))
+        .sum();
+    eprintln!("lost {lost}, gaps {gaps}, undelivered {undelivered}\n{s}");
+    assert!(lost > 0, "a kill -9 loses the samples in flight: {s}");
+    // every lost message shows up exactly once as a sequence gap downstream
+    // of where it was lost (the restarted stage continues its counters and
+    // its output sequence numbers from its state file)
+    assert_eq!(
+        gaps, lost,
+        "loss must be reported exactly: gaps {gaps} undelivered {undelivered}\n{s}"
+    );
+    assert!(
+        u(stage(&s, "b"), "gaps") > 0,
+        "the restarted stage reports the gap on its input: {s}"
+    );
+    // the upstream and downstream stages were never restarted
+    for n in ["src", "a", "c", "sink"] {
+        assert_eq!(u(stage(&s, n), "restarts"), 0, "{n}");
+    }
+}
+
+#[test]
+fn a_stage_that_keeps_failing_makes_run_exit_non_zero_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    // a malformed line in the middle of the IMU file: the source fails every time
+    let mut imu = String::new();
+    for i in 0..200 {
+        imu += &format!("{} 0 0 0 0 0 0\n", 100.0 + i as f64 * 0.005);
+    }
+    imu += "101.0 0 0 zero 0 0 0\n";
+    std::fs::write(dir.path().join("imu.txt"), imu).unwrap();
+    let file = dir.path().join("fail.toml");
+    std::fs::write(
+        &file,
+        format!(
+            r#"[pipeline]
+name = "{}"
+max_restarts = 2
+restart_backoff_ms = 50
+
+[stages.src]
+kind = "kfgins_source"
+outputs = {{ imu = "imu" }}
+imu_file = "imu.txt"
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ imu = "imu" }}
+"#,
+            unique("fail")
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = run(&file, &out);
+    let text = show(&o);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("stage `src` cannot be kept alive"), "{text}");
+    assert!(text.contains("max_restarts = 2"), "{text}");
+    assert!(
+        text.contains("imu.txt:201: column 4"),
+        "the stage's own error is logged: {text}"
+    );
+    let s = summary(&out);
+    assert_eq!(s["ok"], false);
+    assert_eq!(u(stage(&s, "src"), "restarts"), 2);
+}
