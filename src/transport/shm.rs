@@ -327,6 +327,20 @@ struct ShmOut<T: Message> {
     tap: Option<Pub<T>>,
     expected: usize,
     dirty: bool,
+    last_notify: Instant,
+}
+
+/// Minimum interval between two notifications of one output during a burst.
+const NOTIFY_MIN_GAP: Duration = Duration::from_micros(50);
+
+impl<T: Message> ShmOut<T> {
+    fn notify_now(&mut self) {
+        let _ = self.main.notifier.notify();
+        if let Some(t) = &self.tap {
+            let _ = t.notifier.notify();
+        }
+        self.dirty = false;
+    }
 }
 
 impl<T: Message> OutPort for ShmOut<T> {
@@ -352,7 +366,15 @@ impl<T: Message> OutPort for ShmOut<T> {
         if let Some(t) = &self.tap {
             t.send(&v)?;
         }
-        self.dirty = true;
+        // Wake the consumers at once, but at most every NOTIFY_MIN_GAP during
+        // bursts (the rest is covered by the notify at the end of the wake).
+        let now = Instant::now();
+        if now.duration_since(self.last_notify) >= NOTIFY_MIN_GAP {
+            self.notify_now();
+            self.last_notify = now;
+        } else {
+            self.dirty = true;
+        }
         Ok(n)
     }
     fn expected(&self) -> usize {
@@ -360,11 +382,8 @@ impl<T: Message> OutPort for ShmOut<T> {
     }
     fn notify(&mut self) {
         if self.dirty {
-            let _ = self.main.notifier.notify();
-            if let Some(t) = &self.tap {
-                let _ = t.notifier.notify();
-            }
-            self.dirty = false;
+            self.notify_now();
+            self.last_notify = Instant::now();
         }
     }
 }
@@ -420,12 +439,33 @@ pub fn run_stage(
     out_dir: &std::path::Path,
     restarts: u32,
 ) -> anyhow::Result<Ending> {
+    run_stage_with(p, name, out_dir, restarts, &mut |st, ctx| {
+        crate::stages::build(&st.kind, &st.settings, ctx)
+    })
+}
+
+/// Builds the stage object of a stage instance.
+pub type StageBuilder<'b> = dyn FnMut(
+        &crate::pipeline::StageInst,
+        &crate::stages::api::StageContext,
+    ) -> anyhow::Result<Box<dyn crate::stages::api::Stage>>
+    + 'b;
+
+/// Like [`run_stage`], with the stage object made by `build` (benchmarks and
+/// tools substitute instrumented stages).
+pub fn run_stage_with(
+    p: &Pipeline,
+    name: &str,
+    out_dir: &std::path::Path,
+    restarts: u32,
+    build: &mut StageBuilder<'_>,
+) -> anyhow::Result<Ending> {
     let si = p
         .stage_index(name)
         .ok_or_else(|| anyhow::anyhow!("{}: no stage `{name}`", p.path.display()))?;
     let st = &p.stages[si];
     let ctx = p.context(si, out_dir, restarts);
-    let mut stage = crate::stages::build(&st.kind, &st.settings, &ctx).map_err(|e| {
+    let mut stage = build(st, &ctx).map_err(|e| {
         let (line, key, msg) = p.describe_build_error(si, &e);
         anyhow::anyhow!("{}:{line}: `{key}`: {msg}", p.path.display())
     })?;
@@ -496,7 +536,7 @@ pub fn run_stage(
             let chc = ch.clone();
             waits.push((desc.service.clone(), Box::new(move || chc.pubsub.dynamic_config().number_of_subscribers()), expected));
             keep_in.push(Box::new(ch));
-            Box::new(ShmOut::<T> { main, tap, expected, dirty: false }) as Box<dyn OutPort>
+            Box::new(ShmOut::<T> { main, tap, expected, dirty: false, last_notify: Instant::now() - NOTIFY_MIN_GAP }) as Box<dyn OutPort>
         });
         outputs.push(Some(out));
     }

@@ -1,0 +1,382 @@
+//! `bench-transport`: latency and throughput of the railnav stage runtime over
+//! iceoryx2 (`shm`), measured through the real supervisor, stage processes and
+//! stage loop (WaitSet on events + 10 ms tick, always draining).
+//!
+//! Scenarios (each repeated `--reps` times; the table prints the medians):
+//! - `hop@200Hz`   source -> sink, paced at 200 Hz: one process hop;
+//! - `hop@max`     the same, as fast as the channel accepts (`--max-count` msgs);
+//! - `chain@200Hz` ingest -> timesync (window 0) -> mech -> filter -> sink:
+//!                 the ingest -> filter-output latency over 4 process hops
+//!                 (mech and filter are passthroughs until the real stages land);
+//! - `chain@max`   the chain at full rate (throughput).
+//!
+//! The source stamps `header.t_s` with CLOCK_MONOTONIC right before publishing;
+//! every stage keeps `t_s`; the sink records `now - t_s` per message.
+//!
+//! Usage: `cargo run --release --bin bench-transport -- [--seconds 10] [--reps 3] [--max-count 200000]`
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use clap::{Parser, Subcommand};
+use railnav::msg::*;
+use railnav::pipeline::supervisor::{run, RunOptions};
+use railnav::pipeline::Pipeline;
+use railnav::stages::api::{Output, Stage, StageContext};
+
+#[derive(Parser)]
+#[command(
+    name = "bench-transport",
+    about = "railnav transport latency/throughput benchmark"
+)]
+struct Cli {
+    /// Seconds per paced (200 Hz) run.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Repetitions per scenario (medians are printed).
+    #[arg(long, default_value_t = 3)]
+    reps: usize,
+    /// Messages per max-rate run.
+    #[arg(long, default_value_t = 200_000)]
+    max_count: u64,
+    /// Only these scenarios (comma separated: hop200,hopmax,chain200,chainmax).
+    #[arg(long)]
+    only: Option<String>,
+    #[command(subcommand)]
+    child: Option<Child>,
+}
+
+#[derive(Subcommand)]
+enum Child {
+    /// (internal) run one stage, as spawned by the supervisor.
+    Stage {
+        name: String,
+        #[arg(long)]
+        pipeline: PathBuf,
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        restarts: u32,
+    },
+}
+
+fn mono_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: plain clock_gettime into a local.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+struct BenchSource {
+    count: u64,
+    rate_hz: f64,
+    next: u64,
+    start: f64,
+}
+
+impl Stage for BenchSource {
+    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn on_tick(&mut self, _now: f64, out: &mut dyn Output) -> anyhow::Result<()> {
+        let mut s = ImuSample {
+            dt_s: 0.005,
+            dtheta_rad: [1e-5, 0.0, 0.0],
+            dvel_mps: [0.0, 0.0, -0.049],
+            ..Default::default()
+        };
+        if self.rate_hz <= 0.0 {
+            let end = (self.next + 1024).min(self.count);
+            while self.next < end {
+                s.header.t_s = mono_s();
+                out.publish(0, MsgRef::Imu(&s));
+                self.next += 1;
+            }
+            return Ok(());
+        }
+        if self.start == 0.0 {
+            self.start = mono_s() + 0.2;
+        }
+        let t_enter = mono_s();
+        while self.next < self.count {
+            let due = self.start + self.next as f64 / self.rate_hz;
+            let now = mono_s();
+            if due - now > 0.05 || now - t_enter > 0.5 {
+                return Ok(()); // let the loop publish health
+            }
+            if due > now {
+                std::thread::sleep(std::time::Duration::from_secs_f64(due - now));
+            }
+            s.header.t_s = mono_s();
+            out.publish(0, MsgRef::Imu(&s));
+            self.next += 1;
+        }
+        Ok(())
+    }
+    fn finished(&self) -> bool {
+        self.next >= self.count
+    }
+}
+
+struct BenchSink {
+    lat_ns: Vec<u64>,
+    first_stamp: f64,
+    last_recv: f64,
+    ended: bool,
+    path: PathBuf,
+}
+
+impl Stage for BenchSink {
+    fn on_message(&mut self, _: usize, msg: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
+        let now = mono_s();
+        let t = msg.header().t_s;
+        if self.lat_ns.is_empty() {
+            self.first_stamp = t;
+        }
+        if self.lat_ns.len() < self.lat_ns.capacity() {
+            self.lat_ns.push(((now - t) * 1e9).max(0.0) as u64);
+        }
+        self.last_recv = now;
+        Ok(())
+    }
+    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
+        self.ended = true;
+        let mut v = self.lat_ns.clone();
+        v.sort_unstable();
+        let q = |p: f64| -> f64 {
+            if v.is_empty() {
+                return f64::NAN;
+            }
+            v[((v.len() - 1) as f64 * p).round() as usize] as f64 / 1e3
+        };
+        let n = v.len() as f64;
+        let res = serde_json::json!({
+            "n": v.len(),
+            "p50_us": q(0.5), "p99_us": q(0.99), "p999_us": q(0.999), "max_us": q(1.0),
+            "throughput_msgs_per_s": n / (self.last_recv - self.first_stamp),
+        });
+        std::fs::write(&self.path, res.to_string())?;
+        Ok(())
+    }
+    fn finished(&self) -> bool {
+        self.ended
+    }
+}
+
+fn build(st: &railnav::pipeline::StageInst, ctx: &StageContext) -> anyhow::Result<Box<dyn Stage>> {
+    match st.name.as_str() {
+        "src" => Ok(Box::new(BenchSource {
+            count: st
+                .settings
+                .get("count")
+                .and_then(|v| v.as_integer())
+                .unwrap_or(1000) as u64,
+            rate_hz: st
+                .settings
+                .get("rate_hz")
+                .and_then(|v| v.as_float())
+                .unwrap_or(0.0),
+            next: 0,
+            start: 0.0,
+        })),
+        "sink" => Ok(Box::new(BenchSink {
+            lat_ns: Vec::with_capacity(8_000_000),
+            first_stamp: 0.0,
+            last_recv: 0.0,
+            ended: false,
+            path: ctx.out_dir.join("bench.json"),
+        })),
+        _ => railnav::stages::build(&st.kind, &st.settings, ctx),
+    }
+}
+
+fn pipeline_text(name: &str, chain: bool, count: u64, rate_hz: f64) -> String {
+    let mut s = format!(
+        r#"[pipeline]
+name = "{name}"
+tick_ms = 10
+
+[stages.src]
+kind = "pattern_source"
+outputs = {{ imu = "imu.raw" }}
+count = {count}
+rate_hz = {rate_hz:.1}
+"#
+    );
+    if chain {
+        s += r#"
+[stages.timesync]
+kind = "timesync"
+inputs = { imu = "imu.raw" }
+outputs = { imu = "imu" }
+window_s = 0.0
+
+[stages.mech]
+kind = "passthrough"
+inputs = { imu = "imu" }
+outputs = { nav = "nav.ins" }
+
+[stages.filter]
+kind = "passthrough"
+inputs = { nav = "nav.ins" }
+outputs = { nav = "nav.filter" }
+
+[channels."nav.ins"]
+type = "nav"
+tap = false
+[channels."nav.filter"]
+type = "nav"
+tap = false
+[channels.imu]
+tap = false
+[channels."imu.raw"]
+tap = false
+
+[stages.sink]
+kind = "stats_sink"
+inputs = { nav = "nav.filter" }
+"#;
+    } else {
+        s += r#"
+[channels."imu.raw"]
+tap = false
+
+[stages.sink]
+kind = "stats_sink"
+inputs = { imu = "imu.raw" }
+"#;
+    }
+    s
+}
+
+fn run_once(
+    dir: &Path,
+    tag: &str,
+    chain: bool,
+    count: u64,
+    rate_hz: f64,
+) -> anyhow::Result<serde_json::Value> {
+    let name = format!("bench{}-{tag}", std::process::id());
+    let file = dir.join(format!("{tag}.toml"));
+    std::fs::write(&file, pipeline_text(&name, chain, count, rate_hz))?;
+    let out = dir.join(format!("out-{tag}"));
+    std::fs::create_dir_all(&out)?;
+    let p = Pipeline::load(&file, true).map_err(anyhow::Error::new)?;
+    let mut opts = RunOptions::new(out.clone())?;
+    opts.exe = std::env::current_exe()?;
+    let stop = AtomicBool::new(false);
+    let o = run(&p, &opts, &stop)?;
+    anyhow::ensure!(o.ok, "run failed: {:?}", o.reason);
+    for r in &o.reports {
+        anyhow::ensure!(
+            r.gaps == 0 && r.undelivered == 0,
+            "loss in {}: {r:?}",
+            r.name
+        );
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bench.json"))?)?;
+    anyhow::ensure!(
+        v["n"].as_u64() == Some(count),
+        "sink got {} of {count}",
+        v["n"]
+    );
+    Ok(v)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    railnav::telemetry::init(false);
+    if let Some(Child::Stage {
+        name,
+        pipeline,
+        out,
+        restarts,
+    }) = cli.child
+    {
+        railnav::transport::shm::quiet_iceoryx2_log();
+        let p = Pipeline::load(&pipeline, false).map_err(anyhow::Error::new)?;
+        let out = out.unwrap_or_else(|| PathBuf::from("."));
+        railnav::transport::shm::install_stop_signals()?;
+        railnav::transport::shm::run_stage_with(&p, &name, &out, restarts, &mut build)?;
+        return Ok(());
+    }
+    railnav::transport::shm::quiet_iceoryx2_log();
+    let dir = tempfile_dir()?;
+    let paced = (cli.seconds * 200.0) as u64;
+    let all: [(&str, &str, bool, u64, f64, f64); 4] = [
+        ("hop200", "hop@200Hz", false, paced, 200.0, 1.0),
+        ("hopmax", "hop@max", false, cli.max_count, 0.0, 1.0),
+        (
+            "chain200",
+            "chain@200Hz (ingest->filter, 4 hops)",
+            true,
+            paced,
+            200.0,
+            4.0,
+        ),
+        (
+            "chainmax",
+            "chain@max (4 hops)",
+            true,
+            cli.max_count,
+            0.0,
+            4.0,
+        ),
+    ];
+    println!(
+        "bench-transport: {} rep(s) per scenario, medians over reps; latency one way, µs",
+        cli.reps
+    );
+    println!(
+        "{:<40} {:>9} {:>9} {:>9} {:>9} {:>14} {:>14}",
+        "scenario", "p50", "p99", "p99.9", "max", "msgs/s", "p99/hop"
+    );
+    for (key, label, chain, count, rate, hops) in all {
+        if let Some(o) = &cli.only {
+            if !o.split(',').any(|x| x == key) {
+                continue;
+            }
+        }
+        let mut res: Vec<serde_json::Value> = Vec::new();
+        for r in 0..cli.reps {
+            res.push(run_once(&dir, &format!("{key}-{r}"), chain, count, rate)?);
+        }
+        let m = |k: &str| {
+            median(
+                res.iter()
+                    .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
+                    .collect(),
+            )
+        };
+        println!(
+            "{:<40} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>14.0} {:>14.1}",
+            label,
+            m("p50_us"),
+            m("p99_us"),
+            m("p999_us"),
+            m("max_us"),
+            m("throughput_msgs_per_s"),
+            m("p99_us") / hops
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+fn tempfile_dir() -> anyhow::Result<PathBuf> {
+    let d = std::env::temp_dir().join(format!("railnav-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
