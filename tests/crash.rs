@@ -144,6 +144,13 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
         u(stage(&s, "b"), "gaps") > 0,
         "the restarted stage reports the gap on its input: {s}"
     );
+    for n in ["a", "b", "c", "sink"] {
+        assert_eq!(
+            u(stage(&s, n), "missed"),
+            0,
+            "{n}: nothing unaccounted: {s}"
+        );
+    }
     // the upstream and downstream stages were never restarted
     for n in ["src", "a", "c", "sink"] {
         assert_eq!(u(stage(&s, n), "restarts"), 0, "{n}");
@@ -195,4 +202,91 @@ inputs = {{ imu = "imu" }}
     let s = summary(&out);
     assert_eq!(s["ok"], false);
     assert_eq!(u(stage(&s, "src"), "restarts"), 2);
+}
+
+#[test]
+fn restarted_stage_whose_upstream_already_ended_is_ended_and_the_loss_reported() {
+    // src finishes at once (big buffer); b is slow (1 ms per message), so
+    // END_OF_STREAM sits in b's queue when b is killed and dies with it.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("orphan.toml");
+    std::fs::write(
+        &file,
+        format!(
+            r#"[pipeline]
+name = "{}"
+max_restarts = 2
+restart_backoff_ms = 100
+
+[channels.src]
+type = "imu"
+buffer = 8192
+
+[stages.src]
+kind = "pattern_source"
+outputs = {{ imu = "src" }}
+count = 4000
+
+[stages.b]
+kind = "passthrough"
+inputs = {{ in = "src" }}
+outputs = {{ out = "b" }}
+busy_us = 1000
+
+[channels.b]
+type = "imu"
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ b = "b" }}
+"#,
+            unique("orphan")
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let mut run = spawn(&file, &out);
+    let t0 = Instant::now();
+    let victim = loop {
+        if let Some(&p) = stage_pids("b", &file).first() {
+            if t0.elapsed() > Duration::from_millis(1500) {
+                break p;
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "b never started");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // SAFETY: kill(2) on our own pipeline's stage
+    assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "pipeline hung after the crash"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
+    assert!(status.success(), "{status:?}\n{stderr}");
+    assert!(
+        stderr.contains("all its upstream stages finished; stopping it"),
+        "{stderr}"
+    );
+    let s = summary(&out);
+    let b = stage(&s, "b");
+    assert_eq!(u(b, "restarts"), 1);
+    let received = u(b, "msgs_in");
+    assert!(received < 4000, "{s}");
+    // what b never got is reported as `missed` (published - received - gaps)
+    assert_eq!(u(b, "missed") + u(b, "gaps") + received, 4000, "{s}");
+    assert!(u(b, "missed") > 0, "{s}");
+    let st: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        st["b"]["ended"], true,
+        "END_OF_STREAM reached the sink: {st}"
+    );
 }

@@ -37,6 +37,7 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
     for st in stages {
         assert_eq!(u(st, "gaps"), 0, "gaps in {st}");
         assert_eq!(u(st, "undelivered"), 0, "undelivered in {st}");
+        assert_eq!(u(st, "missed"), 0, "missed in {st}");
         assert_eq!(u(st, "restarts"), 0, "restarts in {st}");
         assert_eq!(st["ending"], "finished", "{st}");
     }

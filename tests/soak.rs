@@ -68,6 +68,7 @@ fn soak_300k_messages_over_5_process_hops_zero_loss_no_stall() {
     for st in s["stages"].as_array().unwrap() {
         assert_eq!(u(st, "gaps"), 0, "{st}");
         assert_eq!(u(st, "undelivered"), 0, "{st}");
+        assert_eq!(u(st, "missed"), 0, "{st}");
         assert_eq!(u(st, "restarts"), 0, "{st}");
     }
     let st: serde_json::Value =

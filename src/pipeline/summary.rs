@@ -13,6 +13,10 @@ pub struct StageReport {
     pub gaps: u64,
     /// Sends that reached fewer consumers than the pipeline has.
     pub undelivered: u64,
+    /// Messages the upstream publishers sent that this stage neither received
+    /// nor counted as a gap (e.g. END_OF_STREAM lost with a crashed process):
+    /// sum over inputs of published - received - gaps, from the final health.
+    pub missed: u64,
     pub rejected: u64,
     pub restarts: u32,
     pub wall_s: f64,
@@ -23,7 +27,7 @@ pub struct StageReport {
 /// A plain-text table of the reports.
 pub fn table(reports: &[StageReport]) -> String {
     let mut s = format!(
-        "{:<14} {:<14} {:>8} {:>10} {:>10} {:>6} {:>11} {:>8} {:>8} {:>8}  {}\n",
+        "{:<14} {:<14} {:>8} {:>10} {:>10} {:>6} {:>11} {:>6} {:>8} {:>8} {:>8}  {}\n",
         "stage",
         "kind",
         "pid",
@@ -31,6 +35,7 @@ pub fn table(reports: &[StageReport]) -> String {
         "msgs_out",
         "gaps",
         "undelivered",
+        "missed",
         "rejected",
         "restarts",
         "wall_s",
@@ -38,7 +43,7 @@ pub fn table(reports: &[StageReport]) -> String {
     );
     for r in reports {
         s += &format!(
-            "{:<14} {:<14} {:>8} {:>10} {:>10} {:>6} {:>11} {:>8} {:>8} {:>8.2}  {}\n",
+            "{:<14} {:<14} {:>8} {:>10} {:>10} {:>6} {:>11} {:>6} {:>8} {:>8} {:>8.2}  {}\n",
             r.name,
             r.kind,
             r.pid,
@@ -46,6 +51,7 @@ pub fn table(reports: &[StageReport]) -> String {
             r.msgs_out,
             r.gaps,
             r.undelivered,
+            r.missed,
             r.rejected,
             r.restarts,
             r.wall_s,

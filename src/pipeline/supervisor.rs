@@ -139,6 +139,8 @@ struct Slot {
     silent_warned: bool,
     pids: Vec<u32>,
     term_sent: Option<Instant>,
+    /// When all upstream stages of this (restarted) stage had finished.
+    upstream_done_at: Option<Instant>,
     exit: String,
 }
 
@@ -189,6 +191,7 @@ impl<'a> Supervisor<'a> {
                 silent_warned: false,
                 pids: Vec::new(),
                 term_sent: None,
+                upstream_done_at: None,
                 exit: String::new(),
             })
             .collect();
@@ -496,6 +499,9 @@ impl<'a> Supervisor<'a> {
                     _ => {}
                 }
             }
+            if stopping.is_none() {
+                self.end_orphans(now);
+            }
             if self
                 .slots
                 .iter()
@@ -515,6 +521,62 @@ impl<'a> Supervisor<'a> {
             reason: failure,
             reports,
         })
+    }
+
+    /// A restarted stage may have missed the END_OF_STREAM of an upstream
+    /// stage that finished while it was down (the dead process consumed it,
+    /// or it was sent before the new one subscribed). Once all its upstream
+    /// stages have finished, give it `ORPHAN_GRACE` to end by itself, then
+    /// SIGTERM it: it drains what is queued and sends END_OF_STREAM on.
+    fn end_orphans(&mut self, now: Instant) {
+        const ORPHAN_GRACE: Duration = Duration::from_secs(3);
+        for i in 0..self.slots.len() {
+            if self.slots[i].restarts == 0 || !matches!(self.slots[i].state, State::Running) {
+                continue;
+            }
+            let st = &self.p.stages[i];
+            let ups: Vec<usize> = st
+                .inputs
+                .iter()
+                .filter(|p| p.connected() && !p.feedback)
+                .filter_map(|p| self.p.channels.get(&p.channel).map(|c| c.publisher.0))
+                .collect();
+            if ups.is_empty() || !ups.iter().all(|&u| self.slots[u].state == State::Done) {
+                self.slots[i].upstream_done_at = None;
+                continue;
+            }
+            let t = *self.slots[i].upstream_done_at.get_or_insert(now);
+            if now.duration_since(t) > ORPHAN_GRACE && self.slots[i].term_sent.is_none() {
+                tracing::warn!(
+                    stage = st.name.as_str(),
+                    "restarted stage: all its upstream stages finished; stopping it (its END_OF_STREAM may have been lost in the crash)"
+                );
+                self.signal(i, libc::SIGTERM);
+                self.slots[i].term_sent = Some(now);
+            }
+        }
+    }
+
+    /// Sum over the inputs of stage `i`: published upstream - received - gaps.
+    fn missed(&self, i: usize) -> u64 {
+        let Some(h) = self.slots[i].last_health else {
+            return 0;
+        };
+        let mut m = 0u64;
+        for (pi, port) in self.p.stages[i].inputs.iter().enumerate() {
+            let Some(ch) = self.p.channels.get(&port.channel) else {
+                continue;
+            };
+            let (ps, po) = ch.publisher;
+            let Some(up) = self.slots[ps].last_health else {
+                continue;
+            };
+            if pi >= h.received.len() || po >= up.published.len() {
+                continue;
+            }
+            m += up.published[po].saturating_sub(h.received[pi] + h.gap_msgs[pi]);
+        }
+        m
     }
 
     fn reports(&self) -> Vec<StageReport> {
@@ -537,6 +599,7 @@ impl<'a> Supervisor<'a> {
                     msgs_out: h.published.iter().sum(),
                     gaps: h.gap_msgs.iter().sum(),
                     undelivered: h.undelivered.iter().sum(),
+                    missed: self.missed(i),
                     rejected: h.rejected,
                     restarts: s.restarts,
                     wall_s: wall,

@@ -12,7 +12,9 @@
 //! | smoothed → nav | the `nav` part |
 //! | nav/smoothed → accuracy | header; chainage start = end = dist_m, 1 point |
 //!
-//! Other inputs are consumed (counted) and not forwarded. Header `t_s`,
+//! `busy_us` simulates that much processing time per forwarded message
+//! (tests and benchmarks of back-pressure). Other inputs are consumed
+//! (counted) and not forwarded. Header `t_s`,
 //! `flags` and `sync` are kept. The stage ends when all inputs ended, except
 //! those listed in the stage's `feedback = [...]` (not waited for).
 
@@ -35,6 +37,8 @@ pub struct Passthrough {
     ended: Vec<bool>,
     forwarded: u64,
     consumed: u64,
+    /// Simulated processing time per primary message (tests, benchmarks).
+    busy: std::time::Duration,
 }
 
 fn supported(from: MsgKind, to: MsgKind) -> bool {
@@ -53,7 +57,8 @@ fn supported(from: MsgKind, to: MsgKind) -> bool {
 
 impl Passthrough {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(settings, &["primary"])?;
+        check_keys(settings, &["primary", "busy_us"])?;
+        let busy_us = setting::u64(settings, "busy_us")?.unwrap_or(0);
         if ctx.inputs.is_empty() {
             return Err(SettingError::new("inputs", "passthrough needs at least one input").into());
         }
@@ -88,6 +93,7 @@ impl Passthrough {
             ended: ctx.inputs.iter().map(|p| p.feedback).collect(),
             forwarded: 0,
             consumed: 0,
+            busy: std::time::Duration::from_micros(busy_us),
         })
     }
 }
@@ -123,6 +129,12 @@ impl Stage for Passthrough {
             return Ok(());
         }
         self.forwarded += 1;
+        if !self.busy.is_zero() {
+            let t0 = std::time::Instant::now();
+            while t0.elapsed() < self.busy {
+                std::hint::spin_loop();
+            }
+        }
         if msg.kind() == self.out_kind {
             out.publish(0, msg);
             return Ok(());

@@ -207,14 +207,27 @@ pub fn run_loop<'p>(
             .unwrap_or(0.0)
     };
     outs.counters.state = stage_state::RUNNING;
+    // On a stop request a source stops at once; any other stage first drains
+    // what is queued on its inputs (one last pass), then ends.
+    let mut final_pass = false;
     let ending = loop {
-        if cfg.stop.load(Ordering::Relaxed) {
-            break Ending::Stopped;
+        if !final_pass && cfg.stop.load(Ordering::Relaxed) {
+            if cfg.role == Role::Source {
+                break Ending::Stopped;
+            }
+            final_pass = true;
         }
         for i in 0..n_in {
             accepting[i] = !ended[i] && stage.accepts(i);
         }
-        wait(if busy { Duration::ZERO } else { cfg.tick }, &accepting)?;
+        wait(
+            if busy || final_pass {
+                Duration::ZERO
+            } else {
+                cfg.tick
+            },
+            &accepting,
+        )?;
         busy = false;
         outs.sent_this_wake = 0;
         let mut got_any = false;
@@ -297,6 +310,9 @@ pub fn run_loop<'p>(
         }
         if stage.finished() {
             break Ending::Finished;
+        }
+        if final_pass {
+            break Ending::Stopped;
         }
     };
     outs.counters.state = stage_state::DRAINING;

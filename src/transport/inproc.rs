@@ -257,6 +257,7 @@ pub fn run_pipeline(
                     msgs_out: counters.total_out(),
                     gaps: counters.total_gaps(),
                     undelivered: counters.total_undelivered(),
+                    missed: 0,
                     rejected: 0,
                     restarts: 0,
                     wall_s: t0.elapsed().as_secs_f64(),
