@@ -13,7 +13,9 @@ use std::path::Path;
 
 use anyhow::{bail, Result};
 
-use super::api::{Output, Stage};
+use super::api::{
+    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+};
 use crate::io::mcap::{summary_channels, McapReader};
 use crate::io::raw::{self, MsgSlots};
 use crate::msg::MsgKind;
@@ -78,6 +80,63 @@ struct Pending {
     port: usize,
     kind: MsgKind,
     t_s: f64,
+}
+
+/// Registry entry of the `mcap_replay` stage kind.
+pub const SPEC: StageSpec = StageSpec {
+    kind: KIND,
+    description: "republish channels recorded by a recorder stage (fast or at the recorded rate)",
+    inputs: &[],
+    outputs: &[PortSpec::any("any")],
+    role: Role::Source,
+};
+
+impl McapReplay {
+    /// Builder for pipeline files: `file` (relative to the pipeline file),
+    /// `pace = "fast" | "recorded"`, `speed`, `batch`,
+    /// `on_truncation = "error" | "stop"`. Output port names are recorded
+    /// channel names: `outputs = { "nav.filter" = "nav.filter" }`.
+    pub fn new(settings: &toml::Table, ctx: &StageContext) -> Result<Self> {
+        check_keys(settings, SETTINGS)?;
+        let file = setting::req_str(settings, "file")?;
+        let path = ctx.base_dir.join(file);
+        let pace = setting::str(settings, "pace")?;
+        let speed = setting::f64(settings, "speed")?;
+        let batch = setting::u64(settings, "batch")?;
+        let pace = Pace::from_settings(pace, speed, batch).map_err(|e| {
+            let key = if e.to_string().contains("speed") {
+                "speed"
+            } else {
+                "pace"
+            };
+            SettingError::new(key, e.to_string())
+        })?;
+        let stop = match setting::str(settings, "on_truncation")? {
+            None | Some("error") => false,
+            Some("stop") => true,
+            Some(o) => {
+                return Err(SettingError::new(
+                    "on_truncation",
+                    format!("expected \"error\" or \"stop\", got \"{o}\""),
+                )
+                .into())
+            }
+        };
+        let outputs: Vec<(String, MsgKind)> = ctx
+            .outputs
+            .iter()
+            .map(|p| (p.name.clone(), p.kind))
+            .collect();
+        if outputs.is_empty() {
+            return Err(SettingError::new(
+                "outputs",
+                "expected at least one output, named after a recorded channel",
+            )
+            .into());
+        }
+        Self::open_with(&path, &outputs, pace, stop)
+            .map_err(|e| SettingError::new("file", format!("{e:#}")).into())
+    }
 }
 
 pub struct McapReplay {

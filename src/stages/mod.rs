@@ -4,12 +4,12 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
-pub mod sim_source;
-pub mod mcap_replay;
-pub mod recorder;
 pub mod kfgins_source;
+pub mod mcap_replay;
 pub mod passthrough;
 pub mod pattern_source;
+pub mod recorder;
+pub mod sim_source;
 pub mod sink;
 pub mod timesync;
 
@@ -24,6 +24,8 @@ pub fn kinds() -> Vec<&'static str> {
         timesync::SPEC.kind,
         kfgins_source::SPEC.kind,
         pattern_source::SPEC.kind,
+        recorder::SPEC.kind,
+        mcap_replay::SPEC.kind,
     ]
 }
 
@@ -36,6 +38,8 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "timesync" => Some(timesync::SPEC),
         "kfgins_source" => Some(kfgins_source::SPEC),
         "pattern_source" => Some(pattern_source::SPEC),
+        "recorder" => Some(recorder::SPEC),
+        "mcap_replay" => Some(mcap_replay::SPEC),
         _ => None,
     }
 }
@@ -55,10 +59,12 @@ pub fn build(
         "timesync" => Ok(Box::new(timesync::TimeSync::new(settings, ctx)?)),
         "kfgins_source" => Ok(Box::new(kfgins_source::KfginsSource::new(settings, ctx)?)),
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
+        "recorder" => Ok(Box::new(recorder::Recorder::new(settings, ctx)?)),
+        "mcap_replay" => Ok(Box::new(mcap_replay::McapReplay::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
 pub mod filter;
 pub mod mech;
-pub mod smoother;
 pub mod monitor;
+pub mod smoother;

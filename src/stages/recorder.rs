@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use super::api::{Output, Stage};
+use super::api::{
+    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+};
 use crate::io::mcap::{McapCompression, McapRecorder, RecChannel, RecordSummary};
 use crate::msg::{MsgKind, MsgRef};
 
@@ -35,6 +37,52 @@ pub fn output_path(out_dir: &Path, name: &str, file: Option<&str>, restarts: u32
         format!("{stem}.restart{restarts}.mcap")
     };
     out_dir.join(base)
+}
+
+/// Registry entry of the `recorder` stage kind.
+pub const SPEC: StageSpec = StageSpec {
+    kind: KIND,
+    description: "record every input channel to <out>/<stage>.mcap (MCAP, railnav-raw-v1)",
+    inputs: &[PortSpec::any("any")],
+    outputs: &[],
+    role: Role::Sink,
+};
+
+impl Recorder {
+    /// Builder for pipeline files: `compression = "zstd" | "lz4" | "none"`,
+    /// `file = "NAME.mcap"` (default `<stage>.mcap`, under `--out`).
+    pub fn new(settings: &toml::Table, ctx: &StageContext) -> Result<Self> {
+        check_keys(settings, SETTINGS)?;
+        let compression = match setting::str(settings, "compression")? {
+            None => McapCompression::Zstd,
+            Some(s) => McapCompression::parse(s).ok_or_else(|| {
+                SettingError::new(
+                    "compression",
+                    format!("expected \"zstd\", \"lz4\" or \"none\", got \"{s}\""),
+                )
+            })?,
+        };
+        let file = setting::str(settings, "file")?;
+        if let Some(f) = file {
+            if f.is_empty() || Path::new(f).is_absolute() || f.contains("..") {
+                return Err(SettingError::new(
+                    "file",
+                    "expected a relative file name under --out (no `..`)",
+                )
+                .into());
+            }
+        }
+        let inputs: Vec<(String, MsgKind)> = ctx
+            .inputs
+            .iter()
+            .map(|p| (p.channel.clone(), p.kind))
+            .collect();
+        if inputs.iter().any(|(c, _)| c.is_empty()) {
+            anyhow::bail!("recorder `{}`: an input is not connected", ctx.name);
+        }
+        let path = output_path(&ctx.out_dir, &ctx.name, file, ctx.restarts);
+        Self::new_lazy(&path, &inputs, compression)
+    }
 }
 
 pub struct Recorder {

@@ -69,7 +69,7 @@ def open_subscriber(iox2, node, service, cls, buffer, wait_s):
                 raise SystemExit(f"railnav_consume: cannot open {service}: {text}")
             if time.monotonic() > deadline:
                 raise SystemExit(f"railnav_consume: service {service} does not exist (waited {wait_s} s)")
-            time.sleep(0.05)
+            time.sleep(0.01)
     b = svc.subscriber_builder()
     if buffer:
         b = b.buffer_size(buffer)
