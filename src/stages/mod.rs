@@ -4,12 +4,12 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
-pub mod sim_source;
-pub mod mcap_replay;
-pub mod recorder;
 pub mod kfgins_source;
+pub mod mcap_replay;
 pub mod passthrough;
 pub mod pattern_source;
+pub mod recorder;
+pub mod sim_source;
 pub mod sink;
 pub mod timesync;
 
@@ -24,6 +24,8 @@ pub fn kinds() -> Vec<&'static str> {
         timesync::SPEC.kind,
         kfgins_source::SPEC.kind,
         pattern_source::SPEC.kind,
+        recorder::SPEC.kind,
+        mcap_replay::SPEC.kind,
         mech::SPEC.kind,
         filter::SPEC.kind,
         smoother::SPEC.kind,
@@ -41,6 +43,8 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "timesync" => Some(timesync::SPEC),
         "kfgins_source" => Some(kfgins_source::SPEC),
         "pattern_source" => Some(pattern_source::SPEC),
+        "recorder" => Some(recorder::SPEC),
+        "mcap_replay" => Some(mcap_replay::SPEC),
         "mech" => Some(mech::SPEC),
         "filter" => Some(filter::SPEC),
         "smoother" => Some(smoother::SPEC),
@@ -65,6 +69,8 @@ pub fn build(
         "timesync" => Ok(Box::new(timesync::TimeSync::new(settings, ctx)?)),
         "kfgins_source" => Ok(Box::new(kfgins_source::KfginsSource::new(settings, ctx)?)),
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
+        "recorder" => Ok(Box::new(recorder::Recorder::new(settings, ctx)?)),
+        "mcap_replay" => Ok(Box::new(mcap_replay::McapReplay::new(settings, ctx)?)),
         "mech" => Ok(Box::new(mech::MechStage::new(&nav_config(settings, ctx)?)?)),
         "filter" => Ok(Box::new(filter::FilterStage::new(
             &nav_config(settings, ctx)?,
@@ -78,8 +84,8 @@ pub fn build(
 }
 pub mod filter;
 pub mod mech;
-pub mod smoother;
 pub mod monitor;
+pub mod smoother;
 
 /// Navigation settings of the `mech` and `filter` stages. Both stages of a
 /// pipeline must see the same settings, so the usual form is
