@@ -3,7 +3,6 @@
 imupath: "imu.txt"
 gnsspath: "gnss.txt"
 outputpath: "./out"
-truthpath: "truth.nav"
 imudatalen: 7
 imudatarate: 200
 starttime: 356400.000
@@ -35,7 +34,8 @@ antlever: [ 0.0500, 0.1200, -0.5500 ]  # m, IMU -> GNSS antenna, body FRD
 mode: nhc
 wheellever: [ 0.0800, -0.3500, 0.4200 ]  # m, IMU -> rail contact point, body FRD
 installangle: [ 0.1200, -0.2500, 0.3500 ]  # deg, IMU body w.r.t. trolley frame (roll, pitch, yaw)
-nhcstd: 0.01  # m/s
+nhcstd: [ 0.01, 0.01 ]  # m/s, lateral and vertical
+gpsweek: 2345
 odopath: "odo.txt"
 odostd: 0.0200
 gnssvel: false

@@ -315,9 +315,12 @@ fn write_design(sim: &Simulator, out: &Path, files: &mut Vec<String>) -> anyhow:
     let mut w = create(out, "design.csv", files)?;
     writeln!(
         w,
-        "chainage_m,lat_deg,lon_deg,h_m,north_m,east_m,down_m,heading_deg,curvature_1pm,design_h_m,grade,cant_rad,versine_h_10m_m,versine_v_10m_m"
+        "chainage_m,lat_deg,lon_deg,h_m,north_m,east_m,down_m,heading_deg,curv_h_1pm,curv_v_1pm,design_h_m,grade,cant_rad,v10_h_m,v10_v_m"
     )?;
-    // 10 m chord mid-chord versines of the design (horizontal: offset right of the chord; vertical: up)
+    // Columns as geometry::design reads them: curv_h_1pm = dψ/ds (positive
+    // turning right), curv_v_1pm = d(grade)/ds (positive sag), v10_h_m / v10_v_m
+    // = 10 m mid-chord versines (offset right of the chord / above it, so that
+    // v = −κ C²/8 for constant curvature).
     let half = 5.0;
     for s in sleeper_chainages(sim) {
         let d = tr.design(s);
@@ -334,7 +337,7 @@ fn write_design(sim: &Simulator, out: &Path, files: &mut Vec<String>) -> anyhow:
         let vv = -(d.p_t_m[2] - (a[2] + frac * chord[2]));
         writeln!(
             w,
-            "{:.4},{:.12},{:.12},{:.6},{:.6},{:.6},{:.6},{:.9},{:.9e},{:.6},{:.7},{:.9},{:.7},{:.7}",
+            "{:.4},{:.12},{:.12},{:.6},{:.6},{:.6},{:.6},{:.9},{:.9e},{:.9e},{:.6},{:.7},{:.9},{:.7},{:.7}",
             s,
             deg(blh[0]),
             deg(blh[1]),
@@ -344,6 +347,7 @@ fn write_design(sim: &Simulator, out: &Path, files: &mut Vec<String>) -> anyhow:
             d.p_t_m[2],
             deg(d.heading_rad),
             d.curvature_1pm,
+            d.vertical_curvature_1pm,
             d.design_h_m,
             d.grade,
             d.cant_rad,
@@ -414,7 +418,6 @@ fn write_config(
          imupath: \"imu.txt\"\n\
          gnsspath: \"gnss.txt\"\n\
          outputpath: \"./out\"\n\
-         truthpath: \"truth.nav\"\n\
          imudatalen: 7\n\
          imudatarate: {rate}\n\
          starttime: {start:.3}\n\
@@ -446,7 +449,8 @@ fn write_config(
          mode: nhc\n\
          wheellever: {wheel}  # m, IMU -> rail contact point, body FRD\n\
          installangle: {inst}  # deg, IMU body w.r.t. trolley frame (roll, pitch, yaw)\n\
-         nhcstd: {nhc}  # m/s\n\
+         nhcstd: [ {nhc}, {nhc} ]  # m/s, lateral and vertical\n\
+         gpsweek: {week}\n\
          {odo_line}\
          gnssvel: false\n\
          smoother: rts\n\
@@ -479,6 +483,7 @@ fn write_config(
         wheel = v3(sc.mount.wheel_lever_m, 4),
         inst = v3(sc.mount.mount_rpy_deg, 4),
         nhc = sc.nhc_std_mps,
+        week = sc.gps_week,
         odo_line = odo_line,
     );
     let path = out.join("config.yaml");

@@ -198,6 +198,8 @@ pub struct DesignPoint {
     pub curvature_1pm: f64,
     pub design_h_m: f64,
     pub grade: f64,
+    /// d(grade)/ds, 1/m (positive sag).
+    pub vertical_curvature_1pm: f64,
     pub cant_rad: f64,
 }
 
@@ -511,6 +513,7 @@ impl Track {
             curvature_1pm: e.k0 + e.dk * u,
             design_h_m: ve.h0 + ve.g0 * uv + 0.5 * ve.dg * uv * uv,
             grade: ve.g0 + ve.dg * uv,
+            vertical_curvature_1pm: ve.dg,
             cant_rad: e.c0 + e.dc * u,
         }
     }
