@@ -28,6 +28,31 @@ pub enum Command {
     /// Inspect and dump MCAP audit recordings (written by `recorder` stages).
     #[command(subcommand)]
     Mcap(mcap::McapCommand),
+    /// Run a pipeline file: validate it, start every stage (one process each
+    /// for transport = "shm", threads for "inproc"), supervise, print a summary.
+    Run {
+        /// The pipeline file (TOML), e.g. pipelines/demo.toml.
+        pipeline: std::path::PathBuf,
+        /// Where outputs, recordings and summary.json go (default out/<pipeline name>).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
+    /// Run one stage of a pipeline in this process over iceoryx2 (started by `railnav run`).
+    Stage {
+        /// Stage name in the pipeline file.
+        name: String,
+        /// The pipeline file.
+        #[arg(long)]
+        pipeline: std::path::PathBuf,
+        /// Output directory (as given to `railnav run --out`).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// How often the supervisor has restarted this stage (0 = fresh start).
+        #[arg(long, default_value_t = 0)]
+        restarts: u32,
+    },
+    /// Relative accuracy and track-irregularity report from .nav outputs.
+    Report(crate::report::ReportArgs),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -44,5 +69,25 @@ pub fn main() -> anyhow::Result<()> {
         }
         Command::Sim(a) => crate::sim::cli::run(a),
         Command::Mcap(cmd) => mcap::run(cmd),
+        Command::Run { pipeline, out } => {
+            let code = crate::pipeline::supervisor::run_cli(&pipeline, out)?;
+            if code != 0 {
+                std::process::exit(code);
+            }
+            Ok(())
+        }
+        Command::Stage {
+            name,
+            pipeline,
+            out,
+            restarts,
+        } => {
+            let code = crate::pipeline::supervisor::stage_cli(&name, &pipeline, out, restarts)?;
+            if code != 0 {
+                std::process::exit(code);
+            }
+            Ok(())
+        }
+        Command::Report(args) => crate::report::run(&args),
     }
 }
