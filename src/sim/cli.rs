@@ -11,7 +11,8 @@ pub struct SimArgs {
     /// List the scenarios and exit.
     #[arg(long)]
     pub list: bool,
-    /// Scenario name (see --list).
+    /// Scenario name (see --list), or a scenario file (.json, e.g. a scenario.json
+    /// written by a run, or .toml).
     #[arg(long, default_value = "smoke")]
     pub scenario: String,
     /// RNG seed: same seed, same bytes.
@@ -48,7 +49,7 @@ pub fn run(a: SimArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .ok_or_else(|| anyhow::anyhow!("railnav sim: --out DIR is required (or --list)"))?;
-    let mut sc = super::scenario::scenario(&a.scenario)?;
+    let mut sc = super::scenario::load(&a.scenario)?;
     if let Some(p) = &a.imu {
         sc.imu_profile = p.clone();
     }

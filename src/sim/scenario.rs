@@ -229,3 +229,55 @@ pub fn scenario(name: &str) -> anyhow::Result<Scenario> {
     };
     Ok(sc)
 }
+
+/// A built-in scenario by name, or a scenario file: `.json` (a [`Scenario`],
+/// or the `scenario.json` a run writes, whose `scenario` member is used) or
+/// `.toml` (a [`Scenario`]).
+pub fn load(name_or_path: &str) -> anyhow::Result<Scenario> {
+    let lower = name_or_path.to_ascii_lowercase();
+    if !(lower.ends_with(".json") || lower.ends_with(".toml")) {
+        return scenario(name_or_path);
+    }
+    let text = std::fs::read_to_string(name_or_path)
+        .map_err(|e| anyhow::anyhow!("{name_or_path}: cannot read scenario file: {e}"))?;
+    if lower.ends_with(".toml") {
+        return toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{name_or_path}: invalid scenario: {e}"));
+    }
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{name_or_path}:{}:{}: invalid JSON: {e}",
+            e.line(),
+            e.column()
+        )
+    })?;
+    let v = match v.get("scenario") {
+        Some(inner) if inner.is_object() => inner.clone(),
+        _ => v,
+    };
+    serde_json::from_value(v).map_err(|e| anyhow::anyhow!("{name_or_path}: invalid scenario: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenario_files_round_trip() {
+        let d = tempfile::tempdir().unwrap();
+        let sc = scenario("curve").unwrap();
+        let pj = d.path().join("s.json");
+        std::fs::write(
+            &pj,
+            serde_json::to_string(&serde_json::json!({ "seed": 1, "scenario": sc })).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(load(pj.to_str().unwrap()).unwrap(), sc);
+        let pt = d.path().join("s.toml");
+        std::fs::write(&pt, toml::to_string(&sc).unwrap()).unwrap();
+        assert_eq!(load(pt.to_str().unwrap()).unwrap(), sc);
+        std::fs::write(&pj, "{ \"name\": 3 }").unwrap();
+        let e = format!("{}", load(pj.to_str().unwrap()).unwrap_err());
+        assert!(e.contains("s.json"), "{e}");
+    }
+}

@@ -3,7 +3,8 @@
 //! (odometer at its rate) in time order, paced to real time (`realtime = true`,
 //! or when run as a live service) or as fast as possible (`batch` epochs per wake).
 //!
-//! Settings: `scenario` (default "smoke"; see `railnav sim --list`), `seed`
+//! Settings: `scenario` (default "smoke"; see `railnav sim --list`; or a
+//! scenario .json/.toml file, relative to the pipeline file), `seed`
 //! (default 1), `perfect` (default false), `imu` (profile override:
 //! navigation, tactical, mems or a TOML path), `body_motion` (default true),
 //! `irregularities` (default true), `realtime` (default false), `speed`
@@ -107,7 +108,20 @@ impl SimSource {
     /// Build from pipeline-file settings (the registry's constructor).
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
         let c = |i: usize| ctx.outputs_connected.get(i).copied().unwrap_or(false);
-        Self::with_ports(settings, [c(OUT_IMU), c(OUT_GNSS), c(OUT_ODO)], ctx.live)
+        // a scenario file path is relative to the pipeline file
+        let mut st = settings.clone();
+        if let Some(toml::Value::String(p)) = settings.get("scenario") {
+            let path = std::path::Path::new(p);
+            let is_file = p.ends_with(".json") || p.ends_with(".toml");
+            if is_file && path.is_relative() {
+                let full = ctx.base_dir.join(path);
+                st.insert(
+                    "scenario".into(),
+                    toml::Value::String(full.to_string_lossy().into_owned()),
+                );
+            }
+        }
+        Self::with_ports(&st, [c(OUT_IMU), c(OUT_GNSS), c(OUT_ODO)], ctx.live)
     }
 
     /// Build from settings, which outputs are connected, and whether run live.
@@ -125,7 +139,7 @@ impl SimSource {
             }
         }
         let name = get_str(settings, "scenario")?.unwrap_or("smoke");
-        let mut sc = crate::sim::scenario::scenario(name).map_err(|e| bad("scenario", e))?;
+        let mut sc = crate::sim::scenario::load(name).map_err(|e| bad("scenario", e))?;
         if let Some(p) = get_str(settings, "imu")? {
             sc.imu_profile = p.to_string();
         }
