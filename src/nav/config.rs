@@ -194,7 +194,7 @@ impl Default for FilterConfig {
             zupt_window_s: 1.0,
             zupt_acc_std_max_mps2: 0.02,
             zupt_gyro_max_radps: 0.05f64.to_radians(),
-            zupt_speed_max_mps: 0.05,
+            zupt_speed_max_mps: 0.01,
             gate_prob: 0.99999,
             gate_gnss_reset_after: 5,
             feedback: FeedbackMode::default(),

@@ -262,7 +262,7 @@ pub fn transition_with_fslow(
 ) -> (ErrMat, ErrMat) {
     let a = f_dt_with_fslow(acc, cfg, fslow);
     let mut phi = ErrMat::identity() + a;
-    phi += a * a * 0.5;
+    phi += square_structured(&a) * 0.5;
     let t = acc.dt_s;
     let mut qs = ErrMat::zeros();
     set3(&mut qs, V_ID, V_ID, &acc.q_v);
@@ -277,9 +277,107 @@ pub fn transition_with_fslow(
         qs[(SA_ID + i, SA_ID + i)] =
             2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
     }
-    let mut qd = (phi * qs * phi.transpose() + qs) * 0.5;
+    let mut qd = (phi_p_phit(&phi, &qs) + qs) * 0.5;
     symmetrize(&mut qd);
     (phi, qd)
+}
+
+/// Number of navigation error states (δr, δv, φ); the sensor-error states
+/// after them have a diagonal transition and no input from the navigation
+/// states, which the structured products below exploit.
+pub const NAV: usize = 9;
+const SENS: usize = N - NAV;
+
+/// A² for A with the structure of F·Δt (sensor rows: diagonal only).
+pub fn square_structured(a: &ErrMat) -> ErrMat {
+    let ann = a.fixed_view::<NAV, NAV>(0, 0);
+    let ans = a.fixed_view::<NAV, SENS>(0, NAV);
+    let mut r = ErrMat::zeros();
+    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&(ann * ann));
+    let mut rns = ann * ans;
+    for j in 0..SENS {
+        let d = a[(NAV + j, NAV + j)];
+        for i in 0..NAV {
+            rns[(i, j)] += ans[(i, j)] * d;
+        }
+        r[(NAV + j, NAV + j)] = d * d;
+    }
+    r.fixed_view_mut::<NAV, SENS>(0, NAV).copy_from(&rns);
+    r
+}
+
+/// Φ P Φᵀ for Φ with the structure of the transition (Φ_sn = 0, Φ_ss
+/// diagonal): ~5.7k multiplications instead of 18.5k.
+pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
+    let fnn = phi.fixed_view::<NAV, NAV>(0, 0);
+    let fns = phi.fixed_view::<NAV, SENS>(0, NAV);
+    let pnn = p.fixed_view::<NAV, NAV>(0, 0);
+    let pns = p.fixed_view::<NAV, SENS>(0, NAV);
+    let psn = p.fixed_view::<SENS, NAV>(NAV, 0);
+    let pss = p.fixed_view::<SENS, SENS>(NAV, NAV);
+    let mnn = fnn * pnn + fns * psn;
+    let mns = fnn * pns + fns * pss;
+    let rnn = mnn * fnn.transpose() + mns * fns.transpose();
+    let mut r = ErrMat::zeros();
+    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&rnn);
+    for j in 0..SENS {
+        let dj = phi[(NAV + j, NAV + j)];
+        for i in 0..NAV {
+            let v = mns[(i, j)] * dj;
+            r[(i, NAV + j)] = v;
+            r[(NAV + j, i)] = v;
+        }
+        for i in 0..SENS {
+            r[(NAV + i, NAV + j)] = phi[(NAV + i, NAV + i)] * pss[(i, j)] * dj;
+        }
+    }
+    r
+}
+
+/// Φ Q_s Φᵀ for the block-diagonal Q_s = diag(0, Q_v, Q_φ, q_sens) (~1.7k
+/// multiplications).
+pub fn phi_q_phit(
+    phi: &ErrMat,
+    q_v: &Matrix3<f64>,
+    q_phi: &Matrix3<f64>,
+    q_sens: &[f64; SENS],
+) -> ErrMat {
+    let fnn = phi.fixed_view::<NAV, NAV>(0, 0);
+    let fns = phi.fixed_view::<NAV, SENS>(0, NAV);
+    // M = Φ_nn Q_nn (non-zero columns 3..9 only)
+    let mv = phi.fixed_view::<NAV, 3>(0, V_ID) * q_v;
+    let mp = phi.fixed_view::<NAV, 3>(0, PHI_ID) * q_phi;
+    let mut rnn = mv * fnn.fixed_view::<NAV, 3>(0, V_ID).transpose()
+        + mp * fnn.fixed_view::<NAV, 3>(0, PHI_ID).transpose();
+    // + Φ_ns Q_ss Φ_nsᵀ
+    let mut fq = fns.into_owned();
+    for j in 0..SENS {
+        for i in 0..NAV {
+            fq[(i, j)] *= q_sens[j];
+        }
+    }
+    rnn += fq * fns.transpose();
+    let mut r = ErrMat::zeros();
+    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&rnn);
+    for j in 0..SENS {
+        let dj = phi[(NAV + j, NAV + j)];
+        for i in 0..NAV {
+            let v = fq[(i, j)] * dj;
+            r[(i, NAV + j)] = v;
+            r[(NAV + j, i)] = v;
+        }
+        r[(NAV + j, NAV + j)] = dj * q_sens[j] * dj;
+    }
+    r
+}
+
+/// True if Φ has the structure [`phi_p_phit`] relies on.
+pub fn has_transition_structure(phi: &ErrMat) -> bool {
+    (NAV..N).all(|i| {
+        (0..N).all(|j| {
+            j == i || j >= NAV && j != i && phi[(i, j)] == 0.0 || j < NAV && phi[(i, j)] == 0.0
+        })
+    })
 }
 
 #[inline]
@@ -316,10 +414,11 @@ impl Ekf {
         }
     }
 
-    /// x ← Φx, P ← ΦPΦᵀ + Q.
+    /// x ← Φx, P ← ΦPΦᵀ + Q (Φ with the structure of [`transition`]).
     pub fn predict(&mut self, phi: &ErrMat, qd: &ErrMat) {
+        debug_assert!(has_transition_structure(phi));
         self.x = phi * self.x;
-        self.p = phi * self.p * phi.transpose() + qd;
+        self.p = phi_p_phit(phi, &self.p) + qd;
         symmetrize(&mut self.p);
     }
 
@@ -359,10 +458,15 @@ impl Ekf {
                 accepted: false,
             };
         }
-        let k = self.p * h.transpose() * s_inv;
+        let pht = self.p * h.transpose();
+        let k = pht * s_inv;
         self.x += k * nu;
-        let ikh = ErrMat::identity() - k * h;
-        self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        // Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ, evaluated by
+        // associativity without forming the 21×21 (I − KH):
+        // B = P − K(HP);  B(I − KH)ᵀ = B − (BHᵀ)Kᵀ.
+        let b = self.p - k * pht.transpose();
+        let bht = b * h.transpose();
+        self.p = b - bht * k.transpose() + k * r * k.transpose();
         symmetrize(&mut self.p);
         UpdateOutcome {
             nis,
@@ -584,6 +688,80 @@ mod tests {
             qd[(BG_ID, BG_ID)],
             q_exact
         );
+    }
+
+    #[test]
+    fn structured_products_equal_dense() {
+        let dt = 0.005;
+        let cfg = FilterConfig::default();
+        let t0 = truth0();
+        let mut acc = PropAccum::new(t0.pva);
+        let mut n = t0;
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        for k in 1..=20 {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            let c0 = n.pva.c_bn();
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
+            prev = cur;
+        }
+        let a = f_dt(&acc, &cfg);
+        assert!((square_structured(&a) - a * a).amax() < 1e-15 * (a * a).amax());
+        let (phi, _) = transition(&acc, &cfg);
+        assert!(has_transition_structure(&phi));
+        let mut p = ErrMat::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                p[(i, j)] = ((i * 7 + j * 3) as f64).sin() * 1e-3;
+            }
+        }
+        let p = p * p.transpose() + ErrMat::identity() * 1e-6;
+        let dense = phi * p * phi.transpose();
+        assert!((phi_p_phit(&phi, &p) - dense).amax() < 1e-14 * dense.amax());
+        // block-diagonal Q
+        let mut q = ErrMat::zeros();
+        let qv = acc.q_v * 1e6 + Matrix3::identity() * 1e-9;
+        let qp = acc.q_phi * 1e6 + Matrix3::identity() * 1e-12;
+        let mut qs = [0.0; SENS];
+        for j in 0..SENS {
+            qs[j] = 1e-8 * (j as f64 + 1.0);
+            q[(NAV + j, NAV + j)] = qs[j];
+        }
+        set3(&mut q, V_ID, V_ID, &qv);
+        set3(&mut q, PHI_ID, PHI_ID, &qp);
+        let dense = phi * q * phi.transpose();
+        assert!((phi_q_phit(&phi, &qv, &qp, &qs) - dense).amax() < 1e-14 * dense.amax());
+    }
+
+    #[test]
+    fn joseph_matches_textbook_product() {
+        let mut p = ErrMat::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                p[(i, j)] = ((i * 5 + j * 11) as f64).cos() * 1e-2;
+            }
+        }
+        let p = p * p.transpose() + ErrMat::identity() * 1e-4;
+        let mut h = SMatrix::<f64, 3, N>::zeros();
+        for i in 0..3 {
+            for j in 0..N {
+                h[(i, j)] = ((i + 2 * j) as f64).sin();
+            }
+        }
+        let r = SMatrix::<f64, 3, 3>::identity() * 0.01;
+        let z = SVector::<f64, 3>::new(0.1, -0.2, 0.05);
+        let mut kf = Ekf::new(p);
+        kf.update(&z, &h, &r, f64::INFINITY, false);
+        let s = h * p * h.transpose() + r;
+        let k = p * h.transpose() * s.try_inverse().unwrap();
+        let ikh = ErrMat::identity() - k * h;
+        let pj = ikh * p * ikh.transpose() + k * r * k.transpose();
+        assert!(
+            (kf.p - pj).amax() < 1e-12 * pj.amax(),
+            "{}",
+            (kf.p - pj).amax()
+        );
+        assert!((kf.x - k * z).amax() < 1e-14);
     }
 
     #[test]

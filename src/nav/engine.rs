@@ -13,7 +13,8 @@
 //!
 //! # Covariance epochs and what the smoother gets
 //!
-//! Epochs are at IMU sample times every `cov_every_n` samples, and also at:
+//! Epochs are at every `cov_every_n`-th IMU sample (counted from the first,
+//! so on a regular grid they coincide with the GNSS and slot times), and also at:
 //! each GNSS time (the IMU interval is split by interpolating the increments,
 //! KF-GINS `imuInterpolate`; the nominal at t_g is mechanized over the first
 //! part, the mainline nominal is not split), the sample after a split, the
@@ -308,7 +309,6 @@ pub struct FilterCore {
     sample_idx: u64,
     acc: PropAccum,
     fslow: ErrMat,
-    acc_since_epoch: u32,
     force_next_epoch: bool,
     gnss: Ring<GnssFix, MEAS_QUEUE>,
     odo: Ring<OdoSample, MEAS_QUEUE>,
@@ -371,7 +371,6 @@ impl FilterCore {
             sample_idx: 0,
             acc: PropAccum::new(init.pva),
             fslow: ErrMat::zeros(),
-            acc_since_epoch: 0,
             force_next_epoch: false,
             gnss: Ring::default(),
             odo: Ring::default(),
@@ -567,7 +566,6 @@ impl FilterCore {
             &pva_k.c_bn(),
             &rem,
         );
-        self.acc_since_epoch += 1;
 
         // ---- odometer samples up to t_k
         while let Some(o) = self.odo.front().copied() {
@@ -604,7 +602,7 @@ impl FilterCore {
             || slot_due
             || slot_trig
             || self.force_next_epoch
-            || self.acc_since_epoch >= self.cfg.cov_every_n;
+            || k % self.cfg.cov_every_n as u64 == 0;
         self.force_next_epoch = false;
 
         let mut result = StepResult::none();
@@ -695,7 +693,6 @@ impl FilterCore {
         sink.epoch(&self.ep);
         self.stats.epochs += 1;
         self.start_interval(&self.nominal.pva.clone());
-        self.acc_since_epoch = 0;
         self.emit_nav(nav, sink);
         Ok(result)
     }

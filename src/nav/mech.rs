@@ -91,7 +91,8 @@ pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     let midvel = prev.vel_n + (d_vfn + d_vgn) / 2.0;
     let qnn = rotvec_to_quat(&half_wn);
     let qee = rotvec_to_quat(&Vector3::new(0.0, 0.0, -earth::WGS84_WIE_RADPS * dt / 2.0));
-    let qne = qee * earth::qne(prev.blh[0], prev.blh[1]) * qnn;
+    let qne_pre = earth::qne(prev.blh[0], prev.blh[1]);
+    let qne = qee * qne_pre * qnn;
     let mid_h = prev.blh[2] - midvel[2] * dt / 2.0;
     let (mid_lat, _mid_lon) = earth::latlon_from_qne(&qne);
 
@@ -115,7 +116,6 @@ pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     let wen_n = earth::wen_n(midpos[0], midpos[2], &midvel, rm, rn);
     let qnn = rotvec_to_quat(&((wie_n + wen_n) * dt));
     let qee = rotvec_to_quat(&Vector3::new(0.0, 0.0, -earth::WGS84_WIE_RADPS * dt));
-    let qne_pre = earth::qne(prev.blh[0], prev.blh[1]);
     let qne_cur = UnitQuaternion::new_normalize((qee * qne_pre * qnn).into_inner());
     let (lat, lon) = earth::latlon_from_qne(&qne_cur);
     cur.blh = Vector3::new(lat, lon, prev.blh[2] - midvel[2] * dt);
