@@ -3,6 +3,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod mcap;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "railnav",
@@ -21,6 +23,36 @@ pub struct Cli {
 pub enum Command {
     /// Print version information.
     Version,
+    /// Simulate a trolley survey with truth (KF-GINS files, track truth, config).
+    Sim(crate::sim::cli::SimArgs),
+    /// Inspect and dump MCAP audit recordings (written by `recorder` stages).
+    #[command(subcommand)]
+    Mcap(mcap::McapCommand),
+    /// Run a pipeline file: validate it, start every stage (one process each
+    /// for transport = "shm", threads for "inproc"), supervise, print a summary.
+    Run {
+        /// The pipeline file (TOML), e.g. pipelines/demo.toml.
+        pipeline: std::path::PathBuf,
+        /// Where outputs, recordings and summary.json go (default out/<pipeline name>).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
+    /// Run one stage of a pipeline in this process over iceoryx2 (started by `railnav run`).
+    Stage {
+        /// Stage name in the pipeline file.
+        name: String,
+        /// The pipeline file.
+        #[arg(long)]
+        pipeline: std::path::PathBuf,
+        /// Output directory (as given to `railnav run --out`).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// How often the supervisor has restarted this stage (0 = fresh start).
+        #[arg(long, default_value_t = 0)]
+        restarts: u32,
+    },
+    /// Relative accuracy and track-irregularity report from .nav outputs.
+    Report(crate::report::ReportArgs),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -35,5 +67,27 @@ pub fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Sim(a) => crate::sim::cli::run(a),
+        Command::Mcap(cmd) => mcap::run(cmd),
+        Command::Run { pipeline, out } => {
+            let code = crate::pipeline::supervisor::run_cli(&pipeline, out)?;
+            if code != 0 {
+                std::process::exit(code);
+            }
+            Ok(())
+        }
+        Command::Stage {
+            name,
+            pipeline,
+            out,
+            restarts,
+        } => {
+            let code = crate::pipeline::supervisor::stage_cli(&name, &pipeline, out, restarts)?;
+            if code != 0 {
+                std::process::exit(code);
+            }
+            Ok(())
+        }
+        Command::Report(args) => crate::report::run(&args),
     }
 }

@@ -1,1 +1,5 @@
 //! File formats at the edges: KF-GINS text files and YAML config, MCAP.
+pub mod config;
+pub mod kfgins;
+pub mod mcap;
+pub mod raw;

@@ -7,5 +7,6 @@ pub mod engine;
 pub mod feedback;
 pub mod mech;
 pub mod rotation;
+pub mod smoother;
 pub mod state;
 pub mod updates;
