@@ -930,3 +930,133 @@ pub fn read_gnss_file(path: impl AsRef<Path>) -> Result<Vec<GnssRecord>, KfginsE
 pub fn read_nav_file(path: impl AsRef<Path>) -> Result<Vec<NavRecord>, KfginsError> {
     NavReader::open(path)?.collect()
 }
+
+// ---------------------------------------------------------------- messages
+
+impl ImuRecord {
+    /// The channel message (t_s = seconds of week, as in the file).
+    pub fn to_msg(&self) -> crate::msg::ImuSample {
+        crate::msg::ImuSample {
+            header: crate::msg::Header {
+                t_s: self.t_s,
+                ..Default::default()
+            },
+            dtheta_rad: self.dtheta_rad,
+            dvel_mps: self.dvel_mps,
+            dt_s: self.dt_s,
+            status: 0,
+            _pad: 0,
+        }
+    }
+
+    /// The odometer message of the 8th column (`imudatalen` >= 8): the speed
+    /// times the sample interval, as KF-GINS does.
+    pub fn odo_msg(&self) -> Option<crate::msg::OdoSample> {
+        self.odo_speed_mps.map(|v| crate::msg::OdoSample {
+            header: crate::msg::Header {
+                t_s: self.t_s,
+                ..Default::default()
+            },
+            ddist_m: v * self.dt_s,
+            dt_s: self.dt_s,
+            speed_mps: v,
+            status: 0,
+            _pad: 0,
+        })
+    }
+}
+
+impl GnssRecord {
+    /// The channel message. KF-GINS files carry no fix quality: a fix with a
+    /// std is taken as usable (`RTK_FIXED`); the filter weights it by its std.
+    pub fn to_msg(&self) -> crate::msg::GnssFix {
+        crate::msg::GnssFix {
+            header: crate::msg::Header {
+                t_s: self.t_s,
+                ..Default::default()
+            },
+            lat_rad: self.lat_rad,
+            lon_rad: self.lon_rad,
+            h_m: self.h_m,
+            pos_std_ned_m: self.pos_std_ned_m,
+            vel_ned_mps: self.vel_ned_mps.unwrap_or([0.0; 3]),
+            vel_std_ned_mps: self.vel_std_ned_mps.unwrap_or([0.0; 3]),
+            has_vel: u8::from(self.vel_ned_mps.is_some()),
+            quality: crate::msg::gnss_quality::RTK_FIXED,
+            n_sats: 0,
+            _pad: [0; 5],
+        }
+    }
+}
+
+impl OdoRecord {
+    pub fn to_msg(&self) -> crate::msg::OdoSample {
+        crate::msg::OdoSample {
+            header: crate::msg::Header {
+                t_s: self.t_s,
+                ..Default::default()
+            },
+            ddist_m: self.ddist_m,
+            dt_s: self.dt_s,
+            speed_mps: self.speed_mps,
+            status: 0,
+            _pad: 0,
+        }
+    }
+}
+
+// ------------------------------------------------------- rows from messages
+
+impl NavWriter {
+    /// One row of a navigation state (filter or smoothed file).
+    pub fn write_nav(&mut self, n: &crate::msg::NavState) -> Result<(), KfginsError> {
+        self.write(
+            n.header.t_s,
+            n.lat_rad,
+            n.lon_rad,
+            n.h_m,
+            &n.vel_ned_mps,
+            &n.att_rpy_rad,
+        )
+    }
+}
+
+impl StdWriter {
+    /// One row of a filter epoch: √diag(P⁺).
+    pub fn write_epoch(&mut self, ep: &crate::msg::FilterEpoch) -> Result<(), KfginsError> {
+        use crate::msg::N_STATES;
+        let mut std = [0.0; N_STATES];
+        for (i, s) in std.iter_mut().enumerate() {
+            *s = ep.p_plus[i * N_STATES + i].max(0.0).sqrt();
+        }
+        self.write(ep.header.t_s, &std)
+    }
+}
+
+impl ImuErrWriter {
+    /// One row of a filter epoch: the best estimate of the sensor errors,
+    /// nominal + filtered error (x⁺ − fed back), with the feedback convention
+    /// of `nav::state::apply_error_state` (b ← b + δb).
+    pub fn write_epoch(&mut self, ep: &crate::msg::FilterEpoch) -> Result<(), KfginsError> {
+        let x = |i: usize| ep.x_plus[i] - ep.dx_fed_back[i];
+        let mut bg = ep.gyro_bias_radps;
+        let mut ba = ep.acc_bias_mps2;
+        let mut sg = ep.gyro_scale;
+        let mut sa = ep.acc_scale;
+        for i in 0..3 {
+            bg[i] += x(9 + i);
+            ba[i] += x(12 + i);
+            sg[i] += x(15 + i);
+            sa[i] += x(18 + i);
+        }
+        self.write(ep.header.t_s, &bg, &ba, &sg, &sa)
+    }
+}
+
+/// File names of the `railnav process` outputs.
+pub mod output_names {
+    pub const FILTER_NAV: &str = "railnav_filter.nav";
+    pub const SMOOTHED_NAV: &str = "railnav_smoothed.nav";
+    pub const STD_FILE: &str = "railnav_std.txt";
+    pub const IMU_ERR_FILE: &str = "railnav_imu_err.txt";
+}

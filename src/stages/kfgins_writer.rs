@@ -1,0 +1,194 @@
+//! `kfgins_writer`: writes the `railnav process` output files from channels,
+//! with the same row writers as the direct path (same bytes).
+//!
+//! Inputs (all optional, at least one connected): `nav` (nav.filter →
+//! `nav_file`), `smoothed` (nav.smoothed → `smoothed_file`), `epoch`
+//! (filter.epoch → `std_file` and `imu_err_file`). Files are relative to the
+//! context's `out_dir`.
+//!
+//! Settings: `nav_file` (default `railnav_filter.nav`), `smoothed_file`
+//! (`railnav_smoothed.nav`), `std_file` (`railnav_std.txt`), `imu_err_file`
+//! (`railnav_imu_err.txt`), `gps_week` (0).
+
+use crate::io::kfgins::{output_names, ImuErrWriter, NavWriter, StdWriter};
+use crate::msg::{MsgKind, MsgRef};
+use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+
+pub const SPEC: StageSpec = StageSpec {
+    kind: "kfgins_writer",
+    description:
+        "write KF-GINS .nav / std / IMU-error files from nav.filter, nav.smoothed, filter.epoch",
+    inputs: &[
+        PortSpec::optional("nav", MsgKind::Nav),
+        PortSpec::optional("smoothed", MsgKind::Smoothed),
+        PortSpec::optional("epoch", MsgKind::FilterEpoch),
+    ],
+    outputs: &[],
+    role: Role::Sink,
+};
+
+const KEYS: &[&str] = &[
+    "nav_file",
+    "smoothed_file",
+    "std_file",
+    "imu_err_file",
+    "gps_week",
+];
+
+#[derive(Debug)]
+pub struct KfginsWriter {
+    nav: Option<NavWriter>,
+    smoothed: Option<NavWriter>,
+    std: Option<StdWriter>,
+    imu_err: Option<ImuErrWriter>,
+    eos: EosTracker,
+    done: bool,
+}
+
+fn name<'a>(t: &'a toml::Table, key: &str, default: &'a str) -> anyhow::Result<&'a str> {
+    match t.get(key) {
+        None => Ok(default),
+        Some(toml::Value::String(s)) if !s.is_empty() => Ok(s),
+        Some(v) => anyhow::bail!("setting `{key}`: expected a file name, got {v}"),
+    }
+}
+
+impl KfginsWriter {
+    pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        for k in settings.keys() {
+            if !KEYS.contains(&k.as_str()) {
+                anyhow::bail!(
+                    "setting `{k}`: unknown key (expected one of: {})",
+                    KEYS.join(", ")
+                );
+            }
+        }
+        let week = match settings.get("gps_week") {
+            None => 0,
+            Some(toml::Value::Integer(w)) if *w >= 0 && *w <= i64::from(u32::MAX) => *w as u32,
+            Some(v) => {
+                anyhow::bail!("setting `gps_week`: expected a non-negative integer, got {v}")
+            }
+        };
+        let conn = |i: usize| ctx.inputs_connected.get(i).copied().unwrap_or(false);
+        if !(conn(0) || conn(1) || conn(2)) {
+            anyhow::bail!("kfgins_writer: no input connected (nav, smoothed or epoch)");
+        }
+        let dir = &ctx.out_dir;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+        let nav = if conn(0) {
+            Some(NavWriter::create(
+                dir.join(name(settings, "nav_file", output_names::FILTER_NAV)?),
+                week,
+            )?)
+        } else {
+            None
+        };
+        let smoothed = if conn(1) {
+            Some(NavWriter::create(
+                dir.join(name(settings, "smoothed_file", output_names::SMOOTHED_NAV)?),
+                week,
+            )?)
+        } else {
+            None
+        };
+        let (std, imu_err) = if conn(2) {
+            (
+                Some(StdWriter::create(dir.join(name(
+                    settings,
+                    "std_file",
+                    output_names::STD_FILE,
+                )?))?),
+                Some(ImuErrWriter::create(dir.join(name(
+                    settings,
+                    "imu_err_file",
+                    output_names::IMU_ERR_FILE,
+                )?))?),
+            )
+        } else {
+            (None, None)
+        };
+        Ok(Self {
+            nav,
+            smoothed,
+            std,
+            imu_err,
+            eos: EosTracker::new(&SPEC, &ctx.inputs_connected),
+            done: false,
+        })
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        if let Some(w) = &mut self.nav {
+            w.flush()?;
+        }
+        if let Some(w) = &mut self.smoothed {
+            w.flush()?;
+        }
+        if let Some(w) = &mut self.std {
+            w.flush()?;
+        }
+        if let Some(w) = &mut self.imu_err {
+            w.flush()?;
+        }
+        Ok(())
+    }
+}
+
+impl Stage for KfginsWriter {
+    fn on_message(
+        &mut self,
+        input: usize,
+        msg: MsgRef<'_>,
+        _out: &mut dyn Output,
+    ) -> anyhow::Result<()> {
+        match (input, msg) {
+            (0, MsgRef::Nav(n)) => {
+                if let Some(w) = &mut self.nav {
+                    w.write_nav(n)?;
+                }
+            }
+            (1, MsgRef::Smoothed(s)) => {
+                if let Some(w) = &mut self.smoothed {
+                    w.write_nav(&s.nav)?;
+                }
+            }
+            (2, MsgRef::FilterEpoch(e)) => {
+                if let Some(w) = &mut self.std {
+                    w.write_epoch(e)?;
+                }
+                if let Some(w) = &mut self.imu_err {
+                    w.write_epoch(e)?;
+                }
+            }
+            (i, m) => anyhow::bail!(
+                "kfgins_writer: unexpected {} message on input {i}",
+                m.kind().name()
+            ),
+        }
+        Ok(())
+    }
+
+    fn on_end_of_stream(&mut self, input: usize, _out: &mut dyn Output) -> anyhow::Result<()> {
+        self.eos.end(input);
+        if self.eos.all_ended() && !self.done {
+            self.flush()?;
+            self.done = true;
+        }
+        Ok(())
+    }
+
+    fn finished(&self) -> bool {
+        self.done
+    }
+
+    fn summary(&self) -> String {
+        format!(
+            "kfgins_writer: nav {} smoothed {} epochs {}",
+            self.nav.as_ref().map_or(0, |w| w.rows()),
+            self.smoothed.as_ref().map_or(0, |w| w.rows()),
+            self.std.as_ref().map_or(0, |w| w.rows())
+        )
+    }
+}
