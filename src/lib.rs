@@ -19,6 +19,7 @@ pub mod metrics;
 pub mod msg;
 pub mod nav;
 pub mod pipeline;
+pub mod process;
 pub mod report;
 pub mod sim;
 pub mod stages;

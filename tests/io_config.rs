@@ -409,8 +409,11 @@ fn missing_config_file() {
 fn sim_style_no_odometer_and_truthpath() {
     // the simulator writes `odopath: ""` + `odostd: 0.0` when there is no
     // odometer, and a `truthpath`
-    let text = format!("{KFGINS_YAML}odopath: \"\"\nodostd: 0.0\ntruthpath: \"truth.nav\"\n");
+    let text = format!(
+        "{KFGINS_YAML}odopath: \"\"\nodostd: 0.0\ntruthpath: \"truth.nav\"\nnhcstd: 0.02  # m/s\n"
+    );
     let c = load_yaml(&text).unwrap();
+    assert_eq!(c.nhc_std_mps, [0.02, 0.02]);
     assert_eq!(c.odo_path, None);
     assert_eq!(c.truth_path, Some(std::path::PathBuf::from("truth.nav")));
     assert!(c.unknown_keys.is_empty());

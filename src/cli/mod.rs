@@ -53,6 +53,8 @@ pub enum Command {
     },
     /// Relative accuracy and track-irregularity report from .nav outputs.
     Report(crate::report::ReportArgs),
+    /// Post-process a KF-GINS config: forward filter + smoother, KF-GINS output files.
+    Process(crate::process::ProcessArgs),
 }
 
 pub fn main() -> anyhow::Result<()> {
@@ -89,5 +91,6 @@ pub fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Report(args) => crate::report::run(&args),
+        Command::Process(args) => crate::process::run(&args),
     }
 }

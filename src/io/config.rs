@@ -36,7 +36,7 @@
 //! | `mode` | `gnss_ins` \| `nhc` | `gnss_ins` |
 //! | `wheellever` | [f, r, d] m, IMU to rail contact point | [0, 0, 0] |
 //! | `installangle` | [roll, pitch, yaw] deg, IMU to trolley frame | [0, 0, 0] |
-//! | `nhcstd` | [lateral, vertical] m/s | [0.01, 0.01] |
+//! | `nhcstd` | [lateral, vertical] m/s (one number: both) | [0.01, 0.01] |
 //! | `nhcrate` | Hz (NHC update rate) | 10 |
 //! | `odopath` | path of an odometer file `t, ddist m, speed m/s` (empty = none) | none |
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
@@ -44,7 +44,7 @@
 //! | `gnssvel` | true \| false (use GNSS velocity of 13-column files) | false (as KF-GINS) |
 //! | `smoother` | `none` \| `rts` \| `fixed_lag` | `rts` |
 //! | `fixedlag` | s (lag of the fixed-lag smoother) | 30 |
-//! | `gpsweek` | GPS week written in the .nav files | 0 (as KF-GINS) |
+//! | `gpsweek` | GPS week written in the .nav files | the week of `truthpath`'s first row if given, else 0 (as KF-GINS) |
 //!
 //! Relative paths are resolved as KF-GINS does (against the current directory)
 //! when that file exists, otherwise against the config file's directory.
@@ -819,7 +819,12 @@ impl<'a> Doc<'a> {
             ));
         }
         let gps_week = match self.num("gpsweek", "week")? {
-            None => 0,
+            None => truth_path
+                .as_ref()
+                .and_then(|p| crate::io::kfgins::NavReader::open(p).ok())
+                .and_then(|mut r| r.next())
+                .and_then(|r| r.ok())
+                .map_or(0, |r| r.week),
             Some(w) if w >= 0.0 && w.fract() == 0.0 && w <= u32::MAX as f64 => w as u32,
             Some(w) => {
                 return Err(self.err(
@@ -957,12 +962,17 @@ impl<'a> Doc<'a> {
             .vec::<3>("installangle", "[roll, pitch, yaw] deg")?
             .unwrap_or([0.0; 3])
             .map(|x| x * DEG_TO_RAD);
-        let nhc_std_mps = self.positive(
-            "nhcstd",
-            self.vec::<2>("nhcstd", "[lateral, vertical] m/s")?
+        // a single number applies to both axes
+        let nhc_std = match self.get("nhcstd") {
+            Some(v) if v.is_number() => {
+                let x = self.f64_of("nhcstd", v)?;
+                [x, x]
+            }
+            _ => self
+                .vec::<2>("nhcstd", "[lateral, vertical] m/s (or one number for both)")?
                 .unwrap_or(DEFAULT_NHC_STD_MPS),
-            true,
-        )?;
+        };
+        let nhc_std_mps = self.positive("nhcstd", nhc_std, true)?;
         let nhc_rate_hz = self.num("nhcrate", "Hz")?.unwrap_or(DEFAULT_NHC_RATE_HZ);
         if nhc_rate_hz <= 0.0 {
             return Err(self.err("nhcrate", format!("must be > 0 Hz, got {nhc_rate_hz}")));

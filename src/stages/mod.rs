@@ -4,13 +4,13 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
-pub mod kfgins_writer;
-pub mod sim_source;
-pub mod mcap_replay;
-pub mod recorder;
 pub mod kfgins_source;
+pub mod kfgins_writer;
+pub mod mcap_replay;
 pub mod passthrough;
 pub mod pattern_source;
+pub mod recorder;
+pub mod sim_source;
 pub mod sink;
 pub mod timesync;
 
@@ -25,6 +25,8 @@ pub fn kinds() -> Vec<&'static str> {
         timesync::SPEC.kind,
         kfgins_source::SPEC.kind,
         pattern_source::SPEC.kind,
+        smoother::SPEC.kind,
+        kfgins_writer::SPEC.kind,
     ]
 }
 
@@ -37,6 +39,8 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "timesync" => Some(timesync::SPEC),
         "kfgins_source" => Some(kfgins_source::SPEC),
         "pattern_source" => Some(pattern_source::SPEC),
+        "smoother" => Some(smoother::SPEC),
+        "kfgins_writer" => Some(kfgins_writer::SPEC),
         _ => None,
     }
 }
@@ -56,10 +60,12 @@ pub fn build(
         "timesync" => Ok(Box::new(timesync::TimeSync::new(settings, ctx)?)),
         "kfgins_source" => Ok(Box::new(kfgins_source::KfginsSource::new(settings, ctx)?)),
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
+        "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
+        "kfgins_writer" => Ok(Box::new(kfgins_writer::KfginsWriter::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
 pub mod filter;
 pub mod mech;
-pub mod smoother;
 pub mod monitor;
+pub mod smoother;

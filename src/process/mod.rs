@@ -1,0 +1,464 @@
+//! `railnav process CONFIG`: batch post-processing of KF-GINS files.
+//!
+//! Reads the config (KF-GINS YAML or railnav TOML, [`crate::io::config`]),
+//! runs the forward filter ([`crate::nav::engine::Engine`]) over the IMU,
+//! GNSS (and odometer) files, smooths with the configured smoother
+//! ([`crate::nav::smoother::NavSmoother`], the code of the smoother stage),
+//! and writes into the output directory:
+//!
+//! - `railnav_filter.nav`: forward filter, one row per IMU epoch, KF-GINS
+//!   11-column layout (lat/lon with 12 decimals);
+//! - `railnav_smoothed.nav`: smoothed, same layout (not written with
+//!   `smoother: none`);
+//! - `railnav_std.txt`: KF-GINS 22-column std (filter P⁺), one row per
+//!   covariance epoch (the covariance is only defined there);
+//! - `railnav_imu_err.txt`: KF-GINS 13-column IMU errors (nominal + filtered
+//!   error), one row per covariance epoch.
+//!
+//! Time inside is the files' seconds of week; `gpsweek` only fills the
+//! .nav week column.
+
+use crate::io::config::{Config, SmootherKind};
+use crate::io::kfgins::{
+    last_time_of_file, GnssReader, ImuErrWriter, ImuReader, NavWriter, OdoReader, StdWriter,
+};
+use crate::msg::{FilterEpoch, GnssFix, NavState, OdoSample, SmoothedState};
+use crate::nav::engine::{Engine, FilterSink};
+use crate::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+pub use crate::io::kfgins::output_names::{FILTER_NAV, IMU_ERR_FILE, SMOOTHED_NAV, STD_FILE};
+
+/// Block of the fixed-lag smoother in post-processing, s.
+pub const FIXED_LAG_BLOCK_S: f64 = 1.0;
+
+/// How `railnav process` runs the chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transport {
+    /// The library engine and smoother called directly (fastest).
+    Direct,
+}
+
+/// Options of a processing run.
+#[derive(Debug, Clone)]
+pub struct ProcessOptions {
+    /// Output directory (default: the config's `outputpath`).
+    pub out_dir: Option<PathBuf>,
+    pub transport: Transport,
+    /// Show a progress bar on stderr (hidden when stderr is not a terminal).
+    pub progress: bool,
+}
+
+impl Default for ProcessOptions {
+    fn default() -> Self {
+        Self {
+            out_dir: None,
+            transport: Transport::Direct,
+            progress: true,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default)]
+pub struct ProcessReport {
+    pub out_dir: PathBuf,
+    pub files: Vec<PathBuf>,
+    pub imu_records: u64,
+    /// IMU records after `endtime` (not processed).
+    pub imu_after_end: u64,
+    pub gnss_records: u64,
+    pub odo_records: u64,
+    pub epochs: u64,
+    pub filter_rows: u64,
+    pub smoothed_rows: u64,
+    /// Data time span processed, s.
+    pub data_s: f64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+    pub filter_summary: String,
+    pub smoother_summary: String,
+    pub unknown_config_keys: Vec<String>,
+    /// Accuracy against `truthpath` (filter, smoothed), when given.
+    pub accuracy: Vec<(String, AccuracySummary)>,
+}
+
+/// Pooled figures of one output against the reference, m.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AccuracySummary {
+    /// [along, lateral, vertical].
+    pub rms_m: [Option<f64>; 3],
+    pub sigma1_5m_m: [Option<f64>; 3],
+    pub adev_5m_m: [Option<f64>; 3],
+    pub passes: usize,
+}
+
+/// Reads a .nav file as a metrics trajectory (time = seconds of week).
+pub fn read_trajectory(path: &Path) -> anyhow::Result<crate::metrics::accuracy::Trajectory> {
+    let mut t = crate::metrics::accuracy::Trajectory::default();
+    for r in crate::io::kfgins::NavReader::open(path)? {
+        let r = r?;
+        t.t_s.push(r.t_s);
+        t.blh.push([r.lat_rad, r.lon_rad, r.h_m]);
+        t.vel_ned_mps.push(r.vel_ned_mps);
+        t.rpy_rad.push(r.att_rpy_rad);
+    }
+    Ok(t)
+}
+
+/// σ1(5 m), ADEV(5 m) and RMS per track axis of `est` against `reference`
+/// (paper section 2, [`crate::metrics::accuracy`] with its defaults).
+pub fn accuracy_summary(
+    est: &crate::metrics::accuracy::Trajectory,
+    reference: &crate::metrics::accuracy::Trajectory,
+) -> anyhow::Result<AccuracySummary> {
+    use crate::metrics::accuracy::{compute, AccuracyConfig};
+    let cfg = AccuracyConfig::default();
+    let i5 = cfg
+        .scales_m
+        .iter()
+        .position(|&l| l == 5.0)
+        .ok_or_else(|| anyhow::anyhow!("no 5 m scale in the accuracy config"))?;
+    let r = compute(est, reference, &cfg)?;
+    let mut s = AccuracySummary {
+        passes: r.passes.len(),
+        ..Default::default()
+    };
+    for a in 0..3 {
+        s.rms_m[a] = r.pooled[a].rms_m;
+        s.sigma1_5m_m[a] = r.pooled[a].sigma1_m.get(i5).copied().flatten();
+        s.adev_5m_m[a] = r.pooled[a].adev_m.get(i5).copied().flatten();
+    }
+    Ok(s)
+}
+
+impl ProcessReport {
+    pub fn realtime_factor(&self) -> f64 {
+        if self.wall_s > 0.0 {
+            self.data_s / self.wall_s
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// Writers of the output files, fed by the filter and the smoother.
+struct Outputs {
+    filter_nav: NavWriter,
+    smoothed_nav: Option<NavWriter>,
+    std: StdWriter,
+    imu_err: ImuErrWriter,
+    smoother: Option<NavSmoother>,
+    epochs: u64,
+    first_err: Option<anyhow::Error>,
+}
+
+fn write_smoothed(w: &mut Option<NavWriter>, err: &mut Option<anyhow::Error>, s: &SmoothedState) {
+    if let Some(w) = w {
+        if let Err(e) = w.write_nav(&s.nav) {
+            err.get_or_insert(e.into());
+        }
+    }
+}
+
+impl Outputs {
+    fn keep<T, E: Into<anyhow::Error>>(&mut self, r: Result<T, E>) {
+        if let Err(e) = r {
+            self.first_err.get_or_insert(e.into());
+        }
+    }
+}
+
+impl FilterSink for Outputs {
+    fn nav(&mut self, n: &NavState) {
+        let r = self.filter_nav.write_nav(n);
+        self.keep(r);
+        if let Some(sm) = &mut self.smoother {
+            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
+            sm.on_nav(n, &mut |s| write_smoothed(w, e, s));
+        }
+    }
+
+    fn epoch(&mut self, ep: &FilterEpoch) {
+        self.epochs += 1;
+        let r = self.std.write_epoch(ep);
+        self.keep(r);
+        let r = self.imu_err.write_epoch(ep);
+        self.keep(r);
+        if let Some(sm) = &mut self.smoother {
+            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
+            if let Err(er) = sm.on_epoch(ep, &mut |s| write_smoothed(w, e, s)) {
+                self.first_err.get_or_insert(er.into());
+            }
+        }
+    }
+}
+
+/// The smoother `railnav process` uses for a config (also the smoother
+/// stage's settings in the pipeline form).
+pub fn smoother_for(cfg: &Config, epoch_rate_hz: f64, duration_s: f64) -> Option<NavSmoother> {
+    let kind = match cfg.smoother {
+        SmootherKind::None => return None,
+        SmootherKind::Rts => NavSmootherKind::Rts,
+        SmootherKind::FixedLag => NavSmootherKind::FixedLag {
+            lag_s: cfg.fixed_lag_s,
+            block_s: FIXED_LAG_BLOCK_S,
+        },
+    };
+    Some(NavSmoother::new(
+        kind,
+        NavOutput::PerNav,
+        apply_to_nav,
+        epoch_rate_hz,
+        cfg.imu_rate_hz,
+        duration_s,
+        false,
+    ))
+}
+
+fn progress_bar(enabled: bool, span_s: f64) -> indicatif::ProgressBar {
+    if !enabled {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::with_draw_target(
+        Some((span_s.max(0.0) * 10.0) as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {wide_bar} {percent:>3}% data {msg} (eta {eta})",
+    ) {
+        pb.set_style(style);
+    }
+    pb
+}
+
+/// Runs `railnav process` on a config file.
+pub fn process(config_path: &Path, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
+    let cfg = Config::load(config_path)?;
+    for k in &cfg.unknown_keys {
+        tracing::warn!(key = %k, "config key not used by railnav");
+    }
+    match opts.transport {
+        Transport::Direct => process_direct(&cfg, opts),
+    }
+}
+
+/// Direct path: library engine + smoother in this thread.
+pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
+    let wall = std::time::Instant::now();
+    let fcfg = cfg.to_filter_config();
+    let mut engine = Engine::new(&fcfg).context("filter settings")?;
+    let out_dir = opts
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| cfg.output_path.clone());
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+
+    let file_end = last_time_of_file(&cfg.imu_path)?.unwrap_or(cfg.start_time_s);
+    let end_s = cfg
+        .end_time_s
+        .unwrap_or(file_end)
+        .min(file_end.max(cfg.start_time_s));
+    let span_s = (end_s - cfg.start_time_s).max(0.0);
+    // covariance epoch rate (buffer reservation only)
+    let epoch_rate_hz = cfg.imu_rate_hz / f64::from(fcfg.cov_every_n.max(1)) + 2.0;
+
+    let mut files = vec![
+        out_dir.join(FILTER_NAV),
+        out_dir.join(STD_FILE),
+        out_dir.join(IMU_ERR_FILE),
+    ];
+    let smoother = smoother_for(cfg, epoch_rate_hz, span_s + 10.0);
+    let smoothed_nav = match smoother {
+        Some(_) => {
+            files.push(out_dir.join(SMOOTHED_NAV));
+            Some(NavWriter::create(out_dir.join(SMOOTHED_NAV), cfg.gps_week)?)
+        }
+        None => None,
+    };
+    let mut out = Outputs {
+        filter_nav: NavWriter::create(out_dir.join(FILTER_NAV), cfg.gps_week)?,
+        smoothed_nav,
+        std: StdWriter::create(out_dir.join(STD_FILE))?,
+        imu_err: ImuErrWriter::create(out_dir.join(IMU_ERR_FILE))?,
+        smoother,
+        epochs: 0,
+        first_err: None,
+    };
+
+    let imu = ImuReader::open_with_len(&cfg.imu_path, cfg.imu_columns)?;
+    let mut gnss = GnssReader::open(&cfg.gnss_path)?.peekable();
+    let mut odo = match &cfg.odo_path {
+        Some(p) => Some(OdoReader::open(p)?.peekable()),
+        None => None,
+    };
+    let mut rep = ProcessReport {
+        out_dir: out_dir.clone(),
+        unknown_config_keys: cfg.unknown_keys.clone(),
+        ..Default::default()
+    };
+    let pb = progress_bar(opts.progress, span_s);
+    let mut first_t: Option<f64> = None;
+    let mut last_t = cfg.start_time_s;
+    for rec in imu {
+        let r = rec?;
+        rep.imu_records += 1;
+        if cfg.end_time_s.is_some_and(|e| r.t_s > e) {
+            rep.imu_after_end += 1;
+            continue;
+        }
+        // every measurement with t <= t_imu goes in before the IMU sample
+        while let Some(g) = gnss.next_if(|g| g.as_ref().map_or(true, |g| g.t_s <= r.t_s)) {
+            let g = g?;
+            rep.gnss_records += 1;
+            let fix: GnssFix = g.to_msg();
+            engine.add_gnss(&fix);
+        }
+        if let Some(o) = &mut odo {
+            while let Some(x) = o.next_if(|x| x.as_ref().map_or(true, |x| x.t_s <= r.t_s)) {
+                let x = x?;
+                rep.odo_records += 1;
+                let m: OdoSample = x.to_msg();
+                engine.add_odo(&m);
+            }
+        }
+        if let Some(m) = r.odo_msg() {
+            if r.dt_s > 0.0 {
+                engine.add_odo(&m);
+            }
+        }
+        engine.add_imu(&r.to_msg(), &mut out)?;
+        if let Some(e) = out.first_err.take() {
+            return Err(e);
+        }
+        if r.t_s >= cfg.start_time_s {
+            first_t.get_or_insert(r.t_s);
+            last_t = r.t_s;
+        }
+        if rep.imu_records % 4096 == 0 {
+            pb.set_position(((r.t_s - cfg.start_time_s).max(0.0) * 10.0) as u64);
+            pb.set_message(format!("{:.0} s", r.t_s - cfg.start_time_s));
+        }
+    }
+    // GNSS after the last IMU sample are not used: count them
+    let mut gnss_after = 0u64;
+    for g in gnss {
+        g?;
+        gnss_after += 1;
+    }
+    rep.gnss_records += gnss_after;
+    if gnss_after > 0 {
+        tracing::info!(
+            gnss_after,
+            "GNSS records after the last IMU sample (not used)"
+        );
+    }
+    if let Some(sm) = &mut out.smoother {
+        let (w, e) = (&mut out.smoothed_nav, &mut out.first_err);
+        sm.finish(&mut |s| write_smoothed(w, e, s));
+        rep.smoother_summary = format!("{:?} {:?}", sm.kind(), sm.stats());
+    }
+    if let Some(e) = out.first_err.take() {
+        return Err(e);
+    }
+    out.filter_nav.flush()?;
+    out.std.flush()?;
+    out.imu_err.flush()?;
+    if let Some(w) = &mut out.smoothed_nav {
+        w.flush()?;
+        rep.smoothed_rows = w.rows();
+    }
+    pb.finish_and_clear();
+    rep.filter_rows = out.filter_nav.rows();
+    rep.epochs = out.epochs;
+    rep.files = files;
+    rep.filter_summary = engine.summary();
+    rep.data_s = first_t.map_or(0.0, |f| last_t - f);
+    rep.wall_s = wall.elapsed().as_secs_f64();
+    if let Some(tp) = &cfg.truth_path {
+        let truth = read_trajectory(tp).with_context(|| format!("truthpath {}", tp.display()))?;
+        for (label, f) in [("filter", FILTER_NAV), ("smoothed", SMOOTHED_NAV)] {
+            let p = out_dir.join(f);
+            if rep.files.contains(&p) {
+                let est = read_trajectory(&p)?;
+                rep.accuracy
+                    .push((label.to_string(), accuracy_summary(&est, &truth)?));
+            }
+        }
+    }
+    Ok(rep)
+}
+
+/// `railnav process` command-line arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcessArgs {
+    /// KF-GINS YAML config (or railnav TOML form, `.toml`).
+    pub config: PathBuf,
+    /// Run the stages through a transport (`inproc` threads or `shm`
+    /// processes) instead of calling the library directly.
+    #[arg(long, value_parser = ["direct", "inproc", "shm"], default_value = "direct")]
+    pub transport: String,
+    /// Output directory (default: the config's `outputpath`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub no_progress: bool,
+}
+
+/// Entry point of `railnav process`.
+pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
+    let transport = match args.transport.as_str() {
+        "direct" => Transport::Direct,
+        other => anyhow::bail!(
+            "--transport {other}: the pipeline transports are not available in this build yet; use --transport direct"
+        ),
+    };
+    let opts = ProcessOptions {
+        out_dir: args.out.clone(),
+        transport,
+        progress: !args.no_progress,
+    };
+    let rep = process(&args.config, &opts)?;
+    println!(
+        "railnav process: {} IMU records ({} after endtime), {} GNSS, {} odometer, {} covariance epochs",
+        rep.imu_records, rep.imu_after_end, rep.gnss_records, rep.odo_records, rep.epochs
+    );
+    println!(
+        "  {:.1} s of data in {:.2} s wall ({:.0}x real time)",
+        rep.data_s,
+        rep.wall_s,
+        rep.realtime_factor()
+    );
+    println!("  filter: {}", rep.filter_summary);
+    if !rep.smoother_summary.is_empty() {
+        println!("  smoother: {}", rep.smoother_summary);
+    }
+    for f in &rep.files {
+        println!("  wrote {}", f.display());
+    }
+    if !rep.accuracy.is_empty() {
+        let mm = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:.3}", v * 1e3));
+        println!("  accuracy vs truthpath (pooled over passes; mm):");
+        println!(
+            "    {:<9} {:<9} {:>9} {:>12} {:>11}",
+            "output", "axis", "rms", "sigma1(5m)", "adev(5m)"
+        );
+        for (label, a) in &rep.accuracy {
+            for (i, axis) in ["lateral", "vertical"].iter().enumerate() {
+                let k = i + 1;
+                println!(
+                    "    {:<9} {:<9} {:>9} {:>12} {:>11}",
+                    label,
+                    axis,
+                    mm(a.rms_m[k]),
+                    mm(a.sigma1_5m_m[k]),
+                    mm(a.adev_5m_m[k])
+                );
+            }
+        }
+    }
+    Ok(())
+}
