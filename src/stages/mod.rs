@@ -5,6 +5,7 @@
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
 pub mod kfgins_source;
+pub mod kfgins_writer;
 pub mod mcap_replay;
 pub mod passthrough;
 pub mod pattern_source;
@@ -31,6 +32,8 @@ pub fn kinds() -> Vec<&'static str> {
         smoother::SPEC.kind,
         monitor::SPEC.kind,
         sim_source::SPEC.kind,
+        smoother::SPEC.kind,
+        kfgins_writer::SPEC.kind,
     ]
 }
 
@@ -50,6 +53,8 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "smoother" => Some(smoother::SPEC),
         "monitor" => Some(monitor::SPEC),
         "sim_source" => Some(sim_source::SPEC),
+        "smoother" => Some(smoother::SPEC),
+        "kfgins_writer" => Some(kfgins_writer::SPEC),
         _ => None,
     }
 }
@@ -79,6 +84,8 @@ pub fn build(
         "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
         "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
         "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
+        "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
+        "kfgins_writer" => Ok(Box::new(kfgins_writer::KfginsWriter::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
