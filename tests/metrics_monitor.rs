@@ -222,21 +222,19 @@ fn covariance_prediction_without_reference() {
 #[test]
 fn bad_settings_are_errors() {
     let t: toml::Table = toml::from_str("window_m = 20.0").unwrap();
-    let ctx = railnav::stages::api::StageContext {
-        name: "mon".into(),
-        base_dir: ".".into(),
-        out_dir: ".".into(),
-        inputs_connected: vec![true, false],
-        outputs_connected: vec![true, false],
-        live: false,
-    };
-    let e = MonitorStage::new(&t, &ctx).err().unwrap().to_string();
+    let dir = std::path::Path::new(".");
+    let new = |t: &toml::Table| MonitorStage::from_table(t, dir, &[true, false], &[true, false]);
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
     assert!(e.contains("window_m"), "{e}");
     let t: toml::Table = toml::from_str("windw_m = 200.0").unwrap();
-    let e = MonitorStage::new(&t, &ctx).err().unwrap().to_string();
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
     assert!(e.contains("windw_m"), "{e}");
-    let t: toml::Table = toml::from_str("scales_m = [0.625, 1.25, 2.5, 5.0, 7.0]\nlimit_scale_m = 5.0\nreference_nav = \"nope.nav\"").unwrap();
-    assert!(MonitorStage::new(&t, &ctx).is_err());
+    let t: toml::Table = toml::from_str("scales_m = [0.625, 1.25, 2.5, 5.0, 7.0]").unwrap();
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
+    assert!(e.contains("scales_m") && e.contains("7 m"), "{e}");
+    let t: toml::Table = toml::from_str("reference_nav = \"nope.nav\"").unwrap();
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
+    assert!(e.contains("nope.nav"), "{e}");
 }
 
 #[test]

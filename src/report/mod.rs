@@ -416,15 +416,19 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
             let mut acc = crate::metrics::stats::SumSq::default();
             let mut mx = 0.0f64;
             for (p, t) in m.irregularity.iter().zip(&m.truth_irregularity) {
+                let Some(&t0) = t.grid.chainage_m.first() else {
+                    continue;
+                };
                 for (i, c_m) in p.grid.chainage_m.iter().enumerate() {
-                    let Some(j) = t
-                        .grid
-                        .chainage_m
-                        .iter()
-                        .position(|x| (x - c_m).abs() < 1e-6)
-                    else {
+                    // both grids are multiples of the grid step: index arithmetic
+                    let jf = ((c_m - t0) / icfg.grid_m).round();
+                    if jf < 0.0 || jf as usize >= t.grid.len() {
                         continue;
-                    };
+                    }
+                    let j = jf as usize;
+                    if (t.grid.chainage_m[j] - c_m).abs() > 1e-6 {
+                        continue;
+                    }
                     if let (Some(a), Some(b)) =
                         (p.channels[c].dv_short_m[i], t.channels[c].dv_short_m[j])
                     {

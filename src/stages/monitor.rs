@@ -258,10 +258,26 @@ fn err_setting(key: &str, msg: impl std::fmt::Display) -> anyhow::Error {
 impl MonitorStage {
     /// From the pipeline file's stage table (minus kind/inputs/outputs).
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        Self::from_table(
+            settings,
+            &ctx.base_dir,
+            &ctx.inputs_connected,
+            &ctx.outputs_connected,
+        )
+        .with_context(|| format!("monitor stage `{}`", ctx.name))
+    }
+
+    /// [`MonitorStage::new`] without a [`StageContext`].
+    pub fn from_table(
+        settings: &toml::Table,
+        base_dir: &std::path::Path,
+        inputs_connected: &[bool],
+        outputs_connected: &[bool],
+    ) -> anyhow::Result<Self> {
         let s: MonitorSettings = toml::Value::Table(settings.clone())
             .try_into()
-            .map_err(|e| anyhow::anyhow!("monitor `{}` settings: {e}", ctx.name))?;
-        Self::with_settings(s, ctx)
+            .map_err(|e| anyhow::anyhow!("monitor settings: {e}"))?;
+        Self::from_parts(s, base_dir, inputs_connected, outputs_connected)
     }
 
     pub fn with_settings(s: MonitorSettings, ctx: &StageContext) -> anyhow::Result<Self> {
