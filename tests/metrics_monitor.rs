@@ -101,8 +101,8 @@ fn live_metrics_with_truth_input_and_irregularity_event() {
     assert!(m.finished());
     // one report every 10 m once the window holds 2·16+1 points
     // first at 20 m (33 grid points), then every 10 m: 20, 30, …, 1790 m
-    // (the last sample is at 1799.97 m)
-    assert_eq!(out.reports.len(), 178, "{}", out.reports.len());
+    // (the last sample is at 1799.97 m), plus a final one at end of stream
+    assert_eq!(out.reports.len(), 179, "{}", out.reports.len());
     let x = PI * 5.0 / L_LAT;
     let s1 = 2f64.sqrt() * A_LAT * x.sin();
     let ad = A_LAT * x.sin() * (x.sin() / (8.0 * (x / 8.0).sin()));

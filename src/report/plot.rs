@@ -3,7 +3,8 @@
 //! - `relative_accuracy_<mode>.png`: σ1 and ADEV vs distance scale with the
 //!   threshold lines (Fig. 8b/10b);
 //! - `delta_v_<mode>.png`: 30 m-chord ΔV vs chainage with the limit and the
-//!   exceedances marked;
+//!   exceedances marked; `delta_v_longwave_<mode>.png` the same for the
+//!   300 m chord, 150 m spacing (limit 10 mm);
 //! - `summary_table.png`: Table-3-like summary of every mode.
 
 use super::{table3_rows, ModeResult};
@@ -87,7 +88,13 @@ pub fn write_all(
             errors_plot(&out.join(format!("errors_{n}.png")), m)?;
             accuracy_plot(&out.join(format!("relative_accuracy_{n}.png")), acfg, m)?;
         }
-        delta_v_plot(&out.join(format!("delta_v_{n}.png")), icfg, m)?;
+        delta_v_plot(&out.join(format!("delta_v_{n}.png")), icfg, m, false)?;
+        delta_v_plot(
+            &out.join(format!("delta_v_longwave_{n}.png")),
+            icfg,
+            m,
+            true,
+        )?;
     }
     table_plot(&out.join("summary_table.png"), acfg, modes)?;
     Ok(())
@@ -252,15 +259,34 @@ fn accuracy_plot(path: &Path, acfg: &AccuracyConfig, m: &ModeResult) -> anyhow::
     Ok(())
 }
 
-fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult) -> anyhow::Result<()> {
+fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult, long: bool) -> anyhow::Result<()> {
+    let series = |c: &crate::geometry::irregularity::ChannelSeries| {
+        if long {
+            c.dv_long_m.clone()
+        } else {
+            c.dv_short_m.clone()
+        }
+    };
+    let ind = if long {
+        indicator::LONGWAVE_300M
+    } else {
+        indicator::SHORTWAVE_30M
+    };
     let root = BitMapBackend::new(path, (1400, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;
     let root = root
         .titled(
-            &format!(
-                "Shortwave ΔV (30 m chord, 5 m spacing) vs chainage: {}",
-                m.name
-            ),
+            &if long {
+                format!(
+                    "Longwave ΔV ({} m chord, {} m spacing) vs chainage: {}",
+                    icfg.long_chord_m, icfg.long_spacing_m, m.name
+                )
+            } else {
+                format!(
+                    "Shortwave ΔV ({} m chord, {} m spacing) vs chainage: {}",
+                    icfg.short_chord_m, icfg.short_spacing_m, m.name
+                )
+            },
             ("sans-serif", 26),
         )
         .map_err(e)?;
@@ -270,12 +296,21 @@ fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult) -> anyhow::Result
             .iter()
             .flat_map(|p| p.grid.chainage_m.iter().copied()),
     );
-    let lim = icfg.short_limit_m * 1e3;
+    let lim = if long {
+        icfg.long_limit_m
+    } else {
+        icfg.short_limit_m
+    } * 1e3;
     for (c, area) in areas.iter().enumerate() {
         let ymax = m
             .irregularity
             .iter()
-            .flat_map(|p| p.channels[c].dv_short_m.iter().flatten().map(|v| v * 1e3))
+            .flat_map(|p| {
+                series(&p.channels[c])
+                    .into_iter()
+                    .flatten()
+                    .map(|v| v * 1e3)
+            })
             .fold(lim, f64::max)
             * 1.15;
         let mut ch = ChartBuilder::on(area)
@@ -300,7 +335,7 @@ fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult) -> anyhow::Result
                 .grid
                 .chainage_m
                 .iter()
-                .zip(&p.channels[c].dv_short_m)
+                .zip(series(&p.channels[c]))
                 .filter_map(|(x, v)| v.map(|v| (*x, v * 1e3)))
                 .collect();
             ch.draw_series(LineSeries::new(pts, col.stroke_width(1)))
@@ -312,7 +347,7 @@ fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult) -> anyhow::Result
             let ev: Vec<(f64, f64)> = p
                 .events
                 .iter()
-                .filter(|ev| ev.channel as usize == c && ev.indicator == indicator::SHORTWAVE_30M)
+                .filter(|ev| ev.channel as usize == c && ev.indicator == ind)
                 .map(|ev| (ev.chainage_m, ev.value_m * 1e3))
                 .collect();
             ch.draw_series(ev.iter().map(|p| Cross::new(*p, 7, RED.stroke_width(2))))

@@ -434,6 +434,11 @@ impl MonitorStage {
         })
     }
 
+    /// Travelled distance of the newest grid point.
+    fn chain_last_grid_m(&self) -> f64 {
+        self.next_grid_m - self.s.grid_m
+    }
+
     fn with_reference(&self) -> bool {
         !matches!(self.reference, Reference::None)
     }
@@ -833,6 +838,15 @@ impl Stage for MonitorStage {
         self.eos.end(input);
         if self.eos.all_ended() && !self.finished {
             self.flush_runs(out);
+            // final report over the last window if travel since the last one
+            let n = self.ne.len();
+            if n >= 2 * self.steps[N_SCALES - 1] + 1
+                && self.chain_last_grid_m() > self.last_report_m + 1e-9
+            {
+                let t = self.t_grid.as_slice()[n - 1];
+                self.last_report_m = self.chain_last_grid_m();
+                self.publish_report(t, out);
+            }
             self.finished = true;
         }
         Ok(())
