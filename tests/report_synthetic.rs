@@ -179,6 +179,7 @@ fn report_on_synthetic_survey_matches_closed_forms() {
         "errors_synthetic.png",
         "relative_accuracy_synthetic.png",
         "delta_v_synthetic.png",
+        "delta_v_longwave_synthetic.png",
     ] {
         assert!(a.out.join(f).exists(), "{f} missing");
     }
