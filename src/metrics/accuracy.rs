@@ -95,6 +95,8 @@ pub struct AxisAccum {
     pub rms: SumSq,
     /// Σ y² with n = N − 1 per pass (eq. 1).
     pub sigma_eq1: SumSq,
+    /// Σ (y − ȳ_pass)² with n = N − 1 per pass (std about each pass's mean).
+    pub std: SumSq,
     pub sigma1: Vec<SumSq>,
     pub adev: Vec<SumSq>,
     pub oadev: Vec<SumSq>,
@@ -109,6 +111,17 @@ impl AxisAccum {
                 sum: r.sum,
                 n: r.n.saturating_sub(1),
             },
+            std: {
+                let mean = if y.is_empty() {
+                    0.0
+                } else {
+                    y.iter().sum::<f64>() / y.len() as f64
+                };
+                SumSq {
+                    sum: y.iter().map(|v| (v - mean).powi(2)).sum(),
+                    n: y.len().saturating_sub(1),
+                }
+            },
             sigma1: steps.iter().map(|&m| stats::sigma1_accum(y, m)).collect(),
             adev: steps.iter().map(|&m| stats::adev_accum(y, m)).collect(),
             oadev: steps.iter().map(|&m| stats::oadev_accum(y, m)).collect(),
@@ -117,6 +130,7 @@ impl AxisAccum {
     pub fn add(&mut self, o: &AxisAccum) {
         self.rms.add(o.rms);
         self.sigma_eq1.add(o.sigma_eq1);
+        self.std.add(o.std);
         for (a, b) in [
             (&mut self.sigma1, &o.sigma1),
             (&mut self.adev, &o.adev),
@@ -134,6 +148,7 @@ impl AxisAccum {
         AxisResult {
             rms_m: self.rms.sqrt_mean(),
             sigma_eq1_m: self.sigma_eq1.sqrt_mean(),
+            std_m: self.std.sqrt_mean(),
             sigma1_m: self.sigma1.iter().map(|s| s.sqrt_mean()).collect(),
             adev_m: self.adev.iter().map(|s| s.sqrt_mean()).collect(),
             oadev_m: self.oadev.iter().map(|s| s.sqrt_mean()).collect(),
@@ -141,11 +156,22 @@ impl AxisAccum {
     }
 }
 
+/// Correlation length ℓ of the exponential model C(L) = s² exp(−L/ℓ) that
+/// reproduces σ1 at scale L from the std s: σ1² = 2 s² (1 − e^(−L/ℓ)), so
+/// ℓ = −L / ln(1 − σ1²/(2 s²)). This is the `corr_length_m` the monitor
+/// stage needs for its covariance prediction. `None` if undefined.
+pub fn corr_length_fit_m(std_m: f64, sigma1_m: f64, scale_m: f64) -> Option<f64> {
+    let r = 1.0 - sigma1_m * sigma1_m / (2.0 * std_m * std_m);
+    (std_m > 0.0 && r > 0.0 && r < 1.0).then(|| -scale_m / r.ln())
+}
+
 /// Figures of one axis; vectors are indexed like `AccuracyConfig::scales_m`.
 #[derive(Debug, Clone, Default)]
 pub struct AxisResult {
     pub rms_m: Option<f64>,
     pub sigma_eq1_m: Option<f64>,
+    /// Std about each pass's mean (pooled), m.
+    pub std_m: Option<f64>,
     pub sigma1_m: Vec<Option<f64>>,
     pub adev_m: Vec<Option<f64>>,
     pub oadev_m: Vec<Option<f64>>,
@@ -250,4 +276,31 @@ pub fn compute(
         dropped_short_passes: split.dropped_short_passes,
         non_increasing_points: non_increasing,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corr_length_fit_inverts_the_model() {
+        for ell in [50.0, 1000.0, 20000.0] {
+            let s = 5e-3;
+            let s1 = s * (2.0 * (1.0 - (-5.0f64 / ell).exp())).sqrt();
+            let got = corr_length_fit_m(s, s1, 5.0).unwrap();
+            assert!((got - ell).abs() < 1e-6 * ell, "{got} vs {ell}");
+        }
+        // σ1 ≥ √2 s (uncorrelated or worse) has no positive correlation length
+        assert_eq!(corr_length_fit_m(1.0, 2f64.sqrt(), 5.0), None);
+        assert_eq!(corr_length_fit_m(0.0, 0.0, 5.0), None);
+    }
+
+    #[test]
+    fn std_is_about_each_pass_mean() {
+        let a = AxisAccum::from_sequence(&[1.0, 2.0, 3.0], &[1]);
+        let mut b = AxisAccum::from_sequence(&[11.0, 12.0, 13.0], &[1]);
+        b.add(&a);
+        // (1 + 0 + 1) · 2 / (2 + 2)
+        assert!((b.result().std_m.unwrap() - 1.0).abs() < 1e-15);
+    }
 }

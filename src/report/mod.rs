@@ -4,8 +4,10 @@
 //! an optional design (`--design`). Writes `report.json`, CSVs and PNG plots.
 //!
 //! report.json (read by scripts): top-level `along`, `lateral`, `vertical`,
-//! each `{ "rms_mm", "sigma_eq1_mm", "sigma1_mm": {"0.625": .., …},
-//! "adev_mm": {…}, "oadev_mm": {…} }` for the first `--est`; `modes` holds the
+//! each `{ "rms_mm", "sigma_eq1_mm", "std_mm", "corr_length_fit_m",
+//! "sigma1_mm": {"0.625": .., …}, "adev_mm": {…}, "oadev_mm": {…} }` for the
+//! first `--est` (`corr_length_fit_m`: the monitor's `corr_length_m` that
+//! reproduces σ1 at the threshold scale from `std_mm`); `modes` holds the
 //! same per `--est` (keyed by mode name), with `thresholds`, `passes`,
 //! `counts` and `irregularity`. Values are null where undefined (no reference,
 //! too short a pass; `along` is null against a track.csv reference, which has
@@ -107,7 +109,7 @@ fn mm(v: Option<f64>) -> Value {
     v.map(|x| json!(x * 1e3)).unwrap_or(Value::Null)
 }
 
-fn axis_json(a: &AxisResult, scales: &[f64]) -> Value {
+fn axis_json(a: &AxisResult, scales: &[f64], limit_scale_m: f64) -> Value {
     let per = |v: &Vec<Option<f64>>| {
         let mut m = Map::new();
         for (k, l) in scales.iter().enumerate() {
@@ -115,9 +117,17 @@ fn axis_json(a: &AxisResult, scales: &[f64]) -> Value {
         }
         Value::Object(m)
     };
+    let li = scales
+        .iter()
+        .position(|&l| (l - limit_scale_m).abs() < 1e-9);
+    let ell = li
+        .and_then(|i| Some((a.std_m?, a.sigma1_m.get(i).copied().flatten()?)))
+        .and_then(|(s, s1)| accuracy::corr_length_fit_m(s, s1, limit_scale_m));
     json!({
         "rms_mm": mm(a.rms_m),
         "sigma_eq1_mm": mm(a.sigma_eq1_m),
+        "std_mm": mm(a.std_m),
+        "corr_length_fit_m": ell,
         "sigma1_mm": per(&a.sigma1_m),
         "adev_mm": per(&a.adev_m),
         "oadev_mm": per(&a.oadev_m),
@@ -458,7 +468,10 @@ fn mode_json(m: &ModeResult, acfg: &AccuracyConfig, icfg: &IrrConfig) -> Value {
     let empty = AxisResult::default();
     for (a, name) in AXIS_NAMES.iter().enumerate() {
         let r = m.accuracy.as_ref().map(|x| &x.pooled[a]).unwrap_or(&empty);
-        o.insert((*name).into(), axis_json(r, &acfg.scales_m));
+        o.insert(
+            (*name).into(),
+            axis_json(r, &acfg.scales_m, acfg.limit_scale_m),
+        );
     }
     o.insert("reference".into(), json!(m.reference));
     let li = acfg
@@ -508,7 +521,10 @@ fn mode_json(m: &ModeResult, acfg: &AccuracyConfig, icfg: &IrrConfig) -> Value {
                     json!(p.dist_m.len().saturating_sub(1) as f64 * acfg.spacing_m),
                 );
                 for (a, name) in AXIS_NAMES.iter().enumerate() {
-                    pm.insert((*name).into(), axis_json(&p.axes[a], &acfg.scales_m));
+                    pm.insert(
+                        (*name).into(),
+                        axis_json(&p.axes[a], &acfg.scales_m, acfg.limit_scale_m),
+                    );
                 }
                 Value::Object(pm)
             })

@@ -27,8 +27,8 @@
 //!   (default 1000 m). This is a model, not a measurement: with ℓ → 0 it
 //!   gives the (very pessimistic) upper bound sqrt(σA² + σB²); the right ℓ
 //!   depends on the GNSS error correlation and the smoother, and should be
-//!   calibrated from a surveyed run (`railnav report` gives σ and σ1(5 m);
-//!   for this model ℓ = −L / ln(1 − σ1²/(2σ²))). Reports flag
+//!   calibrated from a surveyed run: `railnav report` writes it per axis as
+//!   `corr_length_fit_m` (ℓ = −L / ln(1 − σ1²/(2σ²)) from the std and σ1(5 m)). Reports flag
 //!   (`exceed_mask`) windows whose predicted σ1 or ADEV at 5 m exceeds the
 //!   thresholds.
 //!
