@@ -73,7 +73,7 @@ impl Polyline {
         // allow extrapolation only beyond the end segments
         let first = s == 0;
         let last = s + 2 == self.ne_m.len();
-        if !(first && w < 0.0) && !(last && w > 1.0) {
+        if (!first || w >= 0.0) && (!last || w <= 1.0) {
             w = w.clamp(0.0, 1.0);
         }
         let foot = [a[0] + w * d[0], a[1] + w * d[1]];

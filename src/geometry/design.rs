@@ -75,7 +75,10 @@ pub fn find_col(header: &[&str], names: &[&str]) -> Option<usize> {
 }
 
 /// Read a CSV of numbers with a header line; returns (header, rows, line numbers).
-pub fn read_csv(path: &Path) -> anyhow::Result<(Vec<String>, Vec<Vec<f64>>, Vec<usize>)> {
+/// A parsed CSV: header names, numeric rows, and the 1-based line number of each row.
+pub type Csv = (Vec<String>, Vec<Vec<f64>>, Vec<usize>);
+
+pub fn read_csv(path: &Path) -> anyhow::Result<Csv> {
     let txt =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut header: Option<Vec<String>> = None;

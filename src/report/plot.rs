@@ -171,6 +171,8 @@ fn errors_plot(path: &Path, m: &ModeResult) -> anyhow::Result<()> {
     Ok(())
 }
 
+type Getter = fn(&crate::metrics::accuracy::AxisResult) -> &Vec<Option<f64>>;
+
 fn accuracy_plot(path: &Path, acfg: &AccuracyConfig, m: &ModeResult) -> anyhow::Result<()> {
     let acc = m.accuracy.as_ref().context("no accuracy")?;
     let root = BitMapBackend::new(path, (1400, 600)).into_drawing_area();
@@ -184,11 +186,7 @@ fn accuracy_plot(path: &Path, acfg: &AccuracyConfig, m: &ModeResult) -> anyhow::
     let areas = root.split_evenly((1, 2));
     let x1 = acfg.scales_m.iter().cloned().fold(1.0, f64::max) * 1.08;
     for (k, area) in areas.iter().enumerate() {
-        let (title, limit, get): (
-            &str,
-            f64,
-            fn(&crate::metrics::accuracy::AxisResult) -> &Vec<Option<f64>>,
-        ) = if k == 0 {
+        let (title, limit, get): (&str, f64, Getter) = if k == 0 {
             ("σ1(L) (mm)", acfg.sigma1_limit_m, |r| &r.sigma1_m)
         } else {
             ("ADEV(L) (mm)", acfg.adev_limit_m, |r| &r.adev_m)

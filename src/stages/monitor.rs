@@ -297,7 +297,7 @@ impl MonitorStage {
         inputs_connected: &[bool],
         outputs_connected: &[bool],
     ) -> anyhow::Result<Self> {
-        if !(s.grid_m > 0.0) {
+        if s.grid_m.is_nan() || s.grid_m <= 0.0 {
             return Err(err_setting("grid_m", "must be > 0"));
         }
         let mut steps = [0usize; N_SCALES];
@@ -326,7 +326,7 @@ impl MonitorStage {
                 ),
             ));
         }
-        if !(s.corr_length_m > 0.0) {
+        if s.corr_length_m.is_nan() || s.corr_length_m <= 0.0 {
             return Err(err_setting("corr_length_m", "must be > 0"));
         }
         let resolve = |p: &PathBuf| {
@@ -595,7 +595,7 @@ impl MonitorStage {
             self.irregularity_step(out);
         }
         let n = self.ne.len();
-        if n >= 2 * self.steps[N_SCALES - 1] + 1
+        if n > 2 * self.steps[N_SCALES - 1]
             && grid_dist_m - self.last_report_m >= self.s.report_every_m - 1e-9
         {
             self.last_report_m = grid_dist_m;
@@ -840,7 +840,7 @@ impl Stage for MonitorStage {
             self.flush_runs(out);
             // final report over the last window if travel since the last one
             let n = self.ne.len();
-            if n >= 2 * self.steps[N_SCALES - 1] + 1
+            if n > 2 * self.steps[N_SCALES - 1]
                 && self.chain_last_grid_m() > self.last_report_m + 1e-9
             {
                 let t = self.t_grid.as_slice()[n - 1];
