@@ -159,6 +159,8 @@ pub struct PassIrregularity {
     pub events: Vec<IrrEvent>,
     pub sections: Vec<SectionStd>,
     pub non_increasing_points: usize,
+    /// Grid points of the pass outside the design's chainage span (dropped).
+    pub outside_design_points: usize,
 }
 
 pub fn channel_name(c: u8) -> &'static str {
@@ -275,6 +277,7 @@ pub fn analyse_grid(
     let h_mid = crate::metrics::stats::scale_steps(cfg.midchord_m / 2.0, cfg.grid_m)
         .ok_or_else(|| anyhow::anyhow!("mid-chord half length is not a multiple of the grid"))?;
     // Design on the grid (trim the grid to the design's span).
+    let mut outside_design = 0usize;
     let (grid, dg) = match design {
         DesignSource::Fitted => {
             let hw = (cfg.fit_half_window_m / cfg.grid_m).round() as usize;
@@ -302,6 +305,7 @@ pub fn analyse_grid(
                 grid.chainage_m.first()
             );
             let g = grid.slice(ok[0], ok[ok.len() - 1] + 1);
+            outside_design = grid.len() - g.len();
             let pts: Vec<[f64; 3]> = g
                 .chainage_m
                 .iter()
@@ -323,6 +327,7 @@ pub fn analyse_grid(
                 .collect();
             anyhow::ensure!(ok.len() >= 2, "design does not overlap the pass");
             let g = grid.slice(ok[0], ok[ok.len() - 1] + 1);
+            outside_design = grid.len() - g.len();
             let k = g
                 .chainage_m
                 .iter()
@@ -358,6 +363,7 @@ pub fn analyse_grid(
     };
     let mut out = PassIrregularity {
         non_increasing_points: non_increasing,
+        outside_design_points: outside_design,
         ..Default::default()
     };
     for c in 0..2usize {

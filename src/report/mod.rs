@@ -323,8 +323,16 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         Polyline::from_points(p0.iter().map(|p| [p[0], p[1]]), 0.0, 0.05)
     };
 
+    let pb = indicatif::ProgressBar::new(ests.len() as u64);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} report [{bar:30}] {pos}/{len} modes {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     let mut modes = Vec::new();
     for (name, est) in &ests {
+        pb.set_message(name.clone());
         let (passes, _dirs) = passes_contact(est, &origin, &lever, &acfg);
         let (accuracy, reference) = if let Some(t) = &truth {
             (Some(accuracy::compute(est, t, &acfg)?), "truth")
@@ -351,6 +359,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
                 )?);
             }
         }
+        pb.inc(1);
         tracing::info!(mode = %name, passes = irr.len(), reference, "mode analysed");
         modes.push(ModeResult {
             name: name.clone(),
@@ -361,6 +370,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             irr_origin: origin,
         });
     }
+    pb.finish_and_clear();
     write_outputs(args, &acfg, &icfg, &modes, design_file.is_some())?;
     if !args.no_plots {
         plot::write_all(&args.out, &acfg, &icfg, &modes)?;
@@ -456,6 +466,10 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
     }
     json!({
         "n_passes": m.irregularity.len(),
+        "dropped": {
+            "non_increasing_chainage_points": m.irregularity.iter().map(|p| p.non_increasing_points).sum::<usize>(),
+            "grid_points_outside_design": m.irregularity.iter().map(|p| p.outside_design_points).sum::<usize>(),
+        },
         "limits_mm": {"shortwave_30m": icfg.short_limit_m * 1e3, "longwave_300m": icfg.long_limit_m * 1e3,
                       "midchord_10m": icfg.midchord_limit_m.map(|x| x * 1e3)},
         "n_events": counts, "max_mm": max_mm, "events": events, "sections": sections,
