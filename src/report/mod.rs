@@ -140,7 +140,7 @@ fn passes_contact(
     origin: &[f64; 3],
     lever: &[f64; 3],
     cfg: &AccuracyConfig,
-) -> (Vec<Vec<[f64; 3]>>, Vec<i8>) {
+) -> (Vec<Vec<[f64; 3]>>, (usize, usize)) {
     let ned = tr.ned_from(origin);
     let sp: Vec<f64> = tr.vel_ned_mps.iter().map(speed_mps).collect();
     let d = cumulative_distance_m(&tr.t_s, &sp);
@@ -155,7 +155,7 @@ fn passes_contact(
                 .collect()
         })
         .collect();
-    (pts, split.passes.iter().map(|p| p.direction).collect())
+    (pts, (split.stopped_epochs, split.dropped_short_passes))
 }
 
 /// Lateral and vertical errors of the contact points against survey points
@@ -333,11 +333,14 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let mut modes = Vec::new();
     for (name, est) in &ests {
         pb.set_message(name.clone());
-        let (passes, _dirs) = passes_contact(est, &origin, &lever, &acfg);
+        let (passes, (stopped, dropped)) = passes_contact(est, &origin, &lever, &acfg);
         let (accuracy, reference) = if let Some(t) = &truth {
             (Some(accuracy::compute(est, t, &acfg)?), "truth")
         } else if let Some((pl, up)) = &track_ned {
-            (Some(accuracy_vs_track(&passes, pl, up, &acfg)?), "track")
+            let mut a = accuracy_vs_track(&passes, pl, up, &acfg)?;
+            a.stopped_epochs = stopped;
+            a.dropped_short_passes = dropped;
+            (Some(a), "track")
         } else {
             (None, "none")
         };
