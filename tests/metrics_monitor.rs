@@ -101,8 +101,8 @@ fn live_metrics_with_truth_input_and_irregularity_event() {
     assert!(m.finished());
     // one report every 10 m once the window holds 2·16+1 points
     // first at 20 m (33 grid points), then every 10 m: 20, 30, …, 1790 m
-    // (the last sample is at 1799.97 m)
-    assert_eq!(out.reports.len(), 178, "{}", out.reports.len());
+    // (the last sample is at 1799.97 m), plus a final one at end of stream
+    assert_eq!(out.reports.len(), 179, "{}", out.reports.len());
     let x = PI * 5.0 / L_LAT;
     let s1 = 2f64.sqrt() * A_LAT * x.sin();
     let ad = A_LAT * x.sin() * (x.sin() / (8.0 * (x / 8.0).sin()));
@@ -222,21 +222,19 @@ fn covariance_prediction_without_reference() {
 #[test]
 fn bad_settings_are_errors() {
     let t: toml::Table = toml::from_str("window_m = 20.0").unwrap();
-    let ctx = railnav::stages::api::StageContext {
-        name: "mon".into(),
-        base_dir: ".".into(),
-        out_dir: ".".into(),
-        inputs_connected: vec![true, false],
-        outputs_connected: vec![true, false],
-        live: false,
-    };
-    let e = MonitorStage::new(&t, &ctx).err().unwrap().to_string();
+    let dir = std::path::Path::new(".");
+    let new = |t: &toml::Table| MonitorStage::from_table(t, dir, &[true, false], &[true, false]);
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
     assert!(e.contains("window_m"), "{e}");
     let t: toml::Table = toml::from_str("windw_m = 200.0").unwrap();
-    let e = MonitorStage::new(&t, &ctx).err().unwrap().to_string();
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
     assert!(e.contains("windw_m"), "{e}");
-    let t: toml::Table = toml::from_str("scales_m = [0.625, 1.25, 2.5, 5.0, 7.0]\nlimit_scale_m = 5.0\nreference_nav = \"nope.nav\"").unwrap();
-    assert!(MonitorStage::new(&t, &ctx).is_err());
+    let t: toml::Table = toml::from_str("scales_m = [0.625, 1.25, 2.5, 5.0, 7.0]").unwrap();
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
+    assert!(e.contains("scales_m") && e.contains("7 m"), "{e}");
+    let t: toml::Table = toml::from_str("reference_nav = \"nope.nav\"").unwrap();
+    let e = new(&t).err().map(|e| format!("{e:#}")).unwrap();
+    assert!(e.contains("nope.nav"), "{e}");
 }
 
 #[test]

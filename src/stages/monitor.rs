@@ -27,8 +27,8 @@
 //!   (default 1000 m). This is a model, not a measurement: with ℓ → 0 it
 //!   gives the (very pessimistic) upper bound sqrt(σA² + σB²); the right ℓ
 //!   depends on the GNSS error correlation and the smoother, and should be
-//!   calibrated from a surveyed run (`railnav report` gives σ and σ1(5 m);
-//!   for this model ℓ = −L / ln(1 − σ1²/(2σ²))). Reports flag
+//!   calibrated from a surveyed run: `railnav report` writes it per axis as
+//!   `corr_length_fit_m` (ℓ = −L / ln(1 − σ1²/(2σ²)) from the std and σ1(5 m)). Reports flag
 //!   (`exceed_mask`) windows whose predicted σ1 or ADEV at 5 m exceeds the
 //!   thresholds.
 //!
@@ -258,10 +258,26 @@ fn err_setting(key: &str, msg: impl std::fmt::Display) -> anyhow::Error {
 impl MonitorStage {
     /// From the pipeline file's stage table (minus kind/inputs/outputs).
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        Self::from_table(
+            settings,
+            &ctx.base_dir,
+            &ctx.inputs_connected,
+            &ctx.outputs_connected,
+        )
+        .with_context(|| format!("monitor stage `{}`", ctx.name))
+    }
+
+    /// [`MonitorStage::new`] without a [`StageContext`].
+    pub fn from_table(
+        settings: &toml::Table,
+        base_dir: &std::path::Path,
+        inputs_connected: &[bool],
+        outputs_connected: &[bool],
+    ) -> anyhow::Result<Self> {
         let s: MonitorSettings = toml::Value::Table(settings.clone())
             .try_into()
-            .map_err(|e| anyhow::anyhow!("monitor `{}` settings: {e}", ctx.name))?;
-        Self::with_settings(s, ctx)
+            .map_err(|e| anyhow::anyhow!("monitor settings: {e}"))?;
+        Self::from_parts(s, base_dir, inputs_connected, outputs_connected)
     }
 
     pub fn with_settings(s: MonitorSettings, ctx: &StageContext) -> anyhow::Result<Self> {
@@ -281,7 +297,7 @@ impl MonitorStage {
         inputs_connected: &[bool],
         outputs_connected: &[bool],
     ) -> anyhow::Result<Self> {
-        if !(s.grid_m > 0.0) {
+        if s.grid_m.is_nan() || s.grid_m <= 0.0 {
             return Err(err_setting("grid_m", "must be > 0"));
         }
         let mut steps = [0usize; N_SCALES];
@@ -310,7 +326,7 @@ impl MonitorStage {
                 ),
             ));
         }
-        if !(s.corr_length_m > 0.0) {
+        if s.corr_length_m.is_nan() || s.corr_length_m <= 0.0 {
             return Err(err_setting("corr_length_m", "must be > 0"));
         }
         let resolve = |p: &PathBuf| {
@@ -416,6 +432,11 @@ impl MonitorStage {
             exceeding_reports: 0,
             finished: false,
         })
+    }
+
+    /// Travelled distance of the newest grid point.
+    fn chain_last_grid_m(&self) -> f64 {
+        self.next_grid_m - self.s.grid_m
     }
 
     fn with_reference(&self) -> bool {
@@ -574,7 +595,7 @@ impl MonitorStage {
             self.irregularity_step(out);
         }
         let n = self.ne.len();
-        if n >= 2 * self.steps[N_SCALES - 1] + 1
+        if n > 2 * self.steps[N_SCALES - 1]
             && grid_dist_m - self.last_report_m >= self.s.report_every_m - 1e-9
         {
             self.last_report_m = grid_dist_m;
@@ -817,6 +838,15 @@ impl Stage for MonitorStage {
         self.eos.end(input);
         if self.eos.all_ended() && !self.finished {
             self.flush_runs(out);
+            // final report over the last window if travel since the last one
+            let n = self.ne.len();
+            if n > 2 * self.steps[N_SCALES - 1]
+                && self.chain_last_grid_m() > self.last_report_m + 1e-9
+            {
+                let t = self.t_grid.as_slice()[n - 1];
+                self.last_report_m = self.chain_last_grid_m();
+                self.publish_report(t, out);
+            }
             self.finished = true;
         }
         Ok(())
