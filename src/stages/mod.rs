@@ -4,14 +4,18 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
+pub mod filter;
 pub mod kfgins_source;
 pub mod kfgins_writer;
 pub mod mcap_replay;
+pub mod mech;
+pub mod monitor;
 pub mod passthrough;
 pub mod pattern_source;
 pub mod recorder;
 pub mod sim_source;
 pub mod sink;
+pub mod smoother;
 pub mod timesync;
 
 use api::{Stage, StageContext, StageSpec};
@@ -32,7 +36,6 @@ pub fn kinds() -> Vec<&'static str> {
         smoother::SPEC.kind,
         monitor::SPEC.kind,
         sim_source::SPEC.kind,
-        smoother::SPEC.kind,
         kfgins_writer::SPEC.kind,
     ]
 }
@@ -53,7 +56,6 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "smoother" => Some(smoother::SPEC),
         "monitor" => Some(monitor::SPEC),
         "sim_source" => Some(sim_source::SPEC),
-        "smoother" => Some(smoother::SPEC),
         "kfgins_writer" => Some(kfgins_writer::SPEC),
         _ => None,
     }
@@ -84,15 +86,10 @@ pub fn build(
         "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
         "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
         "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
-        "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
         "kfgins_writer" => Ok(Box::new(kfgins_writer::KfginsWriter::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
-pub mod filter;
-pub mod mech;
-pub mod monitor;
-pub mod smoother;
 
 /// Navigation settings of the `mech` and `filter` stages. Both stages of a
 /// pipeline must see the same settings, so the usual form is
