@@ -120,7 +120,7 @@ pub trait Output {
 }
 
 /// Context given to a stage at construction.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct StageContext {
     /// Stage instance name in the pipeline file.
     pub name: String,
