@@ -209,7 +209,8 @@ fn covariance_prediction_without_reference() {
         let (s1, ad) = predicted(5e-3, ell, 8);
         let exceed = s1 > 0.67e-3 || ad > 0.16e-3;
         assert_eq!(exceed, ell < 2000.0, "ℓ = {ell}: σ1 {s1} ADEV {ad}");
-        assert_eq!(r.exceed_mask, if exceed { 0b111 } else { 0 }, "ℓ = {ell}");
+        // along is not flagged by default (flag_along = false)
+        assert_eq!(r.exceed_mask, if exceed { 0b110 } else { 0 }, "ℓ = {ell}");
         // irregularity events flow without a reference too (not connected here)
         assert!(
             m.summary().contains("2 irregularity events"),
@@ -286,4 +287,75 @@ fn live_metrics_against_sleeper_points() {
         // chainage from the survey: the window spans 200 m of surveyed chainage
         assert!((r.chainage_end_m - r.chainage_start_m - 200.0).abs() < 1e-3);
     }
+}
+
+#[test]
+fn short_passes_and_reversal_still_give_events() {
+    // 150 m forward, 2 s stop, 150 m back; vertical bump of 3 mm at 75 m:
+    // the window never fills (200 m), every point is still evaluated once.
+    let origin = nalgebra::Vector3::new(0.6, 2.0, 50.0);
+    let mut m = MonitorStage::from_parts(
+        MonitorSettings::default(),
+        std::path::Path::new("."),
+        &[true, false],
+        &[true, true],
+    )
+    .unwrap();
+    let mut out = Collect::default();
+    let (n_leg, n_stop) = (5000usize, 200usize);
+    for k in 0..(2 * n_leg + n_stop) {
+        let t = k as f64 / 100.0;
+        let (s, v) = if k < n_leg {
+            (0.03 * k as f64, 3.0)
+        } else if k < n_leg + n_stop {
+            (150.0, 0.0)
+        } else {
+            (150.0 - 0.03 * (k - n_leg - n_stop) as f64, -3.0)
+        };
+        let p = blh_from_ned_offset(
+            &origin,
+            &nalgebra::Vector3::new(s, 0.0, -bump(s, 75.0, 3e-3)),
+        );
+        let nav = NavState {
+            header: Header {
+                t_s: t,
+                ..Default::default()
+            },
+            lat_rad: p[0],
+            lon_rad: p[1],
+            h_m: p[2],
+            vel_ned_mps: [v, 0.0, 0.0],
+            pos_std_ned_m: [5e-3; 3],
+            ..Default::default()
+        };
+        m.on_message(
+            0,
+            MsgRef::Smoothed(&SmoothedState {
+                nav,
+                ..Default::default()
+            }),
+            &mut out,
+        )
+        .unwrap();
+    }
+    m.on_end_of_stream(0, &mut out).unwrap();
+    assert!(m.finished());
+    // chainage = travelled distance: the bump at 75 m, then at 150 + 75 = 225 m
+    let v: Vec<f64> = out
+        .events
+        .iter()
+        .filter(|e| e.channel == irr_channel::VERTICAL)
+        .map(|e| e.chainage_m)
+        .collect();
+    assert_eq!(v.len(), 4, "{:?}", out.events);
+    for (c, s0) in v.iter().zip([75.0, 75.0, 225.0, 225.0]) {
+        assert!(
+            ((c - s0).abs() - 2.5).abs() <= 3.0,
+            "event at {c}, bump at {s0}"
+        );
+    }
+    assert!(out
+        .events
+        .iter()
+        .all(|e| (e.value_m - 3e-3).abs() < 0.2 * 3e-3));
 }

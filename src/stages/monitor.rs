@@ -24,21 +24,24 @@
 //!   entirely about that cross-covariance (σ1² = σA² + σB² − 2 C_AB). The
 //!   monitor therefore assumes an exponential correlation in distance,
 //!   C_ij = σ_i σ_j exp(−|d_i − d_j| / ℓ), with ℓ = `corr_length_m`
-//!   (default 1000 m). This is a model, not a measurement: with ℓ → 0 it
+//!   (default 300 m: what `railnav report` fits on the simulator's sample
+//!   survey, smoothed, lateral 283 m / vertical 339 m). This is a model, not a measurement: with ℓ → 0 it
 //!   gives the (very pessimistic) upper bound sqrt(σA² + σB²); the right ℓ
 //!   depends on the GNSS error correlation and the smoother, and should be
 //!   calibrated from a surveyed run: `railnav report` writes it per axis as
-//!   `corr_length_fit_m` (ℓ = −L / ln(1 − σ1²/(2σ²)) from the std and σ1(5 m)). Reports flag
-//!   (`exceed_mask`) windows whose predicted σ1 or ADEV at 5 m exceeds the
-//!   thresholds.
+//!   `corr_length_fit_m` (ℓ = −L / ln(1 − σ1²/(2σ²)) from the std and σ1(5 m)).
+//!
+//! Reports flag (`exceed_mask`, bit per axis) windows whose σ1 or ADEV at 5 m
+//! (measured or predicted) exceeds the thresholds; the along-track axis only
+//! with `flag_along = true`.
 //!
 //! Irregularity: the rail contact point (`lever_arm_m`, body FRD) is kept on
-//! the grid; at every grid point, once the window is full, the 30 m-chord,
-//! 5 m-spacing ΔV (paper eq. 7–8) is evaluated at the window centre against a
-//! design line fitted over the window (local cubic least squares), for the
-//! vertical profile and the alignment. Runs above `dv_limit_mm` produce one
-//! [`IrregularityEvent`] at their peak (so events lag the trolley by half a
-//! window). The 300 m longwave indicator needs more than the window and is
+//! the grid; once the window holds 60 m, every grid point is evaluated once
+//! when it reaches the window centre (the rest at the end of the pass): the
+//! 30 m-chord, 5 m-spacing ΔV (paper eq. 7–8) against a design line fitted
+//! over the window (cubic least squares), for the vertical profile and the
+//! alignment. Runs above `dv_limit_mm` produce one [`IrregularityEvent`] at
+//! their peak (events lag the trolley by up to half a window). The 300 m longwave indicator needs more than the window and is
 //! left to `railnav report`; the monitor's chainage is the travelled distance
 //! unless `reference_points` gives a surveyed chainage.
 
@@ -95,6 +98,9 @@ pub struct MonitorSettings {
     pub reference_points: Option<PathBuf>,
     pub corr_length_m: f64,
     pub dv_limit_mm: f64,
+    /// Also flag windows on the along-track axis (default: lateral and
+    /// vertical only, the axes of the track-irregularity requirement).
+    pub flag_along: bool,
     /// Capacity of the `truth` input buffer, samples.
     pub truth_buffer: usize,
 }
@@ -113,8 +119,9 @@ impl Default for MonitorSettings {
             lever_arm_m: [0.0; 3],
             reference_nav: None,
             reference_points: None,
-            corr_length_m: 1000.0,
+            corr_length_m: 300.0,
             dv_limit_mm: 2.0,
+            flag_along: false,
             truth_buffer: 65536,
         }
     }
@@ -238,6 +245,9 @@ pub struct MonitorStage {
     limit_idx: usize,
     chord: ChordSpec,
     runs: [Run; 2],
+    /// Grid points pushed in this pass; absolute index of the next ΔV evaluation.
+    pass_pushed: u64,
+    next_eval_abs: u64,
     rho_step: f64,
     // counters
     samples: u64,
@@ -420,6 +430,8 @@ impl MonitorStage {
             limit_idx,
             chord,
             runs: [Run::default(); 2],
+            pass_pushed: 0,
+            next_eval_abs: 0,
             rho_step: (-s.grid_m / s.corr_length_m).exp(),
             s,
             samples: 0,
@@ -444,7 +456,9 @@ impl MonitorStage {
     }
 
     fn clear_pass(&mut self, out: &mut dyn Output) {
-        self.flush_runs(out);
+        self.finish_pass(out);
+        self.pass_pushed = 0;
+        self.next_eval_abs = 0;
         for b in self.err.iter_mut().chain(self.std.iter_mut()) {
             b.clear();
         }
@@ -591,8 +605,11 @@ impl MonitorStage {
         self.up.push(-g.contact[2]);
         self.chain.push(g.chain);
         self.t_grid.push(t);
-        if self.ne.is_full() {
-            self.irregularity_step(out);
+        self.pass_pushed += 1;
+        // ΔV once the window holds two chords (60 m): at the window centre
+        if self.ne.len() > 2 * self.chord.chord {
+            let mid = self.ne.len() / 2;
+            self.irregularity_step(mid, out);
         }
         let n = self.ne.len();
         if n > 2 * self.steps[N_SCALES - 1]
@@ -635,10 +652,29 @@ impl MonitorStage {
         }
     }
 
-    fn irregularity_step(&mut self, out: &mut dyn Output) {
-        self.fit_design();
+    /// Evaluate ΔV at every not yet evaluated grid point up to window index
+    /// `target` (the window centre while travelling; the newest point at the
+    /// end of a pass), against a design fitted over the current window.
+    fn irregularity_step(&mut self, target: usize, out: &mut dyn Output) {
         let n = self.ne.len();
-        let mid = n / 2;
+        if n <= self.chord.chord {
+            return;
+        }
+        let start_abs = self.pass_pushed - n as u64;
+        let first = self.next_eval_abs.max(start_abs);
+        let last = start_abs + target as u64;
+        if first > last {
+            return;
+        }
+        self.fit_design();
+        for abs in first..=last {
+            self.eval_point((abs - start_abs) as usize, out);
+        }
+        self.next_eval_abs = last + 1;
+    }
+
+    fn eval_point(&mut self, mid: usize, out: &mut dyn Output) {
+        let n = self.ne.len();
         let limit = self.s.dv_limit_mm * 1e-3;
         for ch in 0..2 {
             let (ne, up) = (self.ne.as_slice(), self.up.as_slice());
@@ -673,6 +709,15 @@ impl MonitorStage {
                 self.emit_event(ch, &r, out);
             }
         }
+    }
+
+    /// End of a pass: evaluate the points not yet evaluated, close the runs.
+    fn finish_pass(&mut self, out: &mut dyn Output) {
+        let n = self.ne.len();
+        if n > 0 {
+            self.irregularity_step(n - 1, out);
+        }
+        self.flush_runs(out);
     }
 
     fn emit_event(&mut self, ch: usize, r: &Run, out: &mut dyn Output) {
@@ -793,7 +838,10 @@ impl MonitorStage {
                 f64::NAN
             };
             let k = self.limit_idx;
-            if rep.sigma1_m[a][k] > rep.sigma1_limit_m || rep.adev_m[a][k] > rep.adev_limit_m {
+            let flagged = a != crate::msg::axis::ALONG || self.s.flag_along;
+            if flagged
+                && (rep.sigma1_m[a][k] > rep.sigma1_limit_m || rep.adev_m[a][k] > rep.adev_limit_m)
+            {
                 rep.exceed_mask |= 1 << a;
             }
         }
@@ -837,7 +885,7 @@ impl Stage for MonitorStage {
     fn on_end_of_stream(&mut self, input: usize, out: &mut dyn Output) -> anyhow::Result<()> {
         self.eos.end(input);
         if self.eos.all_ended() && !self.finished {
-            self.flush_runs(out);
+            self.finish_pass(out);
             // final report over the last window if travel since the last one
             let n = self.ne.len();
             if n > 2 * self.steps[N_SCALES - 1]
