@@ -120,7 +120,7 @@ pub trait Output {
 }
 
 /// Context given to a stage at construction.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct StageContext {
     /// Stage instance name in the pipeline file.
     pub name: String,
