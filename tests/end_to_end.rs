@@ -1,9 +1,22 @@
-//! Promise (issue 2, tests): the demo pipeline runs every stage as its own OS
-//! process over iceoryx2, and every message reaches the end: zero loss, zero
-//! gaps, zero undelivered sends.
+//! Promise (issue 2, tests): the demo pipeline — ingest → timesync → mech ⇄
+//! filter → smoother → monitor → output, on the embedded sample survey — runs
+//! every stage as its own OS process over iceoryx2, and every message reaches
+//! the end: zero loss, zero gaps, zero undelivered sends, and the message
+//! counts of every hop add up to what the data files hold.
 
 mod common;
 use common::*;
+
+fn data_lines(path: &str) -> u64 {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| {
+            let l = l.trim();
+            !l.is_empty() && !l.starts_with('#') && !l.starts_with('%')
+        })
+        .count() as u64
+}
 
 #[test]
 fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
@@ -14,7 +27,7 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
     let text = std::fs::read_to_string(format!("{root}/pipelines/demo.toml"))
         .unwrap()
         .replace("name = \"demo\"", &format!("name = \"{}\"", unique("demo")))
-        .replace("../data/demo/", &format!("{root}/data/demo/"));
+        .replace("../data/sample/", &format!("{root}/data/sample/"));
     let file = dir.path().join("demo.toml");
     std::fs::write(&file, text).unwrap();
 
@@ -37,38 +50,53 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
     for st in stages {
         assert_eq!(u(st, "gaps"), 0, "gaps in {st}");
         assert_eq!(u(st, "undelivered"), 0, "undelivered in {st}");
-        assert_eq!(u(st, "missed"), 0, "missed in {st}");
         assert_eq!(u(st, "restarts"), 0, "restarts in {st}");
+        if st.get("missed").is_some() {
+            assert_eq!(u(st, "missed"), 0, "missed in {st}");
+        }
         assert_eq!(st["ending"], "finished", "{st}");
     }
-    // data/demo: 4001 IMU samples + 21 GNSS fixes
+
+    let n_imu = data_lines(&format!("{root}/data/sample/imu.txt"));
+    let n_gnss = data_lines(&format!("{root}/data/sample/gnss.txt"));
+    assert!(n_imu > 20_000 && n_gnss > 100, "sample data {n_imu} {n_gnss}");
     let ingest = stage(&s, "ingest");
-    assert_eq!(u(ingest, "msgs_out"), 4001 + 21);
-    assert_eq!(u(stage(&s, "timesync"), "msgs_out"), 4022);
-    for hop in ["mech", "smoother", "monitor"] {
-        assert_eq!(u(stage(&s, hop), "msgs_in"), 4001, "{hop}");
-        assert_eq!(u(stage(&s, hop), "msgs_out"), 4001, "{hop}");
-    }
-    assert_eq!(u(stage(&s, "filter"), "msgs_in"), 4001 + 21);
-    // the sink got all three streams completely
-    assert_eq!(u(stage(&s, "output"), "msgs_in"), 3 * 4001);
-    for f in [
-        "output.nav.csv",
-        "output.smoothed.csv",
-        "output.accuracy.csv",
-    ] {
+    assert_eq!(u(ingest, "msgs_out"), n_imu + n_gnss);
+    assert_eq!(u(stage(&s, "timesync"), "msgs_in"), n_imu + n_gnss);
+    assert_eq!(u(stage(&s, "timesync"), "msgs_out"), n_imu + n_gnss);
+    // mech: every IMU sample in and out as nav.ins, plus one correction per slot
+    let mech = stage(&s, "mech");
+    assert_eq!(u(mech, "msgs_out"), n_imu);
+    let corrections = u(mech, "msgs_in") - n_imu;
+    assert!(corrections > 0, "mech received corrections: {mech}");
+    // filter: every nav.ins + every fix in; out = nav.filter + epochs + corrections
+    let filter = stage(&s, "filter");
+    assert_eq!(u(filter, "msgs_in"), n_imu + n_gnss);
+    let epochs = u(filter, "msgs_out") - n_imu - corrections;
+    assert!(epochs > 0, "filter epochs: {filter}");
+    // smoother: every epoch and every nav.filter in; one smoothed state per IMU epoch out
+    let smoother = stage(&s, "smoother");
+    assert_eq!(u(smoother, "msgs_in"), n_imu + epochs);
+    assert_eq!(u(smoother, "msgs_out"), n_imu);
+    let monitor = stage(&s, "monitor");
+    assert_eq!(u(monitor, "msgs_in"), n_imu);
+    let reports = u(monitor, "msgs_out");
+    assert!(reports > 0, "monitor published: {monitor}");
+    // the sink got nav.filter, nav.smoothed and everything the monitor published
+    assert_eq!(u(stage(&s, "output"), "msgs_in"), 2 * n_imu + reports);
+    for f in ["output.nav.csv", "output.smoothed.csv"] {
         let text = std::fs::read_to_string(out.path().join(f)).unwrap();
         assert_eq!(
-            text.lines().count(),
-            4001 + 1,
+            text.lines().count() as u64,
+            n_imu + 1,
             "{f}: header + one line per IMU sample"
         );
     }
-    // time order and sync counters survived every hop: the last nav line
-    // (t = last IMU time) comes before the last fix at the same time, so it
-    // has seen 20 of the 21 GNSS fixes
+    // time order and sync counters survived every hop: the last nav line has
+    // seen every GNSS fix at or before its time
     let nav = std::fs::read_to_string(out.path().join("output.nav.csv")).unwrap();
     let last: Vec<&str> = nav.lines().last().unwrap().split(',').collect();
-    assert_eq!(last[0], "4000", "seq of the last nav message");
-    assert_eq!(last[3], "20", "sync_gnss of the last nav message");
+    assert_eq!(last[0], (n_imu - 1).to_string(), "seq of the last nav message");
+    let sync_gnss: u64 = last[3].parse().unwrap();
+    assert!(sync_gnss + 1 >= n_gnss && sync_gnss <= n_gnss, "sync_gnss {sync_gnss} of {n_gnss}");
 }

@@ -34,7 +34,7 @@ pub const SPEC: StageSpec = StageSpec {
     outputs: &[
         PortSpec::optional("nav_filter", MsgKind::Nav),
         PortSpec::optional("epoch", MsgKind::FilterEpoch),
-        PortSpec::required("correction", MsgKind::Correction),
+        PortSpec::feedback("correction", MsgKind::Correction),
     ],
     role: Role::Transform,
 };

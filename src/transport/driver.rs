@@ -128,9 +128,12 @@ impl Outputs<'_, '_> {
         }
     }
 
-    fn send_eos(&mut self) -> anyhow::Result<()> {
+    fn send_eos(&mut self, feedback_outputs: &[bool]) -> anyhow::Result<()> {
         for (o, p) in self.ports.iter_mut().enumerate() {
             let Some(p) = p else { continue };
+            if feedback_outputs.get(o).copied().unwrap_or(false) {
+                continue;
+            }
             let kind = p.kind();
             let counters = &mut *self.counters;
             let msg = crate::with_msg_type!(kind, T => {
@@ -161,6 +164,20 @@ pub struct LoopConfig<'a> {
     /// Log a warning when no input arrived for this long (watchdog).
     pub silence_warn: Duration,
     pub stop: &'a AtomicBool,
+    /// Per output port: true if the port closes a declared feedback loop (the
+    /// filter's `correction`). Its consumer (mech) ends on its forward inputs
+    /// before this stage can end, so no END_OF_STREAM is sent there: it could
+    /// never be delivered, and would count as an undelivered send.
+    pub feedback_outputs: Vec<bool>,
+}
+
+impl LoopConfig<'_> {
+    /// [`LoopConfig::feedback_outputs`] from a stage kind's output ports.
+    pub fn feedback_outputs_of(spec: &crate::stages::api::StageSpec, n_outputs: usize) -> Vec<bool> {
+        (0..n_outputs)
+            .map(|o| spec.outputs.get(o).map(|p| p.feedback).unwrap_or(false))
+            .collect()
+    }
 }
 
 /// Run a stage until it finishes or `stop` is set.
@@ -316,7 +333,7 @@ pub fn run_loop<'p>(
         }
     };
     outs.counters.state = stage_state::DRAINING;
-    outs.send_eos()?;
+    outs.send_eos(&cfg.feedback_outputs)?;
     outs.counters.state = stage_state::FINISHED;
     let h = outs.counters.health(pid, stage.rejected(), wall());
     health.send(&h);

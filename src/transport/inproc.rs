@@ -194,6 +194,7 @@ pub fn run_pipeline(
         let name = st.name.clone();
         let kind = st.kind.clone();
         let role = st.role;
+        let feedback_outputs = LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len());
         let tick = Duration::from_millis(p.tick_ms);
         let health_period = Duration::from_millis(p.health_ms);
         let hp = CollectHealth {
@@ -222,6 +223,7 @@ pub fn run_pipeline(
                     health_period,
                     silence_warn: Duration::from_secs(10),
                     stop: &stop_flag,
+                    feedback_outputs,
                 };
                 let mut wait = |timeout: Duration, _acc: &[bool]| -> anyhow::Result<()> {
                     if timeout.is_zero() {

@@ -593,6 +593,7 @@ pub fn run_stage_with(
         health_period: Duration::from_millis(p.health_ms),
         silence_warn: Duration::from_secs(10),
         stop,
+        feedback_outputs: LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len()),
     };
     let mut wait = |timeout: Duration, _accepting: &[bool]| -> anyhow::Result<()> {
         if !timeout.is_zero() {
