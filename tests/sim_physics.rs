@@ -385,3 +385,63 @@ fn return_pass_moves_backwards_in_body_frame() {
     }
     assert!(seen_fwd && seen_back);
 }
+
+#[test]
+fn antenna_lever_arm_and_gnss_velocity() {
+    // r_ant − r_imu = C_b^e l_gnss exactly; antenna velocity = v_imu + C_b^e (ω_eb × l)
+    let s = sim("sample", 2, true);
+    let l = s.trolley.l_gnss_b;
+    for t in [3.0, 25.0, 40.0, 90.0] {
+        let (blh, v_n) = s.antenna_truth(t);
+        let (_, k) = s.kinematics_at(t);
+        let r_ant = earth::blh_to_ecef(&blh);
+        assert!((r_ant - k.r_e - k.c_be * l).norm() < 1e-8, "t={t}");
+        let c_en = earth::cne(k.blh[0], k.blh[1]).transpose();
+        let v_exp = c_en * (k.v_e + k.c_be * k.omega_eb_b.cross(&l));
+        // the antenna's own n frame differs from the IMU's by ~1e-7 rad
+        assert!((v_n - v_exp).norm() < 1e-6, "t={t}: {v_n} vs {v_exp}");
+    }
+}
+
+#[test]
+fn odometer_measures_the_rolled_distance() {
+    // perfect: Σ ddist = signed arc length along the rail; with errors: scale + quantisation
+    for (perfect, tol) in [(true, 1e-6), (false, 1e-3)] {
+        let mut s = sim("smoke", 8, perfect);
+        let mut total = 0.0;
+        let mut n = 0;
+        while let Some(e) = s.next_epoch() {
+            if let Some(o) = e.odo {
+                total += o.ddist_m;
+                assert!((o.dt_s - 0.02).abs() < 1e-12);
+                n += 1;
+            }
+        }
+        // forward 20 → 120 m then back to 80 m: net = ∫₂₀⁸⁰ |P'(s)| ds (the rail's
+        // 3-D arc length, > 60 m by grades and irregularity slopes), by Simpson in s
+        let tr = &s.trolley.track;
+        let speed = |x: f64| {
+            let r = tr.series(x, true);
+            (r.p[0].0[1].powi(2) + r.p[1].0[1].powi(2) + r.p[2].0[1].powi(2)).sqrt()
+        };
+        let (a, b, n_s) = (20.0, 80.0, 60_000);
+        let h = (b - a) / n_s as f64;
+        let mut arc = speed(a) + speed(b);
+        for i in 1..n_s {
+            arc += speed(a + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        arc *= h / 3.0;
+        assert!(arc > 60.0 && arc < 60.001);
+        let scale = if perfect {
+            1.0
+        } else {
+            1.0 + s.scenario.odo.scale_error_ppm * 1e-6
+        };
+        assert!(
+            (total - arc * scale).abs() < tol,
+            "perfect {perfect}: {total} vs {}",
+            arc * scale
+        );
+        assert!(n > 3000);
+    }
+}

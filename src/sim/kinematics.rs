@@ -380,4 +380,90 @@ mod tests {
             assert!((k.rail_speed_mps + 2.7).abs() < 1e-6);
         }
     }
+    #[test]
+    fn cant_grade_and_vertical_curve_closed_forms() {
+        // arc R = 500 m with cant 0.06 rad, grade 0.004 then a vertical curve
+        // to −0.003 over 100 m; no irregularities, no body motion, no mounting.
+        let spec = TrackSpec {
+            origin_lat_deg: 30.5,
+            origin_lon_deg: 114.3,
+            origin_h_m: 20.0,
+            start_heading_deg: 0.0,
+            chainage_start_m: 0.0,
+            horizontal: vec![HElement {
+                length_m: 400.0,
+                curvature_start_1pm: 1.0 / 500.0,
+                curvature_end_1pm: 1.0 / 500.0,
+                cant_start_rad: 0.06,
+                cant_end_rad: 0.06,
+            }],
+            vertical: vec![
+                VElement {
+                    length_m: 200.0,
+                    grade_start: 0.004,
+                    grade_end: 0.004,
+                },
+                VElement {
+                    length_m: 100.0,
+                    grade_start: 0.004,
+                    grade_end: -0.003,
+                },
+            ],
+            irregularity: IrregularitySpec {
+                enabled: false,
+                ..Default::default()
+            },
+            earth_curvature: false,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let tr = Trolley::new(
+            Track::new(&spec, &mut rng).unwrap(),
+            BodyMotion::default(),
+            MountSpec {
+                mount_rpy_deg: [0.0; 3],
+                wheel_lever_m: [0.0; 3],
+                gnss_lever_m: [0.0; 3],
+            },
+        );
+        let v = 3.0;
+        // on the constant grade: roll = cant about the tangent, pitch = atan(grade)
+        let pose = tr.pose(100.0);
+        let c = m_coef(&pose.c_bt, 0);
+        let rpy = crate::nav::rotation::dcm_to_euler(&c);
+        assert!((rpy[0] - 0.06).abs() < 1e-14, "{rpy}");
+        assert!((rpy[1] - 0.004f64.atan()).abs() < 1e-14);
+        // the chainage is horizontal (X_d' is a unit horizontal vector): the
+        // rate relative to t is a pure yaw rate κ ṡ about the vertical
+        let k = tr.kinematics(100.0, v, 0.0);
+        let w_t = c * k.omega_eb_b;
+        assert!((w_t[2] - v / 500.0).abs() < 1e-15, "{w_t}");
+        assert!((k.rail_speed_mps - v * (1.0 + 0.004f64.powi(2)).sqrt()).abs() < 1e-14);
+        assert!(w_t[0].abs() < 1e-15 && w_t[1].abs() < 1e-15);
+        // in the vertical curve: pitch rate = g'(s)/(1+g²) · horizontal speed
+        let s = 250.0;
+        let u: f64 = s - 200.0;
+        let gp = -0.007 / 100.0;
+        let g = 0.004 + gp * u;
+        let k = tr.kinematics(s, v, 0.0);
+        let pose = tr.pose(s);
+        let rpy = crate::nav::rotation::dcm_to_euler(&m_coef(&pose.c_bt, 0));
+        assert!((rpy[1] - g.atan()).abs() < 1e-14);
+        let sdot_h = v; // s is the horizontal chainage: ds/dt = v here
+        let pitch_rate = gp / (1.0 + g * g) * sdot_h;
+        // body rate of a ZYX attitude: ω = R_x(φ)ᵀ [φ̇ + ...]: with φ̇ = 0,
+        // ω_b = [−ψ̇ sinθ, θ̇ cosφ + ψ̇ cosθ sinφ, −θ̇ sinφ + ψ̇ cosθ cosφ]
+        let (sr, cr) = 0.06f64.sin_cos();
+        let (sp, cp) = g.atan().sin_cos();
+        let psid = sdot_h / 500.0;
+        let wb = Vector3::new(
+            -psid * sp,
+            pitch_rate * cr + psid * cp * sr,
+            -pitch_rate * sr + psid * cp * cr,
+        );
+        assert!(
+            (k.omega_eb_b - wb).norm() < 1e-15,
+            "{} vs {wb}",
+            k.omega_eb_b
+        );
+    }
 }
