@@ -44,6 +44,10 @@ fn files_read_by_railnav_and_selfcheck_through_files() {
         assert!((cfg.install_angle_rad[i] - sc.mount.mount_rpy_deg[i].to_radians()).abs() < 1e-12);
     }
     assert!(cfg.odo_path.is_some());
+    assert_eq!(
+        cfg.truth_path.as_deref(),
+        Some(d.path().join("truth.nav").as_path())
+    );
 
     let imu: Vec<_> = ImuReader::open(&cfg.imu_path)
         .unwrap()

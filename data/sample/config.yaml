@@ -3,6 +3,7 @@
 imupath: "imu.txt"
 gnsspath: "gnss.txt"
 outputpath: "./out"
+truthpath: "truth.nav"  # reference for accuracy figures
 imudatalen: 7
 imudatarate: 200
 starttime: 356400.000

@@ -418,6 +418,7 @@ fn write_config(
          imupath: \"imu.txt\"\n\
          gnsspath: \"gnss.txt\"\n\
          outputpath: \"./out\"\n\
+         truthpath: \"truth.nav\"  # reference for accuracy figures\n\
          imudatalen: 7\n\
          imudatarate: {rate}\n\
          starttime: {start:.3}\n\
