@@ -58,7 +58,9 @@ fn run(name: &str, skip_s: f64, seconds: f64) -> (f64, f64) {
 
 #[test]
 fn nav_mech_selfcheck_below_1mm_in_60s() {
-    for (name, skip) in [("smoke", 0.0), ("sample", 20.0)] {
+    // smoke: from rest, forward and pulled back; sample: curve, cant ramps, vertical curve;
+    // curve: into the 100 m clothoid to R 600 m with the 0.07 rad cant ramp
+    for (name, skip) in [("smoke", 0.0), ("sample", 20.0), ("curve", 55.0)] {
         let (ep, ea) = run(name, skip, 60.0);
         eprintln!("nav::mech self-check {name} 60 s from t={skip} s: max pos err {:.4} mm, att err {:.3e} rad", ep * 1e3, ea);
         assert!(ep < 1e-3, "{name}: {ep} m");
