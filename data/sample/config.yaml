@@ -8,9 +8,9 @@ imudatalen: 7
 imudatarate: 200
 starttime: 356400.000
 endtime: 356527.330
-initpos: [ 30.528012899765, 114.356381554364, 21.971891 ]  # deg, deg, m (IMU centre)
+initpos: [ 30.528012884071, 114.356381548298, 21.974786 ]  # deg, deg, m (IMU centre)
 initvel: [ 0.000000, 0.000000, -0.000000 ]  # m/s NED
-initatt: [ 0.103308615, 0.050053482, 118.298837071 ]  # deg roll, pitch, yaw
+initatt: [ 0.107946098, -0.015889543, 118.328205947 ]  # deg roll, pitch, yaw
 initgyrbias: [ 0.0, 0.0, 0.0 ]  # deg/h
 initaccbias: [ 0.0, 0.0, 0.0 ]  # mGal
 initgyrscale: [ 0.0, 0.0, 0.0 ]  # ppm

@@ -92,9 +92,12 @@ impl Default for IrregularitySpec {
         };
         Self {
             enabled: true,
-            vertical_m: sp(0.1e-3, 3.0e-3),
-            lateral_m: sp(0.1e-3, 2.5e-3),
-            crosslevel_m: sp(0.05e-3, 1.0e-3),
+            // per-component amplitudes 0.04 mm at 1 m to 2 mm at 150 m: about
+            // 2.5 mm RMS and a 30 m/5 m ΔV of about 1.2 mm RMS with ~10 % of
+            // the positions above the 2 mm limit (a track before fine adjustment)
+            vertical_m: sp(0.04e-3, 2.0e-3),
+            lateral_m: sp(0.04e-3, 1.5e-3),
+            crosslevel_m: sp(0.03e-3, 0.8e-3),
             gauge_m: 1.435,
         }
     }
