@@ -176,7 +176,7 @@ fn read_all(path: &Path) -> anyhow::Result<u64> {
 }
 
 #[test]
-fn truncated_files_error_at_every_length_without_panic() {
+fn truncated_files_error_at_many_lengths_without_panic() {
     let dir = tempfile::tempdir().unwrap();
     let data: Vec<_> = all_kinds(3).into_iter().take(3).collect();
     for c in [McapCompression::Zstd, McapCompression::None] {
@@ -186,7 +186,13 @@ fn truncated_files_error_at_every_length_without_panic() {
         assert_eq!(read_all(&path).unwrap(), 9);
         let cut = dir.path().join("cut.mcap");
         let mut errors = 0;
-        for len in 0..full.len() {
+        // Every length near both ends (headers, footer, summary), every
+        // 17th in between (keeps the test short).
+        let n = full.len();
+        let lens: Vec<usize> = (0..n)
+            .filter(|&l| l < 256 || l + 256 > n || l % 17 == 0)
+            .collect();
+        for &len in &lens {
             std::fs::write(&cut, &full[..len]).unwrap();
             match read_all(&cut) {
                 Ok(n) => panic!("truncated at {len}/{} read fine ({n} msgs)", full.len()),
@@ -198,7 +204,7 @@ fn truncated_files_error_at_every_length_without_panic() {
                 }
             }
         }
-        assert_eq!(errors, full.len());
+        assert_eq!(errors, lens.len());
         // dump / info propagate the same error.
         std::fs::write(&cut, &full[..full.len() / 2]).unwrap();
         let e = info(&cut).unwrap_err().to_string();

@@ -170,7 +170,7 @@ impl McapRecorder {
         let path = self.path.display().to_string();
         let k = kind as usize;
         if self.schema_ids[k] == 0 {
-            let data = serde_json::to_vec_pretty(&raw::schema_json(kind))?;
+            let data = serde_json::to_vec(&raw::schema_json(kind))?;
             let id = self
                 .writer()?
                 .add_schema(kind_type_name(kind), RAW_ENCODING, &data)
