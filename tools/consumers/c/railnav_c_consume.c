@@ -71,7 +71,9 @@ int main(int argc, char **argv) {
                 eos = 1; /* carries no data */
                 break;
             }
-            if (have_seq && m.h.seq > last_seq + 1) lost += m.h.seq - last_seq - 1;
+            /* seq is per publisher; health has one publisher per stage (not counted here). */
+            if (kind != RAILNAV_KIND_HEALTH && have_seq && m.h.seq > last_seq + 1)
+                lost += m.h.seq - last_seq - 1;
             last_seq = m.h.seq;
             have_seq = 1;
             received++;

@@ -110,7 +110,7 @@ def main(argv=None):
     csv_file = csv_writer = None
     jsonl = open(a.jsonl, "w") if a.jsonl else None
     received = lost = 0
-    last_seq = None
+    last_seq = {}
     eos = False
     last_msg = time.monotonic()
     try:
@@ -127,9 +127,12 @@ def main(argv=None):
                 if h.flags & rc.FLAG_END_OF_STREAM:
                     eos = True  # an EOS message carries no data
                     break
-                if last_seq is not None and h.seq > last_seq + 1:
-                    lost += h.seq - last_seq - 1
-                last_seq = h.seq
+                # seq is per publisher: the health channel has one per stage.
+                key = msg.stage_name() if cls is rc.Health else None
+                prev = last_seq.get(key)
+                if prev is not None and h.seq > prev + 1:
+                    lost += h.seq - prev - 1
+                last_seq[key] = h.seq
                 received += 1
                 row = flatten("", msg, {})
                 if csv_file is None and a.csv:

@@ -85,7 +85,7 @@ fn consume<T: Message>(args: &Args, desc: &ChannelDesc) -> Result<Stats> {
         lost: 0,
         eos: false,
     };
-    let mut last_seq: Option<u64> = None;
+    let mut last_seq: std::collections::HashMap<[u8; 32], u64> = Default::default();
     'outer: while !STOP.load(Ordering::Relaxed) {
         // Drain everything, then sleep one tick.
         loop {
@@ -104,10 +104,14 @@ fn consume<T: Message>(args: &Args, desc: &ChannelDesc) -> Result<Stats> {
                 }
                 break 'outer;
             }
-            if let Some(p) = last_seq {
+            // seq is per publisher: the health channel has one per stage.
+            let key = match m.as_msg_ref() {
+                railnav::msg::MsgRef::Health(x) => x.stage,
+                _ => [0u8; 32],
+            };
+            if let Some(p) = last_seq.insert(key, h.seq) {
                 st.lost += h.seq.saturating_sub(p + 1);
             }
-            last_seq = Some(h.seq);
             st.received += 1;
             if let Some((r, c)) = &mut rec {
                 r.write(*c, m.as_msg_ref())?;
