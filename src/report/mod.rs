@@ -4,8 +4,10 @@
 //! an optional design (`--design`). Writes `report.json`, CSVs and PNG plots.
 //!
 //! report.json (read by scripts): top-level `along`, `lateral`, `vertical`,
-//! each `{ "rms_mm", "sigma_eq1_mm", "sigma1_mm": {"0.625": .., …},
-//! "adev_mm": {…}, "oadev_mm": {…} }` for the first `--est`; `modes` holds the
+//! each `{ "rms_mm", "sigma_eq1_mm", "std_mm", "corr_length_fit_m",
+//! "sigma1_mm": {"0.625": .., …}, "adev_mm": {…}, "oadev_mm": {…} }` for the
+//! first `--est` (`corr_length_fit_m`: the monitor's `corr_length_m` that
+//! reproduces σ1 at the threshold scale from `std_mm`); `modes` holds the
 //! same per `--est` (keyed by mode name), with `thresholds`, `passes`,
 //! `counts` and `irregularity`. Values are null where undefined (no reference,
 //! too short a pass; `along` is null against a track.csv reference, which has
@@ -107,7 +109,7 @@ fn mm(v: Option<f64>) -> Value {
     v.map(|x| json!(x * 1e3)).unwrap_or(Value::Null)
 }
 
-fn axis_json(a: &AxisResult, scales: &[f64]) -> Value {
+fn axis_json(a: &AxisResult, scales: &[f64], limit_scale_m: f64) -> Value {
     let per = |v: &Vec<Option<f64>>| {
         let mut m = Map::new();
         for (k, l) in scales.iter().enumerate() {
@@ -115,9 +117,17 @@ fn axis_json(a: &AxisResult, scales: &[f64]) -> Value {
         }
         Value::Object(m)
     };
+    let li = scales
+        .iter()
+        .position(|&l| (l - limit_scale_m).abs() < 1e-9);
+    let ell = li
+        .and_then(|i| Some((a.std_m?, a.sigma1_m.get(i).copied().flatten()?)))
+        .and_then(|(s, s1)| accuracy::corr_length_fit_m(s, s1, limit_scale_m));
     json!({
         "rms_mm": mm(a.rms_m),
         "sigma_eq1_mm": mm(a.sigma_eq1_m),
+        "std_mm": mm(a.std_m),
+        "corr_length_fit_m": ell,
         "sigma1_mm": per(&a.sigma1_m),
         "adev_mm": per(&a.adev_m),
         "oadev_mm": per(&a.oadev_m),
@@ -130,7 +140,7 @@ fn passes_contact(
     origin: &[f64; 3],
     lever: &[f64; 3],
     cfg: &AccuracyConfig,
-) -> (Vec<Vec<[f64; 3]>>, Vec<i8>) {
+) -> (Vec<Vec<[f64; 3]>>, (usize, usize)) {
     let ned = tr.ned_from(origin);
     let sp: Vec<f64> = tr.vel_ned_mps.iter().map(speed_mps).collect();
     let d = cumulative_distance_m(&tr.t_s, &sp);
@@ -145,7 +155,7 @@ fn passes_contact(
                 .collect()
         })
         .collect();
-    (pts, split.passes.iter().map(|p| p.direction).collect())
+    (pts, (split.stopped_epochs, split.dropped_short_passes))
 }
 
 /// Lateral and vertical errors of the contact points against survey points
@@ -313,13 +323,24 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         Polyline::from_points(p0.iter().map(|p| [p[0], p[1]]), 0.0, 0.05)
     };
 
+    let pb = indicatif::ProgressBar::new(ests.len() as u64);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} report [{bar:30}] {pos}/{len} modes {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     let mut modes = Vec::new();
     for (name, est) in &ests {
-        let (passes, _dirs) = passes_contact(est, &origin, &lever, &acfg);
+        pb.set_message(name.clone());
+        let (passes, (stopped, dropped)) = passes_contact(est, &origin, &lever, &acfg);
         let (accuracy, reference) = if let Some(t) = &truth {
             (Some(accuracy::compute(est, t, &acfg)?), "truth")
         } else if let Some((pl, up)) = &track_ned {
-            (Some(accuracy_vs_track(&passes, pl, up, &acfg)?), "track")
+            let mut a = accuracy_vs_track(&passes, pl, up, &acfg)?;
+            a.stopped_epochs = stopped;
+            a.dropped_short_passes = dropped;
+            (Some(a), "track")
         } else {
             (None, "none")
         };
@@ -341,6 +362,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
                 )?);
             }
         }
+        pb.inc(1);
         tracing::info!(mode = %name, passes = irr.len(), reference, "mode analysed");
         modes.push(ModeResult {
             name: name.clone(),
@@ -351,6 +373,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             irr_origin: origin,
         });
     }
+    pb.finish_and_clear();
     write_outputs(args, &acfg, &icfg, &modes, design_file.is_some())?;
     if !args.no_plots {
         plot::write_all(&args.out, &acfg, &icfg, &modes)?;
@@ -416,15 +439,19 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
             let mut acc = crate::metrics::stats::SumSq::default();
             let mut mx = 0.0f64;
             for (p, t) in m.irregularity.iter().zip(&m.truth_irregularity) {
+                let Some(&t0) = t.grid.chainage_m.first() else {
+                    continue;
+                };
                 for (i, c_m) in p.grid.chainage_m.iter().enumerate() {
-                    let Some(j) = t
-                        .grid
-                        .chainage_m
-                        .iter()
-                        .position(|x| (x - c_m).abs() < 1e-6)
-                    else {
+                    // both grids are multiples of the grid step: index arithmetic
+                    let jf = ((c_m - t0) / icfg.grid_m).round();
+                    if jf < 0.0 || jf as usize >= t.grid.len() {
                         continue;
-                    };
+                    }
+                    let j = jf as usize;
+                    if (t.grid.chainage_m[j] - c_m).abs() > 1e-6 {
+                        continue;
+                    }
                     if let (Some(a), Some(b)) =
                         (p.channels[c].dv_short_m[i], t.channels[c].dv_short_m[j])
                     {
@@ -442,6 +469,10 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
     }
     json!({
         "n_passes": m.irregularity.len(),
+        "dropped": {
+            "non_increasing_chainage_points": m.irregularity.iter().map(|p| p.non_increasing_points).sum::<usize>(),
+            "grid_points_outside_design": m.irregularity.iter().map(|p| p.outside_design_points).sum::<usize>(),
+        },
         "limits_mm": {"shortwave_30m": icfg.short_limit_m * 1e3, "longwave_300m": icfg.long_limit_m * 1e3,
                       "midchord_10m": icfg.midchord_limit_m.map(|x| x * 1e3)},
         "n_events": counts, "max_mm": max_mm, "events": events, "sections": sections,
@@ -454,7 +485,10 @@ fn mode_json(m: &ModeResult, acfg: &AccuracyConfig, icfg: &IrrConfig) -> Value {
     let empty = AxisResult::default();
     for (a, name) in AXIS_NAMES.iter().enumerate() {
         let r = m.accuracy.as_ref().map(|x| &x.pooled[a]).unwrap_or(&empty);
-        o.insert((*name).into(), axis_json(r, &acfg.scales_m));
+        o.insert(
+            (*name).into(),
+            axis_json(r, &acfg.scales_m, acfg.limit_scale_m),
+        );
     }
     o.insert("reference".into(), json!(m.reference));
     let li = acfg
@@ -504,7 +538,10 @@ fn mode_json(m: &ModeResult, acfg: &AccuracyConfig, icfg: &IrrConfig) -> Value {
                     json!(p.dist_m.len().saturating_sub(1) as f64 * acfg.spacing_m),
                 );
                 for (a, name) in AXIS_NAMES.iter().enumerate() {
-                    pm.insert((*name).into(), axis_json(&p.axes[a], &acfg.scales_m));
+                    pm.insert(
+                        (*name).into(),
+                        axis_json(&p.axes[a], &acfg.scales_m, acfg.limit_scale_m),
+                    );
                 }
                 Value::Object(pm)
             })
