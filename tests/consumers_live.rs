@@ -76,19 +76,54 @@ inputs = {{ imu = "imu" }}
     p
 }
 
+/// Runs a pipeline to its end. A pipeline that has not ended after 120 s is
+/// stopped (SIGTERM, then SIGKILL of the supervisor and its stages) and the
+/// test fails with its log: a hang is reported, never waited out.
 fn run(pipeline: &Path, out: &Path) {
-    let o = Command::new(railnav())
+    let log = out.with_extension("log");
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    let mut child = Command::new(railnav())
         .arg("run")
         .arg(pipeline)
         .arg("--out")
         .arg(out)
-        .output()
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
         .unwrap();
-    assert!(
-        o.status.success(),
-        "railnav run failed:\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            assert!(
+                st.success(),
+                "railnav run failed:\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
+            return;
+        }
+        if std::time::Instant::now() > deadline {
+            let pid = child.id() as i32;
+            let stages = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+                .unwrap_or_default();
+            // SAFETY: plain kill(2) on processes this test started.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
+            std::thread::sleep(Duration::from_secs(10));
+            for s in stages
+                .split_whitespace()
+                .filter_map(|s| s.parse::<i32>().ok())
+            {
+                unsafe { libc::kill(s, libc::SIGKILL) };
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "railnav run {} did not end within 120 s; log:\n{}",
+                pipeline.display(),
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 fn wait(child: Child, what: &str) -> (String, String) {
