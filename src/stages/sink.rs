@@ -105,6 +105,9 @@ fn csv_columns(k: MsgKind) -> &'static str {
         MsgKind::Imu => "seq,t_s,flags,sync_gnss,sync_odo,dtheta_x_rad,dtheta_y_rad,dtheta_z_rad,dvel_x_mps,dvel_y_mps,dvel_z_mps,dt_s",
         MsgKind::Gnss => "seq,t_s,flags,sync_gnss,sync_odo,lat_rad,lon_rad,h_m,std_n_m,std_e_m,std_d_m,quality,n_sats",
         MsgKind::Nav | MsgKind::Smoothed => "seq,t_s,flags,sync_gnss,sync_odo,lat_rad,lon_rad,h_m,vn_mps,ve_mps,vd_mps,roll_rad,pitch_rad,yaw_rad,dist_m,status",
+        // scale_L<i>_m gives the distance scale of column L<i>
+        MsgKind::Accuracy => "seq,t_s,flags,sync_gnss,sync_odo,chainage_start_m,chainage_end_m,n_points,with_reference,exceed_mask,sigma1_limit_m,adev_limit_m,rms_along_m,rms_lateral_m,rms_vertical_m,sigma1_along_L0_m,sigma1_along_L1_m,sigma1_along_L2_m,sigma1_along_L3_m,sigma1_along_L4_m,sigma1_lateral_L0_m,sigma1_lateral_L1_m,sigma1_lateral_L2_m,sigma1_lateral_L3_m,sigma1_lateral_L4_m,sigma1_vertical_L0_m,sigma1_vertical_L1_m,sigma1_vertical_L2_m,sigma1_vertical_L3_m,sigma1_vertical_L4_m,adev_along_L0_m,adev_along_L1_m,adev_along_L2_m,adev_along_L3_m,adev_along_L4_m,adev_lateral_L0_m,adev_lateral_L1_m,adev_lateral_L2_m,adev_lateral_L3_m,adev_lateral_L4_m,adev_vertical_L0_m,adev_vertical_L1_m,adev_vertical_L2_m,adev_vertical_L3_m,adev_vertical_L4_m,scale_L0_m,scale_L1_m,scale_L2_m,scale_L3_m,scale_L4_m",
+        MsgKind::Irregularity => "seq,t_s,flags,sync_gnss,sync_odo,chainage_m,lat_rad,lon_rad,h_m,value_m,limit_m,indicator,channel",
         _ => "seq,t_s,flags,sync_gnss,sync_odo",
     }
 }
@@ -132,6 +135,37 @@ fn write_csv(w: &mut impl Write, m: MsgRef<'_>) -> std::io::Result<()> {
         }
         MsgRef::Nav(n) => write_nav(w, n)?,
         MsgRef::Smoothed(s) => write_nav(w, &s.nav)?,
+        MsgRef::Accuracy(a) => {
+            write!(
+                w,
+                ",{:?},{:?},{},{},{},{:?},{:?}",
+                a.chainage_start_m,
+                a.chainage_end_m,
+                a.n_points,
+                a.with_reference,
+                a.exceed_mask,
+                a.sigma1_limit_m,
+                a.adev_limit_m
+            )?;
+            for v in a.rms_m {
+                write!(w, ",{v:?}")?;
+            }
+            for table in [&a.sigma1_m, &a.adev_m] {
+                for axis in table.iter() {
+                    for v in axis {
+                        write!(w, ",{v:?}")?;
+                    }
+                }
+            }
+            for v in a.scales_m {
+                write!(w, ",{v:?}")?;
+            }
+        }
+        MsgRef::Irregularity(e) => write!(
+            w,
+            ",{:?},{:?},{:?},{:?},{:?},{:?},{},{}",
+            e.chainage_m, e.lat_rad, e.lon_rad, e.h_m, e.value_m, e.limit_m, e.indicator, e.channel
+        )?,
         _ => {}
     }
     writeln!(w)
@@ -312,5 +346,46 @@ impl Drop for StatsSink {
         if !self.finished() {
             let _ = self.write();
         }
+    }
+}
+
+#[cfg(test)]
+mod csv_tests {
+    use super::*;
+    use crate::msg::{AccuracyReport, GnssFix, ImuSample, IrregularityEvent, SmoothedState};
+
+    /// Every CSV row has exactly as many fields as its kind's header.
+    #[test]
+    fn csv_rows_match_their_headers() {
+        let imu = ImuSample::default();
+        let gnss = GnssFix::default();
+        let nav = NavState::default();
+        let sm = SmoothedState::default();
+        let mut acc = AccuracyReport::default();
+        acc.sigma1_m[2][4] = 1.5e-4;
+        acc.scales_m = [0.625, 1.25, 2.5, 5.0, 10.0];
+        let irr = IrregularityEvent::default();
+        for m in [
+            MsgRef::Imu(&imu),
+            MsgRef::Gnss(&gnss),
+            MsgRef::Nav(&nav),
+            MsgRef::Smoothed(&sm),
+            MsgRef::Accuracy(&acc),
+            MsgRef::Irregularity(&irr),
+        ] {
+            let mut v = Vec::new();
+            write_csv(&mut v, m).unwrap();
+            let row = String::from_utf8(v).unwrap();
+            let n_row = row.trim_end().split(',').count();
+            let n_head = csv_columns(m.kind()).split(',').count();
+            assert_eq!(n_row, n_head, "{:?}: {row}", m.kind());
+        }
+        // the vertical σ1 at the 5th scale lands under its own column
+        let mut v = Vec::new();
+        write_csv(&mut v, MsgRef::Accuracy(&acc)).unwrap();
+        let row = String::from_utf8(v).unwrap();
+        let cols: Vec<&str> = csv_columns(MsgKind::Accuracy).split(',').collect();
+        let i = cols.iter().position(|c| *c == "sigma1_vertical_L4_m").unwrap();
+        assert_eq!(row.trim_end().split(',').nth(i).unwrap(), "0.00015");
     }
 }
