@@ -136,3 +136,19 @@ fn sigterm_stops_sources_first_drains_and_exits_zero_shm() {
 fn sigint_stops_sources_first_drains_and_exits_zero_inproc() {
     stop_with("inproc", libc::SIGINT);
 }
+
+#[test]
+fn a_second_run_of_the_same_pipeline_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.toml");
+    std::fs::write(&file, pipeline(&unique("twice"), "shm", 1_000_000, 1000.0)).unwrap();
+    let mut first = spawn(&file, &dir.path().join("out1"));
+    std::thread::sleep(Duration::from_millis(2000));
+    let o = run(&file, &dir.path().join("out2"));
+    // SAFETY: kill(2) on our own child
+    unsafe { libc::kill(first.id() as i32, libc::SIGTERM) };
+    let st = first.wait().unwrap();
+    assert!(st.success(), "{st:?}");
+    assert!(!o.status.success(), "{}", show(&o));
+    assert!(show(&o).contains("is already running"), "{}", show(&o));
+}

@@ -163,6 +163,13 @@ impl<'a> Supervisor<'a> {
                 "cleaned up dead iceoryx2 nodes before start"
             );
         }
+        let running = shm::alive_nodes_with_prefix(&format!("railnav.{}.", p.name));
+        if let Some((node, pid)) = running.first() {
+            anyhow::bail!(
+                "pipeline `{}` is already running (iceoryx2 node `{node}`, pid {pid}); stop it first or rename the pipeline",
+                p.name
+            );
+        }
         let rd = shm::run_dir(&p.name);
         let _ = std::fs::remove_dir_all(&rd);
         std::fs::create_dir_all(&rd).map_err(|e| anyhow::anyhow!("{}: {e}", rd.display()))?;

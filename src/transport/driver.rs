@@ -68,7 +68,17 @@ pub struct Outputs<'c, 'p> {
 impl Output for Outputs<'_, '_> {
     #[inline]
     fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
-        let Some(Some(p)) = self.ports.get_mut(port) else {
+        let Some(slot) = self.ports.get_mut(port) else {
+            if self.error.is_none() {
+                self.error = Some(anyhow::anyhow!(
+                    "stage `{}` published on output {port}, but it has only {} outputs",
+                    self.name,
+                    self.ports.len()
+                ));
+            }
+            return;
+        };
+        let Some(p) = slot else {
             return; // unconnected optional port: no-op
         };
         if msg.kind() != p.kind() {
