@@ -112,18 +112,19 @@ fn stop_with(transport: &str, sig: i32) {
         assert_eq!(u(st, "gaps"), 0, "{st}");
     }
     if transport == "shm" {
-        // sources first: the source process stopped before the stages downstream
+        // sources first: only the source was stopped by the signal; the
+        // stages downstream ended through END_OF_STREAM (ending=Finished)
         let log = plain(&stderr);
         assert!(log.contains("stopping sources first"), "{log}");
-        let pos = |name: &str| {
+        let ending = |name: &str| {
             log.lines()
-                .position(|l| l.contains("stage stop") && l.contains(&format!("stage=\"{name}\"")))
-                .unwrap_or_else(|| panic!("no stop line for {name}:\n{log}"))
+                .find(|l| l.contains("stage finished") && l.contains(&format!("stage=\"{name}\"")))
+                .unwrap_or_else(|| panic!("no finish line for {name}:\n{log}"))
+                .to_string()
         };
-        assert!(
-            pos("src") < pos("mid") && pos("src") < pos("sink"),
-            "stop order:\n{log}"
-        );
+        assert!(ending("src").contains("ending=Stopped"), "{log}");
+        assert!(ending("mid").contains("ending=Finished"), "{log}");
+        assert!(ending("sink").contains("ending=Finished"), "{log}");
     }
 }
 
