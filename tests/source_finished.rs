@@ -112,18 +112,19 @@ fn stop_with(transport: &str, sig: i32) {
         assert_eq!(u(st, "gaps"), 0, "{st}");
     }
     if transport == "shm" {
-        // sources first: the source process stopped before the stages downstream
+        // sources first: only the source was stopped by the signal; the
+        // stages downstream ended through END_OF_STREAM (ending=Finished)
         let log = plain(&stderr);
         assert!(log.contains("stopping sources first"), "{log}");
-        let pos = |name: &str| {
+        let ending = |name: &str| {
             log.lines()
-                .position(|l| l.contains("stage stop") && l.contains(&format!("stage=\"{name}\"")))
-                .unwrap_or_else(|| panic!("no stop line for {name}:\n{log}"))
+                .find(|l| l.contains("stage finished") && l.contains(&format!("stage=\"{name}\"")))
+                .unwrap_or_else(|| panic!("no finish line for {name}:\n{log}"))
+                .to_string()
         };
-        assert!(
-            pos("src") < pos("mid") && pos("src") < pos("sink"),
-            "stop order:\n{log}"
-        );
+        assert!(ending("src").contains("ending=Stopped"), "{log}");
+        assert!(ending("mid").contains("ending=Finished"), "{log}");
+        assert!(ending("sink").contains("ending=Finished"), "{log}");
     }
 }
 
@@ -135,4 +136,20 @@ fn sigterm_stops_sources_first_drains_and_exits_zero_shm() {
 #[test]
 fn sigint_stops_sources_first_drains_and_exits_zero_inproc() {
     stop_with("inproc", libc::SIGINT);
+}
+
+#[test]
+fn a_second_run_of_the_same_pipeline_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.toml");
+    std::fs::write(&file, pipeline(&unique("twice"), "shm", 1_000_000, 1000.0)).unwrap();
+    let mut first = spawn(&file, &dir.path().join("out1"));
+    std::thread::sleep(Duration::from_millis(2000));
+    let o = run(&file, &dir.path().join("out2"));
+    // SAFETY: kill(2) on our own child
+    unsafe { libc::kill(first.id() as i32, libc::SIGTERM) };
+    let st = first.wait().unwrap();
+    assert!(st.success(), "{st:?}");
+    assert!(!o.status.success(), "{}", show(&o));
+    assert!(show(&o).contains("is already running"), "{}", show(&o));
 }
