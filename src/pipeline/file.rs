@@ -217,7 +217,24 @@ impl Pipeline {
 
     /// Parse and validate `text` (as if read from `path`). `out_dir` is used
     /// for the settings check only.
+    ///
+    /// Channels marked `record = true` are recorded by synthesized `recorder`
+    /// stages named `record` (`record_2`, … for more than 8 channels, the
+    /// port limit), writing `<out>/record.mcap`. They are appended to the text
+    /// so that every line number of the file stays as written.
     pub fn parse(
+        path: &Path,
+        text: &str,
+        check_settings: bool,
+        out_dir: Option<&Path>,
+    ) -> Result<Pipeline, PipelineError> {
+        match with_recorders(text) {
+            Some(t) => Self::parse_text(path, &t, check_settings, out_dir),
+            None => Self::parse_text(path, text, check_settings, out_dir),
+        }
+    }
+
+    fn parse_text(
         path: &Path,
         text: &str,
         check_settings: bool,
@@ -940,5 +957,76 @@ impl Pipeline {
             .get(channel)
             .map(|c| c.consumers.len())
             .unwrap_or(0)
+    }
+}
+
+/// The pipeline text with `recorder` stages appended for the channels marked
+/// `record = true`, or None when no channel is (or the text does not parse:
+/// the validator then reports that).
+fn with_recorders(text: &str) -> Option<String> {
+    let v: toml::Table = toml::from_str(text).ok()?;
+    let chans: Vec<&String> = v
+        .get("channels")?
+        .as_table()?
+        .iter()
+        .filter(|(_, c)| c.get("record").and_then(|r| r.as_bool()) == Some(true))
+        .map(|(n, _)| n)
+        .collect();
+    if chans.is_empty() {
+        return None;
+    }
+    let taken = |n: &str| {
+        v.get("stages")
+            .and_then(|s| s.as_table())
+            .is_some_and(|s| s.contains_key(n))
+    };
+    let mut out = text.to_string();
+    if !out.ends_with('\n') {
+        out.push('\n');
+    }
+    out.push_str("\n# --- synthesized by railnav for `record = true` channels ---\n");
+    for (i, group) in chans.chunks(crate::msg::MAX_PORTS).enumerate() {
+        let mut name = if i == 0 { "record".to_string() } else { format!("record_{}", i + 1) };
+        while taken(&name) {
+            name.push('_');
+        }
+        out.push_str(&format!("[stages.\"{name}\"]\nkind = \"recorder\"\ninputs = {{ "));
+        let ports: Vec<String> = group
+            .iter()
+            .enumerate()
+            .map(|(k, c)| format!("c{k} = \"{}\"", c.replace('\\', "\\\\").replace('"', "\\\"")))
+            .collect();
+        out.push_str(&ports.join(", "));
+        out.push_str(" }\n");
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod record_tests {
+    use super::*;
+
+    #[test]
+    fn record_true_synthesizes_a_recorder_of_those_channels() {
+        let text = r#"
+[pipeline]
+name = "rec-synth"
+[channels.a]
+type = "imu"
+record = true
+[stages.src]
+kind = "pattern_source"
+outputs = { imu = "a" }
+[stages.sink]
+kind = "stats_sink"
+inputs = { a = "a" }
+"#;
+        let t = with_recorders(text).unwrap();
+        assert!(t.starts_with(text));
+        assert!(t.contains("[stages.\"record\"]\nkind = \"recorder\"\ninputs = { c0 = \"a\" }"), "{t}");
+        let p = Pipeline::parse(Path::new("x.toml"), text, false, None).unwrap();
+        let rec = p.stages.iter().find(|s| s.name == "record").expect("recorder stage");
+        assert_eq!(rec.kind, "recorder");
+        assert!(with_recorders(&text.replace("record = true", "record = false")).is_none());
     }
 }
