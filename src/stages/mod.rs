@@ -4,12 +4,12 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
-pub mod sim_source;
-pub mod mcap_replay;
-pub mod recorder;
 pub mod kfgins_source;
+pub mod mcap_replay;
 pub mod passthrough;
 pub mod pattern_source;
+pub mod recorder;
+pub mod sim_source;
 pub mod sink;
 pub mod timesync;
 
@@ -78,8 +78,8 @@ pub fn build(
 }
 pub mod filter;
 pub mod mech;
-pub mod smoother;
 pub mod monitor;
+pub mod smoother;
 
 /// Navigation settings of the `mech` and `filter` stages. Both stages of a
 /// pipeline must see the same settings, so the usual form is

@@ -1,0 +1,303 @@
+//! Forward-filter evaluation on a simulated survey with truth: runs
+//! `nav::engine::Engine` over a KF-GINS config's IMU/GNSS(/odometer) files,
+//! writes the forward solution (KF-GINS .nav, 12 decimals) and prints the
+//! absolute RMS and the lateral/vertical error statistics against truth.nav.
+//!
+//! usage: nav_eval CONFIG.yaml [--mode gnss_ins|nhc] [--truth truth.nav] [--out FILE.nav]
+//!                 [--cov-every N] [--feedback slotted|immediate] [--no-odo] [--skip-s 60]
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use nalgebra::Vector3;
+use railnav::io::config::Config;
+use railnav::io::kfgins::{GnssReader, ImuReader, NavReader, NavWriter, OdoReader};
+use railnav::msg::{self, FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, SmoothedState};
+use railnav::nav::config::{FeedbackMode, NavMode};
+use railnav::nav::earth;
+use railnav::nav::engine::{Engine, FilterSink};
+use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
+
+struct Writer {
+    w: NavWriter,
+    navs: Vec<(f64, Vector3<f64>)>,
+    err: Option<anyhow::Error>,
+    smoother: Option<NavSmoother>,
+    smoothed: Vec<(f64, Vector3<f64>)>,
+    sw: Option<NavWriter>,
+}
+
+fn write_nav(w: &mut NavWriter, n: &NavState) -> Result<(), railnav::io::kfgins::KfginsError> {
+    w.write(
+        n.header.t_s,
+        n.lat_rad,
+        n.lon_rad,
+        n.h_m,
+        &n.vel_ned_mps,
+        &n.att_rpy_rad,
+    )
+}
+
+impl Writer {
+    fn out_smoothed(
+        sw: &mut Option<NavWriter>,
+        sm: &mut Vec<(f64, Vector3<f64>)>,
+        err: &mut Option<anyhow::Error>,
+        s: &SmoothedState,
+    ) {
+        let n = &s.nav;
+        if let Some(w) = sw.as_mut() {
+            if let Err(e) = write_nav(w, n) {
+                err.get_or_insert(e.into());
+            }
+        }
+        sm.push((n.header.t_s, Vector3::new(n.lat_rad, n.lon_rad, n.h_m)));
+    }
+}
+
+impl FilterSink for Writer {
+    fn nav(&mut self, n: &NavState) {
+        if let Err(e) = write_nav(&mut self.w, n) {
+            self.err.get_or_insert(e.into());
+        }
+        self.navs
+            .push((n.header.t_s, Vector3::new(n.lat_rad, n.lon_rad, n.h_m)));
+        if let Some(sm) = self.smoother.as_mut() {
+            let (sw, out, err) = (&mut self.sw, &mut self.smoothed, &mut self.err);
+            sm.on_nav(n, &mut |s| Writer::out_smoothed(sw, out, err, s));
+        }
+    }
+    fn epoch(&mut self, e: &FilterEpoch) {
+        if let Some(sm) = self.smoother.as_mut() {
+            let (sw, out, err) = (&mut self.sw, &mut self.smoothed, &mut self.err);
+            if let Err(x) = sm.on_epoch(e, &mut |s| Writer::out_smoothed(sw, out, err, s)) {
+                err.get_or_insert(x.into());
+            }
+        }
+    }
+}
+
+/// RMS statistics of `est` against the truth file.
+fn compare(
+    truth_path: &std::path::Path,
+    est: &[(f64, Vector3<f64>)],
+    skip_s: f64,
+) -> anyhow::Result<[f64; 7]> {
+    let mut truth = NavReader::open(truth_path)?;
+    let t_start = est.first().map(|x| x.0).unwrap_or(0.0);
+    let (mut sn, mut se, mut sd, mut slat, mut n) = (0.0, 0.0, 0.0, 0.0, 0usize);
+    let (mut maxlat, mut maxvert) = (0.0f64, 0.0f64);
+    let mut ti = truth.next();
+    for (t, blh) in est {
+        let tr = loop {
+            match &ti {
+                Some(Ok(r)) if r.t_s < t - 1e-6 => ti = truth.next(),
+                Some(Ok(r)) => break Some(*r),
+                Some(Err(_)) => {
+                    let e = ti.take().unwrap().unwrap_err();
+                    return Err(e.into());
+                }
+                None => break None,
+            }
+        };
+        let Some(tr) = tr else { break };
+        if (tr.t_s - t).abs() > 1e-6 || *t < t_start + skip_s {
+            continue;
+        }
+        let tb = Vector3::new(tr.lat_rad, tr.lon_rad, tr.h_m);
+        let d = earth::ned_offset_m(&tb, blh);
+        let yaw = tr.att_rpy_rad[2];
+        let lat = -yaw.sin() * d[0] + yaw.cos() * d[1];
+        sn += d[0] * d[0];
+        se += d[1] * d[1];
+        sd += d[2] * d[2];
+        slat += lat * lat;
+        maxlat = maxlat.max(lat.abs());
+        maxvert = maxvert.max(d[2].abs());
+        n += 1;
+    }
+    let r = |s: f64| (s / n.max(1) as f64).sqrt() * 1e3;
+    Ok([
+        n as f64,
+        r(sn),
+        r(se),
+        r(sd),
+        r(slat),
+        maxlat * 1e3,
+        maxvert * 1e3,
+    ])
+}
+
+fn arg(args: &[String], name: &str) -> Option<String> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .cloned()
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let cfg_path = PathBuf::from(
+        args.get(1)
+            .context("usage: nav_eval CONFIG.yaml [options]")?,
+    );
+    let conf = Config::load(&cfg_path)?;
+    let mut cfg = conf.to_filter_config();
+    if let Some(m) = arg(&args, "--mode") {
+        cfg.mode = match m.as_str() {
+            "gnss_ins" => NavMode::GnssIns,
+            "nhc" => NavMode::Nhc,
+            _ => anyhow::bail!("--mode must be gnss_ins or nhc"),
+        };
+    }
+    if let Some(n) = arg(&args, "--cov-every") {
+        cfg.cov_every_n = n.parse()?;
+    }
+    if arg(&args, "--feedback").as_deref() == Some("immediate") {
+        cfg.feedback = FeedbackMode::Immediate;
+    }
+    let use_odo = !args.iter().any(|a| a == "--no-odo") && conf.odo_path.is_some();
+    cfg.odo_enabled = use_odo;
+    let skip_s: f64 = arg(&args, "--skip-s")
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(60.0);
+    let base = cfg_path
+        .parent()
+        .map(|p| p.to_path_buf())
+        .unwrap_or_default();
+    let truth_path = arg(&args, "--truth")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| base.join("truth.nav"));
+    let mode_name = if cfg.mode == NavMode::Nhc {
+        "nhc"
+    } else {
+        "gnss_ins"
+    };
+    let out_path = arg(&args, "--out")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| base.join(format!("railnav_filter_{mode_name}.nav")));
+
+    let mut engine = Engine::new(&cfg)?;
+    let smooth = args.iter().any(|a| a == "--smooth");
+    let sm_path = out_path.with_extension("smoothed.nav");
+    let mut sink = Writer {
+        w: NavWriter::create(&out_path, conf.gps_week)?,
+        navs: Vec::new(),
+        err: None,
+        smoother: smooth.then(|| {
+            NavSmoother::new(
+                NavSmootherKind::Rts,
+                NavOutput::PerNav,
+                apply_to_nav,
+                12.0,
+                200.0,
+                4000.0,
+                false,
+            )
+        }),
+        smoothed: Vec::new(),
+        sw: if smooth {
+            Some(NavWriter::create(&sm_path, conf.gps_week)?)
+        } else {
+            None
+        },
+    };
+    let mut gnss = GnssReader::open(&conf.gnss_path)?.peekable();
+    let mut odo = match (&conf.odo_path, use_odo) {
+        (Some(p), true) => Some(OdoReader::open(p)?.peekable()),
+        _ => None,
+    };
+    let t0 = std::time::Instant::now();
+    let mut n_imu = 0u64;
+    for rec in ImuReader::open_with_len(&conf.imu_path, conf.imu_columns)? {
+        let r = rec?;
+        if conf.end_time_s.is_some_and(|e| r.t_s > e) {
+            break;
+        }
+        while let Some(g) =
+            gnss.next_if(|g| g.as_ref().map(|g| g.t_s <= r.t_s + 1e-9).unwrap_or(true))
+        {
+            let g = g?;
+            let fix = GnssFix {
+                header: msg::Header {
+                    t_s: g.t_s,
+                    ..Default::default()
+                },
+                lat_rad: g.lat_rad,
+                lon_rad: g.lon_rad,
+                h_m: g.h_m,
+                pos_std_ned_m: g.pos_std_ned_m,
+                vel_ned_mps: g.vel_ned_mps.unwrap_or([0.0; 3]),
+                vel_std_ned_mps: g.vel_std_ned_mps.unwrap_or([0.0; 3]),
+                has_vel: g.vel_ned_mps.is_some() as u8,
+                quality: msg::gnss_quality::RTK_FIXED,
+                ..Default::default()
+            };
+            engine.add_gnss(&fix);
+        }
+        if let Some(o) = odo.as_mut() {
+            while let Some(x) =
+                o.next_if(|x| x.as_ref().map(|x| x.t_s <= r.t_s + 1e-9).unwrap_or(true))
+            {
+                let x = x?;
+                engine.add_odo(&OdoSample {
+                    header: msg::Header {
+                        t_s: x.t_s,
+                        ..Default::default()
+                    },
+                    ddist_m: x.ddist_m,
+                    dt_s: x.dt_s,
+                    speed_mps: x.speed_mps,
+                    ..Default::default()
+                });
+            }
+        }
+        let s = ImuSample {
+            header: msg::Header {
+                t_s: r.t_s,
+                ..Default::default()
+            },
+            dtheta_rad: r.dtheta_rad,
+            dvel_mps: r.dvel_mps,
+            dt_s: r.dt_s,
+            ..Default::default()
+        };
+        engine.add_imu(&s, &mut sink)?;
+        n_imu += 1;
+    }
+    if let Some(e) = sink.err.take() {
+        return Err(e);
+    }
+    sink.w.flush()?;
+    let el = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "{n_imu} IMU samples in {el:.1} s (incl. parsing and writing); {}",
+        engine.summary()
+    );
+
+    // ---- compare with truth
+    if let Some(sm) = sink.smoother.as_mut() {
+        let (sw, out, err) = (&mut sink.sw, &mut sink.smoothed, &mut sink.err);
+        sm.finish(&mut |s| Writer::out_smoothed(sw, out, err, s));
+        if let Some(e) = sink.err.take() {
+            return Err(e);
+        }
+        if let Some(w) = sink.sw.as_mut() {
+            w.flush()?;
+        }
+    }
+    let mut sets: Vec<(&str, &Vec<(f64, Vector3<f64>)>)> = vec![("forward filter", &sink.navs)];
+    if sink.smoother.is_some() {
+        sets.push(("RTS smoothed", &sink.smoothed));
+    }
+    for (name, est) in sets {
+        let [n, rn, re, rd, rl, ml, mv] = compare(&truth_path, est, skip_s)?;
+        println!(
+            "nav_eval {}: mode {mode_name} {name}, {n} epochs after the first {skip_s} s: RMS N {rn:.2} E {re:.2} D {rd:.2} mm; lateral RMS {rl:.2} mm (max {ml:.2}), vertical RMS {rd:.2} mm (max {mv:.2})",
+            cfg_path.display(),
+        );
+    }
+    eprintln!("wrote {}", out_path.display());
+    Ok(())
+}
