@@ -181,7 +181,20 @@ pub fn accumulate(
             acc.c_diag_dth[(i, j)] += c[(i, j)] * imu.dtheta[j];
         }
     }
-    // C diag(q) Cᵀ Δt
+    // C diag(q) Cᵀ Δt (= q Δt I for isotropic noise)
+    let iso_v = cfg.vrw_mps_sqrt_s[0] == cfg.vrw_mps_sqrt_s[1]
+        && cfg.vrw_mps_sqrt_s[0] == cfg.vrw_mps_sqrt_s[2];
+    let iso_p = cfg.arw_rad_sqrt_s[0] == cfg.arw_rad_sqrt_s[1]
+        && cfg.arw_rad_sqrt_s[0] == cfg.arw_rad_sqrt_s[2];
+    if iso_v && iso_p {
+        let qv = cfg.vrw_mps_sqrt_s[0] * cfg.vrw_mps_sqrt_s[0] * dt;
+        let qp = cfg.arw_rad_sqrt_s[0] * cfg.arw_rad_sqrt_s[0] * dt;
+        for i in 0..3 {
+            acc.q_v[(i, i)] += qv;
+            acc.q_phi[(i, i)] += qp;
+        }
+        return;
+    }
     for i in 0..3 {
         for j in 0..3 {
             let mut sv = 0.0;

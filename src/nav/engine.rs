@@ -305,6 +305,8 @@ pub struct FilterCore {
     /// Filter's copy of the nominal at the last sample (after feedback).
     nominal: Nominal,
     prev_inc: ImuInc,
+    /// C_bⁿ of `nominal` (cached).
+    c_prev: Matrix3<f64>,
     started: bool,
     sample_idx: u64,
     acc: PropAccum,
@@ -367,6 +369,7 @@ impl FilterCore {
             ekf: Ekf::new(ekf::initial_covariance(cfg)),
             nominal: init,
             prev_inc: ImuInc::default(),
+            c_prev: Matrix3::identity(),
             started: false,
             sample_idx: 0,
             acc: PropAccum::new(init.pva),
@@ -444,6 +447,7 @@ impl FilterCore {
         if !self.started {
             self.started = true;
             self.nominal.pva = pva_k;
+            self.c_prev = pva_k.c_bn();
             self.prev_inc = dt_rates(0.0);
             self.acc = PropAccum::new(pva_k);
             self.fslow = ekf::f_slow(&pva_k);
@@ -503,6 +507,8 @@ impl FilterCore {
 
         // ---- GNSS inside (t_prev, t_k): split the interval
         let mut part_prev_pva = self.nominal.pva;
+        let mut part_prev_c = self.c_prev;
+        let c_k = pva_k.c_bn();
         let mut part_prev_inc = self.prev_inc;
         let mut rem = cur;
         let mut split_done = false;
@@ -524,13 +530,8 @@ impl FilterCore {
             }
             let (a, b) = split(part_prev_pva.t_s, &rem, tg);
             let pva_g = mechanize(&part_prev_pva, &part_prev_inc, &a);
-            ekf::accumulate(
-                &mut self.acc,
-                &self.cfg,
-                &part_prev_pva.c_bn(),
-                &pva_g.c_bn(),
-                &a,
-            );
+            let c_g = pva_g.c_bn();
+            ekf::accumulate(&mut self.acc, &self.cfg, &part_prev_c, &c_g, &a);
             let nom_g = Nominal {
                 pva: pva_g,
                 imu_err: self.nominal.imu_err,
@@ -555,17 +556,12 @@ impl FilterCore {
             self.stats.epochs += 1;
             self.start_interval(&pva_g);
             part_prev_pva = pva_g;
+            part_prev_c = c_g;
             part_prev_inc = a;
             rem = b;
             split_done = true;
         }
-        ekf::accumulate(
-            &mut self.acc,
-            &self.cfg,
-            &part_prev_pva.c_bn(),
-            &pva_k.c_bn(),
-            &rem,
-        );
+        ekf::accumulate(&mut self.acc, &self.cfg, &part_prev_c, &c_k, &rem);
 
         // ---- odometer samples up to t_k
         while let Some(o) = self.odo.front().copied() {
@@ -607,6 +603,7 @@ impl FilterCore {
 
         let mut result = StepResult::none();
         self.nominal = nom_k;
+        self.c_prev = c_k;
         self.prev_inc = cur;
         if !epoch {
             self.emit_nav(nav, sink);
@@ -677,6 +674,7 @@ impl FilterCore {
         }
         if result.n > 0 {
             self.epoch_status |= msg::nav_status::CORRECTED;
+            self.c_prev = self.nominal.pva.c_bn();
         }
         let nomc = self.nominal;
         self.fill_epoch(
