@@ -6,11 +6,18 @@
 pub mod api;
 pub mod kfgins_source;
 pub mod mcap_replay;
+pub mod filter;
+pub mod kfgins_source;
+pub mod kfgins_writer;
+pub mod mcap_replay;
+pub mod mech;
+pub mod monitor;
 pub mod passthrough;
 pub mod pattern_source;
 pub mod recorder;
 pub mod sim_source;
 pub mod sink;
+pub mod smoother;
 pub mod timesync;
 
 use api::{Stage, StageContext, StageSpec};
@@ -24,11 +31,14 @@ pub fn kinds() -> Vec<&'static str> {
         timesync::SPEC.kind,
         kfgins_source::SPEC.kind,
         pattern_source::SPEC.kind,
+        recorder::SPEC.kind,
+        mcap_replay::SPEC.kind,
         mech::SPEC.kind,
         filter::SPEC.kind,
         smoother::SPEC.kind,
         monitor::SPEC.kind,
         sim_source::SPEC.kind,
+        kfgins_writer::SPEC.kind,
     ]
 }
 
@@ -41,11 +51,14 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "timesync" => Some(timesync::SPEC),
         "kfgins_source" => Some(kfgins_source::SPEC),
         "pattern_source" => Some(pattern_source::SPEC),
+        "recorder" => Some(recorder::SPEC),
+        "mcap_replay" => Some(mcap_replay::SPEC),
         "mech" => Some(mech::SPEC),
         "filter" => Some(filter::SPEC),
         "smoother" => Some(smoother::SPEC),
         "monitor" => Some(monitor::SPEC),
         "sim_source" => Some(sim_source::SPEC),
+        "kfgins_writer" => Some(kfgins_writer::SPEC),
         _ => None,
     }
 }
@@ -65,6 +78,8 @@ pub fn build(
         "timesync" => Ok(Box::new(timesync::TimeSync::new(settings, ctx)?)),
         "kfgins_source" => Ok(Box::new(kfgins_source::KfginsSource::new(settings, ctx)?)),
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
+        "recorder" => Ok(Box::new(recorder::Recorder::new(settings, ctx)?)),
+        "mcap_replay" => Ok(Box::new(mcap_replay::McapReplay::new(settings, ctx)?)),
         "mech" => Ok(Box::new(mech::MechStage::new(&nav_config(settings, ctx)?)?)),
         "filter" => Ok(Box::new(filter::FilterStage::new(
             &nav_config(settings, ctx)?,
@@ -73,6 +88,7 @@ pub fn build(
         "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
         "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
         "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
+        "kfgins_writer" => Ok(Box::new(kfgins_writer::KfginsWriter::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
