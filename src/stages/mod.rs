@@ -4,8 +4,6 @@
 //! instance from its pipeline-file settings. Add one arm to each (and the
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
-pub mod kfgins_source;
-pub mod mcap_replay;
 pub mod filter;
 pub mod kfgins_source;
 pub mod kfgins_writer;
@@ -92,10 +90,6 @@ pub fn build(
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }
-pub mod filter;
-pub mod mech;
-pub mod monitor;
-pub mod smoother;
 
 /// Navigation settings of the `mech` and `filter` stages. Both stages of a
 /// pipeline must see the same settings, so the usual form is
