@@ -25,6 +25,7 @@ fn writer_stage_bytes_equal_direct_writers() {
         inputs_connected: vec![true, true, true],
         outputs_connected: vec![],
         live: false,
+        ..Default::default()
     };
     let t: toml::Table = toml::from_str("gps_week = 2300").unwrap();
     let mut st = KfginsWriter::new(&t, &ctx).unwrap();
@@ -100,6 +101,7 @@ fn writer_settings_errors() {
         inputs_connected: vec![false, false, false],
         outputs_connected: vec![],
         live: false,
+        ..Default::default()
     };
     let t = toml::Table::new();
     assert!(KfginsWriter::new(&t, &ctx)

@@ -18,6 +18,7 @@ fn ctx(nav_connected: bool) -> StageContext {
         inputs_connected: vec![true, nav_connected],
         outputs_connected: vec![true],
         live: false,
+        ..Default::default()
     }
 }
 

@@ -1,6 +1,6 @@
 //! Throughput of filter + RTS smoothing, single-threaded.
 //!
-//! `cargo run --release --bin bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc]`
+//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc]`
 //!
 //! Synthesises H hours (default 1) of 200 Hz IMU increments and 1 Hz GNSS
 //! for a trolley going north at 3 m/s on a straight line (rates from the
