@@ -25,7 +25,8 @@ pub const OUT_ODO: usize = 2;
 
 pub const SPEC: StageSpec = StageSpec {
     kind: "kfgins_files",
-    description: "KF-GINS IMU + GNSS (+ odometer) files, in the order `railnav process` feeds its engine",
+    description:
+        "KF-GINS IMU + GNSS (+ odometer) files, in the order `railnav process` feeds its engine",
     inputs: &[],
     outputs: &[
         PortSpec::required("imu", MsgKind::Imu),
@@ -61,14 +62,22 @@ impl KfginsFiles {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
         check_keys(
             settings,
-            &["imu_file", "gnss_file", "odo_file", "imudatalen", "end_time_s", "batch"],
+            &[
+                "imu_file",
+                "gnss_file",
+                "odo_file",
+                "imudatalen",
+                "end_time_s",
+                "batch",
+            ],
         )?;
         let path = |k: &str| -> anyhow::Result<Option<std::path::PathBuf>> {
             Ok(setting::str(settings, k)?.map(|p| ctx.base_dir.join(p)))
         };
-        let imu_path = path("imu_file")?.ok_or_else(|| SettingError::new("imu_file", "missing (expected a path)"))?;
-        let gnss_path =
-            path("gnss_file")?.ok_or_else(|| SettingError::new("gnss_file", "missing (expected a path)"))?;
+        let imu_path = path("imu_file")?
+            .ok_or_else(|| SettingError::new("imu_file", "missing (expected a path)"))?;
+        let gnss_path = path("gnss_file")?
+            .ok_or_else(|| SettingError::new("gnss_file", "missing (expected a path)"))?;
         let len = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
         let imu = ImuReader::open_with_len(&imu_path, len)
             .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
@@ -147,7 +156,9 @@ impl Stage for KfginsFiles {
                 self.n_gnss += 1;
             }
             if let Some(o) = &mut self.odo {
-                while let Some(x) = o.next_if(|x| x.as_ref().map_or(true, |x: &OdoRecord| x.t_s <= r.t_s)) {
+                while let Some(x) =
+                    o.next_if(|x| x.as_ref().map_or(true, |x: &OdoRecord| x.t_s <= r.t_s))
+                {
                     let m = x?.to_msg();
                     out.publish(OUT_ODO, MsgRef::Odo(&m));
                     self.n_odo += 1;
