@@ -667,7 +667,6 @@ pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<P
     }
     for r in &outcome.reports {
         match r.kind.as_str() {
-            "kfgins_files" => rep.imu_records = r.msgs_out,
             "filter" => {
                 rep.filter_summary = format!("{}: in {} out {}", r.name, r.msgs_in, r.msgs_out)
             }
@@ -682,6 +681,8 @@ pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<P
         Ok(text.lines().count() as u64)
     };
     rep.filter_rows = count(FILTER_NAV)?;
+    // one nav.filter row per IMU record processed
+    rep.imu_records = rep.filter_rows;
     rep.epochs = count(STD_FILE)?;
     if cfg.smoother != SmootherKind::None {
         rep.smoothed_rows = count(SMOOTHED_NAV)?;
