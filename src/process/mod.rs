@@ -38,6 +38,11 @@ pub const FIXED_LAG_BLOCK_S: f64 = 1.0;
 pub enum Transport {
     /// The library engine and smoother called directly (fastest).
     Direct,
+    /// The stages (kfgins_files → timesync → mech ⇄ filter → smoother →
+    /// kfgins_writer) as threads over crossbeam channels.
+    Inproc,
+    /// The same stages, one process each, over iceoryx2 shared memory.
+    Shm,
 }
 
 /// Options of a processing run.
@@ -48,6 +53,9 @@ pub struct ProcessOptions {
     pub transport: Transport,
     /// Show a progress bar on stderr (hidden when stderr is not a terminal).
     pub progress: bool,
+    /// The `railnav` executable the shm transport spawns stages with
+    /// (default: this executable).
+    pub exe: Option<PathBuf>,
 }
 
 impl Default for ProcessOptions {
@@ -56,6 +64,7 @@ impl Default for ProcessOptions {
             out_dir: None,
             transport: Transport::Direct,
             progress: true,
+            exe: None,
         }
     }
 }
@@ -241,6 +250,7 @@ pub fn process(config_path: &Path, opts: &ProcessOptions) -> anyhow::Result<Proc
     }
     match opts.transport {
         Transport::Direct => process_direct(&cfg, opts),
+        Transport::Inproc | Transport::Shm => process_pipeline(&cfg, opts),
     }
 }
 
@@ -412,14 +422,15 @@ pub struct ProcessArgs {
 pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     let transport = match args.transport.as_str() {
         "direct" => Transport::Direct,
-        other => anyhow::bail!(
-            "--transport {other}: the pipeline transports are not available in this build yet; use --transport direct"
-        ),
+        "inproc" => Transport::Inproc,
+        "shm" => Transport::Shm,
+        other => anyhow::bail!("--transport {other}: expected direct, inproc or shm"),
     };
     let opts = ProcessOptions {
         out_dir: args.out.clone(),
         transport,
         progress: !args.no_progress,
+        exe: None,
     };
     let rep = process(&args.config, &opts)?;
     println!(
@@ -461,4 +472,235 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Name of the pipeline file `railnav process --transport inproc|shm` writes
+/// into the output directory (and runs).
+pub const PIPELINE_FILE: &str = "railnav_process_pipeline.toml";
+
+fn toml_str(p: &Path) -> String {
+    toml::Value::String(p.display().to_string()).to_string()
+}
+
+/// The pipeline of `railnav process` for `cfg`: the stages the direct path
+/// calls as a library, connected by channels. Every channel blocks (no drop)
+/// with a long timeout; mech and filter read the same config file.
+pub fn pipeline_text(cfg: &Config, transport: Transport, name: &str) -> anyhow::Result<String> {
+    use std::fmt::Write as _;
+    let transport = match transport {
+        Transport::Inproc => "inproc",
+        Transport::Shm => "shm",
+        Transport::Direct => anyhow::bail!("the direct path has no pipeline"),
+    };
+    let abs = |p: &Path| -> anyhow::Result<PathBuf> {
+        Ok(if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            std::env::current_dir()?.join(p)
+        })
+    };
+    let fcfg = cfg.to_filter_config();
+    let epoch_rate_hz = cfg.imu_rate_hz / f64::from(fcfg.cov_every_n.max(1)) + 2.0;
+    let mut t = String::new();
+    writeln!(
+        t,
+        "# written by `railnav process --transport {transport}`: the stages of the direct path"
+    )?;
+    writeln!(t, "[pipeline]\nname = \"{name}\"\ntransport = \"{transport}\"\ntick_ms = 10\nmax_restarts = 0\n")?;
+    let odo = cfg.odo_path.is_some() || cfg.imu_columns >= 8;
+    let smoothed = cfg.smoother != SmootherKind::None;
+    let mut channels = vec![
+        ("imu.raw", "imu"),
+        ("gnss.raw", "gnss"),
+        ("imu", "imu"),
+        ("gnss", "gnss"),
+        ("nav.ins", "nav"),
+        ("nav.filter", "nav"),
+        ("filter.epoch", "filter_epoch"),
+        ("filter.correction", "correction"),
+    ];
+    if odo {
+        channels.push(("odo.raw", "odo"));
+        channels.push(("odo", "odo"));
+    }
+    if smoothed {
+        channels.push(("nav.smoothed", "smoothed"));
+    }
+    for (c, ty) in &channels {
+        writeln!(
+            t,
+            "[channels.\"{c}\"]\ntype = \"{ty}\"\nbuffer = 4096\noverflow = \"block\"\nblock_timeout_ms = 3600000\ntap = false\n"
+        )?;
+    }
+    let config_abs = abs(&cfg.source)?;
+    writeln!(t, "[stages.ingest]\nkind = \"kfgins_files\"")?;
+    if odo {
+        writeln!(
+            t,
+            "outputs = {{ imu = \"imu.raw\", gnss = \"gnss.raw\", odo = \"odo.raw\" }}"
+        )?;
+    } else {
+        writeln!(t, "outputs = {{ imu = \"imu.raw\", gnss = \"gnss.raw\" }}")?;
+    }
+    writeln!(
+        t,
+        "imu_file = {}\ngnss_file = {}\nimudatalen = {}",
+        toml_str(&abs(&cfg.imu_path)?),
+        toml_str(&abs(&cfg.gnss_path)?),
+        cfg.imu_columns
+    )?;
+    if let Some(o) = &cfg.odo_path {
+        writeln!(t, "odo_file = {}", toml_str(&abs(o)?))?;
+    }
+    if let Some(e) = cfg.end_time_s {
+        writeln!(t, "end_time_s = {e:?}")?;
+    }
+    writeln!(t)?;
+    writeln!(t, "[stages.timesync]\nkind = \"timesync\"")?;
+    if odo {
+        writeln!(t, "inputs = {{ imu = \"imu.raw\", gnss = \"gnss.raw\", odo = \"odo.raw\" }}\noutputs = {{ imu = \"imu\", gnss = \"gnss\", odo = \"odo\" }}")?;
+    } else {
+        writeln!(t, "inputs = {{ imu = \"imu.raw\", gnss = \"gnss.raw\" }}\noutputs = {{ imu = \"imu\", gnss = \"gnss\" }}")?;
+    }
+    writeln!(t, "stall_timeout_s = 1000000.0\n")?;
+    writeln!(t, "[stages.mech]\nkind = \"mech\"\ninputs = {{ imu = \"imu\", correction = \"filter.correction\" }}\noutputs = {{ nav_ins = \"nav.ins\" }}\nconfig = {}\n", toml_str(&config_abs))?;
+    writeln!(t, "[stages.filter]\nkind = \"filter\"")?;
+    if odo {
+        writeln!(
+            t,
+            "inputs = {{ nav_ins = \"nav.ins\", gnss = \"gnss\", odo = \"odo\" }}"
+        )?;
+    } else {
+        writeln!(t, "inputs = {{ nav_ins = \"nav.ins\", gnss = \"gnss\" }}")?;
+    }
+    writeln!(t, "outputs = {{ nav_filter = \"nav.filter\", epoch = \"filter.epoch\", correction = \"filter.correction\" }}\nconfig = {}\n", toml_str(&config_abs))?;
+    if smoothed {
+        let span_s = match (cfg.end_time_s, last_time_of_file(&cfg.imu_path)?) {
+            (Some(e), _) => e - cfg.start_time_s,
+            (None, Some(e)) => e - cfg.start_time_s,
+            (None, None) => 0.0,
+        }
+        .max(1.0)
+            + 10.0;
+        writeln!(t, "[stages.smoother]\nkind = \"smoother\"\ninputs = {{ epoch = \"filter.epoch\", nav = \"nav.filter\" }}\noutputs = {{ smoothed = \"nav.smoothed\" }}")?;
+        match cfg.smoother {
+            SmootherKind::Rts => writeln!(t, "smoother = \"rts\"")?,
+            _ => writeln!(
+                t,
+                "smoother = \"fixed_lag\"\nlag_s = {:?}\nblock_s = {FIXED_LAG_BLOCK_S:?}",
+                cfg.fixed_lag_s
+            )?,
+        }
+        writeln!(t, "epoch_rate_hz = {epoch_rate_hz:?}\nnav_rate_hz = {:?}\nexpected_duration_s = {span_s:?}\n", cfg.imu_rate_hz)?;
+    }
+    writeln!(t, "[stages.writer]\nkind = \"kfgins_writer\"")?;
+    if smoothed {
+        writeln!(t, "inputs = {{ nav = \"nav.filter\", smoothed = \"nav.smoothed\", epoch = \"filter.epoch\" }}")?;
+    } else {
+        writeln!(
+            t,
+            "inputs = {{ nav = \"nav.filter\", epoch = \"filter.epoch\" }}"
+        )?;
+    }
+    writeln!(t, "gps_week = {}", cfg.gps_week)?;
+    Ok(t)
+}
+
+/// Pipeline path: the same stages over the inproc or shm transport.
+pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
+    use crate::pipeline::file::Pipeline;
+    use crate::pipeline::supervisor::{run, RunOptions};
+    let wall = std::time::Instant::now();
+    let out_dir = opts
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| cfg.output_path.clone());
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    let out_dir = out_dir.canonicalize()?;
+    // unique per run: shm service names live in the whole machine
+    let name = format!("process-{}", std::process::id());
+    let text = pipeline_text(cfg, opts.transport, &name)?;
+    let path = out_dir.join(PIPELINE_FILE);
+    std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+    if opts.transport == Transport::Shm {
+        crate::transport::shm::quiet_iceoryx2_log();
+    }
+    let p = Pipeline::parse(&path, &text, true, Some(&out_dir)).map_err(anyhow::Error::new)?;
+    let mut ro = RunOptions::new(out_dir.clone())?;
+    if let Some(exe) = &opts.exe {
+        ro.exe = exe.clone();
+    }
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let outcome = run(&p, &ro, &stop)?;
+    let failed: Vec<String> = outcome
+        .reports
+        .iter()
+        .filter(|r| r.ending != "finished" || r.undelivered > 0 || r.gaps > 0 || r.missed > 0)
+        .map(|r| {
+            format!(
+                "{} ({}): {} undelivered {} gaps {} missed {}",
+                r.name, r.kind, r.ending, r.undelivered, r.gaps, r.missed
+            )
+        })
+        .collect();
+    if !outcome.ok || !failed.is_empty() {
+        anyhow::bail!(
+            "pipeline {} failed: {}; {}",
+            path.display(),
+            outcome.reason.unwrap_or_default(),
+            failed.join("; ")
+        );
+    }
+    let mut rep = ProcessReport {
+        out_dir: out_dir.clone(),
+        unknown_config_keys: cfg.unknown_keys.clone(),
+        ..Default::default()
+    };
+    rep.files = vec![
+        out_dir.join(FILTER_NAV),
+        out_dir.join(STD_FILE),
+        out_dir.join(IMU_ERR_FILE),
+    ];
+    if cfg.smoother != SmootherKind::None {
+        rep.files.push(out_dir.join(SMOOTHED_NAV));
+    }
+    for r in &outcome.reports {
+        match r.kind.as_str() {
+            "filter" => {
+                rep.filter_summary = format!("{}: in {} out {}", r.name, r.msgs_in, r.msgs_out)
+            }
+            "smoother" => {
+                rep.smoother_summary = format!("{}: in {} out {}", r.name, r.msgs_in, r.msgs_out)
+            }
+            _ => {}
+        }
+    }
+    let count = |f: &str| -> anyhow::Result<u64> {
+        let text = std::fs::read_to_string(out_dir.join(f))?;
+        Ok(text.lines().count() as u64)
+    };
+    rep.filter_rows = count(FILTER_NAV)?;
+    // one nav.filter row per IMU record processed
+    rep.imu_records = rep.filter_rows;
+    rep.epochs = count(STD_FILE)?;
+    if cfg.smoother != SmootherKind::None {
+        rep.smoothed_rows = count(SMOOTHED_NAV)?;
+    }
+    rep.wall_s = wall.elapsed().as_secs_f64();
+    if let Some(tp) = &cfg.truth_path {
+        let truth = read_trajectory(tp).with_context(|| format!("truthpath {}", tp.display()))?;
+        for (label, f) in [("filter", FILTER_NAV), ("smoothed", SMOOTHED_NAV)] {
+            let p = out_dir.join(f);
+            if rep.files.contains(&p) {
+                let est = read_trajectory(&p)?;
+                if rep.data_s == 0.0 && est.len() > 1 {
+                    rep.data_s = est.t_s[est.len() - 1] - est.t_s[0];
+                }
+                rep.accuracy
+                    .push((label.to_string(), accuracy_summary(&est, &truth)?));
+            }
+        }
+    }
+    Ok(rep)
 }

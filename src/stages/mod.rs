@@ -5,6 +5,7 @@
 //! kind's name to [`kinds`]) per stage kind.
 pub mod api;
 pub mod filter;
+pub mod kfgins_files;
 pub mod kfgins_source;
 pub mod kfgins_writer;
 pub mod mcap_replay;
@@ -37,6 +38,7 @@ pub fn kinds() -> Vec<&'static str> {
         monitor::SPEC.kind,
         sim_source::SPEC.kind,
         kfgins_writer::SPEC.kind,
+        kfgins_files::SPEC.kind,
     ]
 }
 
@@ -57,6 +59,7 @@ pub fn spec(kind: &str) -> Option<StageSpec> {
         "monitor" => Some(monitor::SPEC),
         "sim_source" => Some(sim_source::SPEC),
         "kfgins_writer" => Some(kfgins_writer::SPEC),
+        "kfgins_files" => Some(kfgins_files::SPEC),
         _ => None,
     }
 }
@@ -87,6 +90,7 @@ pub fn build(
         "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
         "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
         "kfgins_writer" => Ok(Box::new(kfgins_writer::KfginsWriter::new(settings, ctx)?)),
+        "kfgins_files" => Ok(Box::new(kfgins_files::KfginsFiles::new(settings, ctx)?)),
         _ => anyhow::bail!("unknown stage kind `{kind}`"),
     }
 }

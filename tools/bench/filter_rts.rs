@@ -1,6 +1,6 @@
 //! Throughput of filter + RTS smoothing, single-threaded.
 //!
-//! `cargo run --release --bin bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc]`
+//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc]`
 //!
 //! Synthesises H hours (default 1) of 200 Hz IMU increments and 1 Hz GNSS
 //! for a trolley going north at 3 m/s on a straight line (rates from the
@@ -31,7 +31,10 @@ fn parse_args() -> anyhow::Result<Args> {
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
-        let mut val = || it.next().ok_or_else(|| anyhow::anyhow!("{k} needs a value"));
+        let mut val = || {
+            it.next()
+                .ok_or_else(|| anyhow::anyhow!("{k} needs a value"))
+        };
         match k.as_str() {
             "--hours" => a.hours = val()?.parse()?,
             "--reps" => a.reps = val()?.parse()?,
