@@ -18,7 +18,8 @@ if [ -f tools/consumers/python/requirements.txt ]; then
     "$venv/bin/pip" install -q --upgrade pip
   fi
   "$venv/bin/pip" install -q -r tools/consumers/python/requirements.txt
-  cargo build --bin railnav
+  # the railnav binary `cargo test` built for the integration tests
+  export RAILNAV_BIN="$PWD/target/debug/railnav"
   set +e
   "$venv/bin/python" -m pytest -q tools/consumers/python/tests
   rc=$?
