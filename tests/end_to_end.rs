@@ -59,7 +59,10 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
 
     let n_imu = data_lines(&format!("{root}/data/sample/imu.txt"));
     let n_gnss = data_lines(&format!("{root}/data/sample/gnss.txt"));
-    assert!(n_imu > 20_000 && n_gnss > 100, "sample data {n_imu} {n_gnss}");
+    assert!(
+        n_imu > 20_000 && n_gnss > 100,
+        "sample data {n_imu} {n_gnss}"
+    );
     let ingest = stage(&s, "ingest");
     assert_eq!(u(ingest, "msgs_out"), n_imu + n_gnss);
     assert_eq!(u(stage(&s, "timesync"), "msgs_in"), n_imu + n_gnss);
@@ -96,7 +99,14 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
     // seen every GNSS fix at or before its time
     let nav = std::fs::read_to_string(out.path().join("output.nav.csv")).unwrap();
     let last: Vec<&str> = nav.lines().last().unwrap().split(',').collect();
-    assert_eq!(last[0], (n_imu - 1).to_string(), "seq of the last nav message");
+    assert_eq!(
+        last[0],
+        (n_imu - 1).to_string(),
+        "seq of the last nav message"
+    );
     let sync_gnss: u64 = last[3].parse().unwrap();
-    assert!(sync_gnss + 1 >= n_gnss && sync_gnss <= n_gnss, "sync_gnss {sync_gnss} of {n_gnss}");
+    assert!(
+        sync_gnss + 1 >= n_gnss && sync_gnss <= n_gnss,
+        "sync_gnss {sync_gnss} of {n_gnss}"
+    );
 }

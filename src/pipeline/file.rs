@@ -986,15 +986,26 @@ fn with_recorders(text: &str) -> Option<String> {
     }
     out.push_str("\n# --- synthesized by railnav for `record = true` channels ---\n");
     for (i, group) in chans.chunks(crate::msg::MAX_PORTS).enumerate() {
-        let mut name = if i == 0 { "record".to_string() } else { format!("record_{}", i + 1) };
+        let mut name = if i == 0 {
+            "record".to_string()
+        } else {
+            format!("record_{}", i + 1)
+        };
         while taken(&name) {
             name.push('_');
         }
-        out.push_str(&format!("[stages.\"{name}\"]\nkind = \"recorder\"\ninputs = {{ "));
+        out.push_str(&format!(
+            "[stages.\"{name}\"]\nkind = \"recorder\"\ninputs = {{ "
+        ));
         let ports: Vec<String> = group
             .iter()
             .enumerate()
-            .map(|(k, c)| format!("c{k} = \"{}\"", c.replace('\\', "\\\\").replace('"', "\\\"")))
+            .map(|(k, c)| {
+                format!(
+                    "c{k} = \"{}\"",
+                    c.replace('\\', "\\\\").replace('"', "\\\"")
+                )
+            })
             .collect();
         out.push_str(&ports.join(", "));
         out.push_str(" }\n");
@@ -1023,9 +1034,16 @@ inputs = { a = "a" }
 "#;
         let t = with_recorders(text).unwrap();
         assert!(t.starts_with(text));
-        assert!(t.contains("[stages.\"record\"]\nkind = \"recorder\"\ninputs = { c0 = \"a\" }"), "{t}");
+        assert!(
+            t.contains("[stages.\"record\"]\nkind = \"recorder\"\ninputs = { c0 = \"a\" }"),
+            "{t}"
+        );
         let p = Pipeline::parse(Path::new("x.toml"), text, false, None).unwrap();
-        let rec = p.stages.iter().find(|s| s.name == "record").expect("recorder stage");
+        let rec = p
+            .stages
+            .iter()
+            .find(|s| s.name == "record")
+            .expect("recorder stage");
         assert_eq!(rec.kind, "recorder");
         assert!(with_recorders(&text.replace("record = true", "record = false")).is_none());
     }

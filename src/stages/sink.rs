@@ -385,7 +385,10 @@ mod csv_tests {
         write_csv(&mut v, MsgRef::Accuracy(&acc)).unwrap();
         let row = String::from_utf8(v).unwrap();
         let cols: Vec<&str> = csv_columns(MsgKind::Accuracy).split(',').collect();
-        let i = cols.iter().position(|c| *c == "sigma1_vertical_L4_m").unwrap();
+        let i = cols
+            .iter()
+            .position(|c| *c == "sigma1_vertical_L4_m")
+            .unwrap();
         assert_eq!(row.trim_end().split(',').nth(i).unwrap(), "0.00015");
     }
 }

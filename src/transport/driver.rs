@@ -183,7 +183,10 @@ pub struct LoopConfig<'a> {
 
 impl LoopConfig<'_> {
     /// [`LoopConfig::feedback_outputs`] from a stage kind's output ports.
-    pub fn feedback_outputs_of(spec: &crate::stages::api::StageSpec, n_outputs: usize) -> Vec<bool> {
+    pub fn feedback_outputs_of(
+        spec: &crate::stages::api::StageSpec,
+        n_outputs: usize,
+    ) -> Vec<bool> {
         (0..n_outputs)
             .map(|o| spec.outputs.get(o).map(|p| p.feedback).unwrap_or(false))
             .collect()
