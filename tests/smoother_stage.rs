@@ -3,7 +3,7 @@
 
 use nalgebra::{SMatrix, SVector};
 use railnav::msg::{FilterEpoch, MsgRef, NavState, SmoothedState, N_STATES};
-use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
+use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother};
 use railnav::stages::api::{Output, Stage, StageContext};
 use railnav::stages::smoother::{SmootherSettings, SmootherStage, SPEC};
 

@@ -12,6 +12,12 @@
 //!   corrected state). The filter subtracts the same dx at sample j.
 //! * The first slot is the first s with s·Δ > t₀ + TOL (t₀ = first sample).
 //!
+//! * End of stream: a slot triggered at the very last sample is never sent
+//!   (the filter can only process that sample after nav.ins ended, i.e.
+//!   after mech finished). Every other triggered slot is sent, and mech does
+//!   not finish before it has received it, even when no sample is left to
+//!   apply it to. So every correction sent is received, whatever the scheduling.
+//!
 //! Mech therefore never integrates past the first sample at or after
 //! t_s + D before correction s arrived, and the filter needs only samples
 //! up to k_s < j to send it: no deadlock, any scheduling gives the same bits.
@@ -100,6 +106,11 @@ impl SlotTracker {
 
     pub fn pending(&self) -> usize {
         self.len
+    }
+
+    /// The pending (triggered, not yet applied) slots as (slot, trigger sample index).
+    pub fn pending_slots(&self) -> &[(u64, u64)] {
+        &self.pending[..self.len]
     }
 }
 

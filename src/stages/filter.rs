@@ -51,10 +51,16 @@ pub struct FilterStage {
     gnss_received: u64,
     odo_received: u64,
     nav_ended: bool,
+    /// Corrections triggered at the last sample, not sent.
+    corrections_moot: u64,
 }
 
 struct OutSink<'a> {
     out: &'a mut dyn Output,
+    /// Processing the last nav.ins sample of the stream: a correction
+    /// triggered here is never sent (feedback.rs, "End of stream").
+    last_sample: bool,
+    moot: &'a mut u64,
 }
 
 impl FilterSink for OutSink<'_> {
@@ -65,6 +71,10 @@ impl FilterSink for OutSink<'_> {
         self.out.publish(OUT_EPOCH, MsgRef::FilterEpoch(ep));
     }
     fn correction(&mut self, c: &Correction) {
+        if self.last_sample {
+            *self.moot += 1;
+            return;
+        }
         self.out.publish(OUT_CORRECTION, MsgRef::Correction(c));
     }
 }
@@ -87,6 +97,7 @@ impl FilterStage {
             gnss_received: 0,
             odo_received: 0,
             nav_ended: false,
+            corrections_moot: 0,
         })
     }
 
@@ -126,7 +137,12 @@ impl FilterStage {
                 return Ok(());
             }
             self.queue.pop();
-            let mut sink = OutSink { out };
+            let last_sample = next_sync.is_none() && self.nav_ended;
+            let mut sink = OutSink {
+                out,
+                last_sample,
+                moot: &mut self.corrections_moot,
+            };
             self.core.step_nav(&cur, &mut sink)?;
         }
     }
@@ -186,10 +202,11 @@ impl Stage for FilterStage {
     fn summary(&self) -> String {
         let s = &self.core.stats;
         format!(
-            "filter: samples {} epochs {} corrections {} queue overflow {} | {}",
+            "filter: samples {} epochs {} corrections {} (not sent, triggered at the last sample: {}) queue overflow {} | {}",
             s.samples,
             s.epochs,
-            s.corrections_sent,
+            s.corrections_sent - self.corrections_moot,
+            self.corrections_moot,
             s.queue_overflow,
             s.gate.summary()
         )

@@ -231,7 +231,23 @@ impl Stage for MechStage {
     }
 
     fn finished(&self) -> bool {
-        self.imu_ended && self.held.is_empty()
+        if !(self.imu_ended && self.held.is_empty()) {
+            return false;
+        }
+        if self.corrections_ended {
+            return true;
+        }
+        // Wait for every correction the filter will send (feedback.rs, "End of
+        // stream"): those of slots triggered before the last sample.
+        match self.slots.as_ref() {
+            None => true,
+            Some(st) => st.pending_slots().iter().all(|&(s, k)| {
+                k >= self.idx
+                    || self.received[..self.n_received]
+                        .iter()
+                        .any(|(ss, _)| *ss == s)
+            }),
+        }
     }
 
     fn rejected(&self) -> u64 {
