@@ -643,6 +643,11 @@ impl NavReader {
         }
     }
 
+    /// Line number (1-based) of the record returned last.
+    pub fn line_no(&self) -> u64 {
+        self.src.line_no
+    }
+
     fn next_record(&mut self) -> Option<Result<NavRecord, KfginsError>> {
         let n = match self.src.next_line(&NAV_NAMES)? {
             Ok(n) => n,

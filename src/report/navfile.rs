@@ -1,9 +1,7 @@
 //! Private reader for KF-GINS `.nav` files (11 columns: GPS week, seconds of
 //! week, lat, lon (deg), h (m), vN, vE, vD (m/s), roll, pitch, yaw (deg)),
-//! separated by spaces, tabs or commas. Extra columns are ignored.
-//!
-//! Temporary: the project's reader is `io::kfgins::NavReader` (helper
-//! navsmooth); the report switches to it once it is in main.
+//! separated by spaces, tabs or commas, through `io::kfgins::NavReader`), and
+//! the `track.csv` sleeper points.
 
 use crate::metrics::accuracy::Trajectory;
 use anyhow::{bail, Context};
@@ -11,59 +9,30 @@ use std::path::Path;
 
 pub const GPS_WEEK_S: f64 = 604_800.0;
 
+/// A KF-GINS `.nav` file as a [`Trajectory`], read through the project's one
+/// `.nav` parser ([`crate::io::kfgins::NavReader`]: units converted there,
+/// malformed lines named by file and line). Time base: seconds of week, as
+/// the pipeline streams (KF-GINS writes week 0 in its own outputs, so the
+/// week is not compared). Times must increase.
 pub fn read_nav(path: &Path) -> anyhow::Result<Trajectory> {
-    let txt =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rd = crate::io::kfgins::NavReader::open(path)?;
     let mut tr = Trajectory::default();
-    for (ln, line) in txt.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
-            continue;
-        }
-        let f: Vec<&str> = line
-            .split([' ', '\t', ','])
-            .filter(|s| !s.is_empty())
-            .collect();
-        if f.len() < 11 {
-            // tolerate one header line
-            if tr.is_empty() && f.iter().any(|s| s.parse::<f64>().is_err()) {
-                continue;
-            }
-            bail!(
-                "{}:{}: expected 11 columns (week sow lat lon h vN vE vD roll pitch yaw), found {}",
-                path.display(),
-                ln + 1,
-                f.len()
-            );
-        }
-        let mut v = [0.0f64; 11];
-        for (k, s) in f.iter().take(11).enumerate() {
-            v[k] = s.parse().map_err(|_| {
-                anyhow::anyhow!(
-                    "{}:{}: column {}: expected a number, found {s:?}",
-                    path.display(),
-                    ln + 1,
-                    k + 1
-                )
-            })?;
-        }
-        // Time base: seconds of week, as io::kfgins and the pipeline streams
-        // (KF-GINS writes week 0 in its own outputs, so the week is not compared).
-        let t = v[1];
+    while let Some(rec) = rd.next() {
+        let r = rec?;
         if let Some(&prev) = tr.t_s.last() {
-            if t <= prev {
+            if r.t_s <= prev {
                 bail!(
-                    "{}:{}: time {t} s does not increase (previous {prev} s)",
+                    "{}:{}: time {} s does not increase (previous {prev} s)",
                     path.display(),
-                    ln + 1
+                    rd.line_no(),
+                    r.t_s
                 );
             }
         }
-        tr.t_s.push(t);
-        tr.blh.push([v[2].to_radians(), v[3].to_radians(), v[4]]);
-        tr.vel_ned_mps.push([v[5], v[6], v[7]]);
-        tr.rpy_rad
-            .push([v[8].to_radians(), v[9].to_radians(), v[10].to_radians()]);
+        tr.t_s.push(r.t_s);
+        tr.blh.push([r.lat_rad, r.lon_rad, r.h_m]);
+        tr.vel_ned_mps.push(r.vel_ned_mps);
+        tr.rpy_rad.push(r.att_rpy_rad);
     }
     if tr.len() < 2 {
         bail!("{}: fewer than 2 epochs", path.display());
