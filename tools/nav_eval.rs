@@ -3,13 +3,21 @@
 //! writes the forward solution (KF-GINS .nav, 12 decimals) and prints the
 //! absolute RMS and the lateral/vertical error statistics against truth.nav.
 //!
+//! With `--nees` it also prints the filter's consistency on this one run:
+//! the time-averaged NEES of position, velocity and attitude (3 dof each,
+//! full 3×3 covariance blocks of the post-update P at every whole second)
+//! and the fraction of epochs inside the two-sided 95 % χ²(3) band
+//! [0.216, 9.348]. A consistent filter gives a mean near 3 and about 95 %
+//! inside; a mean well above 3 means the filter is overconfident.
+//!
 //! usage: nav_eval CONFIG.yaml [--mode gnss_ins|nhc] [--truth truth.nav] [--out FILE.nav]
 //!                 [--cov-every N] [--feedback slotted|immediate] [--no-odo] [--skip-s 60]
+//!                 [--nhcstd MPS] [--nhcrate HZ] [--smooth] [--nees]
 
 use std::path::PathBuf;
 
 use anyhow::Context;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use railnav::io::config::Config;
 use railnav::io::kfgins::{GnssReader, ImuReader, NavReader, NavWriter, OdoReader};
 use railnav::msg::{self, FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, SmoothedState};
@@ -25,7 +33,17 @@ struct Writer {
     smoother: Option<NavSmoother>,
     smoothed: Vec<(f64, Vector3<f64>)>,
     sw: Option<NavWriter>,
+    /// (t, blh, v, q_bn, [P_rr, P_vv, P_φφ]) at whole seconds, for `--nees`.
+    nees: Option<Vec<NeesEpoch>>,
 }
+
+type NeesEpoch = (
+    f64,
+    Vector3<f64>,
+    Vector3<f64>,
+    UnitQuaternion<f64>,
+    [Matrix3<f64>; 3],
+);
 
 fn write_nav(w: &mut NavWriter, n: &NavState) -> Result<(), railnav::io::kfgins::KfginsError> {
     w.write(
@@ -68,6 +86,23 @@ impl FilterSink for Writer {
         }
     }
     fn epoch(&mut self, e: &FilterEpoch) {
+        if let Some(v) = self.nees.as_mut() {
+            let t = e.header.t_s;
+            if (t - t.round()).abs() < 1e-6 {
+                let p = nalgebra::SMatrix::<f64, 21, 21>::from_column_slice(&e.p_plus);
+                let blk = |i: usize| -> Matrix3<f64> { p.fixed_view::<3, 3>(i, i).into_owned() };
+                let q = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                    e.q_nb[0], e.q_nb[1], e.q_nb[2], e.q_nb[3],
+                ));
+                v.push((
+                    t,
+                    Vector3::new(e.lat_rad, e.lon_rad, e.h_m),
+                    Vector3::from(e.vel_ned_mps),
+                    q,
+                    [blk(0), blk(3), blk(6)],
+                ));
+            }
+        }
         if let Some(sm) = self.smoother.as_mut() {
             let (sw, out, err) = (&mut self.sw, &mut self.smoothed, &mut self.err);
             if let Err(x) = sm.on_epoch(e, &mut |s| Writer::out_smoothed(sw, out, err, s)) {
@@ -128,6 +163,53 @@ fn compare(
     ])
 }
 
+/// Time-averaged NEES (pos, vel, att) and the fraction of epochs inside the
+/// 95 % χ²(3) band, against the truth file (matched at identical times).
+fn nees_report(
+    truth_path: &std::path::Path,
+    ep: &[NeesEpoch],
+    skip_s: f64,
+) -> anyhow::Result<(usize, [f64; 3], [f64; 3])> {
+    const LO: f64 = 0.215_795_3; // χ²(3) 2.5 %
+    const HI: f64 = 9.348_404; // χ²(3) 97.5 %
+    let mut truth = NavReader::open(truth_path)?;
+    let t_start = ep.first().map(|x| x.0).unwrap_or(0.0);
+    let (mut sum, mut inside, mut n) = ([0.0; 3], [0usize; 3], 0usize);
+    let mut ti = truth.next();
+    for (t, blh, vel, q, p) in ep {
+        let tr = loop {
+            match &ti {
+                Some(Ok(r)) if r.t_s < t - 1e-6 => ti = truth.next(),
+                Some(Ok(r)) => break Some(*r),
+                Some(Err(_)) => return Err(ti.take().unwrap().unwrap_err().into()),
+                None => break None,
+            }
+        };
+        let Some(tr) = tr else { break };
+        if (tr.t_s - t).abs() > 1e-6 || *t < t_start + skip_s {
+            continue;
+        }
+        let tb = Vector3::new(tr.lat_rad, tr.lon_rad, tr.h_m);
+        let er = earth::ned_offset_m(&tb, blh);
+        let ev = vel - Vector3::from(tr.vel_ned_mps);
+        let q_true = railnav::nav::rotation::euler_to_quat(&Vector3::from(tr.att_rpy_rad));
+        let ea = railnav::nav::rotation::quat_to_rotvec(&(q_true * q.inverse()));
+        for (j, e) in [er, ev, ea].iter().enumerate() {
+            let Some(pi) = p[j].try_inverse() else {
+                anyhow::bail!("covariance block {j} at t = {t} is singular");
+            };
+            let x = (e.transpose() * pi * e)[(0, 0)];
+            sum[j] += x;
+            if (LO..=HI).contains(&x) {
+                inside[j] += 1;
+            }
+        }
+        n += 1;
+    }
+    let m = n.max(1) as f64;
+    Ok((n, sum.map(|s| s / m), inside.map(|i| i as f64 / m)))
+}
+
 fn arg(args: &[String], name: &str) -> Option<String> {
     args.iter()
         .position(|a| a == name)
@@ -149,6 +231,13 @@ fn main() -> anyhow::Result<()> {
             "nhc" => NavMode::Nhc,
             _ => anyhow::bail!("--mode must be gnss_ins or nhc"),
         };
+    }
+    if let Some(v) = arg(&args, "--nhcstd") {
+        let x: f64 = v.parse().context("--nhcstd: m/s")?;
+        cfg.nhc_std_mps = [x, x];
+    }
+    if let Some(v) = arg(&args, "--nhcrate") {
+        cfg.nhc_rate_hz = v.parse().context("--nhcrate: Hz")?;
     }
     if let Some(n) = arg(&args, "--cov-every") {
         cfg.cov_every_n = n.parse()?;
@@ -197,6 +286,7 @@ fn main() -> anyhow::Result<()> {
             )
         }),
         smoothed: Vec::new(),
+        nees: args.iter().any(|a| a == "--nees").then(Vec::new),
         sw: if smooth {
             Some(NavWriter::create(&sm_path, conf.gps_week)?)
         } else {
@@ -296,6 +386,13 @@ fn main() -> anyhow::Result<()> {
         println!(
             "nav_eval {}: mode {mode_name} {name}, {n} epochs after the first {skip_s} s: RMS N {rn:.2} E {re:.2} D {rd:.2} mm; lateral RMS {rl:.2} mm (max {ml:.2}), vertical RMS {rd:.2} mm (max {mv:.2})",
             cfg_path.display(),
+        );
+    }
+    if let Some(ep) = sink.nees.as_ref() {
+        let (n, mean, inside) = nees_report(&truth_path, ep, skip_s)?;
+        println!(
+            "nav_eval NEES: mode {mode_name}, {n} epochs (1 Hz, after the first {skip_s} s): mean pos {:.2} vel {:.2} att {:.2} (expected 3); inside the 95 % band: pos {:.0} % vel {:.0} % att {:.0} %",
+            mean[0], mean[1], mean[2], inside[0] * 1e2, inside[1] * 1e2, inside[2] * 1e2
         );
     }
     eprintln!("wrote {}", out_path.display());

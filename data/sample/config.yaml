@@ -35,7 +35,8 @@ antlever: [ 0.0500, 0.1200, -0.5500 ]  # m, IMU -> GNSS antenna, body FRD
 mode: nhc
 wheellever: [ 0.0800, -0.3500, 0.4200 ]  # m, IMU -> rail contact point, body FRD
 installangle: [ 0.1200, -0.2500, 0.3500 ]  # deg, IMU body w.r.t. trolley frame (roll, pitch, yaw)
-nhcstd: [ 0.01, 0.01 ]  # m/s, lateral and vertical
+nhcstd: [ 0.001, 0.0005 ]  # m/s, lateral and vertical
+nhcrate: 20  # Hz
 gpsweek: 2345
 odopath: "odo.txt"
 odostd: 0.0200

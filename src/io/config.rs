@@ -36,8 +36,8 @@
 //! | `mode` | `gnss_ins` \| `nhc` | `gnss_ins` |
 //! | `wheellever` | [f, r, d] m, IMU to rail contact point | [0, 0, 0] |
 //! | `installangle` | [roll, pitch, yaw] deg, IMU to trolley frame | [0, 0, 0] |
-//! | `nhcstd` | [lateral, vertical] m/s (one number: both) | [0.01, 0.01] |
-//! | `nhcrate` | Hz (NHC update rate) | 10 |
+//! | `nhcstd` | [lateral, vertical] m/s (one number: both) | [0.001, 0.0005] (see docs/nav.md, "NHC noise") |
+//! | `nhcrate` | Hz (NHC update rate) | 20 |
 //! | `odopath` | path of an odometer file `t, ddist m, speed m/s` (empty = none) | none |
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
 //! | `truthpath` | reference .nav (IMU centre) for accuracy figures (empty = none) | none |
@@ -267,8 +267,7 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
 ];
 
 /// Extension-key defaults (documented in the module docs).
-pub const DEFAULT_NHC_STD_MPS: [f64; 2] = [0.01, 0.01];
-pub const DEFAULT_NHC_RATE_HZ: f64 = 10.0;
+pub use crate::nav::config::{DEFAULT_NHC_RATE_HZ, DEFAULT_NHC_STD_MPS};
 pub const DEFAULT_ODO_STD_MPS: f64 = 0.05;
 pub const DEFAULT_FIXED_LAG_S: f64 = 30.0;
 

@@ -100,6 +100,20 @@ impl Default for InitState {
     }
 }
 
+/// Default NHC noise [lateral, vertical], m/s (`nhcstd`). The wheels of a
+/// track trolley are held on the rails, so the contact point's cross-track
+/// velocity is bounded by the wheel play: its displacement stays within about
+/// a millimetre, and its velocity, a few mm/s, oscillates at the play's
+/// wavelengths (≥ 0.2 Hz at survey speed), far above the ~0.01–0.1 Hz band
+/// in which the error states move, where the white-noise density these
+/// values assume at 20 Hz (5·10⁻⁸ and 1.25·10⁻⁸ (m/s)²/Hz) is what remains.
+/// Vertically the wheels sit on the rail under the trolley's weight (no
+/// flange play), hence the tighter value. Measured on railnav's and on an
+/// independent simulator's surveys in docs/nav.md, "NHC noise".
+pub const DEFAULT_NHC_STD_MPS: [f64; 2] = [0.001, 0.0005];
+/// Default NHC update rate, Hz (`nhcrate`).
+pub const DEFAULT_NHC_RATE_HZ: f64 = 20.0;
+
 /// All filter settings (SI).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -133,6 +147,9 @@ pub struct FilterConfig {
     pub nhc_std_mps: [f64; 2],
     /// NHC update rate, Hz (applied at covariance epochs).
     pub nhc_rate_hz: f64,
+    /// NHC innovations beyond the χ² gate are applied with R inflated until
+    /// their NIS equals the gate (Huber-style), instead of being rejected.
+    pub nhc_deweight: bool,
     /// Use odometer forward speed updates when odometer data arrive.
     pub odo_enabled: bool,
     /// Odometer speed std, m/s (`odostd`).
@@ -182,8 +199,9 @@ impl Default for FilterConfig {
             ant_lever_m: [0.0; 3],
             wheel_lever_m: [0.0; 3],
             install_angle_rad: [0.0; 3],
-            nhc_std_mps: [0.01, 0.01],
-            nhc_rate_hz: 10.0,
+            nhc_std_mps: DEFAULT_NHC_STD_MPS,
+            nhc_rate_hz: DEFAULT_NHC_RATE_HZ,
+            nhc_deweight: true,
             odo_enabled: true,
             odo_std_mps: 0.05,
             gnss_vel: false,

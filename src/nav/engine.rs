@@ -729,7 +729,24 @@ impl FilterCore {
         force: bool,
     ) -> bool {
         let gate = self.gate.threshold(M);
-        let o = self.ekf.update(&lin.z, &lin.h, &lin.r, gate, force);
+        let mut o = self.ekf.update(&lin.z, &lin.h, &lin.r, gate, force);
+        if !o.accepted && kind_id == kind::NHC && self.cfg.nhc_deweight {
+            // The NHC is a model, not a sensor: where the wheel play makes the
+            // violation exceed the gate, apply it with R inflated so that its
+            // NIS sits on the gate instead of dropping it. Rejecting selects
+            // the measurements by the state error and starves the filter of
+            // exactly the ones it needs (docs/nav.md, "NHC noise").
+            let (nu, s_full) = self.ekf.innovation(&lin.z, &lin.h, &lin.r);
+            let hph = s_full - lin.r;
+            if let Some(sc) = crate::nav::updates::gate::deweight_scale(&nu, &hph, &lin.r, gate) {
+                o = self
+                    .ekf
+                    .update(&lin.z, &lin.h, &(lin.r * sc), f64::INFINITY, true);
+                if o.accepted {
+                    self.stats.gate.deweighted[kind_id] += 1;
+                }
+            }
+        }
         if o.accepted {
             self.stats.gate.accepted[kind_id] += 1;
         } else {

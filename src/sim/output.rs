@@ -450,7 +450,8 @@ fn write_config(
          mode: nhc\n\
          wheellever: {wheel}  # m, IMU -> rail contact point, body FRD\n\
          installangle: {inst}  # deg, IMU body w.r.t. trolley frame (roll, pitch, yaw)\n\
-         nhcstd: [ {nhc}, {nhc} ]  # m/s, lateral and vertical\n\
+         nhcstd: [ {nhc_lat}, {nhc_vert} ]  # m/s, lateral and vertical\n\
+         nhcrate: {nhc_rate}  # Hz\n\
          gpsweek: {week}\n\
          {odo_line}\
          gnssvel: false\n\
@@ -483,7 +484,9 @@ fn write_config(
         ant = v3(sc.mount.gnss_lever_m, 4),
         wheel = v3(sc.mount.wheel_lever_m, 4),
         inst = v3(sc.mount.mount_rpy_deg, 4),
-        nhc = sc.nhc_std_mps,
+        nhc_lat = sc.nhc_std_mps[0],
+        nhc_vert = sc.nhc_std_mps[1],
+        nhc_rate = crate::nav::config::DEFAULT_NHC_RATE_HZ,
         week = sc.gps_week,
         odo_line = odo_line,
     );

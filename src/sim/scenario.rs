@@ -23,8 +23,24 @@ pub struct Scenario {
     pub mount: MountSpec,
     pub gnss: GnssSpec,
     pub odo: OdoSpec,
-    /// NHC measurement std written into config.yaml, m/s.
-    pub nhc_std_mps: f64,
+    /// NHC measurement std [lateral, vertical] written into config.yaml,
+    /// m/s (a single number in a scenario file sets both).
+    #[serde(deserialize_with = "one_or_two")]
+    pub nhc_std_mps: [f64; 2],
+}
+
+/// `0.01` or `[0.01, 0.005]`.
+fn one_or_two<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrTwo {
+        One(f64),
+        Two([f64; 2]),
+    }
+    Ok(match OneOrTwo::deserialize(d)? {
+        OneOrTwo::One(x) => [x, x],
+        OneOrTwo::Two(v) => v,
+    })
 }
 
 /// (name, one-line description) of every built-in scenario.
@@ -75,7 +91,7 @@ fn base(name: &str, track: TrackSpec, motion: MotionSpec) -> Scenario {
         mount: MountSpec::default(),
         gnss: GnssSpec::default(),
         odo: OdoSpec::default(),
-        nhc_std_mps: 0.01,
+        nhc_std_mps: crate::nav::config::DEFAULT_NHC_STD_MPS,
     }
 }
 

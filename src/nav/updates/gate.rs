@@ -18,6 +18,9 @@ pub struct GateStats {
     pub rejected: [u64; kind::N_KINDS],
     /// Measurements not used for another reason (late, outside the run, bad std).
     pub skipped: [u64; kind::N_KINDS],
+    /// Of `accepted`: applied with an inflated R because their NIS exceeded
+    /// the gate (robust NHC, see `FilterConfig::nhc_deweight`).
+    pub deweighted: [u64; kind::N_KINDS],
 }
 
 impl GateStats {
@@ -37,9 +40,57 @@ impl GateStats {
                 self.rejected[k],
                 self.skipped[k]
             ));
+            if self.deweighted[k] > 0 {
+                s.push_str(&format!(" {} deweighted", self.deweighted[k]));
+            }
         }
         s
     }
+}
+
+/// Factor s ≥ 1 by which R must be scaled so that the innovation sits on the
+/// gate: νᵀ(HPHᵀ + sR)⁻¹ν = `gate` (Huber-style de-weighting). `hph` = HPHᵀ.
+/// NIS(s) decreases monotonically in s; solved by bisection on log s.
+/// NIS(s) → 0 as s → ∞ for a positive-definite R, so a scale always exists;
+/// `None` only for non-finite inputs (or s beyond e^4096).
+pub fn deweight_scale<const M: usize>(
+    nu: &nalgebra::SVector<f64, M>,
+    hph: &nalgebra::SMatrix<f64, M, M>,
+    r: &nalgebra::SMatrix<f64, M, M>,
+    gate: f64,
+) -> Option<f64> {
+    let nis = |s: f64| -> f64 {
+        match (hph + r * s).try_inverse() {
+            Some(si) => (nu.transpose() * si * nu)[(0, 0)],
+            None => f64::INFINITY,
+        }
+    };
+    if !(gate.is_finite() && gate > 0.0) || !nis(1.0).is_finite() {
+        return None;
+    }
+    if nis(1.0) <= gate {
+        return Some(1.0);
+    }
+    // upper bracket: NIS(s) ≤ NIS_R(1)/s + NIS_HPH part; grow until below the gate
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let mut k = 0;
+    while nis(hi.exp()) > gate {
+        lo = hi;
+        hi *= 2.0;
+        k += 1;
+        if k > 12 {
+            return None; // s > e^4096: HPHᵀ alone exceeds the gate
+        }
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if nis(mid.exp()) > gate {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(hi.exp())
 }
 
 /// Regularised lower incomplete gamma P(a, x) by series / continued fraction
@@ -168,5 +219,38 @@ mod tests {
         assert!((chi2_quantile(3, 0.999) - 16.266_236).abs() < 1e-5);
         assert!((chi2_quantile(1, 0.95) - 3.841_459).abs() < 1e-5);
         assert!(chi2_quantile(3, 1.0).is_infinite());
+    }
+
+    #[test]
+    fn deweight_scale_puts_nis_on_the_gate() {
+        use nalgebra::{Matrix2, Vector2};
+        let nu = Vector2::new(6e-3, -2e-3); // NIS(1) ≈ 40 > gate 23
+        let hph = Matrix2::new(1e-8, 2e-9, 2e-9, 4e-8);
+        let r = Matrix2::from_diagonal(&Vector2::new(1e-6, 1e-6));
+        let gate = chi2_quantile(2, 0.99999);
+        let s = deweight_scale(&nu, &hph, &r, gate).unwrap();
+        let si = (hph + r * s).try_inverse().unwrap();
+        let nis = (nu.transpose() * si * nu)[(0, 0)];
+        assert!((nis - gate).abs() < 1e-9 * gate, "{nis} vs {gate}");
+        // R-dominated: s ≈ NIS(1)/gate (closed form when HPHᵀ = 0)
+        let z = Matrix2::zeros();
+        let s0 = deweight_scale(&nu, &z, &r, gate).unwrap();
+        let nis1 = (nu.norm_squared()) / 1e-6;
+        assert!(
+            (s0 - nis1 / gate).abs() < 1e-9 * s0,
+            "{s0} vs {}",
+            nis1 / gate
+        );
+        // inside the gate: no scaling
+        assert_eq!(deweight_scale(&(nu * 1e-3), &hph, &r, gate), Some(1.0));
+        // a gross outlier is de-weighted to almost nothing (s ∝ NIS)
+        let big = Vector2::new(1.0, 0.0);
+        let sb = deweight_scale(&big, &hph, &r, gate).unwrap();
+        assert!(sb > 4e4 && sb < 5e4, "{sb}");
+        // non-finite input: no scale
+        assert_eq!(
+            deweight_scale(&Vector2::new(f64::NAN, 0.0), &hph, &r, gate),
+            None
+        );
     }
 }
