@@ -625,9 +625,13 @@ truthpath: "{names['truth']}"
         fh.write(txt)
 
 
-def generate(out, sc_name, seed, perfect, quiet=False):
+def generate(out, sc_name, seed, perfect, quiet=False, overrides=None):
     t_wall = time.time()
     sc = scenario(sc_name)
+    for k, v in (overrides or {}).items():
+        if k not in sc:
+            raise SystemExit(f"--set: unknown scenario key '{k}'")
+        sc[k] = v
     sc["seed"] = seed
     sc["perfect"] = perfect
     sv = Survey(sc)
@@ -811,6 +815,75 @@ def selfcheck(sc_name, start_s, duration_s, quiet=False):
     return res
 
 
+# ----------------------------------------------------------------- railnav
+def find_railnav():
+    """RAILNAV_BIN, else target/release/railnav, else target/debug/railnav."""
+    env = os.environ.get("RAILNAV_BIN")
+    if env:
+        return env
+    root = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+    for prof in ("release", "debug"):
+        b = os.path.join(root, "target", prof, "railnav")
+        if os.path.exists(b):
+            return b
+    raise SystemExit("railnav binary not found: set RAILNAV_BIN or cargo build")
+
+
+def run_railnav(survey_dir, railnav=None, modes=("nhc", "gnss_ins"), config_tmpl="config_{}.yaml"):
+    """railnav process (each mode) and railnav report (filter and smoothed of
+    each mode against truth.nav). Returns {label: {axis: {rms, sigma1_5, adev_5}}}
+    plus the filter counters parsed from `process`."""
+    import re
+    import subprocess
+
+    railnav = railnav or find_railnav()
+    est, labels, counters = [], [], {}
+    for m in modes:
+        cfg = config_tmpl.format(m)
+        out = subprocess.run([railnav, "process", "--no-progress", cfg], cwd=survey_dir,
+                             capture_output=True, text=True)
+        if out.returncode != 0:
+            raise RuntimeError(f"railnav process {cfg} failed:\n{out.stdout}\n{out.stderr}")
+        c = {}
+        for name in ("gnss_pos", "nhc", "zupt"):
+            mt = re.search(name + r" (\d+)/(\d+)/(\d+)", out.stdout)
+            if mt:
+                c[name] = dict(acc=int(mt.group(1)), rej=int(mt.group(2)), skip=int(mt.group(3)))
+        counters[m] = c
+        od = None
+        with open(os.path.join(survey_dir, cfg)) as fh:
+            for line in fh:
+                if line.startswith("outputpath:"):
+                    od = line.split(":", 1)[1].strip().strip('"')
+        for kind in ("filter", "smoothed"):
+            est.append(os.path.join(od, f"railnav_{kind}.nav"))
+            labels.append(f"{m}_{kind}")
+    cmd = [railnav, "report", "--truth", "truth.nav", "--out", "report", "--no-plots"]
+    for e, l in zip(est, labels):
+        cmd += ["--est", e, "--label", l]
+    out = subprocess.run(cmd, cwd=survey_dir, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"railnav report failed:\n{out.stdout}\n{out.stderr}")
+    with open(os.path.join(survey_dir, "report", "report.json")) as fh:
+        rep = json.load(fh)
+    res = {}
+    for l in labels:
+        md = rep["modes"][l]
+        res[l] = {ax: dict(rms_mm=md[ax]["rms_mm"], sigma1_5m_mm=md[ax]["sigma1_mm"]["5"],
+                           adev_5m_mm=md[ax]["adev_mm"]["5"]) for ax in ("lateral", "vertical")}
+    res["counters"] = counters
+    return res
+
+
+def print_table(res):
+    print(f"{'run':<18}{'axis':<10}{'rms mm':>10}{'sigma1(5m)':>12}{'adev(5m)':>10}")
+    for l, axes in res.items():
+        if l == "counters":
+            continue
+        for ax, v in axes.items():
+            print(f"{l:<18}{ax:<10}{v['rms_mm']:>10.3f}{v['sigma1_5m_mm']:>12.3f}{v['adev_5m_mm']:>10.3f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -819,13 +892,28 @@ def main(argv=None):
     g.add_argument("--scenario", default="full", choices=["full", "short"])
     g.add_argument("--seed", type=int, default=7)
     g.add_argument("--perfect", action="store_true", help="no IMU and GNSS errors")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                   help="override a scenario value, e.g. --set gnss_white_m=[0.002,0.002,0.004]")
     s = sub.add_parser("selfcheck", help="errors off: own strapdown vs truth")
     s.add_argument("--scenario", default="full", choices=["full", "short"])
     s.add_argument("--start", type=float, action="append", help="window start, s since survey start (repeat)")
     s.add_argument("--duration", type=float, default=60.0)
+    e = sub.add_parser("evaluate", help="railnav process (both modes) + report on a survey")
+    e.add_argument("--dir", required=True)
+    e.add_argument("--railnav", default=None, help="binary (default RAILNAV_BIN, target/release, target/debug)")
     a = ap.parse_args(argv)
-    if a.cmd == "generate":
-        generate(a.out, a.scenario, a.seed, a.perfect)
+    if a.cmd == "evaluate":
+        res = run_railnav(a.dir, a.railnav)
+        print_table(res)
+        print(json.dumps(res["counters"]))
+        with open(os.path.join(a.dir, "indsim_eval.json"), "w") as fh:
+            json.dump(res, fh, indent=1)
+    elif a.cmd == "generate":
+        ov = {}
+        for kv in a.set:
+            k, _, v = kv.partition("=")
+            ov[k] = json.loads(v)
+        generate(a.out, a.scenario, a.seed, a.perfect, overrides=ov)
     else:
         for st in a.start or [50.0, 150.0, 530.0]:
             selfcheck(a.scenario, st, a.duration)

@@ -1,0 +1,150 @@
+"""indsim: the independent simulator's own physics, then railnav on its data.
+
+Cheap for CI (about 30-60 s): a 3.9-minute survey ('short': 220 m out over a
+clothoid into the R 1000 m arc with cant, on a vertical curve, pulled back),
+generated here, processed by the railnav binary (RAILNAV_BIN, else
+target/release or target/debug) in both modes, scored by `railnav report`.
+"""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+import indsim as I  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def survey():
+    return I.Survey(I.scenario("short"))
+
+
+def test_wgs84_closed_forms():
+    # Somigliana: equator and pole values of WGS84 normal gravity
+    assert abs(I.normal_gravity(np.array(0.0), np.array(0.0)) - 9.7803253359) < 1e-10
+    assert abs(I.normal_gravity(np.array(math.pi / 2), np.array(0.0)) - 9.8321849378) < 1e-9
+    # height term: free-air gradient about 3.086e-6 1/s^2
+    d = I.normal_gravity(np.array(0.8), np.array(0.0)) - I.normal_gravity(np.array(0.8), np.array(100.0))
+    assert abs(d / 100.0 - 3.086e-6) < 5e-9
+    # geodetic <-> ECEF round trip at 1e-12 rad / 1e-6 m
+    lat, lon, h = np.array([0.82, -0.3]), np.array([0.145, 2.0]), np.array([520.0, -30.0])
+    la, lo, hh = I.ecef_to_geodetic(I.geodetic_to_ecef(lat, lon, h))
+    assert np.max(np.abs(la - lat)) < 1e-13 and np.max(np.abs(lo - lon)) < 1e-13
+    assert np.max(np.abs(hh - h)) < 1e-6
+    # C_n^e columns: orthonormal, D = -(ellipsoid normal)
+    c = I.c_ne(np.array(0.82), np.array(0.145))
+    assert np.allclose(c.T @ c, np.eye(3), atol=1e-15)
+    up = np.array([math.cos(0.82) * math.cos(0.145), math.cos(0.82) * math.sin(0.145), math.sin(0.82)])
+    assert np.allclose(c[:, 2], -up, atol=1e-15)
+
+
+def test_kinematics_are_consistent_derivatives(survey):
+    """v = dr/dt, a = dv/dt, w_eb^b from dC_b^e/dt (central differences,
+    away from the geometry breakpoints)."""
+    t = np.array([22.0, 30.5, 45.3, 70.1, 95.7, 118.2, 140.9, 171.3])
+    h = 1e-3
+    k0, kp, km = survey.kin(t), survey.kin(t + h), survey.kin(t - h)
+    # positions ~6e6 m: rounding of the central difference ~1e-6 m/s
+    assert np.max(np.abs((kp["r_e"] - km["r_e"]) / (2 * h) - k0["v_e"])) < 3e-6
+    assert np.max(np.abs((kp["v_e"] - km["v_e"]) / (2 * h) - k0["a_e"])) < 1e-8
+    dC = (kp["c_be"] - km["c_be"]) / (2 * h)
+    W = np.einsum("nji,njk->nik", k0["c_be"], dC)
+    w = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], -1)
+    assert np.max(np.abs(w - k0["w_eb_b"])) < 1e-10
+    assert np.max(np.abs(k0["w_eb_b"][:, 2])) > 1e-3  # in the curve: a real yaw rate
+
+
+def test_contact_point_obeys_the_nhc(survey):
+    """The wheel contact point (IMU + C_b l_w) moves along trolley x only."""
+    t = np.linspace(21.0, 200.0, 300)
+    k = survey.kin(t, lever=survey.l_w)
+    c_te = np.einsum("nij,kj->nik", k["c_be"], survey.c_bt)  # C_t^e = C_b^e C_t^b
+    v_t = np.einsum("nji,nj->ni", c_te, k["v_e"])
+    assert np.max(np.abs(k["ud"])) > 2.0
+    assert np.max(np.abs(v_t[:, 1:])) < 1e-12
+    assert np.max(np.abs(np.abs(v_t[:, 0]) - np.abs(k["ud"]) * np.sqrt(1 + 0.012**2))) < 1e-3
+
+
+@pytest.mark.parametrize("start", [15.0, 60.0])
+def test_selfcheck_own_strapdown_closes(start):
+    """Errors off: indsim's increments through its own ECI strapdown close to
+    the truth at the micrometre level over 30 s (start ramp + vertical-curve
+    end with its rate jump; clothoid + arc with cant)."""
+    r = I.selfcheck("short", start, 30.0, quiet=True)
+    assert r["distance_m"] > 40.0
+    assert r["max_3d_mm"] < 0.01, r
+
+
+def _report(d, **kw):
+    return I.run_railnav(d, **kw)
+
+
+@pytest.fixture(scope="module")
+def perfect_dir(tmp_path_factory):
+    d = str(tmp_path_factory.mktemp("perfect"))
+    I.generate(d, "short", seed=1, perfect=True, quiet=True)
+    return d
+
+
+@pytest.fixture(scope="module")
+def noisy_dir(tmp_path_factory):
+    d = str(tmp_path_factory.mktemp("noisy"))
+    I.generate(d, "short", seed=3, perfect=False, quiet=True)
+    return d
+
+
+def test_railnav_closes_on_perfect_independent_data(perfect_dir):
+    """Readers and conventions (IMU increments FRD/TAB, 13-column GNSS,
+    lever arms, 12-decimal truth, yaw in [0, 360), 2 ms time offset): on
+    error-free data the smoothed solution sits on the truth."""
+    res = _report(perfect_dir)
+    for m in ("nhc", "gnss_ins"):
+        assert res["counters"][m]["gnss_pos"]["rej"] == 0
+        for ax in ("lateral", "vertical"):
+            s = res[f"{m}_smoothed"][ax]
+            assert s["rms_mm"] < 0.03, (m, ax, s)
+            assert s["sigma1_5m_mm"] < 0.01, (m, ax, s)
+
+
+def test_install_angle_convention(perfect_dir, tmp_path):
+    """Perfect IMU, GNSS de-weighted to 0.5 m: the NHC carries the solution.
+    The scenario's installangle (C_b^t = Rz Ry Rx of the IMU w.r.t. the
+    trolley) must fit far better than its negation."""
+    import shutil
+
+    d = str(tmp_path / "nhcconv")
+    shutil.copytree(perfect_dir, d, ignore=shutil.ignore_patterns("out_*", "report"))
+    g = np.loadtxt(os.path.join(d, "gnss.txt"))
+    g[:, 7:10] = 0.5
+    np.savetxt(os.path.join(d, "gnss.txt"), g, fmt=["%.3f", "%.12f", "%.12f"] + ["%.5f"] * 10)
+    txt = open(os.path.join(d, "config_nhc.yaml")).read()
+    ia = [float(x) for x in txt.split("installangle: [")[1].split("]")[0].split(",")]
+    neg = txt.replace(txt.split("installangle:")[1].split("\n")[0],
+                      " [ " + ", ".join(f"{-x:.4f}" for x in ia) + " ]").replace("out_nhc", "out_neg")
+    open(os.path.join(d, "config_neg.yaml"), "w").write(neg)
+    good = _report(d, modes=("nhc",))["nhc_smoothed"]
+    bad = _report(d, modes=("neg",))["neg_smoothed"]
+    for ax in ("lateral", "vertical"):
+        assert good[ax]["sigma1_5m_mm"] < 0.5, good
+        assert bad[ax]["sigma1_5m_mm"] > 10 * good[ax]["sigma1_5m_mm"], (good, bad)
+
+
+def test_railnav_accuracy_on_noisy_independent_data(noisy_dir):
+    """Navigation-grade IMU errors, RTK white + Gauss-Markov errors: loose
+    bounds around what railnav gives (0.33/0.39 mm sigma1, 0.23/0.27 mm ADEV
+    smoothed NHC at ea87487) -- a regression or a convention break fails."""
+    res = _report(noisy_dir)
+    for m in ("nhc", "gnss_ins"):
+        c = res["counters"][m]
+        assert c["gnss_pos"]["acc"] > 200 and c["gnss_pos"]["rej"] <= 2, c
+        for ax in ("lateral", "vertical"):
+            f, s = res[f"{m}_filter"][ax], res[f"{m}_smoothed"][ax]
+            assert f["rms_mm"] < 40 and s["rms_mm"] < 40, (m, ax, f, s)
+            assert f["sigma1_5m_mm"] < 3.0, (m, ax, f)
+            assert s["sigma1_5m_mm"] < 0.6, (m, ax, s)
+            assert s["adev_5m_mm"] < 0.45, (m, ax, s)
+            assert s["sigma1_5m_mm"] < 0.5 * f["sigma1_5m_mm"], (m, ax, f, s)
+    assert res["counters"]["nhc"]["nhc"]["acc"] > 1500
+    assert res["counters"]["nhc"]["nhc"]["rej"] == 0
