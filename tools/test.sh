@@ -29,3 +29,21 @@ if [ -f tools/consumers/python/requirements.txt ]; then
     echo "python consumer tests failed (pytest exit $rc)"; exit $rc
   fi
 fi
+
+if [ -f tools/indsim/requirements.txt ]; then
+  echo "== indsim tests (independent simulator; railnav on its data)"
+  venv=tools/indsim/.venv
+  if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install -q --upgrade pip
+  fi
+  "$venv/bin/pip" install -q -r tools/indsim/requirements.txt
+  export RAILNAV_BIN="$PWD/target/debug/railnav"
+  set +e
+  "$venv/bin/python" -m pytest -q tools/indsim/tests
+  rc=$?
+  set -e
+  if [ $rc -ne 0 ]; then
+    echo "indsim tests failed (pytest exit $rc)"; exit $rc
+  fi
+fi

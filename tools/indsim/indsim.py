@@ -138,6 +138,31 @@ def mm(a, b):
     return np.einsum("...ij,...jk->...ik", a, b)
 
 
+def euler_body_rates(ph, th, psi, ph_d, th_d, psi_d, ph_dd, th_dd, psi_dd):
+    """Body rates of C = Rz(psi) Ry(th) Rx(ph) (in the rotated frame) from the
+    Euler-angle rates, and their time derivatives."""
+    sph, cph, sth, cth = np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
+    wx = ph_d - psi_d * sth
+    wy = th_d * cph + psi_d * cth * sph
+    wz = -th_d * sph + psi_d * cth * cph
+    wxd = ph_dd - psi_dd * sth - psi_d * th_d * cth
+    wyd = (
+        th_dd * cph
+        - th_d * ph_d * sph
+        + psi_dd * cth * sph
+        - psi_d * th_d * sth * sph
+        + psi_d * ph_d * cth * cph
+    )
+    wzd = (
+        -th_dd * sph
+        - th_d * ph_d * cph
+        + psi_dd * cth * cph
+        - psi_d * th_d * sth * cph
+        - psi_d * ph_d * cth * sph
+    )
+    return np.stack([wx, wy, wz], axis=-1), np.stack([wxd, wyd, wzd], axis=-1)
+
+
 # ----------------------------------------------------------------- route
 class PiecewiseLinear:
     """f(u) piecewise linear in u on consecutive pieces (length, f0, f1);
@@ -378,6 +403,16 @@ def scenario(name):
         wheel_lever_m=[-0.12, 0.38, 0.36],
         # IMU body w.r.t. trolley (roll, pitch, yaw), deg: C_b^t = Rz Ry Rx
         install_angle_deg=[-0.30, 0.18, -0.45],
+        # trolley body rocking about the rail contact point (axis 0 roll,
+        # 1 pitch, 2 yaw w.r.t. the track frame; amplitude rad, wavelength m,
+        # phase rad): about 0.2 mm at the IMU, 1-2 mm/s NHC violation
+        body_motion=[
+            (0, 3.0e-4, 2.9, 0.3),
+            (0, 1.0e-4, 0.83, 1.1),
+            (1, 2.0e-4, 4.7, 2.0),
+            (1, 0.8e-4, 1.21, 0.5),
+            (2, 1.5e-4, 6.1, 4.0),
+        ],
         # IMU errors (navigation grade)
         gyro_bias_deg_h=0.01,  # GM std, correlation time below
         acc_bias_ug=10.0,
@@ -430,6 +465,7 @@ class Survey:
         self.c_bt = dcm_zyx(ia[0], ia[1], ia[2])  # IMU body -> trolley
         self.l_w = np.array(sc["wheel_lever_m"])
         self.l_a = np.array(sc["ant_lever_m"])
+        self.body_motion = [tuple(b) for b in sc["body_motion"]]
         marks = np.concatenate([self.route.kappa.start, self.route.grade.start])
         self.breaks = self.motion.breakpoints(marks)
         # A rigid trolley on a track whose curvature (vertical curve ends) or
@@ -468,29 +504,29 @@ class Survey:
         th_dd = th_pp * ud * ud + th_p * udd
         ph_d = K * g["kappa_p"] * ud
         ph_dd = K * g["kappa_p"] * udd  # (kappa'' = 0 within pieces)
-        sph, cph, sth, cth = np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
-        # body rates of the ZYX Euler sequence, and their time derivatives
-        wx = ph_d - psi_d * sth
-        wy = th_d * cph + psi_d * cth * sph
-        wz = -th_d * sph + psi_d * cth * cph
-        wxd = ph_dd - psi_dd * sth - psi_d * th_d * cth
-        wyd = (
-            th_dd * cph
-            - th_d * ph_d * sph
-            + psi_dd * cth * sph
-            - psi_d * th_d * sth * sph
-            + psi_d * ph_d * cth * cph
-        )
-        wzd = (
-            -th_dd * sph
-            - th_d * ph_d * cph
-            + psi_dd * cth * cph
-            - psi_d * th_d * sth * cph
-            - psi_d * ph_d * cth * sph
-        )
-        w_t = np.stack([wx, wy, wz], axis=-1)
-        wd_t = np.stack([wxd, wyd, wzd], axis=-1)
+        w_t, wd_t = euler_body_rates(ph, th, psi, ph_d, th_d, psi_d, ph_dd, th_dd, psi_dd)
         c_tn0 = dcm_zyx(ph, th, psi)
+        if self.body_motion:
+            # rocking of the trolley body about the rail contact point:
+            # C_t'^n0 = C_t^n0 C_d, C_d = ZYX of small angles d(u) (sinusoids
+            # in distance). Rates: w_t' = C_d^T w_t + w_d,
+            # dw_t'/dt = C_d^T dw_t/dt - w_d x (C_d^T w_t) + dw_d/dt.
+            ang = [np.zeros_like(u) for _ in range(9)]  # d, d', d'' per axis
+            for ax, amp, lam, phase in self.body_motion:
+                k2 = 2.0 * math.pi / lam
+                arg = k2 * u + phase
+                ang[ax] = ang[ax] + amp * np.sin(arg)
+                ang[3 + ax] = ang[3 + ax] + amp * k2 * np.cos(arg)
+                ang[6 + ax] = ang[6 + ax] - amp * k2 * k2 * np.sin(arg)
+            d = ang[0:3]
+            dd = [a1 * ud for a1 in ang[3:6]]
+            ddd = [a2 * ud * ud + a1 * udd for a1, a2 in zip(ang[3:6], ang[6:9])]
+            c_d = dcm_zyx(d[0], d[1], d[2])
+            w_d, wd_d = euler_body_rates(d[0], d[1], d[2], dd[0], dd[1], dd[2], ddd[0], ddd[1], ddd[2])
+            w_tp = mtv(c_d, w_t)
+            wd_t = mtv(c_d, wd_t) - np.cross(w_d, w_tp) + wd_d
+            w_t = w_tp + w_d
+            c_tn0 = mm(c_tn0, c_d)
         c_bn0 = np.einsum("...ij,jk->...ik", c_tn0, self.c_bt)
         w_b = mtv(np.broadcast_to(self.c_bt, w_t.shape + (3,)), w_t)  # C_t^b w
         wd_b = mtv(np.broadcast_to(self.c_bt, w_t.shape + (3,)), wd_t)

@@ -48,23 +48,32 @@ def test_kinematics_are_consistent_derivatives(survey):
     k0, kp, km = survey.kin(t), survey.kin(t + h), survey.kin(t - h)
     # positions ~6e6 m: rounding of the central difference ~1e-6 m/s
     assert np.max(np.abs((kp["r_e"] - km["r_e"]) / (2 * h) - k0["v_e"])) < 3e-6
-    assert np.max(np.abs((kp["v_e"] - km["v_e"]) / (2 * h) - k0["a_e"])) < 1e-8
+    h = 1e-4  # body rocking up to 3 Hz: truncation h^2/6 |d3/dt3| ~ 1e-8
+    kp, km = survey.kin(t + h), survey.kin(t - h)
+    assert np.max(np.abs((kp["v_e"] - km["v_e"]) / (2 * h) - k0["a_e"])) < 5e-8
     dC = (kp["c_be"] - km["c_be"]) / (2 * h)
     W = np.einsum("nji,njk->nik", k0["c_be"], dC)
     w = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], -1)
-    assert np.max(np.abs(w - k0["w_eb_b"])) < 1e-10
+    assert np.max(np.abs(w - k0["w_eb_b"])) < 1e-8
     assert np.max(np.abs(k0["w_eb_b"][:, 2])) > 1e-3  # in the curve: a real yaw rate
 
 
-def test_contact_point_obeys_the_nhc(survey):
-    """The wheel contact point (IMU + C_b l_w) moves along trolley x only."""
+def test_contact_point_moves_along_the_rail(survey):
+    """The wheel contact point (IMU + C_b^e l_w) moves along the rail tangent
+    only, also while the body rocks; the IMU itself does not (body motion)."""
     t = np.linspace(21.0, 200.0, 300)
     k = survey.kin(t, lever=survey.l_w)
-    c_te = np.einsum("nij,kj->nik", k["c_be"], survey.c_bt)  # C_t^e = C_b^e C_t^b
-    v_t = np.einsum("nji,nj->ni", c_te, k["v_e"])
+    g = survey.route.eval(k["u"])
+    tan_e = np.einsum("ij,nj->ni", survey.c_n0e, g["dp"])
+    tan_e /= np.linalg.norm(tan_e, axis=1)[:, None]
     assert np.max(np.abs(k["ud"])) > 2.0
-    assert np.max(np.abs(v_t[:, 1:])) < 1e-12
-    assert np.max(np.abs(np.abs(v_t[:, 0]) - np.abs(k["ud"]) * np.sqrt(1 + 0.012**2))) < 1e-3
+    assert np.max(np.linalg.norm(np.cross(tan_e, k["v_e"]), axis=1)) < 1e-12
+    # the IMU centre: body rocking gives a mm/s-level NHC violation
+    ki = survey.kin(t)
+    off = np.linalg.norm(np.cross(tan_e, ki["v_e"] + np.einsum(
+        "nij,nj->ni", ki["c_be"], np.cross(ki["w_eb_b"], survey.l_w))), axis=1)
+    assert np.max(off) < 1e-12  # rigid-body velocity transfer IMU -> contact point
+    assert np.max(np.linalg.norm(np.cross(tan_e, ki["v_e"]), axis=1)) > 1e-4
 
 
 @pytest.mark.parametrize("start", [15.0, 60.0])
