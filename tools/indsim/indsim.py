@@ -405,7 +405,8 @@ def scenario(name):
         install_angle_deg=[-0.30, 0.18, -0.45],
         # trolley body rocking about the rail contact point (axis 0 roll,
         # 1 pitch, 2 yaw w.r.t. the track frame; amplitude rad, wavelength m,
-        # phase rad): about 0.2 mm at the IMU, 1-2 mm/s NHC violation
+        # phase rad): 0.14 mm rms (0.27 max) at the IMU; NHC violation at the
+        # contact point in the mounting frame 0.27/0.38 mm/s rms (lat/vert)
         body_motion=[
             (0, 3.0e-4, 2.9, 0.3),
             (0, 1.0e-4, 0.83, 1.1),
