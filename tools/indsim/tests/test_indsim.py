@@ -157,3 +157,20 @@ def test_railnav_accuracy_on_noisy_independent_data(noisy_dir):
             assert s["sigma1_5m_mm"] < f["sigma1_5m_mm"], (m, ax, f, s)  # smoother helps
     assert res["counters"]["nhc"]["nhc"]["acc"] > 1500
     assert res["counters"]["nhc"]["nhc"]["rej"] == 0
+
+
+def test_report_metrics_match_an_independent_implementation(noisy_dir):
+    """railnav report's sigma1(5 m), ADEV(5 m) and RMS against relacc.py
+    (paper eq. 2 and 14 written here, without railnav's metrics code)."""
+    import relacc
+
+    res = _report(noisy_dir, modes=("nhc",))
+    for kind in ("filter", "smoothed"):
+        mine = relacc.relacc(os.path.join(noisy_dir, "out_nhc", f"railnav_{kind}.nav"),
+                             os.path.join(noisy_dir, "truth.nav"))
+        assert mine["passes"] == 2
+        for ax in ("lateral", "vertical"):
+            r, m = res[f"nhc_{kind}"][ax], mine[ax]
+            assert abs(r["rms_mm"] - m["rms_mm"]) < 0.03 * m["rms_mm"], (kind, ax, r, m)
+            assert abs(r["sigma1_5m_mm"] - m["sigma1_mm"]) < 0.05 * m["sigma1_mm"], (kind, ax, r, m)
+            assert abs(r["adev_5m_mm"] - m["adev_mm"]) < 0.05 * m["adev_mm"], (kind, ax, r, m)
