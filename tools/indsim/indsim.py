@@ -654,7 +654,7 @@ antlever: {fmt_list(sc['ant_lever_m'], '{:.4f}')}
 mode: {mode}
 wheellever: {fmt_list(sc['wheel_lever_m'], '{:.4f}')}
 installangle: {fmt_list(sc['install_angle_deg'], '{:.4f}')}
-nhcstd: [ 0.01, 0.01 ]
+# nhcstd / nhcrate: railnav's defaults (the survey carries no tuning of its own)
 smoother: rts
 truthpath: "{names['truth']}"
 """
