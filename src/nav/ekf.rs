@@ -277,20 +277,25 @@ pub fn transition_with_fslow(
     let mut phi = ErrMat::identity() + a;
     phi += square_structured(&a) * 0.5;
     let t = acc.dt_s;
-    let mut qs = ErrMat::zeros();
-    set3(&mut qs, V_ID, V_ID, &acc.q_v);
-    set3(&mut qs, PHI_ID, PHI_ID, &acc.q_phi);
+    // Q_s = diag(0, Q_v, Q_φ, q_sens): Φ Q_s Φᵀ by the block-diagonal product
+    let mut q_sens = [0.0; SENS];
     for i in 0..3 {
-        qs[(BG_ID + i, BG_ID + i)] =
+        q_sens[BG_ID - NAV + i] =
             2.0 * cfg.gyro_bias_std_radps[i].powi(2) / cfg.gyro_bias_corr_time_s * t;
-        qs[(BA_ID + i, BA_ID + i)] =
+        q_sens[BA_ID - NAV + i] =
             2.0 * cfg.acc_bias_std_mps2[i].powi(2) / cfg.acc_bias_corr_time_s * t;
-        qs[(SG_ID + i, SG_ID + i)] =
+        q_sens[SG_ID - NAV + i] =
             2.0 * cfg.gyro_scale_std[i].powi(2) / cfg.gyro_scale_corr_time_s * t;
-        qs[(SA_ID + i, SA_ID + i)] =
+        q_sens[SA_ID - NAV + i] =
             2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
     }
-    let mut qd = (phi_p_phit(&phi, &qs) + qs) * 0.5;
+    let mut qd = phi_q_phit(&phi, &acc.q_v, &acc.q_phi, &q_sens);
+    add3(&mut qd, V_ID, V_ID, &acc.q_v);
+    add3(&mut qd, PHI_ID, PHI_ID, &acc.q_phi);
+    for j in 0..SENS {
+        qd[(NAV + j, NAV + j)] += q_sens[j];
+    }
+    qd *= 0.5;
     symmetrize(&mut qd);
     (phi, qd)
 }
@@ -320,28 +325,55 @@ pub fn square_structured(a: &ErrMat) -> ErrMat {
 }
 
 /// Φ P Φᵀ for Φ with the structure of the transition (Φ_sn = 0, Φ_ss
-/// diagonal): ~5.7k multiplications instead of 18.5k.
+/// diagonal) and a symmetric P; the result is exactly symmetric. Column-major
+/// kernels without temporaries: T = Φ_n· P (9×21, ~4k multiply-adds), then
+/// R_nn = T Φ_n·ᵀ (~1.7k), R_ns = T_ns Φ_ss, R_ss = Φ_ss P_ss Φ_ss.
 pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
-    let fnn = phi.fixed_view::<NAV, NAV>(0, 0);
-    let fns = phi.fixed_view::<NAV, SENS>(0, NAV);
-    let pnn = p.fixed_view::<NAV, NAV>(0, 0);
-    let pns = p.fixed_view::<NAV, SENS>(0, NAV);
-    let psn = p.fixed_view::<SENS, NAV>(NAV, 0);
-    let pss = p.fixed_view::<SENS, SENS>(NAV, NAV);
-    let mnn = fnn * pnn + fns * psn;
-    let mns = fnn * pns + fns * pss;
-    let rnn = mnn * fnn.transpose() + mns * fns.transpose();
-    let mut r = ErrMat::zeros();
-    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&rnn);
-    for j in 0..SENS {
-        let dj = phi[(NAV + j, NAV + j)];
-        for i in 0..NAV {
-            let v = mns[(i, j)] * dj;
-            r[(i, NAV + j)] = v;
-            r[(NAV + j, i)] = v;
+    let f = phi.as_slice();
+    let ps = p.as_slice();
+    // T = Φ[0..NAV, ..] P, column-major NAV×N
+    let mut t = [0.0f64; NAV * N];
+    for c in 0..N {
+        let pc = &ps[c * N..c * N + N];
+        let tc = &mut t[c * NAV..c * NAV + NAV];
+        for (l, &plc) in pc.iter().enumerate() {
+            let fl = &f[l * N..l * N + NAV];
+            for (x, fv) in tc.iter_mut().zip(fl) {
+                *x += fv * plc;
+            }
         }
-        for i in 0..SENS {
-            r[(NAV + i, NAV + j)] = phi[(NAV + i, NAV + i)] * pss[(i, j)] * dj;
+    }
+    let mut r = ErrMat::zeros();
+    let rs = r.as_mut_slice();
+    // R_nn[.., j] = Σ_l T[.., l] Φ[j, l]
+    for j in 0..NAV {
+        let mut col = [0.0f64; NAV];
+        for l in 0..N {
+            let fjl = f[l * N + j];
+            let tl = &t[l * NAV..l * NAV + NAV];
+            for (x, tv) in col.iter_mut().zip(tl) {
+                *x += tv * fjl;
+            }
+        }
+        rs[j * N..j * N + NAV].copy_from_slice(&col);
+    }
+    // exact symmetry of the navigation block
+    for j in 0..NAV {
+        for i in (j + 1)..NAV {
+            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+    }
+    for j in NAV..N {
+        let dj = f[j * N + j];
+        for i in 0..NAV {
+            let v = t[j * NAV + i] * dj;
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+        for i in NAV..N {
+            rs[j * N + i] = f[i * N + i] * ps[j * N + i] * dj;
         }
     }
     r

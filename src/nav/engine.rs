@@ -13,13 +13,15 @@
 //!
 //! # Covariance epochs and what the smoother gets
 //!
-//! Epochs are at every `cov_every_n`-th IMU sample (counted from the first,
-//! so on a regular grid they coincide with the GNSS and slot times), and also at:
+//! Epochs are at every IMU sample that is `cov_every_n` samples after the
+//! previous epoch, at the aux (NHC/odo/ZUPT) update times, which lie on the
+//! absolute time grid of `nhc_rate_hz` like the feedback slots (so on a regular
+//! IMU grid aux, slot, GNSS and covariance epochs coincide instead of
+//! interleaving), and also at:
 //! each GNSS time (the IMU interval is split by interpolating the increments,
 //! KF-GINS `imuInterpolate`; the nominal at t_g is mechanized over the first
-//! part, the mainline nominal is not split), the sample after a split, the
-//! aux (NHC/odo/ZUPT) update times, and the feedback slot trigger/apply
-//! samples. Per epoch k one `FilterEpoch` is emitted with
+//! part, the mainline nominal is not split), the sample after a split, and
+//! the feedback slot trigger/apply samples. Per epoch k one `FilterEpoch` is emitted with
 //! `x_minus(k) = Φ(k)·(x_plus(k−1) − dx_fed_back(k−1))`,
 //! `P_minus(k) = Φ(k) P_plus(k−1) Φ(k)ᵀ + Q(k)` (feedback does not change P),
 //! `x_plus/P_plus` after the updates at k, and the nominal *after* the
@@ -317,6 +319,8 @@ pub struct FilterCore {
     odo_dist_m: f64,
     odo_dt_s: f64,
     last_aux_t: f64,
+    /// Sample index of the last covariance epoch.
+    last_epoch_k: u64,
     zupt_det: StandstillDetector,
     gnss_consec_reject: u32,
     slots: Option<SlotTracker>,
@@ -380,6 +384,7 @@ impl FilterCore {
             odo_dist_m: 0.0,
             odo_dt_s: 0.0,
             last_aux_t: f64::NEG_INFINITY,
+            last_epoch_k: 0,
             zupt_det: StandstillDetector::new(
                 cfg.zupt_window_s,
                 cfg.zupt_acc_std_max_mps2,
@@ -452,6 +457,8 @@ impl FilterCore {
             self.acc = PropAccum::new(pva_k);
             self.fslow = ekf::f_slow(&pva_k);
             self.last_epoch_t = t_k;
+            self.last_aux_t = t_k;
+            self.last_epoch_k = 0;
             if let FeedbackMode::Slotted { period_s, delay_s } = self.cfg.feedback {
                 let mut st = SlotTracker::new(period_s, delay_s, t_k);
                 st.trigger(0, t_k)?;
@@ -583,7 +590,9 @@ impl FilterCore {
         );
 
         // ---- is t_k an epoch?
-        let aux_due = t_k - self.last_aux_t >= 1.0 / self.cfg.nhc_rate_hz - 1e-9;
+        // aux updates on the absolute grid of nhc_rate_hz (like the slots)
+        let aux_cell = |t: f64| ((t + crate::nav::feedback::TOL_S) * self.cfg.nhc_rate_hz).floor();
+        let aux_due = aux_cell(t_k) > aux_cell(self.last_aux_t);
         let slot_due = self
             .slots
             .as_ref()
@@ -598,7 +607,7 @@ impl FilterCore {
             || slot_due
             || slot_trig
             || self.force_next_epoch
-            || k % self.cfg.cov_every_n as u64 == 0;
+            || k - self.last_epoch_k >= u64::from(self.cfg.cov_every_n);
         self.force_next_epoch = false;
 
         let mut result = StepResult::none();
@@ -703,6 +712,7 @@ impl FilterCore {
         self.acc = PropAccum::new(*pva);
         self.fslow = ekf::f_slow(pva);
         self.last_epoch_t = pva.t_s;
+        self.last_epoch_k = self.sample_idx;
     }
 
     /// Predict over the accumulated interval; returns (x⁻, P⁻, Φ).

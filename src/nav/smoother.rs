@@ -78,18 +78,90 @@ pub struct EpochInput<const N: usize> {
     pub phi: SMatrix<f64, N, N>,
 }
 
-/// What is kept per epoch for the backward pass.
+/// What is kept per epoch for the backward pass: the smoother gain to the
+/// next epoch, A_k = P⁺_k Φ_{k+1}ᵀ (P⁻_{k+1})⁻¹, in factored form (two N×N
+/// matrices: forming A costs ~N³ per epoch, the factors ~N³/6, and the
+/// backward pass applies them to one vector, ~3N²). See
+/// [`StoredEpoch::gain_mul`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StoredEpoch<const N: usize> {
     pub t_s: f64,
     pub x_minus: SVector<f64, N>,
     pub x_plus: SVector<f64, N>,
     pub dx_fed: SVector<f64, N>,
-    /// A_k (to the next epoch); valid when `has_gain`.
-    pub gain: SMatrix<f64, N, N>,
+    /// Lower triangle with the diagonal: the Cholesky factor L of
+    /// D P⁻_{k+1} D, D = diag(P⁻_{k+1})^-½ (valid when `has_gain`).
+    /// Strict upper triangle: P⁺_k (symmetric; its diagonal is `p_plus_diag`).
+    pub chol_p_plus: SMatrix<f64, N, N>,
+    /// diag(P⁺_k).
+    pub p_plus_diag: SVector<f64, N>,
+    /// diag(D) of the next epoch (valid when `has_gain`).
+    pub d_next: SVector<f64, N>,
+    /// Φ_{k+1}, the transition to the next epoch (valid when `has_gain`).
+    pub phi_next: SMatrix<f64, N, N>,
     pub has_gain: bool,
     /// Index of the epoch in the stream (0-based).
     pub index: u64,
+}
+
+impl<const N: usize> StoredEpoch<N> {
+    /// A_k v = P⁺_k Φᵀ D L⁻ᵀ L⁻¹ D v (two triangular solves, Φᵀ·, P⁺·).
+    pub fn gain_mul(&self, v: &SVector<f64, N>) -> SVector<f64, N> {
+        let s = self.chol_p_plus.as_slice();
+        let d = &self.d_next;
+        let mut w = v.component_mul(d);
+        // L z = w (by columns)
+        for j in 0..N {
+            let zj = w[j] / s[j * N + j];
+            w[j] = zj;
+            for i in (j + 1)..N {
+                w[i] -= s[j * N + i] * zj;
+            }
+        }
+        // Lᵀ u = z
+        for j in (0..N).rev() {
+            let mut acc = w[j];
+            for i in (j + 1)..N {
+                acc -= s[j * N + i] * w[i];
+            }
+            w[j] = acc / s[j * N + j];
+        }
+        let lam = w.component_mul(d);
+        // g = Φᵀ λ
+        let f = self.phi_next.as_slice();
+        let mut g = SVector::<f64, N>::zeros();
+        for j in 0..N {
+            let mut acc = 0.0;
+            for i in 0..N {
+                acc += f[j * N + i] * lam[i];
+            }
+            g[j] = acc;
+        }
+        // y = P⁺ g (strict upper triangle of column j: P⁺[i, j], i < j)
+        let mut y = self.p_plus_diag.component_mul(&g);
+        for j in 0..N {
+            let mut acc = 0.0;
+            for i in 0..j {
+                let pij = s[j * N + i];
+                y[i] += pij * g[j];
+                acc += pij * g[i];
+            }
+            y[j] += acc;
+        }
+        y
+    }
+
+    /// The gain A_k as a matrix (column c = A_k e_c); for the covariance
+    /// recursion.
+    pub fn gain_matrix(&self) -> SMatrix<f64, N, N> {
+        let mut a = SMatrix::<f64, N, N>::zeros();
+        for c in 0..N {
+            let mut e = SVector::<f64, N>::zeros();
+            e[c] = 1.0;
+            a.set_column(c, &self.gain_mul(&e));
+        }
+        a
+    }
 }
 
 /// Covariances kept per epoch when smoothed covariances are wanted.
@@ -145,9 +217,78 @@ pub fn smoother_gain<const N: usize>(
     p_minus_next: &SMatrix<f64, N, N>,
     t_next_s: f64,
 ) -> Result<SMatrix<f64, N, N>, SmootherError> {
-    let mut d = SVector::<f64, N>::zeros();
+    let mut w = GainWork::<N>::new();
+    let mut a = SMatrix::<f64, N, N>::zeros();
+    gain_into(
+        p_plus.as_slice(),
+        phi_next.as_slice(),
+        p_minus_next.as_slice(),
+        t_next_s,
+        &mut w,
+        a.as_mut_slice(),
+    )?;
+    Ok(a)
+}
+
+/// Scratch of [`gain_into`] (kept by the smoothers: nothing on the stack per
+/// epoch, no allocation).
+#[derive(Debug, Clone)]
+struct GainWork<const N: usize> {
+    /// Cholesky factor L of D P⁻ D, column-major, lower triangle.
+    l: SMatrix<f64, N, N>,
+    /// Lᵀ (column k holds row k of L: contiguous for the back substitution).
+    u: SMatrix<f64, N, N>,
+    /// D Φ P⁺, then solved in place.
+    b: SMatrix<f64, N, N>,
+    /// diag(P⁻)^-½.
+    d: SVector<f64, N>,
+    /// 1 / diag(L).
+    inv: SVector<f64, N>,
+}
+
+impl<const N: usize> GainWork<N> {
+    fn new() -> Self {
+        Self {
+            l: SMatrix::zeros(),
+            u: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+            d: SVector::zeros(),
+            inv: SVector::zeros(),
+        }
+    }
+}
+
+/// Number of leading rows of Φ (column-major `phi`, N×N) that have
+/// off-diagonal entries: rows `m..N` are diagonal. For the navigation
+/// filter's transition the sensor-error rows are (m = 9 of 21).
+fn dense_rows<const N: usize>(phi: &[f64]) -> usize {
+    for i in (0..N).rev() {
+        if (0..N).any(|j| j != i && phi[j * N + i] != 0.0) {
+            return i + 1;
+        }
+    }
+    0
+}
+
+/// The gain of [`smoother_gain`] on column-major slices (N×N each), into
+/// `out`. Hand-written kernels: Cholesky (left-looking, by columns), the
+/// product D Φ P⁺ over the dense rows of Φ only ([`dense_rows`]; the others
+/// are diagonal), and the triangular solves by column axpys. ~N³/6 + m N² +
+/// N³ multiply-adds (m = 9, N = 21: ~12k instead of ~21k dense). `out` is
+/// untouched on error.
+fn gain_into<const N: usize>(
+    p_plus: &[f64],
+    phi: &[f64],
+    p_minus: &[f64],
+    t_next_s: f64,
+    w: &mut GainWork<N>,
+    out: &mut [f64],
+) -> Result<(), SmootherError> {
+    debug_assert!(p_plus.len() == N * N && phi.len() == N * N && p_minus.len() == N * N);
+    debug_assert!(out.len() == N * N);
+    let d = w.d.as_mut_slice();
     for i in 0..N {
-        let v = p_minus_next[(i, i)];
+        let v = p_minus[i * N + i];
         if !(v > 0.0 && v.is_finite()) {
             return Err(SmootherError::NotPositiveDefinite {
                 t_s: t_next_s,
@@ -157,32 +298,96 @@ pub fn smoother_gain<const N: usize>(
         }
         d[i] = 1.0 / v.sqrt();
     }
-    // M = D ½(P⁻ + P⁻ᵀ) D
-    let mut m = SMatrix::<f64, N, N>::zeros();
+    // lower triangle of M = D ½(P⁻ + P⁻ᵀ) D
+    let l = w.l.as_mut_slice();
     for j in 0..N {
-        for i in 0..N {
-            m[(i, j)] = 0.5 * (p_minus_next[(i, j)] + p_minus_next[(j, i)]) * d[i] * d[j];
+        for i in j..N {
+            l[j * N + i] = 0.5 * (p_minus[j * N + i] + p_minus[i * N + j]) * d[i] * d[j];
         }
     }
-    let chol = nalgebra::Cholesky::new(m).ok_or(SmootherError::NotPositiveDefinite {
-        t_s: t_next_s,
-        diag_index: N,
-        value: f64::NAN,
-    })?;
-    // B = D Φ P⁺
-    let mut b = phi_next * p_plus;
+    // Cholesky M = L Lᵀ, column j: l[j.., j] -= Σ_{k<j} l[j.., k] l[j, k]
+    let inv = w.inv.as_mut_slice();
     for j in 0..N {
-        for i in 0..N {
-            b[(i, j)] *= d[i];
+        let (done, rest) = l.split_at_mut(j * N);
+        let col = &mut rest[j..N];
+        for k in 0..j {
+            let ck = &done[k * N + j..k * N + N];
+            let ljk = ck[0];
+            for (x, y) in col.iter_mut().zip(ck) {
+                *x -= y * ljk;
+            }
+        }
+        let piv = col[0];
+        if !(piv > 0.0 && piv.is_finite()) {
+            return Err(SmootherError::NotPositiveDefinite {
+                t_s: t_next_s,
+                diag_index: N,
+                value: f64::NAN,
+            });
+        }
+        let s = piv.sqrt();
+        let r = 1.0 / s;
+        col[0] = s;
+        for x in col[1..].iter_mut() {
+            *x *= r;
+        }
+        inv[j] = r;
+    }
+    // U = Lᵀ (column k = row k of L)
+    let u = w.u.as_mut_slice();
+    for k in 0..N {
+        for i in 0..=k {
+            u[k * N + i] = l[i * N + k];
         }
     }
-    chol.solve_mut(&mut b);
-    for j in 0..N {
+    let m = dense_rows::<N>(phi);
+    let b = w.b.as_mut_slice();
+    for c in 0..N {
+        let pc = &p_plus[c * N..c * N + N];
+        let bc = &mut b[c * N..c * N + N];
+        // (Φ P⁺)[.., c]: dense rows by column axpys, diagonal rows directly
+        bc[..m].fill(0.0);
+        for (j, &pjc) in pc.iter().enumerate() {
+            let fj = &phi[j * N..j * N + m];
+            for (x, f) in bc[..m].iter_mut().zip(fj) {
+                *x += f * pjc;
+            }
+        }
+        for i in m..N {
+            bc[i] = phi[i * N + i] * pc[i];
+        }
         for i in 0..N {
-            b[(i, j)] *= d[i];
+            bc[i] *= d[i];
+        }
+        // L y = b (forward, column axpys)
+        for k in 0..N {
+            let yk = bc[k] * inv[k];
+            bc[k] = yk;
+            let lk = &l[k * N + k + 1..k * N + N];
+            for (x, lv) in bc[k + 1..].iter_mut().zip(lk) {
+                *x -= lv * yk;
+            }
+        }
+        // Lᵀ x = y (backward, column axpys on U = Lᵀ)
+        for k in (0..N).rev() {
+            let xk = bc[k] * inv[k];
+            bc[k] = xk;
+            let uk = &u[k * N..k * N + k];
+            for (x, uv) in bc[..k].iter_mut().zip(uk) {
+                *x -= uv * xk;
+            }
+        }
+        for i in 0..N {
+            bc[i] *= d[i];
         }
     }
-    Ok(b.transpose())
+    // A = Bᵀ
+    for j in 0..N {
+        for i in 0..N {
+            out[j * N + i] = b[i * N + j];
+        }
+    }
+    Ok(())
 }
 
 /// One backward step: (y_k, Pˢ_k) from (y_{k+1}, Pˢ_{k+1}).
@@ -192,7 +397,7 @@ fn backward_step<const N: usize>(
     next: &StoredEpoch<N>,
     y_next: &SVector<f64, N>,
 ) -> SVector<f64, N> {
-    k.x_plus + k.gain * (y_next - next.x_minus)
+    k.x_plus + k.gain_mul(&(y_next - next.x_minus))
 }
 
 #[inline]
@@ -207,7 +412,106 @@ fn backward_cov<const N: usize>(
     (ps + ps.transpose()) * 0.5
 }
 
-fn check_input<const N: usize>(e: &EpochInput<N>) -> Result<(), SmootherError> {
+/// D = diag(P⁻)^-½ into `d` and the Cholesky factor L of D ½(P⁻ + P⁻ᵀ) D
+/// into the lower triangle (with the diagonal) of the column-major N×N `l`;
+/// the strict upper triangle of `l` is neither read nor written.
+/// Left-looking by columns (~N³/6 multiply-adds).
+fn factor_p_minus<const N: usize>(
+    p_minus: &[f64],
+    t_next_s: f64,
+    d: &mut [f64],
+    l: &mut [f64],
+) -> Result<(), SmootherError> {
+    for i in 0..N {
+        let v = p_minus[i * N + i];
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(SmootherError::NotPositiveDefinite {
+                t_s: t_next_s,
+                diag_index: i,
+                value: v,
+            });
+        }
+        d[i] = 1.0 / v.sqrt();
+    }
+    for j in 0..N {
+        for i in j..N {
+            l[j * N + i] = 0.5 * (p_minus[j * N + i] + p_minus[i * N + j]) * d[i] * d[j];
+        }
+    }
+    for j in 0..N {
+        let (done, rest) = l.split_at_mut(j * N);
+        let col = &mut rest[j..N];
+        for k in 0..j {
+            let ck = &done[k * N + j..k * N + N];
+            let ljk = ck[0];
+            for (x, y) in col.iter_mut().zip(ck) {
+                *x -= y * ljk;
+            }
+        }
+        let piv = col[0];
+        if !(piv > 0.0 && piv.is_finite()) {
+            return Err(SmootherError::NotPositiveDefinite {
+                t_s: t_next_s,
+                diag_index: N,
+                value: f64::NAN,
+            });
+        }
+        let sq = piv.sqrt();
+        let r = 1.0 / sq;
+        col[0] = sq;
+        for x in col[1..].iter_mut() {
+            *x *= r;
+        }
+    }
+    Ok(())
+}
+
+/// An epoch as column-major slices (no copy of the published message).
+#[derive(Debug, Clone, Copy)]
+struct EpochRef<'a> {
+    t_s: f64,
+    x_minus: &'a [f64],
+    x_plus: &'a [f64],
+    dx_fed: &'a [f64],
+    p_minus: &'a [f64],
+    p_plus: &'a [f64],
+    phi: &'a [f64],
+}
+
+impl<'a> EpochRef<'a> {
+    fn of_input<const N: usize>(e: &'a EpochInput<N>) -> Self {
+        Self {
+            t_s: e.t_s,
+            x_minus: e.x_minus.as_slice(),
+            x_plus: e.x_plus.as_slice(),
+            dx_fed: e.dx_fed.as_slice(),
+            p_minus: e.p_minus.as_slice(),
+            p_plus: e.p_plus.as_slice(),
+            phi: e.phi.as_slice(),
+        }
+    }
+
+    fn of_msg(m: &'a crate::msg::FilterEpoch) -> Self {
+        Self {
+            t_s: m.header.t_s,
+            x_minus: &m.x_minus,
+            x_plus: &m.x_plus,
+            dx_fed: &m.dx_fed_back,
+            p_minus: &m.p_minus,
+            p_plus: &m.p_plus,
+            phi: &m.phi,
+        }
+    }
+
+    fn cov<const N: usize>(&self) -> StoredCov<N> {
+        StoredCov {
+            p_minus: SMatrix::from_column_slice(self.p_minus),
+            p_plus: SMatrix::from_column_slice(self.p_plus),
+        }
+    }
+}
+
+fn check_input(e: &EpochRef<'_>) -> Result<(), SmootherError> {
     let finite = e.t_s.is_finite()
         && e.x_minus.iter().all(|v| v.is_finite())
         && e.x_plus.iter().all(|v| v.is_finite())
@@ -222,31 +526,36 @@ fn check_input<const N: usize>(e: &EpochInput<N>) -> Result<(), SmootherError> {
     }
 }
 
-/// Forward bookkeeping shared by both smoothers: computes A_{k−1} when epoch
-/// k arrives (needs P⁺_{k−1}, kept here).
+/// Forward bookkeeping shared by both smoothers: factors the gain A_{k−1}
+/// when epoch k arrives (into the previous stored epoch, which holds P⁺_{k−1}).
 #[derive(Debug, Clone)]
 struct GainTracker<const N: usize> {
-    last_p_plus: SMatrix<f64, N, N>,
     last_t_s: f64,
     count: u64,
+    /// Scratch factor when the previous epoch is no longer held (the P⁻
+    /// check still runs).
+    spare_l: Box<SMatrix<f64, N, N>>,
+    spare_d: SVector<f64, N>,
 }
 
 impl<const N: usize> GainTracker<N> {
     fn new() -> Self {
         Self {
-            last_p_plus: SMatrix::zeros(),
             last_t_s: f64::NEG_INFINITY,
             count: 0,
+            spare_l: Box::new(SMatrix::zeros()),
+            spare_d: SVector::zeros(),
         }
     }
 
-    /// Returns the stored epoch for `e` and, if there was a previous epoch,
-    /// the gain A of the previous one.
-    #[allow(clippy::type_complexity)]
+    /// Returns the stored epoch for `e`; if there was a previous epoch, its
+    /// gain factors are completed in `prev` (the previous stored epoch, when
+    /// still held; on error it keeps `has_gain == false`).
     fn push(
         &mut self,
-        e: &EpochInput<N>,
-    ) -> Result<(StoredEpoch<N>, Option<SMatrix<f64, N, N>>), SmootherError> {
+        e: &EpochRef<'_>,
+        prev: Option<&mut StoredEpoch<N>>,
+    ) -> Result<StoredEpoch<N>, SmootherError> {
         check_input(e)?;
         if self.count > 0 && e.t_s <= self.last_t_s {
             return Err(SmootherError::TimeOrder {
@@ -254,24 +563,49 @@ impl<const N: usize> GainTracker<N> {
                 prev_t_s: self.last_t_s,
             });
         }
-        let gain_prev = if self.count > 0 {
-            Some(smoother_gain(&self.last_p_plus, &e.phi, &e.p_minus, e.t_s)?)
-        } else {
-            None
-        };
-        self.last_p_plus = e.p_plus;
+        if self.count > 0 {
+            match prev {
+                Some(p) => {
+                    factor_p_minus::<N>(
+                        e.p_minus,
+                        e.t_s,
+                        p.d_next.as_mut_slice(),
+                        p.chol_p_plus.as_mut_slice(),
+                    )?;
+                    p.phi_next.copy_from_slice(e.phi);
+                    p.has_gain = true;
+                }
+                None => factor_p_minus::<N>(
+                    e.p_minus,
+                    e.t_s,
+                    self.spare_d.as_mut_slice(),
+                    self.spare_l.as_mut_slice(),
+                )?,
+            }
+        }
         self.last_t_s = e.t_s;
-        let stored = StoredEpoch {
+        let mut stored: StoredEpoch<N> = StoredEpoch {
             t_s: e.t_s,
-            x_minus: e.x_minus,
-            x_plus: e.x_plus,
-            dx_fed: e.dx_fed,
-            gain: SMatrix::zeros(),
+            x_minus: SVector::from_column_slice(e.x_minus),
+            x_plus: SVector::from_column_slice(e.x_plus),
+            dx_fed: SVector::from_column_slice(e.dx_fed),
+            chol_p_plus: SMatrix::zeros(),
+            p_plus_diag: SVector::zeros(),
+            d_next: SVector::zeros(),
+            phi_next: SMatrix::zeros(),
             has_gain: false,
             index: self.count,
         };
+        let pp = e.p_plus;
+        let s = stored.chol_p_plus.as_mut_slice();
+        for j in 0..N {
+            for i in 0..j {
+                s[j * N + i] = 0.5 * (pp[j * N + i] + pp[i * N + j]);
+            }
+            stored.p_plus_diag[j] = pp[j * N + j];
+        }
         self.count += 1;
-        Ok((stored, gain_prev))
+        Ok(stored)
     }
 }
 
@@ -318,7 +652,7 @@ fn backward_pass<const N: usize, E, C>(
         let enext = &epochs[k + 1];
         let y_k = backward_step(ek, enext, &y);
         if let Some(c) = covs {
-            ps = backward_cov(&ek.gain, &c[k], &c[k + 1], &ps);
+            ps = backward_cov(&ek.gain_matrix(), &c[k], &c[k + 1], &ps);
         }
         y = y_k;
         if k < n_emit {
@@ -350,17 +684,14 @@ impl<const N: usize> RtsSmoother<N> {
     }
 
     pub fn push(&mut self, e: &EpochInput<N>) -> Result<(), SmootherError> {
-        let (stored, gain_prev) = self.tracker.push(e)?;
-        if let (Some(g), Some(last)) = (gain_prev, self.epochs.last_mut()) {
-            last.gain = g;
-            last.has_gain = true;
-        }
+        self.push_ref(&EpochRef::of_input(e))
+    }
+
+    fn push_ref(&mut self, e: &EpochRef<'_>) -> Result<(), SmootherError> {
+        let stored = self.tracker.push(e, self.epochs.last_mut())?;
         self.epochs.push(stored);
         if let Some(c) = &mut self.covs {
-            c.push(StoredCov {
-                p_minus: e.p_minus,
-                p_plus: e.p_plus,
-            });
+            c.push(e.cov());
         }
         Ok(())
     }
@@ -456,20 +787,21 @@ impl<const N: usize> FixedLagSmoother<N> {
         e: &EpochInput<N>,
         emit: &mut dyn FnMut(&SmoothedEpoch<N>),
     ) -> Result<(), SmootherError> {
-        let (stored, gain_prev) = self.tracker.push(e)?;
-        if let (Some(g), Some(last)) = (gain_prev, self.ring.back_mut()) {
-            last.gain = g;
-            last.has_gain = true;
-        }
+        self.push_ref(&EpochRef::of_input(e), emit)
+    }
+
+    fn push_ref(
+        &mut self,
+        e: &EpochRef<'_>,
+        emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+    ) -> Result<(), SmootherError> {
+        let stored = self.tracker.push(e, self.ring.back_mut())?;
         if self.ring.len() == self.ring.capacity() {
             self.stats.ring_grown += 1;
         }
         self.ring.push_back(stored);
         if let Some(c) = &mut self.covs {
-            c.push_back(StoredCov {
-                p_minus: e.p_minus,
-                p_plus: e.p_plus,
-            });
+            c.push_back(e.cov());
         }
         self.stats.epochs_in += 1;
         if self.last_pass_t_s == f64::NEG_INFINITY {
@@ -737,7 +1069,7 @@ impl NavSmoother {
         m: &FilterEpoch,
         out: &mut dyn FnMut(&SmoothedState),
     ) -> Result<(), SmootherError> {
-        let input = epoch_input_from_msg(m);
+        let input = EpochRef::of_msg(m);
         let aux = EpochAux {
             index: self.stats.epochs_in,
             gyro_bias_radps: m.gyro_bias_radps,
@@ -749,12 +1081,12 @@ impl NavSmoother {
             },
         };
         if let Some(r) = &mut self.rts {
-            r.push(&input)?;
+            r.push_ref(&input)?;
             self.aux.push_back(aux);
         } else if let Some(fl) = &mut self.fl {
             self.aux.push_back(aux);
             let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
-            if let Err(e) = fl.push(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
+            if let Err(e) = fl.push_ref(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
                 self.aux.pop_back();
                 return Err(e);
             }
@@ -917,4 +1249,77 @@ pub fn apply_to_nav(n: &NavState, dx: &Vec21) -> NavState {
     o.att_rpy_rad = m.att_rpy_rad;
     o.q_nb = m.q_nb;
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type M21 = SMatrix<f64, 21, 21>;
+    type V21 = SVector<f64, 21>;
+
+    /// Deterministic SPD matrix with scales spanning ~10 orders of magnitude.
+    fn spd(seed: f64) -> M21 {
+        let a = M21::from_fn(|i, j| ((i * 7 + j * 3) as f64 * 0.37 + seed).sin());
+        let s = V21::from_fn(|i, _| 10f64.powf(-(i as f64) / 2.0));
+        let c = a * a.transpose() + M21::identity() * 0.5;
+        M21::from_fn(|i, j| c[(i, j)] * s[i] * s[j])
+    }
+
+    /// Φ with the navigation filter's structure (rows 9.. diagonal) or dense.
+    fn phi(structured: bool) -> M21 {
+        M21::from_fn(|i, j| {
+            let d = if i == j { 1.0 } else { 0.0 };
+            if structured && i >= 9 {
+                d * 0.999
+            } else {
+                d + 0.01 * ((i * 5 + j * 11) as f64).cos()
+            }
+        })
+    }
+
+    fn input(t: f64, p_minus: M21, p_plus: M21, phi: M21, seed: f64) -> EpochInput<21> {
+        EpochInput {
+            t_s: t,
+            x_minus: V21::from_fn(|i, _| (i as f64 + seed).sin() * 1e-3),
+            x_plus: V21::from_fn(|i, _| (i as f64 + seed).cos() * 1e-3),
+            dx_fed: V21::zeros(),
+            p_minus,
+            p_plus,
+            phi,
+        }
+    }
+
+    /// The factored gain (Cholesky of the equilibrated P⁻, P⁺, Φ) equals
+    /// P⁺Φᵀ(P⁻)⁻¹ by an explicit inverse, and `smoother_gain` (structured
+    /// and dense Φ) agrees with both.
+    #[test]
+    fn factored_gain_equals_explicit_inverse() {
+        for structured in [true, false] {
+            let (p0, p1, pm1) = (spd(0.1), spd(0.7), spd(1.3));
+            let f = phi(structured);
+            let mut r = RtsSmoother::<21>::new(false, 2);
+            r.push(&input(0.0, p0, p1, M21::identity(), 0.0)).unwrap();
+            r.push(&input(1.0, pm1, spd(2.0), f, 1.0)).unwrap();
+            let e = &r.epochs[0];
+            assert!(e.has_gain && !r.epochs[1].has_gain);
+            let a_ref = p1 * f.transpose() * pm1.try_inverse().unwrap();
+            let a = e.gain_matrix();
+            let a2 = smoother_gain(&p1, &f, &pm1, 1.0).unwrap();
+            let v = V21::from_fn(|i, _| ((i * 3) as f64).sin() * 10f64.powf(-(i as f64) / 2.0));
+            let y_ref = a_ref * v;
+            let y = e.gain_mul(&v);
+            for i in 0..21 {
+                let sc = y_ref.amax();
+                assert!((y[i] - y_ref[i]).abs() < 1e-8 * sc, "{structured} {i}");
+                for j in 0..21 {
+                    let s = a_ref[(i, j)].abs().max(1e-30) + 1e-8 * a_ref.row(i).amax();
+                    assert!((a[(i, j)] - a_ref[(i, j)]).abs() < 1e-7 * s, "{i} {j}");
+                    assert!((a2[(i, j)] - a_ref[(i, j)]).abs() < 1e-7 * s, "{i} {j}");
+                }
+            }
+        }
+        assert_eq!(dense_rows::<21>(phi(true).as_slice()), 9);
+        assert_eq!(dense_rows::<21>(phi(false).as_slice()), 21);
+    }
 }

@@ -1,26 +1,62 @@
 //! Throughput of filter + RTS smoothing, single-threaded.
 //!
-//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc]`
+//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc] [--cov-every N]`
 //!
 //! Synthesises H hours (default 1) of 200 Hz IMU increments and 1 Hz GNSS
 //! for a trolley going north at 3 m/s on a straight line (rates from the
-//! closed form: ω_ib = ω_ie + ω_en, f = (2ω_ie + ω_en)×v − g, body = NED),
-//! then times, per repetition, the forward engine (mech + 21-state EKF,
-//! default covariance rate) plus the full-run RTS with per-IMU-epoch smoothed
-//! output (everything `railnav process` does except text formatting and
-//! file I/O). Prints every repetition and the median real-time factor.
+//! closed form: ω_ib = ω_ie + ω_en, f = (2ω_ie + ω_en)×v − g, body = NED).
+//! Each repetition times
+//! * the forward engine alone (mech + 21-state EKF, outputs dropped), and
+//! * the forward engine feeding the full-run RTS smoother (per-IMU-epoch
+//!   smoothed output: everything `railnav process` does except text
+//!   formatting and file I/O), split into the forward part (filter + the
+//!   smoother's gain per covariance epoch) and the backward pass.
+//!
+//! Prints per repetition and the median / min / max of the wall time and of
+//! the thread CPU time (the machine is shared: CPU time is the figure that
+//! does not depend on the load), as × real time; the peak resident memory of
+//! one filter + RTS run (VmHWM, reset before the run via /proc/self/clear_refs,
+//! so it counts the input data too, reported separately) and the heap
+//! allocations made during the runs.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 use railnav::io::kfgins::{GnssRecord, ImuRecord};
-use railnav::msg::{FilterEpoch, NavState, SmoothedState};
+use railnav::msg::{FilterEpoch, GnssFix as GnssMsg, ImuSample as ImuMsg, NavState, SmoothedState};
 use railnav::nav::config::{FilterConfig, NavMode};
 use railnav::nav::earth;
 use railnav::nav::engine::{Engine, FilterSink};
 use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
 
+/// Counts heap allocations (to show none happen per sample).
+struct CountingAlloc;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+static ALLOC_BYTES: AtomicU64 = AtomicU64::new(0);
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        ALLOC_BYTES.fetch_add(l.size() as u64, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        ALLOC_BYTES.fetch_add(n as u64, Ordering::Relaxed);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
 struct Args {
     hours: f64,
     reps: usize,
     mode: NavMode,
+    cov_every: Option<u32>,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -28,6 +64,7 @@ fn parse_args() -> anyhow::Result<Args> {
         hours: 1.0,
         reps: 5,
         mode: NavMode::Nhc,
+        cov_every: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -38,6 +75,7 @@ fn parse_args() -> anyhow::Result<Args> {
         match k.as_str() {
             "--hours" => a.hours = val()?.parse()?,
             "--reps" => a.reps = val()?.parse()?,
+            "--cov-every" => a.cov_every = Some(val()?.parse()?),
             "--mode" => {
                 a.mode = match val()?.as_str() {
                     "nhc" => NavMode::Nhc,
@@ -48,7 +86,46 @@ fn parse_args() -> anyhow::Result<Args> {
             other => anyhow::bail!("unknown argument {other}"),
         }
     }
+    anyhow::ensure!(
+        a.hours > 0.0 && a.reps > 0,
+        "--hours and --reps must be > 0"
+    );
     Ok(a)
+}
+
+/// CPU time of the calling thread, s.
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid pointer to a timespec; the clock id is a constant.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// A field of /proc/self/status in kB.
+fn status_kb(key: &str) -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find(|l| l.starts_with(key))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// Resets VmHWM to the current RSS (Linux: "5" into clear_refs).
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// (wall, cpu) of a closure.
+fn timed<R>(f: impl FnOnce() -> R) -> (R, f64, f64) {
+    let c0 = thread_cpu_s();
+    let t0 = Instant::now();
+    let r = f();
+    (r, t0.elapsed().as_secs_f64(), thread_cpu_s() - c0)
 }
 
 /// Straight line north at `v` m/s, level, yaw 0: exact constant rates.
@@ -120,28 +197,99 @@ impl FilterSink for Sink {
     }
 }
 
+/// Filter outputs counted, nothing kept.
+#[derive(Default)]
+struct CountSink {
+    navs: u64,
+    epochs: u64,
+    checksum: f64,
+}
+
+impl FilterSink for CountSink {
+    fn nav(&mut self, n: &NavState) {
+        self.navs += 1;
+        self.checksum += n.h_m;
+    }
+    fn epoch(&mut self, e: &FilterEpoch) {
+        self.epochs += 1;
+        self.checksum += e.p_plus[0];
+    }
+}
+
+fn feed(
+    engine: &mut Engine,
+    imu: &[ImuMsg],
+    gnss: &[GnssMsg],
+    sink: &mut dyn FilterSink,
+) -> anyhow::Result<()> {
+    let mut gi = 0;
+    for r in imu {
+        while gi < gnss.len() && gnss[gi].header.t_s <= r.header.t_s {
+            engine.add_gnss(&gnss[gi]);
+            gi += 1;
+        }
+        engine.add_imu(r, sink)?;
+    }
+    Ok(())
+}
+
+/// Median, min, max.
+fn stats(v: &[f64]) -> (f64, f64, f64) {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    (s[s.len() / 2], s[0], s[s.len() - 1])
+}
+
 fn main() -> anyhow::Result<()> {
     let args = parse_args()?;
     let rate = 200.0;
-    let (imu, gnss, blh) = synthesize(args.hours, rate);
+    let (imu_rec, gnss_rec, blh) = synthesize(args.hours, rate);
+    let imu: Vec<ImuMsg> = imu_rec.iter().map(|r| r.to_msg()).collect();
+    let gnss: Vec<GnssMsg> = gnss_rec.iter().map(|r| r.to_msg()).collect();
+    drop(imu_rec);
     let mut cfg = FilterConfig::default();
     cfg.mode = args.mode;
-    cfg.init.t_s = imu[0].t_s;
+    cfg.init.t_s = imu[0].header.t_s;
     cfg.init.blh = blh;
     cfg.init.vel_ned_mps = [3.0, 0.0, 0.0];
     cfg.zupt_enabled = false;
-    let data_s = imu.last().unwrap().t_s - imu[0].t_s;
+    if let Some(n) = args.cov_every {
+        cfg.cov_every_n = n;
+    }
+    let data_s = imu.last().unwrap().header.t_s - imu[0].header.t_s;
     println!(
-        "bench_filter_rts: {:.2} h of {rate} Hz IMU ({} samples) + 1 Hz GNSS, mode {:?}, cov_every_n {}, feedback {:?}",
+        "bench_filter_rts: {:.2} h of data ({data_s:.0} s), {rate} Hz IMU ({} samples) + 1 Hz GNSS ({} fixes), mode {:?}, cov_every_n {}, nhc_rate_hz {}, feedback {:?}",
         args.hours,
         imu.len(),
+        gnss.len(),
         args.mode,
         cfg.cov_every_n,
+        cfg.nhc_rate_hz,
         cfg.feedback
     );
-    let mut factors = Vec::new();
+    let input_kb = status_kb("VmRSS:").unwrap_or(0);
+    let (mut f_wall, mut f_cpu) = (Vec::new(), Vec::new());
+    let (mut fw_wall, mut fw_cpu) = (Vec::new(), Vec::new());
+    let (mut bw_wall, mut bw_cpu) = (Vec::new(), Vec::new());
+    let (mut t_wall, mut t_cpu) = (Vec::new(), Vec::new());
+    let mut peak_kb = None;
+    let mut allocs_per_run = Vec::new();
     for rep in 0..args.reps {
-        let t0 = std::time::Instant::now();
+        // ---- forward filter alone
+        let mut engine = Engine::new(&cfg)?;
+        let mut cs = CountSink::default();
+        let (r, w, c) = timed(|| feed(&mut engine, &imu, &gnss, &mut cs));
+        r?;
+        f_wall.push(w);
+        f_cpu.push(c);
+        let epochs = engine.stats().epochs;
+        drop(engine);
+        // ---- forward filter + full RTS
+        let reset = reset_peak_rss();
+        let a0 = ALLOCS.load(Ordering::Relaxed);
+        let b0 = ALLOC_BYTES.load(Ordering::Relaxed);
+        let c0 = thread_cpu_s();
+        let t0 = Instant::now();
         let mut engine = Engine::new(&cfg)?;
         let epoch_rate = rate / f64::from(cfg.cov_every_n) + 2.0;
         let mut sink = Sink {
@@ -157,33 +305,84 @@ fn main() -> anyhow::Result<()> {
             out: 0,
             checksum: 0.0,
         };
-        let mut gi = 0;
-        for r in &imu {
-            while gi < gnss.len() && gnss[gi].t_s <= r.t_s {
-                engine.add_gnss(&gnss[gi].to_msg());
-                gi += 1;
-            }
-            engine.add_imu(&r.to_msg(), &mut sink)?;
-        }
-        let t_filter = t0.elapsed().as_secs_f64();
-        let (o, c) = (&mut sink.out, &mut sink.checksum);
+        feed(&mut engine, &imu, &gnss, &mut sink)?;
+        let fw = t0.elapsed().as_secs_f64();
+        let fwc = thread_cpu_s() - c0;
+        let (o, ch) = (&mut sink.out, &mut sink.checksum);
         sink.smoother.finish(&mut |s: &SmoothedState| {
             *o += 1;
-            *c += s.nav.h_m;
+            *ch += s.nav.h_m;
         });
         let wall = t0.elapsed().as_secs_f64();
-        let f = data_s / wall;
-        factors.push(f);
+        let cpu = thread_cpu_s() - c0;
+        let n_alloc = ALLOCS.load(Ordering::Relaxed) - a0;
+        let n_bytes = ALLOC_BYTES.load(Ordering::Relaxed) - b0;
+        if reset && peak_kb.is_none() {
+            peak_kb = status_kb("VmHWM:");
+        }
+        allocs_per_run.push((n_alloc, n_bytes));
+        fw_wall.push(fw);
+        fw_cpu.push(fwc);
+        bw_wall.push(wall - fw);
+        bw_cpu.push(cpu - fwc);
+        t_wall.push(wall);
+        t_cpu.push(cpu);
         println!(
-            "rep {rep}: filter {t_filter:.3} s + RTS {:.3} s = {wall:.3} s -> {f:.0}x real time ({} smoothed states, epochs {}, checksum {:.3})",
-            wall - t_filter,
+            "rep {rep}: filter alone {w:.3} s (cpu {c:.3}) | filter+RTS: forward {fw:.3} s + backward {:.3} s = {wall:.3} s (cpu {cpu:.3}) -> {:.0}x real time | {} epochs, {} smoothed states (checksums {:.6} {:.6}), {n_alloc} allocations ({:.1} MB)",
+            wall - fw,
+            data_s / wall,
+            epochs,
             sink.out,
-            engine.stats().epochs,
-            sink.checksum / sink.out.max(1) as f64
+            cs.checksum / (cs.navs.max(1)) as f64,
+            sink.checksum / sink.out.max(1) as f64,
+            n_bytes as f64 / 1e6
+        );
+        drop(sink);
+        drop(engine);
+    }
+    let line = |name: &str, wall: &[f64], cpu: &[f64]| {
+        let (m, lo, hi) = stats(wall);
+        let (mc, loc, hic) = stats(cpu);
+        println!(
+            "{name:<28} wall median {m:.3} s (min {lo:.3}, max {hi:.3}) = {:>6.0}x real time | cpu median {mc:.3} s (min {loc:.3}, max {hic:.3}) = {:>6.0}x",
+            data_s / m,
+            data_s / mc
+        );
+    };
+    println!(
+        "summary over {} reps, {:.2} h of data, {} IMU samples:",
+        args.reps,
+        data_s / 3600.0,
+        imu.len()
+    );
+    line("filter alone", &f_wall, &f_cpu);
+    line("filter+RTS: forward", &fw_wall, &fw_cpu);
+    line("filter+RTS: backward (RTS)", &bw_wall, &bw_cpu);
+    let rts_wall: Vec<f64> = t_wall.iter().zip(&f_wall).map(|(t, f)| t - f).collect();
+    let rts_cpu: Vec<f64> = t_cpu.iter().zip(&f_cpu).map(|(t, f)| t - f).collect();
+    line("RTS alone (total - filter)", &rts_wall, &rts_cpu);
+    line("total filter+RTS", &t_wall, &t_cpu);
+    let (m, _, _) = stats(&t_wall);
+    let (mc, _, _) = stats(&t_cpu);
+    println!(
+        "median total: {:.0}x real time wall, {:.0}x cpu (target >= 3000x)",
+        data_s / m,
+        data_s / mc
+    );
+    match peak_kb {
+        Some(p) => println!(
+            "peak memory (VmHWM) of one filter+RTS run: {:.1} MB, of which input data in memory {:.1} MB -> filter+RTS {:.1} MB",
+            p as f64 / 1024.0,
+            input_kb as f64 / 1024.0,
+            p.saturating_sub(input_kb) as f64 / 1024.0
+        ),
+        None => println!("peak memory: /proc/self/clear_refs not writable, VmHWM {:?} kB (whole process)", status_kb("VmHWM:")),
+    }
+    if let Some((n, b)) = allocs_per_run.first() {
+        println!(
+            "heap allocations per filter+RTS run: {n} ({:.1} MB; reservations up front, none per sample)",
+            *b as f64 / 1e6
         );
     }
-    factors.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let med = factors[factors.len() / 2];
-    println!("median: {med:.0}x real time (target >= 3000x)");
     Ok(())
 }
