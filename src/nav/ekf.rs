@@ -273,10 +273,55 @@ pub fn transition_with_fslow(
     cfg: &FilterConfig,
     fslow: &ErrMat,
 ) -> (ErrMat, ErrMat) {
-    let a = f_dt_with_fslow(acc, cfg, fslow);
-    let mut phi = ErrMat::identity() + a;
-    phi += square_structured(&a) * 0.5;
     let t = acc.dt_s;
+    // A = Σ F Δt by blocks (the same values as `f_dt_with_fslow`): A_nn
+    // (9×9), A_ns (9×12), diagonal A_ss; Φ = I + A + A²/2 with
+    // (A²)_nn = A_nn², (A²)_ns = A_nn A_ns + A_ns A_ss, (A²)_ss = A_ss².
+    let mut ann = SMatrix::<f64, NAV, NAV>::zeros();
+    for j in 0..NAV {
+        for i in 0..NAV {
+            ann[(i, j)] = fslow[(i, j)] * t;
+        }
+    }
+    let sk = skew(&acc.c_dv);
+    let mut ans = SMatrix::<f64, NAV, SENS>::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            ann[(V_ID + i, PHI_ID + j)] += sk[(i, j)];
+            ans[(V_ID + i, BA_ID - NAV + j)] = acc.c_dt[(i, j)];
+            ans[(V_ID + i, SA_ID - NAV + j)] = acc.c_diag_dv[(i, j)];
+            ans[(PHI_ID + i, BG_ID - NAV + j)] = -acc.c_dt[(i, j)];
+            ans[(PHI_ID + i, SG_ID - NAV + j)] = -acc.c_diag_dth[(i, j)];
+        }
+    }
+    let mut dss = [0.0; SENS];
+    for i in 0..3 {
+        dss[BG_ID - NAV + i] = -t / cfg.gyro_bias_corr_time_s;
+        dss[BA_ID - NAV + i] = -t / cfg.acc_bias_corr_time_s;
+        dss[SG_ID - NAV + i] = -t / cfg.gyro_scale_corr_time_s;
+        dss[SA_ID - NAV + i] = -t / cfg.acc_scale_corr_time_s;
+    }
+    let sq_nn = ann * ann;
+    let mut sq_ns = ann * ans;
+    for j in 0..SENS {
+        for i in 0..NAV {
+            sq_ns[(i, j)] += ans[(i, j)] * dss[j];
+        }
+    }
+    let mut phi = ErrMat::zeros();
+    for j in 0..NAV {
+        for i in 0..NAV {
+            let id = if i == j { 1.0 } else { 0.0 };
+            phi[(i, j)] = (id + ann[(i, j)]) + sq_nn[(i, j)] * 0.5;
+        }
+    }
+    for j in 0..SENS {
+        for i in 0..NAV {
+            phi[(i, NAV + j)] = ans[(i, j)] + sq_ns[(i, j)] * 0.5;
+        }
+        let d = dss[j];
+        phi[(NAV + j, NAV + j)] = (1.0 + d) + d * d * 0.5;
+    }
     // Q_s = diag(0, Q_v, Q_φ, q_sens): Φ Q_s Φᵀ by the block-diagonal product
     let mut q_sens = [0.0; SENS];
     for i in 0..3 {
@@ -776,6 +821,59 @@ mod tests {
         set3(&mut q, PHI_ID, PHI_ID, &qp);
         let dense = phi * q * phi.transpose();
         assert!((phi_q_phit(&phi, &qv, &qp, &qs) - dense).amax() < 1e-14 * dense.amax());
+    }
+
+    /// The block-wise Φ and Q_d of `transition` equal the dense
+    /// I + A + A²/2 and (Φ Q_s Φᵀ + Q_s)/2 from the full A = Σ F Δt.
+    #[test]
+    fn transition_equals_dense_second_order() {
+        let dt = 0.005;
+        let mut cfg = FilterConfig::default();
+        cfg.vrw_mps_sqrt_s = [1e-3, 2e-3, 3e-3];
+        cfg.arw_rad_sqrt_s = [1e-6, 2e-6, 3e-6];
+        let t0 = truth0();
+        let mut acc = PropAccum::new(t0.pva);
+        let mut n = t0;
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        for k in 1..=20 {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            let c0 = n.pva.c_bn();
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
+            prev = cur;
+        }
+        let a = f_dt(&acc, &cfg);
+        let phi_dense = ErrMat::identity() + a + a * a * 0.5;
+        let t = acc.dt_s;
+        let mut qs = ErrMat::zeros();
+        set3(&mut qs, V_ID, V_ID, &acc.q_v);
+        set3(&mut qs, PHI_ID, PHI_ID, &acc.q_phi);
+        for i in 0..3 {
+            qs[(BG_ID + i, BG_ID + i)] =
+                2.0 * cfg.gyro_bias_std_radps[i].powi(2) / cfg.gyro_bias_corr_time_s * t;
+            qs[(BA_ID + i, BA_ID + i)] =
+                2.0 * cfg.acc_bias_std_mps2[i].powi(2) / cfg.acc_bias_corr_time_s * t;
+            qs[(SG_ID + i, SG_ID + i)] =
+                2.0 * cfg.gyro_scale_std[i].powi(2) / cfg.gyro_scale_corr_time_s * t;
+            qs[(SA_ID + i, SA_ID + i)] =
+                2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
+        }
+        let qd_dense = (phi_dense * qs * phi_dense.transpose() + qs) * 0.5;
+        let (phi, qd) = transition(&acc, &cfg);
+        assert!(has_transition_structure(&phi));
+        for i in 0..N {
+            for j in 0..N {
+                let e = (phi[(i, j)] - phi_dense[(i, j)]).abs();
+                assert!(
+                    e <= 1e-15 * phi_dense[(i, j)].abs().max(1e-3),
+                    "phi ({i},{j}) {e:e}"
+                );
+                let s = (qd_dense[(i, i)] * qd_dense[(j, j)]).sqrt();
+                let e = (qd[(i, j)] - qd_dense[(i, j)]).abs();
+                assert!(e <= 1e-13 * s, "qd ({i},{j}) {e:e} vs {s:e}");
+            }
+        }
+        assert_eq!(qd, qd.transpose());
     }
 
     #[test]

@@ -138,6 +138,12 @@ impl MechCore {
 
     /// Integrate one raw sample; returns nav.ins for it (None when skipped).
     pub fn step(&mut self, raw: &ImuSample) -> Option<NavState> {
+        self.step_with(raw, true)
+    }
+
+    /// [`MechCore::step`]; `euler = false` leaves `att_rpy_rad` at 0 (the
+    /// filter reads `q_nb` only: [`Engine`] uses it, the mech stage does not).
+    pub fn step_with(&mut self, raw: &ImuSample, euler: bool) -> Option<NavState> {
         let t = raw.header.t_s;
         let mut flags = 0;
         let cur = if !self.started {
@@ -205,7 +211,11 @@ impl MechCore {
             self.prev_inc = c;
             c
         };
-        let mut m = to_nav_msg(&self.nominal.pva, raw.header.sync);
+        let mut m = if euler {
+            to_nav_msg(&self.nominal.pva, raw.header.sync)
+        } else {
+            crate::nav::state::to_nav_msg_without_euler(&self.nominal.pva, raw.header.sync)
+        };
         m.header.flags = flags;
         if cur.dt_s > 0.0 {
             for i in 0..3 {
@@ -1066,7 +1076,7 @@ impl Engine {
             }
             return Ok(());
         }
-        let Some(nav) = self.mech.step(imu) else {
+        let Some(nav) = self.mech.step_with(imu, false) else {
             return Ok(());
         };
         let r = self.filter.step_nav(&nav, sink)?;

@@ -60,6 +60,13 @@ pub fn split(prev_t_s: f64, cur: &ImuInc, t_mid_s: f64) -> (ImuInc, ImuInc) {
     (a, b)
 }
 
+/// The latitude of [`earth::latlon_from_qne`] alone (same expression, same
+/// bits; saves the longitude's atan2 where only the latitude is used).
+#[inline]
+fn lat_from_qne(q: &UnitQuaternion<f64>) -> f64 {
+    -2.0 * (q.j.atan2(q.w)) - std::f64::consts::FRAC_PI_2
+}
+
 /// One mechanization step: the state at `cur.t_s` from the state at `prev.t_s`,
 /// with the (compensated) increments of the previous and current samples.
 /// `cur.dt_s` is the interval used (should equal `cur.t_s − prev.t_s`).
@@ -94,7 +101,7 @@ pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     let qne_pre = earth::qne(prev.blh[0], prev.blh[1]);
     let qne = qee * qne_pre * qnn;
     let mid_h = prev.blh[2] - midvel[2] * dt / 2.0;
-    let (mid_lat, _mid_lon) = earth::latlon_from_qne(&qne);
+    let mid_lat = lat_from_qne(&qne);
 
     // recompute at the mid-point
     let (rm, rn) = earth::radii_m(mid_lat);
@@ -124,7 +131,7 @@ pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     // mid-point position from the q_ne half rotation
     let r = quat_to_rotvec(&(qne_cur.inverse() * qne_pre));
     let qne_mid = qne_pre * rotvec_to_quat(&(r / 2.0)).inverse();
-    let (mlat, _mlon) = earth::latlon_from_qne(&qne_mid);
+    let mlat = lat_from_qne(&qne_mid);
     let mh = (cur.blh[2] + prev.blh[2]) / 2.0;
     let (rm, rn) = earth::radii_m(mlat);
     let wie_n = earth::wie_n(mlat);
@@ -175,6 +182,17 @@ mod tests {
         let c = compensate(&raw, &e);
         assert!((c.dtheta - w * dt).norm() < 1e-17);
         assert!((c.dvel - f * dt).norm() < 1e-15);
+    }
+
+    #[test]
+    fn lat_from_qne_is_the_latitude_of_latlon_from_qne() {
+        for (lat, lon) in [(0.53, 1.99), (-1.2, -3.0), (1.5, 0.1), (0.0, 3.1)] {
+            let q = earth::qne(lat, lon);
+            assert_eq!(
+                lat_from_qne(&q).to_bits(),
+                earth::latlon_from_qne(&q).0.to_bits()
+            );
+        }
     }
 
     #[test]

@@ -511,14 +511,25 @@ impl<'a> EpochRef<'a> {
     }
 }
 
+/// True if no element is ±∞ or NaN (exponent bits all ones); branch-free so
+/// that it vectorizes (the matrices are checked once per epoch).
+fn all_finite(s: &[f64]) -> bool {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    let mut bad = 0u64;
+    for v in s {
+        bad |= u64::from(v.to_bits() & EXP == EXP);
+    }
+    bad == 0
+}
+
 fn check_input(e: &EpochRef<'_>) -> Result<(), SmootherError> {
     let finite = e.t_s.is_finite()
-        && e.x_minus.iter().all(|v| v.is_finite())
-        && e.x_plus.iter().all(|v| v.is_finite())
-        && e.dx_fed.iter().all(|v| v.is_finite())
-        && e.p_plus.iter().all(|v| v.is_finite())
-        && e.p_minus.iter().all(|v| v.is_finite())
-        && e.phi.iter().all(|v| v.is_finite());
+        && all_finite(e.x_minus)
+        && all_finite(e.x_plus)
+        && all_finite(e.dx_fed)
+        && all_finite(e.p_plus)
+        && all_finite(e.p_minus)
+        && all_finite(e.phi);
     if finite {
         Ok(())
     } else {
@@ -1318,6 +1329,16 @@ mod tests {
                     assert!((a2[(i, j)] - a_ref[(i, j)]).abs() < 1e-7 * s, "{i} {j}");
                 }
             }
+        }
+        assert!(all_finite(&[
+            0.0,
+            -1.0,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            1e-310
+        ]));
+        for bad in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+            assert!(!all_finite(&[1.0, bad, 2.0]));
         }
         assert_eq!(dense_rows::<21>(phi(true).as_slice()), 9);
         assert_eq!(dense_rows::<21>(phi(false).as_slice()), 21);

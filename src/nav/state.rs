@@ -162,6 +162,26 @@ pub fn to_nav_msg(pva: &Pva, sync: [u32; 2]) -> NavState {
     }
 }
 
+/// [`to_nav_msg`] without the Euler angles (`att_rpy_rad` = 0; the exact
+/// attitude is in `q_nb`): for a message only the filter reads, which uses
+/// `q_nb` (saves three atan2 per IMU sample).
+pub fn to_nav_msg_without_euler(pva: &Pva, sync: [u32; 2]) -> NavState {
+    let q = pva.q_bn.into_inner();
+    NavState {
+        header: msg::Header {
+            t_s: pva.t_s,
+            sync,
+            ..Default::default()
+        },
+        lat_rad: pva.blh[0],
+        lon_rad: pva.blh[1],
+        h_m: pva.blh[2],
+        vel_ned_mps: [pva.vel_n[0], pva.vel_n[1], pva.vel_n[2]],
+        q_nb: [q.w, q.i, q.j, q.k],
+        ..Default::default()
+    }
+}
+
 /// Read the PVA of a `msg::NavState`.
 pub fn pva_from_nav_msg(m: &NavState) -> Pva {
     Pva {
@@ -237,5 +257,10 @@ mod tests {
         assert_eq!(p.vel_n, n.pva.vel_n);
         assert!((p.q_bn.into_inner() - n.pva.q_bn.into_inner()).norm() < 1e-16);
         assert_eq!(m.header.sync, [3, 4]);
+        let w = to_nav_msg_without_euler(&n.pva, [3, 4]);
+        assert_eq!(w.att_rpy_rad, [0.0; 3]);
+        let mut m0 = m;
+        m0.att_rpy_rad = [0.0; 3];
+        assert_eq!(w, m0);
     }
 }
