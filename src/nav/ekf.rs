@@ -242,12 +242,18 @@ pub fn transition(acc: &PropAccum, cfg: &FilterConfig) -> (ErrMat, ErrMat) {
 pub fn a_mul(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat, x: &ErrState) -> ErrState {
     let t = acc.dt_s;
     let mut y = ErrState::zeros();
-    for i in 0..9 {
-        let mut s = 0.0;
-        for j in 0..9 {
-            s += fslow[(i, j)] * x[j];
+    // y_n = (F_slow,nn x_n) t by column axpys (same summation order per row
+    // as the row dot product: j = 0..9)
+    let f = fslow.as_slice();
+    let mut yn = [0.0f64; NAV];
+    for j in 0..NAV {
+        let xj = x[j];
+        for (yi, fv) in yn.iter_mut().zip(&f[j * N..j * N + NAV]) {
+            *yi += fv * xj;
         }
-        y[i] = s * t;
+    }
+    for i in 0..NAV {
+        y[i] = yn[i] * t;
     }
     let phi = Vector3::new(x[PHI_ID], x[PHI_ID + 1], x[PHI_ID + 2]);
     let bg = Vector3::new(x[BG_ID], x[BG_ID + 1], x[BG_ID + 2]);

@@ -1,6 +1,9 @@
 //! Throughput of filter + RTS smoothing, single-threaded.
 //!
-//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc] [--cov-every N]`
+//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc] [--cov-every N] [--no-filter-alone]`
+//!
+//! (`--no-filter-alone` skips the filter-alone runs, e.g. for instruction
+//! counts under `valgrind --tool=callgrind`.)
 //!
 //! Synthesises H hours (default 1) of 200 Hz IMU increments and 1 Hz GNSS
 //! for a trolley going north at 3 m/s on a straight line (rates from the
@@ -57,6 +60,7 @@ struct Args {
     reps: usize,
     mode: NavMode,
     cov_every: Option<u32>,
+    filter_alone: bool,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -65,6 +69,7 @@ fn parse_args() -> anyhow::Result<Args> {
         reps: 5,
         mode: NavMode::Nhc,
         cov_every: None,
+        filter_alone: true,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -76,6 +81,7 @@ fn parse_args() -> anyhow::Result<Args> {
             "--hours" => a.hours = val()?.parse()?,
             "--reps" => a.reps = val()?.parse()?,
             "--cov-every" => a.cov_every = Some(val()?.parse()?),
+            "--no-filter-alone" => a.filter_alone = false,
             "--mode" => {
                 a.mode = match val()?.as_str() {
                     "nhc" => NavMode::Nhc,
@@ -278,11 +284,15 @@ fn main() -> anyhow::Result<()> {
         // ---- forward filter alone
         let mut engine = Engine::new(&cfg)?;
         let mut cs = CountSink::default();
-        let (r, w, c) = timed(|| feed(&mut engine, &imu, &gnss, &mut cs));
-        r?;
-        f_wall.push(w);
-        f_cpu.push(c);
-        let epochs = engine.stats().epochs;
+        let (w, c) = if args.filter_alone {
+            let (r, w, c) = timed(|| feed(&mut engine, &imu, &gnss, &mut cs));
+            r?;
+            f_wall.push(w);
+            f_cpu.push(c);
+            (w, c)
+        } else {
+            (0.0, 0.0)
+        };
         drop(engine);
         // ---- forward filter + full RTS
         let reset = reset_peak_rss();
@@ -307,6 +317,7 @@ fn main() -> anyhow::Result<()> {
         };
         feed(&mut engine, &imu, &gnss, &mut sink)?;
         let fw = t0.elapsed().as_secs_f64();
+        let epochs = engine.stats().epochs;
         let fwc = thread_cpu_s() - c0;
         let (o, ch) = (&mut sink.out, &mut sink.checksum);
         sink.smoother.finish(&mut |s: &SmoothedState| {
@@ -355,12 +366,16 @@ fn main() -> anyhow::Result<()> {
         data_s / 3600.0,
         imu.len()
     );
-    line("filter alone", &f_wall, &f_cpu);
+    if args.filter_alone {
+        line("filter alone", &f_wall, &f_cpu);
+    }
     line("filter+RTS: forward", &fw_wall, &fw_cpu);
     line("filter+RTS: backward (RTS)", &bw_wall, &bw_cpu);
-    let rts_wall: Vec<f64> = t_wall.iter().zip(&f_wall).map(|(t, f)| t - f).collect();
-    let rts_cpu: Vec<f64> = t_cpu.iter().zip(&f_cpu).map(|(t, f)| t - f).collect();
-    line("RTS alone (total - filter)", &rts_wall, &rts_cpu);
+    if args.filter_alone {
+        let rts_wall: Vec<f64> = t_wall.iter().zip(&f_wall).map(|(t, f)| t - f).collect();
+        let rts_cpu: Vec<f64> = t_cpu.iter().zip(&f_cpu).map(|(t, f)| t - f).collect();
+        line("RTS alone (total - filter)", &rts_wall, &rts_cpu);
+    }
     line("total filter+RTS", &t_wall, &t_cpu);
     let (m, _, _) = stats(&t_wall);
     let (mc, _, _) = stats(&t_cpu);
