@@ -430,39 +430,67 @@ pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
     r
 }
 
-/// Φ Q_s Φᵀ for the block-diagonal Q_s = diag(0, Q_v, Q_φ, q_sens) (~1.7k
-/// multiplications).
+/// Φ Q_s Φᵀ for the block-diagonal Q_s = diag(0, Q_v, Q_φ, q_sens) and Φ
+/// with the transition structure (~1.7k multiply-adds; column-major kernels
+/// without temporaries; the navigation block is made exactly symmetric).
 pub fn phi_q_phit(
     phi: &ErrMat,
     q_v: &Matrix3<f64>,
     q_phi: &Matrix3<f64>,
     q_sens: &[f64; SENS],
 ) -> ErrMat {
-    let fnn = phi.fixed_view::<NAV, NAV>(0, 0);
-    let fns = phi.fixed_view::<NAV, SENS>(0, NAV);
-    // M = Φ_nn Q_nn (non-zero columns 3..9 only)
-    let mv = phi.fixed_view::<NAV, 3>(0, V_ID) * q_v;
-    let mp = phi.fixed_view::<NAV, 3>(0, PHI_ID) * q_phi;
-    let mut rnn = mv * fnn.fixed_view::<NAV, 3>(0, V_ID).transpose()
-        + mp * fnn.fixed_view::<NAV, 3>(0, PHI_ID).transpose();
-    // + Φ_ns Q_ss Φ_nsᵀ
-    let mut fq = fns.into_owned();
-    for j in 0..SENS {
-        for i in 0..NAV {
-            fq[(i, j)] *= q_sens[j];
+    let f = phi.as_slice();
+    // M = Φ[0..NAV, ..] Q_s, column-major NAV×N (the δr columns stay zero)
+    let mut m = [0.0f64; NAV * N];
+    for (blk, q) in [(V_ID, q_v), (PHI_ID, q_phi)] {
+        for c in 0..3 {
+            let mc = &mut m[(blk + c) * NAV..(blk + c + 1) * NAV];
+            for l in 0..3 {
+                let qlc = q[(l, c)];
+                for (x, fv) in mc.iter_mut().zip(&f[(blk + l) * N..(blk + l) * N + NAV]) {
+                    *x += fv * qlc;
+                }
+            }
         }
     }
-    rnn += fq * fns.transpose();
-    let mut r = ErrMat::zeros();
-    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&rnn);
-    for j in 0..SENS {
-        let dj = phi[(NAV + j, NAV + j)];
-        for i in 0..NAV {
-            let v = fq[(i, j)] * dj;
-            r[(i, NAV + j)] = v;
-            r[(NAV + j, i)] = v;
+    for (j, &qj) in q_sens.iter().enumerate() {
+        let c = NAV + j;
+        for (x, fv) in m[c * NAV..(c + 1) * NAV]
+            .iter_mut()
+            .zip(&f[c * N..c * N + NAV])
+        {
+            *x = fv * qj;
         }
-        r[(NAV + j, NAV + j)] = dj * q_sens[j] * dj;
+    }
+    let mut r = ErrMat::zeros();
+    let rs = r.as_mut_slice();
+    // R_nn[.., j] = Σ_l M[.., l] Φ[j, l]
+    for j in 0..NAV {
+        let mut col = [0.0f64; NAV];
+        for l in V_ID..N {
+            let fjl = f[l * N + j];
+            for (x, mv) in col.iter_mut().zip(&m[l * NAV..(l + 1) * NAV]) {
+                *x += mv * fjl;
+            }
+        }
+        rs[j * N..j * N + NAV].copy_from_slice(&col);
+    }
+    for j in 0..NAV {
+        for i in (j + 1)..NAV {
+            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+    }
+    for (j, &qj) in q_sens.iter().enumerate() {
+        let c = NAV + j;
+        let dj = f[c * N + c];
+        for i in 0..NAV {
+            let v = m[c * NAV + i] * dj;
+            rs[c * N + i] = v;
+            rs[i * N + c] = v;
+        }
+        rs[c * N + c] = dj * qj * dj;
     }
     r
 }
