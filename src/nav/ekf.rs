@@ -242,12 +242,18 @@ pub fn transition(acc: &PropAccum, cfg: &FilterConfig) -> (ErrMat, ErrMat) {
 pub fn a_mul(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat, x: &ErrState) -> ErrState {
     let t = acc.dt_s;
     let mut y = ErrState::zeros();
-    for i in 0..9 {
-        let mut s = 0.0;
-        for j in 0..9 {
-            s += fslow[(i, j)] * x[j];
+    // y_n = (F_slow,nn x_n) t by column axpys (same summation order per row
+    // as the row dot product: j = 0..9)
+    let f = fslow.as_slice();
+    let mut yn = [0.0f64; NAV];
+    for j in 0..NAV {
+        let xj = x[j];
+        for (yi, fv) in yn.iter_mut().zip(&f[j * N..j * N + NAV]) {
+            *yi += fv * xj;
         }
-        y[i] = s * t;
+    }
+    for i in 0..NAV {
+        y[i] = yn[i] * t;
     }
     let phi = Vector3::new(x[PHI_ID], x[PHI_ID + 1], x[PHI_ID + 2]);
     let bg = Vector3::new(x[BG_ID], x[BG_ID + 1], x[BG_ID + 2]);
@@ -273,24 +279,74 @@ pub fn transition_with_fslow(
     cfg: &FilterConfig,
     fslow: &ErrMat,
 ) -> (ErrMat, ErrMat) {
-    let a = f_dt_with_fslow(acc, cfg, fslow);
-    let mut phi = ErrMat::identity() + a;
-    phi += square_structured(&a) * 0.5;
     let t = acc.dt_s;
-    let mut qs = ErrMat::zeros();
-    set3(&mut qs, V_ID, V_ID, &acc.q_v);
-    set3(&mut qs, PHI_ID, PHI_ID, &acc.q_phi);
+    // A = Σ F Δt by blocks (the same values as `f_dt_with_fslow`): A_nn
+    // (9×9), A_ns (9×12), diagonal A_ss; Φ = I + A + A²/2 with
+    // (A²)_nn = A_nn², (A²)_ns = A_nn A_ns + A_ns A_ss, (A²)_ss = A_ss².
+    let mut ann = SMatrix::<f64, NAV, NAV>::zeros();
+    for j in 0..NAV {
+        for i in 0..NAV {
+            ann[(i, j)] = fslow[(i, j)] * t;
+        }
+    }
+    let sk = skew(&acc.c_dv);
+    let mut ans = SMatrix::<f64, NAV, SENS>::zeros();
     for i in 0..3 {
-        qs[(BG_ID + i, BG_ID + i)] =
+        for j in 0..3 {
+            ann[(V_ID + i, PHI_ID + j)] += sk[(i, j)];
+            ans[(V_ID + i, BA_ID - NAV + j)] = acc.c_dt[(i, j)];
+            ans[(V_ID + i, SA_ID - NAV + j)] = acc.c_diag_dv[(i, j)];
+            ans[(PHI_ID + i, BG_ID - NAV + j)] = -acc.c_dt[(i, j)];
+            ans[(PHI_ID + i, SG_ID - NAV + j)] = -acc.c_diag_dth[(i, j)];
+        }
+    }
+    let mut dss = [0.0; SENS];
+    for i in 0..3 {
+        dss[BG_ID - NAV + i] = -t / cfg.gyro_bias_corr_time_s;
+        dss[BA_ID - NAV + i] = -t / cfg.acc_bias_corr_time_s;
+        dss[SG_ID - NAV + i] = -t / cfg.gyro_scale_corr_time_s;
+        dss[SA_ID - NAV + i] = -t / cfg.acc_scale_corr_time_s;
+    }
+    let sq_nn = ann * ann;
+    let mut sq_ns = ann * ans;
+    for j in 0..SENS {
+        for i in 0..NAV {
+            sq_ns[(i, j)] += ans[(i, j)] * dss[j];
+        }
+    }
+    let mut phi = ErrMat::zeros();
+    for j in 0..NAV {
+        for i in 0..NAV {
+            let id = if i == j { 1.0 } else { 0.0 };
+            phi[(i, j)] = (id + ann[(i, j)]) + sq_nn[(i, j)] * 0.5;
+        }
+    }
+    for j in 0..SENS {
+        for i in 0..NAV {
+            phi[(i, NAV + j)] = ans[(i, j)] + sq_ns[(i, j)] * 0.5;
+        }
+        let d = dss[j];
+        phi[(NAV + j, NAV + j)] = (1.0 + d) + d * d * 0.5;
+    }
+    // Q_s = diag(0, Q_v, Q_φ, q_sens): Φ Q_s Φᵀ by the block-diagonal product
+    let mut q_sens = [0.0; SENS];
+    for i in 0..3 {
+        q_sens[BG_ID - NAV + i] =
             2.0 * cfg.gyro_bias_std_radps[i].powi(2) / cfg.gyro_bias_corr_time_s * t;
-        qs[(BA_ID + i, BA_ID + i)] =
+        q_sens[BA_ID - NAV + i] =
             2.0 * cfg.acc_bias_std_mps2[i].powi(2) / cfg.acc_bias_corr_time_s * t;
-        qs[(SG_ID + i, SG_ID + i)] =
+        q_sens[SG_ID - NAV + i] =
             2.0 * cfg.gyro_scale_std[i].powi(2) / cfg.gyro_scale_corr_time_s * t;
-        qs[(SA_ID + i, SA_ID + i)] =
+        q_sens[SA_ID - NAV + i] =
             2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
     }
-    let mut qd = (phi_p_phit(&phi, &qs) + qs) * 0.5;
+    let mut qd = phi_q_phit(&phi, &acc.q_v, &acc.q_phi, &q_sens);
+    add3(&mut qd, V_ID, V_ID, &acc.q_v);
+    add3(&mut qd, PHI_ID, PHI_ID, &acc.q_phi);
+    for j in 0..SENS {
+        qd[(NAV + j, NAV + j)] += q_sens[j];
+    }
+    qd *= 0.5;
     symmetrize(&mut qd);
     (phi, qd)
 }
@@ -320,66 +376,121 @@ pub fn square_structured(a: &ErrMat) -> ErrMat {
 }
 
 /// Φ P Φᵀ for Φ with the structure of the transition (Φ_sn = 0, Φ_ss
-/// diagonal): ~5.7k multiplications instead of 18.5k.
+/// diagonal) and a symmetric P; the result is exactly symmetric. Column-major
+/// kernels without temporaries: T = Φ_n· P (9×21, ~4k multiply-adds), then
+/// R_nn = T Φ_n·ᵀ (~1.7k), R_ns = T_ns Φ_ss, R_ss = Φ_ss P_ss Φ_ss.
 pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
-    let fnn = phi.fixed_view::<NAV, NAV>(0, 0);
-    let fns = phi.fixed_view::<NAV, SENS>(0, NAV);
-    let pnn = p.fixed_view::<NAV, NAV>(0, 0);
-    let pns = p.fixed_view::<NAV, SENS>(0, NAV);
-    let psn = p.fixed_view::<SENS, NAV>(NAV, 0);
-    let pss = p.fixed_view::<SENS, SENS>(NAV, NAV);
-    let mnn = fnn * pnn + fns * psn;
-    let mns = fnn * pns + fns * pss;
-    let rnn = mnn * fnn.transpose() + mns * fns.transpose();
-    let mut r = ErrMat::zeros();
-    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&rnn);
-    for j in 0..SENS {
-        let dj = phi[(NAV + j, NAV + j)];
-        for i in 0..NAV {
-            let v = mns[(i, j)] * dj;
-            r[(i, NAV + j)] = v;
-            r[(NAV + j, i)] = v;
+    let f = phi.as_slice();
+    let ps = p.as_slice();
+    // T = Φ[0..NAV, ..] P, column-major NAV×N
+    let mut t = [0.0f64; NAV * N];
+    for c in 0..N {
+        let pc = &ps[c * N..c * N + N];
+        let tc = &mut t[c * NAV..c * NAV + NAV];
+        for (l, &plc) in pc.iter().enumerate() {
+            let fl = &f[l * N..l * N + NAV];
+            for (x, fv) in tc.iter_mut().zip(fl) {
+                *x += fv * plc;
+            }
         }
-        for i in 0..SENS {
-            r[(NAV + i, NAV + j)] = phi[(NAV + i, NAV + i)] * pss[(i, j)] * dj;
+    }
+    let mut r = ErrMat::zeros();
+    let rs = r.as_mut_slice();
+    // R_nn[.., j] = Σ_l T[.., l] Φ[j, l]
+    for j in 0..NAV {
+        let mut col = [0.0f64; NAV];
+        for l in 0..N {
+            let fjl = f[l * N + j];
+            let tl = &t[l * NAV..l * NAV + NAV];
+            for (x, tv) in col.iter_mut().zip(tl) {
+                *x += tv * fjl;
+            }
+        }
+        rs[j * N..j * N + NAV].copy_from_slice(&col);
+    }
+    // exact symmetry of the navigation block
+    for j in 0..NAV {
+        for i in (j + 1)..NAV {
+            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+    }
+    for j in NAV..N {
+        let dj = f[j * N + j];
+        for i in 0..NAV {
+            let v = t[j * NAV + i] * dj;
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+        for i in NAV..N {
+            rs[j * N + i] = f[i * N + i] * ps[j * N + i] * dj;
         }
     }
     r
 }
 
-/// Φ Q_s Φᵀ for the block-diagonal Q_s = diag(0, Q_v, Q_φ, q_sens) (~1.7k
-/// multiplications).
+/// Φ Q_s Φᵀ for the block-diagonal Q_s = diag(0, Q_v, Q_φ, q_sens) and Φ
+/// with the transition structure (~1.7k multiply-adds; column-major kernels
+/// without temporaries; the navigation block is made exactly symmetric).
 pub fn phi_q_phit(
     phi: &ErrMat,
     q_v: &Matrix3<f64>,
     q_phi: &Matrix3<f64>,
     q_sens: &[f64; SENS],
 ) -> ErrMat {
-    let fnn = phi.fixed_view::<NAV, NAV>(0, 0);
-    let fns = phi.fixed_view::<NAV, SENS>(0, NAV);
-    // M = Φ_nn Q_nn (non-zero columns 3..9 only)
-    let mv = phi.fixed_view::<NAV, 3>(0, V_ID) * q_v;
-    let mp = phi.fixed_view::<NAV, 3>(0, PHI_ID) * q_phi;
-    let mut rnn = mv * fnn.fixed_view::<NAV, 3>(0, V_ID).transpose()
-        + mp * fnn.fixed_view::<NAV, 3>(0, PHI_ID).transpose();
-    // + Φ_ns Q_ss Φ_nsᵀ
-    let mut fq = fns.into_owned();
-    for j in 0..SENS {
-        for i in 0..NAV {
-            fq[(i, j)] *= q_sens[j];
+    let f = phi.as_slice();
+    // M = Φ[0..NAV, ..] Q_s, column-major NAV×N (the δr columns stay zero)
+    let mut m = [0.0f64; NAV * N];
+    for (blk, q) in [(V_ID, q_v), (PHI_ID, q_phi)] {
+        for c in 0..3 {
+            let mc = &mut m[(blk + c) * NAV..(blk + c + 1) * NAV];
+            for l in 0..3 {
+                let qlc = q[(l, c)];
+                for (x, fv) in mc.iter_mut().zip(&f[(blk + l) * N..(blk + l) * N + NAV]) {
+                    *x += fv * qlc;
+                }
+            }
         }
     }
-    rnn += fq * fns.transpose();
-    let mut r = ErrMat::zeros();
-    r.fixed_view_mut::<NAV, NAV>(0, 0).copy_from(&rnn);
-    for j in 0..SENS {
-        let dj = phi[(NAV + j, NAV + j)];
-        for i in 0..NAV {
-            let v = fq[(i, j)] * dj;
-            r[(i, NAV + j)] = v;
-            r[(NAV + j, i)] = v;
+    for (j, &qj) in q_sens.iter().enumerate() {
+        let c = NAV + j;
+        for (x, fv) in m[c * NAV..(c + 1) * NAV]
+            .iter_mut()
+            .zip(&f[c * N..c * N + NAV])
+        {
+            *x = fv * qj;
         }
-        r[(NAV + j, NAV + j)] = dj * q_sens[j] * dj;
+    }
+    let mut r = ErrMat::zeros();
+    let rs = r.as_mut_slice();
+    // R_nn[.., j] = Σ_l M[.., l] Φ[j, l]
+    for j in 0..NAV {
+        let mut col = [0.0f64; NAV];
+        for l in V_ID..N {
+            let fjl = f[l * N + j];
+            for (x, mv) in col.iter_mut().zip(&m[l * NAV..(l + 1) * NAV]) {
+                *x += mv * fjl;
+            }
+        }
+        rs[j * N..j * N + NAV].copy_from_slice(&col);
+    }
+    for j in 0..NAV {
+        for i in (j + 1)..NAV {
+            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+    }
+    for (j, &qj) in q_sens.iter().enumerate() {
+        let c = NAV + j;
+        let dj = f[c * N + c];
+        for i in 0..NAV {
+            let v = m[c * NAV + i] * dj;
+            rs[c * N + i] = v;
+            rs[i * N + c] = v;
+        }
+        rs[c * N + c] = dj * qj * dj;
     }
     r
 }
@@ -744,6 +855,59 @@ mod tests {
         set3(&mut q, PHI_ID, PHI_ID, &qp);
         let dense = phi * q * phi.transpose();
         assert!((phi_q_phit(&phi, &qv, &qp, &qs) - dense).amax() < 1e-14 * dense.amax());
+    }
+
+    /// The block-wise Φ and Q_d of `transition` equal the dense
+    /// I + A + A²/2 and (Φ Q_s Φᵀ + Q_s)/2 from the full A = Σ F Δt.
+    #[test]
+    fn transition_equals_dense_second_order() {
+        let dt = 0.005;
+        let mut cfg = FilterConfig::default();
+        cfg.vrw_mps_sqrt_s = [1e-3, 2e-3, 3e-3];
+        cfg.arw_rad_sqrt_s = [1e-6, 2e-6, 3e-6];
+        let t0 = truth0();
+        let mut acc = PropAccum::new(t0.pva);
+        let mut n = t0;
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        for k in 1..=20 {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            let c0 = n.pva.c_bn();
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
+            prev = cur;
+        }
+        let a = f_dt(&acc, &cfg);
+        let phi_dense = ErrMat::identity() + a + a * a * 0.5;
+        let t = acc.dt_s;
+        let mut qs = ErrMat::zeros();
+        set3(&mut qs, V_ID, V_ID, &acc.q_v);
+        set3(&mut qs, PHI_ID, PHI_ID, &acc.q_phi);
+        for i in 0..3 {
+            qs[(BG_ID + i, BG_ID + i)] =
+                2.0 * cfg.gyro_bias_std_radps[i].powi(2) / cfg.gyro_bias_corr_time_s * t;
+            qs[(BA_ID + i, BA_ID + i)] =
+                2.0 * cfg.acc_bias_std_mps2[i].powi(2) / cfg.acc_bias_corr_time_s * t;
+            qs[(SG_ID + i, SG_ID + i)] =
+                2.0 * cfg.gyro_scale_std[i].powi(2) / cfg.gyro_scale_corr_time_s * t;
+            qs[(SA_ID + i, SA_ID + i)] =
+                2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
+        }
+        let qd_dense = (phi_dense * qs * phi_dense.transpose() + qs) * 0.5;
+        let (phi, qd) = transition(&acc, &cfg);
+        assert!(has_transition_structure(&phi));
+        for i in 0..N {
+            for j in 0..N {
+                let e = (phi[(i, j)] - phi_dense[(i, j)]).abs();
+                assert!(
+                    e <= 1e-15 * phi_dense[(i, j)].abs().max(1e-3),
+                    "phi ({i},{j}) {e:e}"
+                );
+                let s = (qd_dense[(i, i)] * qd_dense[(j, j)]).sqrt();
+                let e = (qd[(i, j)] - qd_dense[(i, j)]).abs();
+                assert!(e <= 1e-13 * s, "qd ({i},{j}) {e:e} vs {s:e}");
+            }
+        }
+        assert_eq!(qd, qd.transpose());
     }
 
     #[test]
