@@ -80,6 +80,12 @@ inputs = {{ imu = "imu" }}
 /// stopped (SIGTERM, then SIGKILL of the supervisor and its stages) and the
 /// test fails with its log: a hang is reported, never waited out.
 fn run(pipeline: &Path, out: &Path) {
+    let (ok, log) = run_env(pipeline, out, &[]);
+    assert!(ok, "railnav run failed:\n{log}");
+}
+
+/// Like [`run`] with extra environment variables; returns (success, log).
+fn run_env(pipeline: &Path, out: &Path, env: &[(&str, &str)]) -> (bool, String) {
     let log = out.with_extension("log");
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
     let mut child = Command::new(railnav())
@@ -87,6 +93,7 @@ fn run(pipeline: &Path, out: &Path) {
         .arg(pipeline)
         .arg("--out")
         .arg(out)
+        .envs(env.iter().copied())
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&log).unwrap())
         .spawn()
@@ -94,12 +101,10 @@ fn run(pipeline: &Path, out: &Path) {
     let deadline = std::time::Instant::now() + Duration::from_secs(120);
     loop {
         if let Some(st) = child.try_wait().unwrap() {
-            assert!(
+            return (
                 st.success(),
-                "railnav run failed:\n{}",
-                std::fs::read_to_string(&log).unwrap_or_default()
+                std::fs::read_to_string(&log).unwrap_or_default(),
             );
-            return;
         }
         if std::time::Instant::now() > deadline {
             let pid = child.id() as i32;
@@ -310,4 +315,91 @@ inputs = {{ imu = "imu" }}
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("missing.mcap") && e.contains("file"), "{e}");
+}
+
+/// The start-up race (issue 2): a fast `mcap_replay` publishes its whole file
+/// while the recorder, already subscribed (and counted), has not yet been
+/// scheduled to attach its side of the connection. The test knob
+/// `RAILNAV_TEST_STAGE_DELAY_MS` holds the recorder for 3 s after READY.
+/// - Without the ready handshake (`RAILNAV_TEST_NO_READY_HANDSHAKE`, the old
+///   start) the replay's samples and its END_OF_STREAM are lost; the
+///   supervisor must report the stalled recorder and fail within
+///   `stall_timeout_ms`, not wait forever.
+/// - With the handshake the replay holds its first send until the recorder
+///   confirmed; everything arrives, byte for byte.
+#[test]
+fn a_late_recorder_misses_nothing_of_a_fast_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = format!("liverace{}", std::process::id());
+    let p = pipeline(dir.path(), &name);
+    let out1 = dir.path().join("out1");
+    run(&p, &out1);
+    let replay = |tag: &str| {
+        let f = dir.path().join(format!("replay-{tag}.toml"));
+        std::fs::write(
+            &f,
+            format!(
+                r#"
+[pipeline]
+name = "{name}{tag}"
+transport = "shm"
+stall_timeout_ms = 3000
+
+[channels.imu]
+type = "imu"
+
+[stages.replay]
+kind = "mcap_replay"
+file = "out1/rec.mcap"
+pace = "fast"
+outputs = {{ imu = "imu" }}
+
+[stages.rec2]
+kind = "recorder"
+inputs = {{ imu = "imu" }}
+"#
+            ),
+        )
+        .unwrap();
+        f
+    };
+    let delay = ("RAILNAV_TEST_STAGE_DELAY_MS", "rec2:3000");
+
+    // the old start: reproduces the loss, and the supervisor ends the run
+    let t0 = std::time::Instant::now();
+    let (ok, log) = run_env(
+        &replay("a"),
+        &dir.path().join("out-a"),
+        &[delay, ("RAILNAV_TEST_NO_READY_HANDSHAKE", "1")],
+    );
+    let took = t0.elapsed();
+    assert!(!ok, "the race must reproduce without the handshake:\n{log}");
+    assert!(
+        log.contains("stage `rec2` stalled") && log.contains("no END_OF_STREAM"),
+        "{log}"
+    );
+    assert!(took < Duration::from_secs(60), "bounded: {took:?}\n{log}");
+
+    // with the ready handshake: nothing lost
+    let out2 = dir.path().join("out-b");
+    let (ok, log) = run_env(&replay("b"), &out2, &[delay]);
+    assert!(ok, "{log}");
+    let read = |p: &Path| -> Vec<Vec<u8>> {
+        let mut r = McapReader::open(p).unwrap();
+        let mut v = vec![];
+        while let Some(rec) = r.next_record().unwrap() {
+            v.push(rec.data.to_vec());
+        }
+        v
+    };
+    let a = read(&out1.join("rec.mcap"));
+    let b = read(&out2.join("rec2.mcap"));
+    assert_eq!(a.len() as u64, COUNT);
+    assert!(a == b, "{} of {} re-recorded", b.len(), a.len());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out2.join("summary.json")).unwrap()).unwrap();
+    for st in summary["stages"].as_array().unwrap() {
+        assert_eq!(st["undelivered"], 0, "{st}");
+        assert_eq!(st["gaps"], 0, "{st}");
+    }
 }

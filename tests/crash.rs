@@ -290,3 +290,92 @@ inputs = {{ b = "b" }}
         "END_OF_STREAM reached the sink: {st}"
     );
 }
+
+/// A restarted SOURCE resumes where its previous instance stopped: the
+/// messages it already published (its output sequence numbers, persisted in
+/// its state file) are regenerated and dropped, not sent again. The sink sees
+/// every sample at most once, in order; what died in flight is a counted gap.
+#[test]
+fn killed_source_is_restarted_and_resumes_without_duplicates() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("src.toml");
+    std::fs::write(
+        &file,
+        format!(
+            r#"[pipeline]
+name = "{}"
+max_restarts = 2
+restart_backoff_ms = 100
+
+[stages.src]
+kind = "pattern_source"
+outputs = {{ imu = "src" }}
+count = 4000
+rate_hz = 1000.0
+
+[channels.src]
+type = "imu"
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ x = "src" }}
+"#,
+            unique("srcres")
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let mut run = spawn(&file, &out);
+    let t0 = Instant::now();
+    let victim = loop {
+        if let Some(&p) = stage_pids("src", &file).first() {
+            if t0.elapsed() > Duration::from_millis(2000) {
+                break p;
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "src never started");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // SAFETY: kill(2) on our own pipeline's stage
+    assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "pipeline hung after the crash"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
+    assert!(status.success(), "{status:?}\n{stderr}");
+    assert!(
+        stderr.contains("restarted source: resuming after the messages already published"),
+        "{stderr}"
+    );
+    let s = summary(&out);
+    assert_eq!(u(stage(&s, "src"), "restarts"), 1, "{s}");
+    let st: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap())
+            .unwrap();
+    let x = &st["x"];
+    assert_eq!(x["ended"], true, "{st}");
+    assert_eq!(x["non_increasing_t"], 0, "no sample twice: {st}");
+    let received = x["count"].as_u64().unwrap();
+    let gaps = u(stage(&s, "sink"), "gaps");
+    // the source published each sample once over both lives (one less if
+    // the kill fell between stamping a sample and counting it)
+    let published = u(stage(&s, "src"), "msgs_out");
+    assert!(published == 4000 || published == 3999, "{s}");
+    assert_eq!(
+        received + gaps,
+        4000,
+        "every sample once, or a counted gap: {s}"
+    );
+    assert!(gaps <= 1, "at most the sample in flight at the kill: {s}");
+    assert!(
+        (x["last_t_s"].as_f64().unwrap() - 3999.0 * 0.005).abs() < 1e-9,
+        "{st}"
+    );
+}

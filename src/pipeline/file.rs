@@ -8,6 +8,9 @@
 //! health_ms = 1000         # Health period
 //! max_restarts = 3         # per stage, before the supervisor gives up
 //! restart_backoff_ms = 200 # first restart delay, doubled per restart
+//! ready_timeout_ms = 10000 # a publisher waits this long for every consumer's ready handshake
+//! stall_timeout_ms = 10000 # a stage whose upstream all finished and that makes no progress
+//!                          # (and gets no END_OF_STREAM) this long fails the run
 //!
 //! [channels.imu]           # optional: per-channel settings (defaults below)
 //! type = "imu"             # optional; required only when no fixed-kind port implies it
@@ -105,6 +108,14 @@ pub struct Pipeline {
     pub health_ms: u64,
     pub max_restarts: u32,
     pub restart_backoff_ms: u64,
+    /// A publisher waits at most this long at start for the ready handshake
+    /// of every pipeline consumer of its outputs (then sends anyway; what does
+    /// not arrive is counted as undelivered).
+    pub ready_timeout_ms: u64,
+    /// A stage whose upstream stages have all finished, that still sends
+    /// heartbeats but makes no progress (received/published unchanged) and
+    /// has not finished for this long is reported and the run fails.
+    pub stall_timeout_ms: u64,
     pub channels: BTreeMap<String, Channel>,
     pub stages: Vec<StageInst>,
     /// Settings-key line numbers: "stages.NAME.KEY" -> line.
@@ -287,6 +298,8 @@ impl Pipeline {
         let mut health_ms = 1000u64;
         let mut max_restarts = 3u32;
         let mut restart_backoff_ms = 200u64;
+        let mut ready_timeout_ms = 10_000u64;
+        let mut stall_timeout_ms = 10_000u64;
         match root.get("pipeline").and_then(table_like) {
             None => c.err(
                 1,
@@ -329,10 +342,20 @@ impl Pipeline {
                             Some(x) if (1..=60_000).contains(&x) => restart_backoff_ms = x as u64,
                             _ => c.err(l, key, "expected an integer 1..=60000"),
                         },
+                        "ready_timeout_ms" => match v.and_then(|v| v.as_integer()) {
+                            Some(x) if (100..=600_000).contains(&x) => ready_timeout_ms = x as u64,
+                            _ => c.err(l, key, "expected an integer 100..=600000"),
+                        },
+                        "stall_timeout_ms" => match v.and_then(|v| v.as_integer()) {
+                            Some(x) if (500..=3_600_000).contains(&x) => {
+                                stall_timeout_ms = x as u64
+                            }
+                            _ => c.err(l, key, "expected an integer 500..=3600000"),
+                        },
                         _ => c.err(
                             l,
                             key,
-                            "unknown key (expected name, description, transport, tick_ms, health_ms, max_restarts, restart_backoff_ms)",
+                            "unknown key (expected name, description, transport, tick_ms, health_ms, max_restarts, restart_backoff_ms, ready_timeout_ms, stall_timeout_ms)",
                         ),
                     }
                 }
@@ -865,6 +888,8 @@ impl Pipeline {
             health_ms,
             max_restarts,
             restart_backoff_ms,
+            ready_timeout_ms,
+            stall_timeout_ms,
             channels,
             stages,
             lines,

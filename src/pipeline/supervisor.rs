@@ -139,8 +139,11 @@ struct Slot {
     silent_warned: bool,
     pids: Vec<u32>,
     term_sent: Option<Instant>,
-    /// When all upstream stages of this (restarted) stage had finished.
+    /// When all upstream stages of this stage had finished.
     upstream_done_at: Option<Instant>,
+    /// received + published + gaps of the last health, and when it last changed.
+    progress: u64,
+    progress_at: Instant,
     exit: String,
 }
 
@@ -199,6 +202,8 @@ impl<'a> Supervisor<'a> {
                 pids: Vec::new(),
                 term_sent: None,
                 upstream_done_at: None,
+                progress: 0,
+                progress_at: now,
                 exit: String::new(),
             })
             .collect();
@@ -248,6 +253,7 @@ impl<'a> Supervisor<'a> {
         slot.started = Some(now);
         slot.first_start.get_or_insert(now);
         slot.last_seen = now;
+        slot.progress_at = now;
         slot.silent_warned = false;
         Ok(())
     }
@@ -267,6 +273,13 @@ impl<'a> Supervisor<'a> {
                             .unwrap_or(false)
                             || slot.pids.last() == Some(&h.pid);
                         if pid_ok {
+                            let progress = h.received.iter().sum::<u64>()
+                                + h.published.iter().sum::<u64>()
+                                + h.gap_msgs.iter().sum::<u64>();
+                            if progress != slot.progress {
+                                slot.progress = progress;
+                                slot.progress_at = Instant::now();
+                            }
                             slot.last_health = Some(h);
                             slot.last_seen = Instant::now();
                             if slot.state == State::Starting && h.state >= stage_state::READY {
@@ -449,9 +462,16 @@ impl<'a> Supervisor<'a> {
                         self.signal(i, libc::SIGTERM);
                         self.slots[i].term_sent = Some(Instant::now());
                     }
-                    if let State::RestartAt(_) = self.slots[i].state {
-                        self.slots[i].state = State::Done;
-                        self.slots[i].exit = "stopped (was awaiting restart)".into();
+                    match self.slots[i].state {
+                        State::RestartAt(_) => {
+                            self.slots[i].state = State::Done;
+                            self.slots[i].exit = "stopped (was awaiting restart)".into();
+                        }
+                        State::NotStarted => {
+                            self.slots[i].state = State::Done;
+                            self.slots[i].exit = "not started (stop requested)".into();
+                        }
+                        _ => {}
                     }
                 }
             }
@@ -466,6 +486,14 @@ impl<'a> Supervisor<'a> {
                 if t.elapsed() > self.opts.drain_timeout * 2 {
                     tracing::error!("stages still alive after SIGTERM: SIGKILL");
                     self.kill_all();
+                    for s in self.slots.iter_mut() {
+                        if !matches!(s.state, State::Done | State::Failed) {
+                            s.state = State::Done;
+                            s.ended = Some(Instant::now());
+                            s.exit = "killed (did not drain after SIGTERM)".into();
+                        }
+                    }
+                    break;
                 }
             }
             if let Some(r) = self.reap(stopping.is_some()) {
@@ -506,8 +534,15 @@ impl<'a> Supervisor<'a> {
                     _ => {}
                 }
             }
+            self.track_upstream(now);
             if stopping.is_none() {
                 self.end_orphans(now);
+                if let Some(r) = self.check_stalls(now) {
+                    failure = Some(r);
+                    break;
+                }
+            } else {
+                self.end_drained(now);
             }
             if self
                 .slots
@@ -530,6 +565,130 @@ impl<'a> Supervisor<'a> {
         })
     }
 
+    /// Upstream stages (forward inputs only) of stage `i`.
+    fn upstream(&self, i: usize) -> Vec<usize> {
+        self.p.stages[i]
+            .inputs
+            .iter()
+            .filter(|p| p.connected() && !p.feedback)
+            .filter_map(|p| self.p.channels.get(&p.channel).map(|c| c.publisher.0))
+            .collect()
+    }
+
+    /// Set (or clear) `upstream_done_at` of every stage: when all its
+    /// upstream stages had finished.
+    fn track_upstream(&mut self, now: Instant) {
+        for i in 0..self.slots.len() {
+            let ups = self.upstream(i);
+            if ups.is_empty() || !ups.iter().all(|&u| self.slots[u].state == State::Done) {
+                self.slots[i].upstream_done_at = None;
+            } else if self.slots[i].upstream_done_at.is_none() {
+                self.slots[i].upstream_done_at = Some(now);
+            }
+        }
+    }
+
+    /// How long stage `i` has made no progress since all its upstream stages
+    /// finished (None while some upstream stage still runs).
+    ///
+    /// Only a stage that is alive in its loop counts: its heartbeats are
+    /// fresh (within 1.5 health periods). A stage busy in a long
+    /// end-of-stream computation sends none and is left alone (the hung
+    /// timeout watches it).
+    fn idle_after_upstream(&self, i: usize, now: Instant) -> Option<Duration> {
+        let s = &self.slots[i];
+        let done = s.upstream_done_at?;
+        let health = Duration::from_millis(self.p.health_ms);
+        if now.duration_since(s.last_seen) > health + health / 2 {
+            return None;
+        }
+        Some(now.duration_since(done.max(s.progress_at)))
+    }
+
+    /// A stage that still sends heartbeats, whose upstream stages have all
+    /// finished, and that has made no progress for `stall_timeout_ms` never
+    /// got its END_OF_STREAM (it was lost): the run fails with the reason
+    /// instead of waiting forever.
+    fn check_stalls(&mut self, now: Instant) -> Option<String> {
+        // Progress is seen once per health period: never judge faster.
+        let limit = Duration::from_millis(self.p.stall_timeout_ms.max(2 * self.p.health_ms));
+        for i in 0..self.slots.len() {
+            if self.slots[i].state != State::Running || self.slots[i].term_sent.is_some() {
+                continue;
+            }
+            let Some(idle) = self.idle_after_upstream(i, now) else {
+                continue;
+            };
+            if idle <= limit {
+                continue;
+            }
+            let st = &self.p.stages[i];
+            let h = self.slots[i].last_health.unwrap_or_default();
+            let received: u64 = h.received.iter().sum();
+            let gaps: u64 = h.gap_msgs.iter().sum();
+            let upstream_published: u64 = st
+                .inputs
+                .iter()
+                .filter(|p| p.connected() && !p.feedback)
+                .filter_map(|p| self.p.channels.get(&p.channel).map(|c| c.publisher))
+                .filter_map(|(u, o)| {
+                    self.slots[u]
+                        .last_health
+                        .map(|uh| uh.published.get(o).copied().unwrap_or(0))
+                })
+                .sum();
+            let missed = self.missed(i);
+            let reason = format!(
+                "stage `{}` stalled: no progress for {:.1} s after all its upstream stages finished, and no END_OF_STREAM (received {received}, gaps {gaps}, upstream published {upstream_published}, missed {missed}; stall_timeout_ms = {})",
+                st.name,
+                idle.as_secs_f64(),
+                self.p.stall_timeout_ms
+            );
+            tracing::error!(
+                stage = st.name.as_str(),
+                received,
+                gaps,
+                upstream_published,
+                missed,
+                "{reason}"
+            );
+            self.slots[i].state = State::Failed;
+            self.slots[i].ended = Some(now);
+            self.slots[i].exit = "failed: stalled (no END_OF_STREAM)".into();
+            return Some(reason);
+        }
+        None
+    }
+
+    /// While stopping: a stage whose upstream stages all finished and that
+    /// made no progress for two health periods is not waiting for anything that
+    /// can still come (its END_OF_STREAM was lost, e.g. in a crash): SIGTERM
+    /// it now (it drains what is queued and ends), instead of waiting for the
+    /// whole `drain_timeout`.
+    fn end_drained(&mut self, now: Instant) {
+        // Progress is seen once per health period: wait two of them.
+        let grace = Duration::from_millis(self.p.health_ms * 2).max(Duration::from_secs(1));
+        for i in 0..self.slots.len() {
+            if !matches!(self.slots[i].state, State::Running | State::Starting)
+                || self.slots[i].term_sent.is_some()
+            {
+                continue;
+            }
+            let Some(idle) = self.idle_after_upstream(i, now) else {
+                continue;
+            };
+            if idle > grace {
+                tracing::warn!(
+                    stage = self.p.stages[i].name.as_str(),
+                    idle_s = idle.as_secs_f64(),
+                    "stopping: upstream finished but no END_OF_STREAM arrived; SIGTERM (drain and end)"
+                );
+                self.signal(i, libc::SIGTERM);
+                self.slots[i].term_sent = Some(now);
+            }
+        }
+    }
+
     /// A restarted stage may have missed the END_OF_STREAM of an upstream
     /// stage that finished while it was down (the dead process consumed it,
     /// or it was sent before the new one subscribed). Once all its upstream
@@ -542,17 +701,9 @@ impl<'a> Supervisor<'a> {
                 continue;
             }
             let st = &self.p.stages[i];
-            let ups: Vec<usize> = st
-                .inputs
-                .iter()
-                .filter(|p| p.connected() && !p.feedback)
-                .filter_map(|p| self.p.channels.get(&p.channel).map(|c| c.publisher.0))
-                .collect();
-            if ups.is_empty() || !ups.iter().all(|&u| self.slots[u].state == State::Done) {
-                self.slots[i].upstream_done_at = None;
+            let Some(t) = self.slots[i].upstream_done_at else {
                 continue;
-            }
-            let t = *self.slots[i].upstream_done_at.get_or_insert(now);
+            };
             if now.duration_since(t) > ORPHAN_GRACE && self.slots[i].term_sent.is_none() {
                 tracing::warn!(
                     stage = st.name.as_str(),

@@ -293,6 +293,15 @@ pub trait Stage: Send {
     fn summary(&self) -> String {
         String::new()
     }
+
+    /// Sources only: true if a restarted instance regenerates exactly the
+    /// same messages in the same order (file replays, simulators). The
+    /// runtime then resumes it: the messages its previous instance already
+    /// published are dropped before sending (counted, logged), so nothing is
+    /// sent twice. A live source (a sensor) returns false.
+    fn resumable(&self) -> bool {
+        true
+    }
 }
 
 /// Helper for stages: tracks end-of-stream of non-feedback inputs.

@@ -12,13 +12,12 @@
 //! GNSS `t lat lon [deg] h [m] σN σE σD [m]` (7 columns) or with velocity
 //! `t lat lon h vN vE vD σN σE σD σvN σvE σvD` (13 columns).
 //!
-//! NOTE: parsing uses a minimal private reader until `io::kfgins` (helper
-//! "navsmooth") is merged into main; then `records()` switches to
-//! `io::kfgins::{ImuReader, GnssReader}` and the private reader goes away.
+//! Parsing is [`crate::io::kfgins`]'s ([`ImuReader`], [`GnssReader`]): every
+//! malformed line is an error naming the file, the line and what was expected.
 
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
+use crate::io::kfgins::{GnssReader, ImuReader};
 use crate::msg::*;
 use crate::stages::api::{
     check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
@@ -40,96 +39,17 @@ pub const SPEC: StageSpec = StageSpec {
     role: Role::Source,
 };
 
-const DEG: f64 = std::f64::consts::PI / 180.0;
 const WEEK_S: f64 = 604_800.0;
 
-/// Minimal line reader: whitespace/comma separated floats, `#` comments.
-struct Lines {
-    path: PathBuf,
-    r: std::io::BufReader<std::fs::File>,
-    buf: String,
-    line: u64,
-    vals: [f64; 16],
-}
-
-impl Lines {
-    fn open(path: &Path) -> anyhow::Result<Self> {
-        let f = std::fs::File::open(path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", path.display()))?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            r: std::io::BufReader::with_capacity(1 << 16, f),
-            buf: String::with_capacity(256),
-            line: 0,
-            vals: [0.0; 16],
-        })
-    }
-    /// Next data line: number of columns parsed into `vals`.
-    fn next(&mut self) -> anyhow::Result<Option<usize>> {
-        loop {
-            self.buf.clear();
-            let n = self.r.read_line(&mut self.buf).map_err(|e| {
-                anyhow::anyhow!("{}:{}: read error: {e}", self.path.display(), self.line + 1)
-            })?;
-            if n == 0 {
-                return Ok(None);
-            }
-            self.line += 1;
-            let s = self.buf.trim();
-            if s.is_empty() || s.starts_with('#') || s.starts_with('%') || s.starts_with("//") {
-                continue;
-            }
-            let mut k = 0;
-            for tok in s
-                .split(|c: char| c == ',' || c.is_whitespace())
-                .filter(|t| !t.is_empty())
-            {
-                if k >= self.vals.len() {
-                    anyhow::bail!(
-                        "{}:{}: too many columns (at most {})",
-                        self.path.display(),
-                        self.line,
-                        self.vals.len()
-                    );
-                }
-                self.vals[k] = tok.parse::<f64>().map_err(|_| {
-                    anyhow::anyhow!(
-                        "{}:{}: column {}: `{tok}` is not a number",
-                        self.path.display(),
-                        self.line,
-                        k + 1
-                    )
-                })?;
-                if !self.vals[k].is_finite() {
-                    anyhow::bail!(
-                        "{}:{}: column {}: not finite",
-                        self.path.display(),
-                        self.line,
-                        k + 1
-                    );
-                }
-                k += 1;
-            }
-            return Ok(Some(k));
-        }
-    }
-    fn err(&self, msg: impl std::fmt::Display) -> anyhow::Error {
-        anyhow::anyhow!("{}:{}: {msg}", self.path.display(), self.line)
-    }
-}
-
 pub struct KfginsSource {
-    imu: Lines,
-    gnss: Option<Lines>,
-    imudatalen: usize,
+    imu: ImuReader,
+    gnss: Option<GnssReader>,
     week_s: f64,
     batch: usize,
     realtime: bool,
     publish_odo: bool,
     next_imu: Option<(ImuSample, Option<OdoSample>)>,
     next_gnss: Option<GnssFix>,
-    prev_imu_t: Option<f64>,
-    prev_gnss_t: Option<f64>,
     imu_done: bool,
     gnss_done: bool,
     start: Option<(f64, f64)>,
@@ -159,13 +79,21 @@ impl KfginsSource {
                 ctx.base_dir.join(p)
             }
         };
+        let imudatalen = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
+        if imudatalen != 7 && imudatalen != 8 {
+            return Err(SettingError::new(
+                "imudatalen",
+                "expected 7 or 8 (8: odometer speed column)",
+            )
+            .into());
+        }
         let imu_path = resolve(setting::req_str(settings, "imu_file")?);
-        let imu =
-            Lines::open(&imu_path).map_err(|e| SettingError::new("imu_file", format!("{e:#}")))?;
+        let imu = ImuReader::open_with_len(&imu_path, imudatalen)
+            .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
         let gnss = match setting::str(settings, "gnss_file")? {
             Some(g) => Some(
-                Lines::open(&resolve(g))
-                    .map_err(|e| SettingError::new("gnss_file", format!("{e:#}")))?,
+                GnssReader::open(resolve(g))
+                    .map_err(|e| SettingError::new("gnss_file", e.to_string()))?,
             ),
             None => None,
         };
@@ -178,14 +106,6 @@ impl KfginsSource {
             return Err(
                 SettingError::new("gnss_file", "given but output `gnss` is not connected").into(),
             );
-        }
-        let imudatalen = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
-        if imudatalen != 7 && imudatalen != 8 {
-            return Err(SettingError::new(
-                "imudatalen",
-                "expected 7 or 8 (8: odometer speed column)",
-            )
-            .into());
         }
         let odo_connected = ctx.outputs_connected.get(OUT_ODO).copied().unwrap_or(false);
         if odo_connected && imudatalen != 8 {
@@ -200,15 +120,12 @@ impl KfginsSource {
             imu,
             gnss_done: gnss.is_none(),
             gnss,
-            imudatalen,
             week_s,
             batch: setting::u64(settings, "batch")?.unwrap_or(1024).max(1) as usize,
             realtime: setting::bool(settings, "realtime")?.unwrap_or(false) || ctx.live,
             publish_odo: odo_connected,
             next_imu: None,
             next_gnss: None,
-            prev_imu_t: None,
-            prev_gnss_t: None,
             imu_done: false,
             start: None,
             n_imu: 0,
@@ -221,56 +138,19 @@ impl KfginsSource {
         if self.next_imu.is_some() || self.imu_done {
             return Ok(());
         }
-        let Some(n) = self.imu.next()? else {
-            self.imu_done = true;
-            return Ok(());
-        };
-        if n < self.imudatalen {
-            return Err(self.imu.err(format!(
-                "expected {} columns (t s, dθ xyz rad, dv xyz m/s{}), found {n}",
-                self.imudatalen,
-                if self.imudatalen == 8 {
-                    ", odo m/s"
-                } else {
-                    ""
-                }
-            )));
-        }
-        let v = self.imu.vals;
-        let t = v[0] + self.week_s;
-        let dt = match self.prev_imu_t {
-            Some(p) if t <= p => {
-                return Err(self.imu.err(format!(
-                    "time {} s is not after the previous {} s",
-                    v[0],
-                    p - self.week_s
-                )))
+        match self.imu.next() {
+            None => self.imu_done = true,
+            Some(Err(e)) => return Err(e.into()),
+            Some(Ok(r)) => {
+                let mut imu = r.to_msg();
+                imu.header.t_s += self.week_s;
+                let odo = r.odo_msg().map(|mut o| {
+                    o.header.t_s += self.week_s;
+                    o
+                });
+                self.next_imu = Some((imu, odo));
             }
-            Some(p) => t - p,
-            None => 0.0,
-        };
-        self.prev_imu_t = Some(t);
-        let header = Header {
-            t_s: t,
-            ..Default::default()
-        };
-        let imu = ImuSample {
-            header,
-            dtheta_rad: [v[1], v[2], v[3]],
-            dvel_mps: [v[4], v[5], v[6]],
-            dt_s: dt,
-            status: 0,
-            _pad: 0,
-        };
-        let odo = (self.imudatalen == 8).then(|| OdoSample {
-            header,
-            ddist_m: v[7] * dt,
-            dt_s: dt,
-            speed_mps: v[7],
-            status: 0,
-            _pad: 0,
-        });
-        self.next_imu = Some((imu, odo));
+        }
         Ok(())
     }
 
@@ -281,52 +161,15 @@ impl KfginsSource {
         let Some(g) = self.gnss.as_mut() else {
             return Ok(());
         };
-        let Some(n) = g.next()? else {
-            self.gnss_done = true;
-            return Ok(());
-        };
-        if n != 7 && n != 13 {
-            return Err(g.err(format!(
-                "expected 7 columns (t, lat lon deg, h m, σN σE σD m) or 13 (with vN vE vD m/s before the σ, σv after), found {n}"
-            )));
-        }
-        let v = g.vals;
-        if !(-90.0..=90.0).contains(&v[1]) || !(-360.0..=360.0).contains(&v[2]) {
-            return Err(g.err("latitude/longitude out of range (expected degrees)"));
-        }
-        let t = v[0] + self.week_s;
-        if let Some(p) = self.prev_gnss_t {
-            if t <= p {
-                return Err(g.err(format!(
-                    "time {} s is not after the previous {} s",
-                    v[0],
-                    p - self.week_s
-                )));
+        match g.next() {
+            None => self.gnss_done = true,
+            Some(Err(e)) => return Err(e.into()),
+            Some(Ok(r)) => {
+                let mut fix = r.to_msg();
+                fix.header.t_s += self.week_s;
+                self.next_gnss = Some(fix);
             }
         }
-        self.prev_gnss_t = Some(t);
-        let (std_at, has_vel) = if n == 7 { (4, false) } else { (7, true) };
-        let mut fix = GnssFix {
-            header: Header {
-                t_s: t,
-                ..Default::default()
-            },
-            lat_rad: v[1] * DEG,
-            lon_rad: v[2] * DEG,
-            h_m: v[3],
-            pos_std_ned_m: [v[std_at], v[std_at + 1], v[std_at + 2]],
-            quality: gnss_quality::RTK_FIXED,
-            ..Default::default()
-        };
-        if has_vel {
-            fix.has_vel = 1;
-            fix.vel_ned_mps = [v[4], v[5], v[6]];
-            fix.vel_std_ned_mps = [v[10], v[11], v[12]];
-        }
-        if fix.pos_std_ned_m.iter().any(|s| *s <= 0.0) {
-            return Err(g.err("position std must be positive (m)"));
-        }
-        self.next_gnss = Some(fix);
         Ok(())
     }
 }
@@ -487,6 +330,56 @@ mod tests {
         let mut out = Rec::default();
         let e = s.on_tick(0.0, &mut out).unwrap_err().to_string();
         assert!(e.contains("imu.txt:3: column 4"), "{e}");
+    }
+
+    #[test]
+    fn gnss_errors_name_file_and_line_and_gps_week_offsets_time() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(
+            d.path().join("imu.txt"),
+            "10.0 0 0 0 0 0 0 1.5\n10.01 0 0 0 0 0 0 2.0\n",
+        )
+        .unwrap();
+        std::fs::write(
+            d.path().join("gnss.txt"),
+            "10.0 30 114 20 0.01 0.01 0.02\n10.5 30 114 20 0.01 0.01 0.02\n11.0 95 114 20 0.01 0.01 0.02\n",
+        )
+        .unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("imudatalen".into(), toml::Value::Integer(8));
+        set.insert("gps_week".into(), toml::Value::Integer(2000));
+        let c = StageContext {
+            base_dir: d.path().to_path_buf(),
+            outputs_connected: vec![true, true, true],
+            ..Default::default()
+        };
+        let mut s = KfginsSource::new(&set, &c).unwrap();
+        #[derive(Default)]
+        struct All(Vec<(usize, f64, f64)>);
+        impl Output for All {
+            fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
+                let v = match msg {
+                    MsgRef::Odo(o) => o.ddist_m,
+                    _ => 0.0,
+                };
+                self.0.push((port, msg.header().t_s, v));
+            }
+        }
+        let mut out = All::default();
+        let e = s.on_tick(0.0, &mut out).unwrap_err().to_string();
+        assert!(e.contains("gnss.txt:3: column 2 (lat deg)"), "{e}");
+        let w = 2000.0 * 604_800.0;
+        // imu 10.0 + odo, gnss 10.0, imu 10.01 + odo (ddist = 2.0 m/s * 0.01 s)
+        assert_eq!(out.0[0], (OUT_IMU, w + 10.0, 0.0));
+        assert_eq!(out.0[1], (OUT_ODO, w + 10.0, 0.0));
+        assert_eq!(out.0[2], (OUT_GNSS, w + 10.0, 0.0));
+        assert_eq!((out.0[3].0, out.0[3].1), (OUT_IMU, w + 10.01));
+        assert_eq!(out.0[4].0, OUT_ODO);
+        assert!((out.0[4].2 - 2.0 * 0.01).abs() < 1e-9, "{:?}", out.0[4]);
+        assert_eq!((out.0[5].0, out.0[5].1), (OUT_GNSS, w + 10.5));
+        assert_eq!(out.0.len(), 6);
     }
 
     #[test]

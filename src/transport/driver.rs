@@ -38,6 +38,12 @@ pub trait OutPort {
     fn expected(&self) -> usize;
     /// Wake the consumers (after a batch of sends).
     fn notify(&mut self) {}
+    /// Ready handshake (shm): connect our side to every consumer and ask them
+    /// to confirm that theirs is attached. No-op where connections exist
+    /// before the first send (inproc).
+    fn probe_ready(&mut self) -> anyhow::Result<()> {
+        Ok(())
+    }
 }
 
 /// Sink for `Health` messages (the `health` channel, or a test collector).
@@ -63,6 +69,10 @@ pub struct Outputs<'c, 'p> {
     name: &'c str,
     alarm_at: Instant,
     alarms_suppressed: u64,
+    /// Resume of a restarted source: messages per output still to drop
+    /// (already published by the previous instance), and how many were.
+    resume_skip: [u64; crate::msg::MAX_PORTS],
+    resume_skipped: [u64; crate::msg::MAX_PORTS],
 }
 
 impl Output for Outputs<'_, '_> {
@@ -81,6 +91,12 @@ impl Output for Outputs<'_, '_> {
         let Some(p) = slot else {
             return; // unconnected optional port: no-op
         };
+        if self.resume_skip[port] > 0 {
+            // published before the restart: drop, do not send twice
+            self.resume_skip[port] -= 1;
+            self.resume_skipped[port] += 1;
+            return;
+        }
         if msg.kind() != p.kind() {
             if self.error.is_none() {
                 self.error = Some(anyhow::anyhow!(
@@ -150,7 +166,16 @@ impl Outputs<'_, '_> {
                 let v = T::default();
                 p.send(crate::transport::Message::as_msg_ref(&v), &mut |h| counters.stamp_eos(o, kind, h))?
             });
-            self.counters.on_sent(o, msg, p.expected(), true);
+            let expected = p.expected();
+            if !self.counters.on_sent(o, msg, expected, true) {
+                tracing::warn!(
+                    stage = self.name,
+                    port = o,
+                    recipients = msg,
+                    expected,
+                    "ALARM: END_OF_STREAM reached fewer consumers than expected (undelivered)"
+                );
+            }
             p.notify();
         }
         Ok(())
@@ -217,7 +242,22 @@ pub fn run_loop<'p>(
         name: cfg.name,
         alarm_at: Instant::now(),
         alarms_suppressed: 0,
+        resume_skip: [0; crate::msg::MAX_PORTS],
+        resume_skipped: [0; crate::msg::MAX_PORTS],
     };
+    // A restarted source resumes after what its previous instance published
+    // (the output sequence numbers it used, persisted in its state file).
+    if cfg.role == Role::Source && outs.counters.restarts > 0 && stage.resumable() {
+        let next = outs.counters.p().out_next_seq;
+        let n = outs.ports.len().min(crate::msg::MAX_PORTS);
+        outs.resume_skip[..n].copy_from_slice(&next[..n]);
+        tracing::warn!(
+            stage = cfg.name,
+            restarts = outs.counters.restarts,
+            skip = ?&outs.resume_skip[..n],
+            "restarted source: resuming after the messages already published (they are regenerated and dropped, not sent again)"
+        );
+    }
     let n_in = inputs.len();
     let mut ended = vec![false; n_in];
     for (i, p) in inputs.iter().enumerate() {
@@ -358,6 +398,7 @@ pub fn run_loop<'p>(
         msgs_out = outs.counters.total_out(),
         gaps = outs.counters.total_gaps(),
         undelivered = outs.counters.total_undelivered(),
+        resume_skipped = outs.resume_skipped.iter().sum::<u64>(),
         wall_s = t0.elapsed().as_secs_f64(),
         summary = summary.as_str(),
         "stage finished"

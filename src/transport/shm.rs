@@ -11,6 +11,7 @@
 //! | `railnav/P/<channel>` | publish-subscribe | the channel's struct (`type_name` e.g. `railnav.ImuSample.v1`) | from `[channels.<channel>]`: `subscriber_max_buffer_size = buffer` (default 1024), `history_size = history` (default 0), `enable_safe_overflow = (overflow == "drop_oldest")`, `max_publishers = 2`, `max_subscribers = consumers + 1` (block / drop_newest) or `consumers + 8` (drop_oldest), `max_nodes = 64` |
 //! | `railnav/P/<channel>` | event | – | `max_notifiers = 4`, `max_listeners = 16`, `max_nodes = 64`, `event_id_max_value = 7`, `notifier_created_event = 1`, `notifier_dropped_event = 2`, `notifier_dead_event = 3`, no deadline. Data events use id 0. |
 //! | `railnav/P/<channel>/tap` | publish-subscribe | same struct | `subscriber_max_buffer_size = buffer`, `history_size = 0`, `enable_safe_overflow = true`, `max_publishers = 2`, `max_subscribers = 8`, `max_nodes = 64` |
+//! | `railnav/P/<channel>/ready` | event | – | `max_notifiers = 32`, `max_listeners = 4`, `max_nodes = 64`, `event_id_max_value = 63`, no deadline. Pipeline consumers notify their consumer index (the ready handshake, below). |
 //! | `railnav/P/<channel>/tap` | event | – | as the channel's event service |
 //! | `railnav/P/health` | publish-subscribe | `railnav.Health.v1` | `subscriber_max_buffer_size = 256`, `history_size = 0`, `enable_safe_overflow = true`, `max_publishers = 2·stages + 2`, `max_subscribers = 8`, `max_nodes = 64` |
 //! | `railnav/P/health` | event | – | as above, but `max_notifiers = 2·stages + 2` |
@@ -28,6 +29,34 @@
 //! yet cleaned up must not hang the publisher forever) and counts the sample as
 //! undelivered; `drop_newest` = `safe_overflow = false` + `DiscardData`;
 //! `drop_oldest` = `safe_overflow = true`.
+//!
+//! # Ready handshake (lossless start)
+//!
+//! iceoryx2 0.10 connects a subscriber to a publisher lazily: the publisher
+//! creates its side of the zero-copy connection on its first `send()`, the
+//! subscriber attaches its side only on its next `receive()` (or
+//! `update_connections()`). Until then `number_of_subscribers()` already
+//! counts the subscriber, but the connection is half-open: the first
+//! `buffer` samples queue up, every later one is dropped at once
+//! (`send()` returns 0: `NoConnectedReceiverAndBufferIsFull`), and if the
+//! publisher exits before the subscriber attached, the half-open connection
+//! is removed with everything queued in it, END_OF_STREAM included. A
+//! subscriber that was not scheduled for a few milliseconds (heavy load) then
+//! receives nothing, ever (the intermittent hang of the mcap_replay ->
+//! recorder test).
+//!
+//! So before its first send every stage runs a handshake per output: it
+//! waits until `number_of_subscribers() >= consumers`, calls
+//! `update_connections()`, notifies event id 4 (`EVENT_READY_PROBE`) on the
+//! channel's event service, and repeats the probe every 20 ms until every
+//! pipeline consumer answered on `railnav/P/<channel>/ready` with its
+//! consumer index as event id. A consumer answers a probe (in its stage loop,
+//! and while it waits for its own consumers) only after calling
+//! `update_connections()` on that input, i.e. after its side of the
+//! connection is attached; from then on a full buffer blocks the publisher
+//! instead of dropping. After `ready_timeout_ms` the stage sends anyway and
+//! logs an ALARM; every send that reaches fewer consumers than expected is
+//! counted as `undelivered` and logged (ALARM, at most once a second).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -36,6 +65,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
@@ -58,6 +88,14 @@ pub const EVENT_NOTIFIER_DROPPED: usize = 2;
 pub const EVENT_NOTIFIER_DEAD: usize = 3;
 pub const HEALTH_BUFFER: usize = 256;
 pub const TAP_MAX_SUBSCRIBERS: usize = 8;
+/// Event id of the ready probe a publisher sends on its data event service.
+pub const EVENT_READY_PROBE: usize = 4;
+/// `<channel>/ready` event service settings (see the module table).
+pub const READY_MAX_NOTIFIERS: usize = 32;
+pub const READY_MAX_LISTENERS: usize = 4;
+pub const READY_ID_MAX: usize = 63;
+/// Interval between two ready probes of a waiting publisher.
+const READY_PROBE_EVERY: Duration = Duration::from_millis(20);
 
 /// The settings of one channel's services, derived from the pipeline file.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -197,6 +235,28 @@ pub fn open_channel<T: Message>(
     })
 }
 
+/// The `<channel>/ready` event service of the ready handshake (consumers
+/// notify their consumer index; the publisher listens).
+pub fn open_ready(
+    node: &Node<ipc::Service>,
+    desc: &ChannelDesc,
+) -> anyhow::Result<EventFactory<ipc::Service>> {
+    let svc = format!("{}/ready", desc.service);
+    let name: ServiceName = svc
+        .as_str()
+        .try_into()
+        .map_err(|e| anyhow::anyhow!("invalid service name `{svc}`: {e:?}"))?;
+    node.service_builder(&name)
+        .event()
+        .max_notifiers(READY_MAX_NOTIFIERS)
+        .max_listeners(READY_MAX_LISTENERS)
+        .max_nodes(MAX_NODES)
+        .event_id_max_value(READY_ID_MAX)
+        .disable_deadline()
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("open event service `{svc}`: {e:?}"))
+}
+
 /// Node name of a stage (or `supervisor`) of a pipeline.
 pub fn node_name(pipeline: &str, who: &str) -> String {
     format!("railnav.{pipeline}.{who}")
@@ -265,7 +325,7 @@ pub fn alive_nodes_with_prefix(prefix: &str) -> Vec<(String, u32)> {
 // ports
 
 struct ShmIn<T: Message> {
-    sub: Subscriber<ipc::Service, T, ()>,
+    sub: std::rc::Rc<Subscriber<ipc::Service, T, ()>>,
     pending: Option<Sample<ipc::Service, T, ()>>,
     service: String,
 }
@@ -398,6 +458,18 @@ impl<T: Message> OutPort for ShmOut<T> {
     fn expected(&self) -> usize {
         self.expected
     }
+    fn probe_ready(&mut self) -> anyhow::Result<()> {
+        // Our side of every connection first, then ask for the handshake.
+        self.main
+            .publisher
+            .update_connections()
+            .map_err(|e| anyhow::anyhow!("update connections of `{}`: {e:?}", self.main.service))?;
+        let _ = self
+            .main
+            .notifier
+            .notify_with_custom_event_id(EventId::new(EVENT_READY_PROBE));
+        Ok(())
+    }
     fn notify(&mut self) {
         if self.dirty {
             self.notify_now();
@@ -498,33 +570,63 @@ pub fn run_stage_with(
         restarts,
     )?;
 
-    // Inputs: subscriber + listener; receive() right after creation.
+    // Inputs: subscriber + listener + ready notifier; receive() right after
+    // creation.
     let mut inputs: Vec<Option<Box<dyn InPort>>> = Vec::new();
     let mut listeners: Vec<Listener<ipc::Service>> = Vec::new();
+    let mut acks: Vec<ReadyAck> = Vec::new();
     let mut keep_in: Vec<Box<dyn std::any::Any>> = Vec::new();
-    for port in &st.inputs {
+    for (pi, port) in st.inputs.iter().enumerate() {
         if !port.connected() {
             inputs.push(None);
             continue;
         }
         let desc = ChannelDesc::data(p, &port.channel)?;
-        let (inp, listener) = crate::with_msg_type!(port.kind, T => {
+        let index = p
+            .channels
+            .get(&port.channel)
+            .and_then(|c| c.consumers.iter().position(|&(s, q)| s == si && q == pi))
+            .ok_or_else(|| {
+                anyhow::anyhow!("stage `{name}` is no consumer of `{}`", port.channel)
+            })?;
+        anyhow::ensure!(
+            index <= READY_ID_MAX,
+            "channel `{}` has more than {} consumers",
+            port.channel,
+            READY_ID_MAX + 1
+        );
+        let ready = open_ready(&node, &desc)?;
+        let notifier = ready
+            .notifier_builder()
+            .default_event_id(EventId::new(index))
+            .create()
+            .map_err(|e| anyhow::anyhow!("create ready notifier on `{}`: {e:?}", desc.service))?;
+        keep_in.push(Box::new(ready));
+        let (inp, listener, conn) = crate::with_msg_type!(port.kind, T => {
             let ch = open_channel::<T>(&node, &desc)?;
             let sub = ch.pubsub.subscriber_builder().buffer_size(desc.buffer).create()
                 .map_err(|e| anyhow::anyhow!("create subscriber on `{}`: {e:?}", desc.service))?;
+            let sub = std::rc::Rc::new(sub);
             let pending = sub.receive().map_err(|e| anyhow::anyhow!("receive on `{}`: {e:?}", desc.service))?;
             let listener = ch.event.listener_builder().create()
                 .map_err(|e| anyhow::anyhow!("create listener on `{}`: {e:?}", desc.service))?;
             keep_in.push(Box::new(ch));
-            (Box::new(ShmIn::<T> { sub, pending, service: desc.service.clone() }) as Box<dyn InPort>, listener)
+            let conn: std::rc::Rc<dyn UpdateConnections> = sub.clone();
+            (Box::new(ShmIn::<T> { sub, pending, service: desc.service.clone() }) as Box<dyn InPort>, listener, conn)
         });
         inputs.push(Some(inp));
         listeners.push(listener);
+        acks.push(ReadyAck {
+            conn,
+            notifier,
+            service: desc.service.clone(),
+            acked: 0,
+        });
     }
-    // Outputs: publisher (+ tap) + notifier.
+    // Outputs: publisher (+ tap) + notifier + ready listener.
     let mut outputs: Vec<Option<Box<dyn OutPort>>> = Vec::new();
-    let mut waits: Vec<(String, Box<dyn Fn() -> usize>, usize)> = Vec::new();
-    for port in &st.outputs {
+    let mut waits: Vec<ReadyWait> = Vec::new();
+    for (o, port) in st.outputs.iter().enumerate() {
         if !port.connected() {
             outputs.push(None);
             continue;
@@ -535,6 +637,12 @@ pub fn run_stage_with(
             .get(&port.channel)
             .map(|c| c.tap)
             .unwrap_or(false);
+        let ready = open_ready(&node, &desc)?;
+        let ready_listener = ready
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("create ready listener on `{}`: {e:?}", desc.service))?;
+        keep_in.push(Box::new(ready));
         let out = crate::with_msg_type!(port.kind, T => {
             let ch = open_channel::<T>(&node, &desc)?;
             let main = make_pub(&ch, stop)?;
@@ -547,7 +655,14 @@ pub fn run_stage_with(
             let expected = desc.internal_consumers;
             let ch = std::rc::Rc::new(ch);
             let chc = ch.clone();
-            waits.push((desc.service.clone(), Box::new(move || chc.pubsub.dynamic_config().number_of_subscribers()), expected));
+            waits.push(ReadyWait {
+                port: o,
+                service: desc.service.clone(),
+                subscribers: Box::new(move || chc.pubsub.dynamic_config().number_of_subscribers()),
+                expected,
+                listener: ready_listener,
+                acked: 0,
+            });
             keep_in.push(Box::new(ch));
             Box::new(ShmOut::<T> { main, tap, expected, dirty: false, last_notify: Instant::now() - NOTIFY_MIN_GAP }) as Box<dyn OutPort>
         });
@@ -572,25 +687,21 @@ pub fn run_stage_with(
         .attach_interval(tick)
         .map_err(|e| anyhow::anyhow!("attach interval: {e:?}"))?;
 
-    // Ready: tell the supervisor, then wait for our consumers to attach.
+    // Ready: tell the supervisor, then run the ready handshake with our
+    // consumers (answering our own upstream's probes meanwhile: the
+    // mech <-> filter loop waits on both sides).
     counters.state = stage_state::READY;
     health.send(&counters.health(std::process::id(), 0, wall_s()));
-    let deadline = Instant::now() + Duration::from_secs(10);
-    for (svc, n, expected) in &waits {
-        while n() < *expected {
-            if Instant::now() > deadline || stop.load(Ordering::Relaxed) {
-                tracing::warn!(
-                    stage = name,
-                    service = svc.as_str(),
-                    have = n(),
-                    expected,
-                    "consumers missing at start"
-                );
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
+    test_knob_delay(name);
+    ready_handshake(
+        name,
+        &mut waits,
+        &mut outputs,
+        &listeners,
+        &mut acks,
+        Duration::from_millis(p.ready_timeout_ms),
+        stop,
+    )?;
     tracing::info!(
         stage = name,
         kind = st.kind.as_str(),
@@ -614,11 +725,7 @@ pub fn run_stage_with(
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
                 .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
         }
-        for l in &listeners {
-            l.try_wait(|_| {})
-                .map_err(|e| anyhow::anyhow!("listener: {e:?}"))?;
-        }
-        Ok(())
+        consume_events(&listeners, &mut acks)
     };
     let ending = driver::run_loop(
         &cfg,
@@ -631,6 +738,161 @@ pub fn run_stage_with(
     )?;
     drop(guards);
     Ok(ending)
+}
+
+/// The consumer side of the ready handshake of one input.
+struct ReadyAck {
+    conn: std::rc::Rc<dyn UpdateConnections>,
+    notifier: Notifier<ipc::Service>,
+    service: String,
+    acked: u64,
+}
+
+/// The publisher side of the ready handshake of one output.
+struct ReadyWait {
+    port: usize,
+    service: String,
+    subscribers: Box<dyn Fn() -> usize>,
+    expected: usize,
+    listener: Listener<ipc::Service>,
+    /// Bit k: consumer k answered.
+    acked: u64,
+}
+
+impl ReadyWait {
+    fn complete(&self) -> bool {
+        self.expected == 0 || (self.acked.count_ones() as usize) >= self.expected
+    }
+}
+
+/// Consume the pending events of every input listener; answer ready probes
+/// (after attaching our side of the input's connections).
+fn consume_events(
+    listeners: &[Listener<ipc::Service>],
+    acks: &mut [ReadyAck],
+) -> anyhow::Result<()> {
+    for (l, a) in listeners.iter().zip(acks.iter_mut()) {
+        let mut probed = false;
+        l.try_wait(|e| {
+            if e.id.as_value() == EVENT_READY_PROBE {
+                probed = true;
+            }
+        })
+        .map_err(|e| anyhow::anyhow!("listener: {e:?}"))?;
+        if probed {
+            if let Err(e) = a.conn.update_connections() {
+                tracing::warn!(service = a.service.as_str(), error = ?e, "cannot attach to the publisher (ready probe not answered)");
+                continue;
+            }
+            let _ = a.notifier.notify();
+            if a.acked == 0 {
+                tracing::debug!(service = a.service.as_str(), "answered ready probe");
+            }
+            a.acked += 1;
+        }
+    }
+    Ok(())
+}
+
+/// Hold every send until each pipeline consumer of each output confirmed
+/// that its side of the connection is attached (see the module docs).
+fn ready_handshake(
+    name: &str,
+    waits: &mut [ReadyWait],
+    outputs: &mut [Option<Box<dyn OutPort>>],
+    listeners: &[Listener<ipc::Service>],
+    acks: &mut [ReadyAck],
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let deadline = t0 + timeout;
+    let mut next_probe = t0;
+    let no_handshake = std::env::var_os("RAILNAV_TEST_NO_READY_HANDSHAKE").is_some();
+    loop {
+        consume_events(listeners, acks)?;
+        let now = Instant::now();
+        let probe = now >= next_probe;
+        if probe {
+            next_probe = now + READY_PROBE_EVERY;
+        }
+        let mut all = true;
+        for w in waits.iter_mut() {
+            if no_handshake {
+                // test knob: the old start (count subscribers only)
+                if (w.subscribers)() < w.expected {
+                    all = false;
+                }
+                continue;
+            }
+            let mut got = 0u64;
+            w.listener
+                .try_wait(|e| {
+                    let id = e.id.as_value();
+                    if id < 64 {
+                        got |= 1 << id;
+                    }
+                })
+                .map_err(|e| anyhow::anyhow!("ready listener on `{}`: {e:?}", w.service))?;
+            w.acked |= got;
+            if w.complete() {
+                continue;
+            }
+            all = false;
+            if probe && (w.subscribers)() >= w.expected {
+                if let Some(Some(o)) = outputs.get_mut(w.port) {
+                    o.probe_ready()?;
+                }
+            }
+        }
+        if all {
+            if !waits.is_empty() {
+                tracing::debug!(
+                    stage = name,
+                    wait_ms = t0.elapsed().as_secs_f64() * 1e3,
+                    "every consumer ready"
+                );
+            }
+            return Ok(());
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        if now > deadline {
+            for w in waits.iter().filter(|w| !w.complete()) {
+                tracing::error!(
+                    stage = name,
+                    service = w.service.as_str(),
+                    subscribers = (w.subscribers)(),
+                    ready = w.acked.count_ones(),
+                    expected = w.expected,
+                    timeout_s = timeout.as_secs_f64(),
+                    "ALARM: consumers not ready at start; sending anyway (what they miss is counted as undelivered)"
+                );
+            }
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Test-only knob `RAILNAV_TEST_STAGE_DELAY_MS=stage:ms[,stage:ms]`: the
+/// named stage sleeps this long after reporting READY, before it touches its
+/// ports again (a subscriber that is not scheduled, as under heavy load).
+fn test_knob_delay(name: &str) {
+    let Ok(v) = std::env::var("RAILNAV_TEST_STAGE_DELAY_MS") else {
+        return;
+    };
+    for item in v.split(',') {
+        if let Some((s, ms)) = item.split_once(':') {
+            if s.trim() == name {
+                if let Ok(ms) = ms.trim().parse::<u64>() {
+                    tracing::warn!(stage = name, delay_ms = ms, "test knob: delaying the stage");
+                    std::thread::sleep(Duration::from_millis(ms));
+                }
+            }
+        }
+    }
 }
 
 fn wall_s() -> f64 {
