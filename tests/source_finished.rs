@@ -153,3 +153,126 @@ fn a_second_run_of_the_same_pipeline_is_refused() {
     assert!(!o.status.success(), "{}", show(&o));
     assert!(show(&o).contains("is already running"), "{}", show(&o));
 }
+
+/// `railnav run` with extra environment (test knobs), in the background.
+fn spawn_env(
+    file: &std::path::Path,
+    out: &std::path::Path,
+    env: &[(&str, &str)],
+) -> std::process::Child {
+    std::fs::create_dir_all(out).unwrap();
+    let so = std::fs::File::create(out.join("run.stdout")).unwrap();
+    let se = std::fs::File::create(out.join("run.stderr")).unwrap();
+    std::process::Command::new(railnav())
+        .arg("run")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .env("RUST_LOG", "info")
+        .envs(env.iter().copied())
+        .stdout(std::process::Stdio::from(so))
+        .stderr(std::process::Stdio::from(se))
+        .spawn()
+        .expect("spawn railnav run")
+}
+
+/// Waits (bounded) for the supervisor to exit; returns its status and log.
+fn wait_exit(
+    child: &mut std::process::Child,
+    out: &std::path::Path,
+) -> (std::process::ExitStatus, String) {
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("supervisor did not exit");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let log = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
+    (status, log)
+}
+
+/// SIGTERM while the supervisor is still starting stages: the stages not yet
+/// started are not started, the rest drain, exit 0 (this used to loop
+/// forever: never-started stages never counted as done).
+#[test]
+fn sigterm_during_start_exits_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.toml");
+    std::fs::write(
+        &file,
+        pipeline(&unique("sigstart"), "shm", 1_000_000, 1000.0),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_env(&file, &out, &[]);
+    std::thread::sleep(Duration::from_millis(150));
+    // SAFETY: kill(2) on our own child
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let (status, log) = wait_exit(&mut child, &out);
+    assert!(status.success(), "{status:?}\n{log}");
+    assert!(!log.contains("drain timeout"), "{log}");
+    let s = summary(&out);
+    for st in s["stages"].as_array().unwrap() {
+        assert_eq!(u(st, "gaps"), 0, "{st}");
+    }
+}
+
+/// SIGTERM while a stage waits for an END_OF_STREAM that was lost (here: the
+/// start-up race reproduced with the test knobs, the old start without the
+/// ready handshake): the supervisor does not sit out its 15 s drain timeout;
+/// it sees that the stage's upstream finished and that it makes no progress,
+/// stops it at once (it drains and ends), and exits 0.
+#[test]
+fn sigterm_with_a_lost_end_of_stream_drains_without_the_drain_timeout() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.toml");
+    let text = pipeline(&unique("siglost"), "shm", 3000, 0.0).replace(
+        "transport = \"shm\"",
+        "transport = \"shm\"\nstall_timeout_ms = 600000",
+    );
+    std::fs::write(&file, text).unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn_env(
+        &file,
+        &out,
+        &[
+            ("RAILNAV_TEST_STAGE_DELAY_MS", "mid:1500"),
+            ("RAILNAV_TEST_NO_READY_HANDSHAKE", "1"),
+        ],
+    );
+    // until the source has finished (and its END_OF_STREAM is lost)
+    let t0 = Instant::now();
+    loop {
+        let log = std::fs::read_to_string(out.join("run.stderr")).unwrap_or_default();
+        if plain(&log).contains("stage stop (exit 0) stage=\"src\"") {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "{log}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(3000));
+    // SAFETY: kill(2) on our own child
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let (status, log) = wait_exit(&mut child, &out);
+    assert!(status.success(), "{status:?}\n{log}");
+    assert!(
+        log.contains("upstream finished but no END_OF_STREAM arrived; SIGTERM"),
+        "{log}"
+    );
+    assert!(!log.contains("drain timeout"), "{log}");
+    // the loss is reported: what `mid` never got is `missed`
+    let s = summary(&out);
+    let mid = stage(&s, "mid");
+    assert_eq!(
+        u(mid, "missed") + u(mid, "gaps") + u(mid, "msgs_in"),
+        3000,
+        "{s}"
+    );
+    assert!(u(mid, "missed") > 0, "{s}");
+    assert!(u(stage(&s, "src"), "undelivered") > 0, "{s}");
+}

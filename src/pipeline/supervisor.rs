@@ -443,11 +443,18 @@ impl<'a> Supervisor<'a> {
                 reports,
             });
         }
-        tracing::info!(
-            pipeline = self.p.name.as_str(),
-            stages = self.p.stages.len(),
-            "all stages running"
-        );
+        if stop.load(Ordering::Relaxed) {
+            tracing::info!(
+                pipeline = self.p.name.as_str(),
+                "stop requested during start: the stages not yet started are not started"
+            );
+        } else {
+            tracing::info!(
+                pipeline = self.p.name.as_str(),
+                stages = self.p.stages.len(),
+                "all stages running"
+            );
+        }
 
         let mut stopping: Option<Instant> = None;
         let mut termed_all = false;
