@@ -350,10 +350,6 @@ inputs = {{ x = "src" }}
     };
     let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
     assert!(status.success(), "{status:?}\n{stderr}");
-    assert!(
-        stderr.contains("restarted source: resuming after the messages already published"),
-        "{stderr}"
-    );
     let s = summary(&out);
     assert_eq!(u(stage(&s, "src"), "restarts"), 1, "{s}");
     let st: serde_json::Value =
@@ -377,5 +373,9 @@ inputs = {{ x = "src" }}
     assert!(
         (x["last_t_s"].as_f64().unwrap() - 3999.0 * 0.005).abs() < 1e-9,
         "{st}"
+    );
+    assert!(
+        stderr.contains("restarted source: resuming after the messages already published"),
+        "{stderr}"
     );
 }
