@@ -378,4 +378,9 @@ inputs = {{ x = "src" }}
         stderr.contains("restarted source: resuming after the messages already published"),
         "{stderr}"
     );
+    // pattern_source fast-forwards (shifts its pace) instead of regenerating
+    assert!(
+        stderr.contains("fast_forwarded=[") && !stderr.contains("fast_forwarded=[0]"),
+        "{stderr}"
+    );
 }

@@ -302,6 +302,15 @@ pub trait Stage: Send {
     fn resumable(&self) -> bool {
         true
     }
+
+    /// Sources only, after a restart (when [`Stage::resumable`]): skip, without
+    /// publishing, up to `to_skip[o]` of the first messages of each output `o`
+    /// (a file reader skips records, a paced source shifts its clock), and
+    /// decrement each entry by what was skipped. The runtime drops whatever is
+    /// left as it is generated. Default: skip nothing here.
+    fn fast_forward(&mut self, _to_skip: &mut [u64]) -> anyhow::Result<()> {
+        Ok(())
+    }
 }
 
 /// Helper for stages: tracks end-of-stream of non-feedback inputs.

@@ -278,6 +278,26 @@ impl McapReplay {
     pub fn published(&self) -> &[u64] {
         &self.published
     }
+
+    /// Skips (reads, does not publish) records in file order while the next
+    /// record's output still has some of `to_skip` left. The previous
+    /// instance published in file order, so what it published is a prefix
+    /// of the file.
+    fn skip_published(&mut self, to_skip: &mut [u64]) -> Result<()> {
+        while self.fill()? {
+            let Some(port) = self.pending.as_ref().map(|p| p.port) else {
+                break;
+            };
+            match to_skip.get_mut(port) {
+                Some(k) if *k > 0 => {
+                    *k -= 1;
+                    self.pending = None;
+                }
+                _ => break,
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Stage for McapReplay {
@@ -320,6 +340,10 @@ impl Stage for McapReplay {
 
     fn on_end_of_stream(&mut self, _input: usize, _out: &mut dyn Output) -> Result<()> {
         Ok(())
+    }
+
+    fn fast_forward(&mut self, to_skip: &mut [u64]) -> Result<()> {
+        self.skip_published(to_skip)
     }
 
     fn finished(&self) -> bool {
@@ -387,6 +411,40 @@ mod tests {
     }
 
     use crate::io::raw::RawMsg;
+
+    #[test]
+    fn fast_forward_skips_the_published_prefix_of_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        let imu = make(&path);
+        let mut st = McapReplay::open(
+            &path,
+            &[("imu".into(), MsgKind::Imu), ("gnss".into(), MsgKind::Gnss)],
+            Pace::Fast { batch: 1000 },
+        )
+        .unwrap();
+        // the previous instance published imu 0..=34 and the fixes at 0, 10, 20, 30
+        let mut skip = [35u64, 4];
+        st.fast_forward(&mut skip).unwrap();
+        assert_eq!(skip, [0, 0]);
+        let mut out = Collect::default();
+        st.on_tick(0.0, &mut out).unwrap();
+        let imu_out: Vec<&Vec<u8>> = out.0.iter().filter(|m| m.0 == 0).map(|m| &m.1).collect();
+        assert_eq!(imu_out.len(), 65);
+        assert_eq!(imu_out[0], &imu[35]);
+        assert_eq!(out.0.iter().filter(|m| m.0 == 1).count(), 6);
+        // asked to skip more than the file's prefix holds for a port: the
+        // skipping stops at the first record of an exhausted port
+        let mut st = McapReplay::open(
+            &path,
+            &[("imu".into(), MsgKind::Imu), ("gnss".into(), MsgKind::Gnss)],
+            Pace::Fast { batch: 1000 },
+        )
+        .unwrap();
+        let mut skip = [5u64, 3];
+        st.fast_forward(&mut skip).unwrap();
+        assert_eq!(skip, [0, 2], "imu 0..=4 and the fix at 0 skipped");
+    }
 
     #[test]
     fn fast_replay_republishes_bit_exactly_in_batches() {

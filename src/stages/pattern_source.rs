@@ -80,7 +80,15 @@ impl Stage for PatternSource {
         Ok(())
     }
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
-        let start = *self.start_s.get_or_insert(now_s);
+        // (after a fast-forward to sample `next`, the pace continues from there)
+        let (next, rate) = (self.next, self.rate_hz);
+        let start = *self.start_s.get_or_insert_with(|| {
+            if rate > 0.0 {
+                now_s - next as f64 / rate
+            } else {
+                now_s
+            }
+        });
         let due = if self.rate_hz > 0.0 {
             (((now_s - start) * self.rate_hz) as u64 + 1).min(self.count)
         } else {
@@ -99,5 +107,53 @@ impl Stage for PatternSource {
     }
     fn summary(&self) -> String {
         format!("published {} samples", self.next)
+    }
+    fn fast_forward(&mut self, to_skip: &mut [u64]) -> anyhow::Result<()> {
+        if let Some(k) = to_skip.first_mut() {
+            let n = (*k).min(self.count - self.next);
+            self.next += n;
+            *k -= n;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Collect(Vec<u64>);
+    impl Output for Collect {
+        fn publish(&mut self, _port: usize, msg: MsgRef<'_>) {
+            self.0.push((msg.header().t_s / 0.005).round() as u64);
+        }
+    }
+
+    fn source(rate_hz: f64) -> PatternSource {
+        let mut t = toml::Table::new();
+        t.insert("count".into(), toml::Value::Integer(100));
+        t.insert("rate_hz".into(), toml::Value::Float(rate_hz));
+        PatternSource::new(&t, &StageContext::default()).unwrap()
+    }
+
+    #[test]
+    fn fast_forward_resumes_at_the_next_sample_and_keeps_the_pace() {
+        // paced at 10 Hz: after skipping 40, the first tick publishes sample 40
+        // only; 1 s later samples up to 50 are due
+        let mut s = source(10.0);
+        let mut skip = [40u64, 0];
+        s.fast_forward(&mut skip).unwrap();
+        assert_eq!(skip, [0, 0]);
+        let mut out = Collect(vec![]);
+        s.on_tick(5.0, &mut out).unwrap();
+        assert_eq!(out.0, vec![40]);
+        s.on_tick(6.0, &mut out).unwrap();
+        assert_eq!(out.0, (40..=50).collect::<Vec<_>>());
+        // more than is left: skips to the end, the rest stays for the runtime
+        let mut s = source(0.0);
+        let mut skip = [130u64];
+        s.fast_forward(&mut skip).unwrap();
+        assert_eq!(skip, [30]);
+        assert!(s.finished());
     }
 }

@@ -250,12 +250,18 @@ pub fn run_loop<'p>(
     if cfg.role == Role::Source && outs.counters.restarts > 0 && stage.resumable() {
         let next = outs.counters.p().out_next_seq;
         let n = outs.ports.len().min(crate::msg::MAX_PORTS);
-        outs.resume_skip[..n].copy_from_slice(&next[..n]);
+        let mut left = next;
+        stage.fast_forward(&mut left[..n])?;
+        outs.resume_skip[..n].copy_from_slice(&left[..n]);
+        for o in 0..n {
+            outs.resume_skipped[o] = next[o].saturating_sub(left[o]);
+        }
         tracing::warn!(
             stage = cfg.name,
             restarts = outs.counters.restarts,
-            skip = ?&outs.resume_skip[..n],
-            "restarted source: resuming after the messages already published (they are regenerated and dropped, not sent again)"
+            already_published = ?&next[..n],
+            fast_forwarded = ?&outs.resume_skipped[..n],
+            "restarted source: resuming after the messages already published (the stage skips them, or they are regenerated and dropped; none is sent again)"
         );
     }
     let n_in = inputs.len();
