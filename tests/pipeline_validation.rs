@@ -254,6 +254,33 @@ fn out_of_range_tick_is_named() {
 }
 
 #[test]
+fn out_of_range_stall_and_ready_timeouts_are_named() {
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nstall_timeout_ms = 10");
+    assert_names(
+        &error_of(&t),
+        3,
+        "pipeline.stall_timeout_ms",
+        "500..=3600000",
+    );
+    let t = GOOD.replace(
+        "name = \"ok\"",
+        "name = \"ok\"\nready_timeout_ms = \"soon\"",
+    );
+    assert_names(
+        &error_of(&t),
+        3,
+        "pipeline.ready_timeout_ms",
+        "100..=600000",
+    );
+    let ok = GOOD.replace(
+        "name = \"ok\"",
+        "name = \"ok\"\nstall_timeout_ms = 2500\nready_timeout_ms = 400",
+    );
+    let p = Pipeline::parse(Path::new(FILE), &ok, false, None).unwrap();
+    assert_eq!((p.stall_timeout_ms, p.ready_timeout_ms), (2500, 400));
+}
+
+#[test]
 fn bad_overflow_value_is_named() {
     let t = GOOD.replace("type = \"nav\"", "type = \"nav\"\noverflow = \"sometimes\"");
     let line = t.lines().position(|l| l.starts_with("overflow")).unwrap() + 1;
