@@ -220,6 +220,39 @@ impl Stage for KfginsSource {
     fn finished(&self) -> bool {
         self.imu_done && self.gnss_done && self.next_imu.is_none() && self.next_gnss.is_none()
     }
+    /// After a restart: skip the records the previous instance published (a
+    /// prefix of the merged, time-ordered stream), without publishing.
+    fn fast_forward(&mut self, to_skip: &mut [u64]) -> anyhow::Result<()> {
+        loop {
+            self.read_imu()?;
+            self.read_gnss()?;
+            let ti = self.next_imu.as_ref().map(|x| x.0.header.t_s);
+            let tg = self.next_gnss.as_ref().map(|x| x.header.t_s);
+            if ti.is_none() && tg.is_none() {
+                return Ok(());
+            }
+            // the same choice as on_tick: IMU first on equal times
+            let gnss_next = tg.is_some() && tg < ti.or(Some(f64::INFINITY));
+            let port = if gnss_next { OUT_GNSS } else { OUT_IMU };
+            match to_skip.get_mut(port) {
+                Some(k) if *k > 0 => *k -= 1,
+                _ => return Ok(()),
+            }
+            if gnss_next {
+                self.next_gnss = None;
+                self.n_gnss += 1;
+            } else {
+                let had_odo = self.next_imu.take().and_then(|x| x.1).is_some();
+                self.n_imu += 1;
+                if self.publish_odo && had_odo {
+                    if let Some(k) = to_skip.get_mut(OUT_ODO) {
+                        *k = k.saturating_sub(1);
+                    }
+                    self.n_odo += 1;
+                }
+            }
+        }
+    }
     fn summary(&self) -> String {
         format!("imu {} gnss {} odo {}", self.n_imu, self.n_gnss, self.n_odo)
     }
@@ -309,6 +342,40 @@ mod tests {
         }
         // imu before gnss at equal time
         assert_eq!((out.0[0].0, out.0[1].0), (OUT_IMU, OUT_GNSS));
+    }
+
+    #[test]
+    fn fast_forward_skips_the_published_prefix_of_the_merged_stream() {
+        let d = tempfile::tempdir().unwrap();
+        write_sample_pair(d.path(), 2.0, 100.0, 1.0).unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        let all = {
+            let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
+            let mut out = Rec::default();
+            while !s.finished() {
+                s.on_tick(0.0, &mut out).unwrap();
+            }
+            out.0
+        };
+        // the previous instance published the first 120 of the merged stream
+        let (imu, gnss) = all[..120].iter().fold((0u64, 0u64), |(i, g), e| {
+            if e.0 == OUT_IMU {
+                (i + 1, g)
+            } else {
+                (i, g + 1)
+            }
+        });
+        let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
+        let mut skip = [imu, gnss, 0];
+        s.fast_forward(&mut skip).unwrap();
+        assert_eq!(skip, [0, 0, 0]);
+        let mut out = Rec::default();
+        while !s.finished() {
+            s.on_tick(0.0, &mut out).unwrap();
+        }
+        assert_eq!(out.0, all[120..].to_vec());
     }
 
     #[test]
