@@ -144,22 +144,10 @@ pub fn error_state_between(est: &Nominal, truth: &Nominal) -> ErrState {
 
 /// Fill a `msg::NavState` (no header seq/kind: the runtime stamps those).
 pub fn to_nav_msg(pva: &Pva, sync: [u32; 2]) -> NavState {
+    let mut m = to_nav_msg_without_euler(pva, sync);
     let rpy = rotation::quat_to_euler(&pva.q_bn);
-    let q = pva.q_bn.into_inner();
-    NavState {
-        header: msg::Header {
-            t_s: pva.t_s,
-            sync,
-            ..Default::default()
-        },
-        lat_rad: pva.blh[0],
-        lon_rad: pva.blh[1],
-        h_m: pva.blh[2],
-        vel_ned_mps: [pva.vel_n[0], pva.vel_n[1], pva.vel_n[2]],
-        att_rpy_rad: [rpy[0], rpy[1], rpy[2]],
-        q_nb: [q.w, q.i, q.j, q.k],
-        ..Default::default()
-    }
+    m.att_rpy_rad = [rpy[0], rpy[1], rpy[2]];
+    m
 }
 
 /// [`to_nav_msg`] without the Euler angles (`att_rpy_rad` = 0; the exact

@@ -93,12 +93,7 @@ impl StandstillDetector {
                     self.still = false;
                     self.quiet_windows = 0;
                     // restart the window: the samples so far include motion
-                    self.t_acc = 0.0;
-                    self.n = 0;
-                    self.sum_f = 0.0;
-                    self.sum_f2 = 0.0;
-                    self.sum_w = 0.0;
-                    self.sum_fv = Vector3::zeros();
+                    self.reset_window();
                     return false;
                 }
             }
@@ -124,14 +119,18 @@ impl StandstillDetector {
                 self.on_w = 0.0;
                 self.on_n = 0;
             }
-            self.t_acc = 0.0;
-            self.n = 0;
-            self.sum_f = 0.0;
-            self.sum_f2 = 0.0;
-            self.sum_w = 0.0;
-            self.sum_fv = Vector3::zeros();
+            self.reset_window();
         }
         self.still
+    }
+
+    fn reset_window(&mut self) {
+        self.t_acc = 0.0;
+        self.n = 0;
+        self.sum_f = 0.0;
+        self.sum_f2 = 0.0;
+        self.sum_w = 0.0;
+        self.sum_fv = Vector3::zeros();
     }
 }
 
