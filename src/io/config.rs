@@ -38,6 +38,7 @@
 //! | `installangle` | [roll, pitch, yaw] deg, IMU to trolley frame | [0, 0, 0] |
 //! | `nhcstd` | [lateral, vertical] m/s (one number: both) | [0.001, 0.0005] (see docs/nav.md, "NHC noise") |
 //! | `nhcrate` | Hz (NHC update rate) | 20 |
+//! | `nhcdeweight` | true \| false: an NHC innovation beyond the χ² gate is applied with R inflated to the gate (true) or rejected (false) | true |
 //! | `odopath` | path of an odometer file `t, ddist m, speed m/s` (empty = none) | none |
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
 //! | `truthpath` | reference .nav (IMU centre) for accuracy figures (empty = none) | none |
@@ -177,6 +178,8 @@ pub struct Config {
     pub nhc_std_mps: [f64; 2],
     /// NHC update rate, Hz.
     pub nhc_rate_hz: f64,
+    /// NHC beyond the gate: de-weight (true) or reject (false).
+    pub nhc_deweight: bool,
     /// Odometer speed noise std, m/s.
     pub odo_std_mps: f64,
     /// Use the GNSS velocity (13-column GNSS files).
@@ -260,6 +263,7 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("mode", "aiding.mode"),
     ("nhcstd", "aiding.nhc_std_mps"),
     ("nhcrate", "aiding.nhc_rate_hz"),
+    ("nhcdeweight", "aiding.nhc_deweight"),
     ("odostd", "aiding.odo_std_mps"),
     ("gnssvel", "aiding.gnss_vel"),
     ("smoother", "smoother.kind"),
@@ -638,7 +642,7 @@ impl Config {
         );
         let _ = writeln!(
             s,
-            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nodo_std_mps = {:?}\ngnss_vel = {}",
+            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}",
             match self.mode {
                 Mode::GnssIns => "gnss_ins",
                 Mode::Nhc => "nhc",
@@ -647,6 +651,7 @@ impl Config {
             self.nhc_std_mps[0],
             self.nhc_std_mps[1],
             self.nhc_rate_hz,
+            self.nhc_deweight,
             self.odo_std_mps,
             self.gnss_vel
         );
@@ -983,6 +988,7 @@ impl<'a> Doc<'a> {
             return Err(self.err("odostd", format!("must be > 0 m/s, got {odo_std_mps}")));
         }
         let gnss_vel = self.boolean("gnssvel")?.unwrap_or(false);
+        let nhc_deweight = self.boolean("nhcdeweight")?.unwrap_or(true);
         let smoother = match self.string("smoother")?.as_deref() {
             None | Some("rts") => SmootherKind::Rts,
             Some("none") => SmootherKind::None,
@@ -1020,6 +1026,7 @@ impl<'a> Doc<'a> {
             install_angle_rad,
             nhc_std_mps,
             nhc_rate_hz,
+            nhc_deweight,
             odo_std_mps,
             gnss_vel,
             smoother,
@@ -1075,6 +1082,7 @@ impl Config {
             install_angle_rad: self.install_angle_rad,
             nhc_std_mps: self.nhc_std_mps,
             nhc_rate_hz: self.nhc_rate_hz,
+            nhc_deweight: self.nhc_deweight,
             odo_enabled: self.odo_path.is_some(),
             odo_std_mps: if self.odo_path.is_some() {
                 self.odo_std_mps
