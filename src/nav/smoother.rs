@@ -286,52 +286,13 @@ fn gain_into<const N: usize>(
 ) -> Result<(), SmootherError> {
     debug_assert!(p_plus.len() == N * N && phi.len() == N * N && p_minus.len() == N * N);
     debug_assert!(out.len() == N * N);
+    // D = diag(P⁻)^-½ and the Cholesky factor L of M = D ½(P⁻ + P⁻ᵀ) D
     let d = w.d.as_mut_slice();
-    for i in 0..N {
-        let v = p_minus[i * N + i];
-        if !(v > 0.0 && v.is_finite()) {
-            return Err(SmootherError::NotPositiveDefinite {
-                t_s: t_next_s,
-                diag_index: i,
-                value: v,
-            });
-        }
-        d[i] = 1.0 / v.sqrt();
-    }
-    // lower triangle of M = D ½(P⁻ + P⁻ᵀ) D
     let l = w.l.as_mut_slice();
-    for j in 0..N {
-        for i in j..N {
-            l[j * N + i] = 0.5 * (p_minus[j * N + i] + p_minus[i * N + j]) * d[i] * d[j];
-        }
-    }
-    // Cholesky M = L Lᵀ, column j: l[j.., j] -= Σ_{k<j} l[j.., k] l[j, k]
+    factor_p_minus::<N>(p_minus, t_next_s, d, l)?;
     let inv = w.inv.as_mut_slice();
     for j in 0..N {
-        let (done, rest) = l.split_at_mut(j * N);
-        let col = &mut rest[j..N];
-        for k in 0..j {
-            let ck = &done[k * N + j..k * N + N];
-            let ljk = ck[0];
-            for (x, y) in col.iter_mut().zip(ck) {
-                *x -= y * ljk;
-            }
-        }
-        let piv = col[0];
-        if !(piv > 0.0 && piv.is_finite()) {
-            return Err(SmootherError::NotPositiveDefinite {
-                t_s: t_next_s,
-                diag_index: N,
-                value: f64::NAN,
-            });
-        }
-        let s = piv.sqrt();
-        let r = 1.0 / s;
-        col[0] = s;
-        for x in col[1..].iter_mut() {
-            *x *= r;
-        }
-        inv[j] = r;
+        inv[j] = 1.0 / l[j * N + j];
     }
     // U = Lᵀ (column k = row k of L)
     let u = w.u.as_mut_slice();
