@@ -58,6 +58,46 @@ inputs = {{ c = "c" }}
     )
 }
 
+/// SIGKILL the first process of stage `name` once the pipeline has run
+/// `after_ms`, then wait (bounded) for the supervisor to exit.
+fn kill_then_wait(
+    run: &mut std::process::Child,
+    file: &std::path::Path,
+    name: &str,
+    after_ms: u64,
+) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    let victim = loop {
+        if let Some(&p) = stage_pids(name, file).first() {
+            if t0.elapsed() > Duration::from_millis(after_ms) {
+                break p;
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "{name} never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // SAFETY: kill(2) on our own pipeline's stage
+    assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
+    loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "pipeline hung after the crash"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The stats_sink's `sink.stats.json` in the run's out dir.
+fn sink_stats(out: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap()).unwrap()
+}
+
 #[test]
 fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
     let dir = tempfile::tempdir().unwrap();
@@ -109,9 +149,7 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
     assert_ne!(u(b, "pid"), victim as u64, "a new process");
 
     // output resumed: the sink saw the stream up to its very last sample
-    let st: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap())
-            .unwrap();
+    let st = sink_stats(&out);
     let c = &st["c"];
     assert_eq!(c["ended"], true, "{st}");
     let last_t = c["last_t_s"].as_f64().unwrap();
@@ -246,28 +284,7 @@ inputs = {{ b = "b" }}
     .unwrap();
     let out = dir.path().join("out");
     let mut run = spawn(&file, &out);
-    let t0 = Instant::now();
-    let victim = loop {
-        if let Some(&p) = stage_pids("b", &file).first() {
-            if t0.elapsed() > Duration::from_millis(1500) {
-                break p;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(30), "b never started");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    // SAFETY: kill(2) on our own pipeline's stage
-    assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
-    let status = loop {
-        if let Some(s) = run.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "pipeline hung after the crash"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = kill_then_wait(&mut run, &file, "b", 1500);
     let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
     assert!(status.success(), "{status:?}\n{stderr}");
     assert!(
@@ -282,9 +299,7 @@ inputs = {{ b = "b" }}
     // what b never got is reported as `missed` (published - received - gaps)
     assert_eq!(u(b, "missed") + u(b, "gaps") + received, 4000, "{s}");
     assert!(u(b, "missed") > 0, "{s}");
-    let st: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap())
-            .unwrap();
+    let st = sink_stats(&out);
     assert_eq!(
         st["b"]["ended"], true,
         "END_OF_STREAM reached the sink: {st}"
@@ -326,35 +341,12 @@ inputs = {{ x = "src" }}
     .unwrap();
     let out = dir.path().join("out");
     let mut run = spawn(&file, &out);
-    let t0 = Instant::now();
-    let victim = loop {
-        if let Some(&p) = stage_pids("src", &file).first() {
-            if t0.elapsed() > Duration::from_millis(2000) {
-                break p;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(30), "src never started");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    // SAFETY: kill(2) on our own pipeline's stage
-    assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
-    let status = loop {
-        if let Some(s) = run.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "pipeline hung after the crash"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = kill_then_wait(&mut run, &file, "src", 2000);
     let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
     assert!(status.success(), "{status:?}\n{stderr}");
     let s = summary(&out);
     assert_eq!(u(stage(&s, "src"), "restarts"), 1, "{s}");
-    let st: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sink.stats.json")).unwrap())
-            .unwrap();
+    let st = sink_stats(&out);
     let x = &st["x"];
     assert_eq!(x["ended"], true, "{st}");
     assert_eq!(x["non_increasing_t"], 0, "no sample twice: {st}");

@@ -643,6 +643,21 @@ mod tests {
         }
     }
 
+    /// Φ/Q accumulator over `samples` mechanized intervals from [`truth0`].
+    fn accumulated(cfg: &FilterConfig, dt: f64, samples: usize) -> PropAccum {
+        let mut n = truth0();
+        let mut acc = PropAccum::new(n.pva);
+        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
+        for k in 1..=samples {
+            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
+            let c0 = n.pva.c_bn();
+            n.pva = mechanize(&n.pva, &prev, &cur);
+            accumulate(&mut acc, cfg, &c0, &n.pva.c_bn(), &cur);
+            prev = cur;
+        }
+        acc
+    }
+
     fn truth0() -> Nominal {
         Nominal {
             pva: Pva {
@@ -769,17 +784,7 @@ mod tests {
     fn a_mul_equals_dense_product() {
         let dt = 0.005;
         let cfg = FilterConfig::default();
-        let t0 = truth0();
-        let mut acc = PropAccum::new(t0.pva);
-        let mut n = t0;
-        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
-        for k in 1..=17 {
-            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
-            let c0 = n.pva.c_bn();
-            n.pva = mechanize(&n.pva, &prev, &cur);
-            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
-            prev = cur;
-        }
+        let acc = accumulated(&cfg, dt, 17);
         let fs = f_slow(&acc.start);
         let mut x = ErrState::zeros();
         for i in 0..N {
@@ -818,17 +823,7 @@ mod tests {
     fn structured_products_equal_dense() {
         let dt = 0.005;
         let cfg = FilterConfig::default();
-        let t0 = truth0();
-        let mut acc = PropAccum::new(t0.pva);
-        let mut n = t0;
-        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
-        for k in 1..=20 {
-            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
-            let c0 = n.pva.c_bn();
-            n.pva = mechanize(&n.pva, &prev, &cur);
-            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
-            prev = cur;
-        }
+        let acc = accumulated(&cfg, dt, 20);
         let a = f_dt(&acc, &cfg);
         assert!((square_structured(&a) - a * a).amax() < 1e-15 * (a * a).amax());
         let (phi, _) = transition(&acc, &cfg);
@@ -865,17 +860,7 @@ mod tests {
         let mut cfg = FilterConfig::default();
         cfg.vrw_mps_sqrt_s = [1e-3, 2e-3, 3e-3];
         cfg.arw_rad_sqrt_s = [1e-6, 2e-6, 3e-6];
-        let t0 = truth0();
-        let mut acc = PropAccum::new(t0.pva);
-        let mut n = t0;
-        let mut prev = compensate(&raw_imu(0, dt), &n.imu_err);
-        for k in 1..=20 {
-            let cur = compensate(&raw_imu(k, dt), &n.imu_err);
-            let c0 = n.pva.c_bn();
-            n.pva = mechanize(&n.pva, &prev, &cur);
-            accumulate(&mut acc, &cfg, &c0, &n.pva.c_bn(), &cur);
-            prev = cur;
-        }
+        let acc = accumulated(&cfg, dt, 20);
         let a = f_dt(&acc, &cfg);
         let phi_dense = ErrMat::identity() + a + a * a * 0.5;
         let t = acc.dt_s;
