@@ -128,6 +128,7 @@ fn kfgins_dataset_config_loads_unchanged_in_si() {
     assert!(!c.gnss_vel);
     assert_eq!(c.smoother, SmootherKind::Rts);
     assert_eq!(c.fixed_lag_s, DEFAULT_FIXED_LAG_S);
+    assert_eq!(c.align, railnav::nav::config::AlignMode::Config);
     let s = c.init_std.as_state_std();
     assert_eq!(s[0], 0.005);
     assert_eq!(s[9], c.imu_noise.gyro_bias_std_radps[0]);
@@ -193,6 +194,31 @@ fn toml_form_round_trips_to_the_same_settings() {
     }
     assert!((c.init.lat_rad - t2.init.lat_rad).abs() < 1e-15);
     assert_eq!(c.ant_lever_m, t2.ant_lever_m);
+}
+
+#[test]
+fn alignment_keys_select_the_alignment_in_si() {
+    use railnav::nav::config::AlignMode;
+    let c = load_yaml(&format!("{KFGINS_YAML}align: static\naligntime: 45\n")).unwrap();
+    assert_eq!(c.align, AlignMode::Static { duration_s: 45.0 });
+    assert_eq!(c.to_filter_config().align, c.align);
+    let c = load_yaml(&format!("{KFGINS_YAML}align: static\n")).unwrap();
+    assert_eq!(
+        c.align,
+        AlignMode::Static {
+            duration_s: railnav::io::config::DEFAULT_ALIGN_STATIC_S
+        }
+    );
+    let c = load_yaml(&format!(
+        "{KFGINS_YAML}align: gnss_track\nalignspeed: 0.8\n"
+    ))
+    .unwrap();
+    assert_eq!(c.align, AlignMode::GnssTrack { min_speed_mps: 0.8 });
+    assert_eq!(c.to_filter_config().align, c.align);
+    // and through railnav's TOML form
+    let t = Config::from_str(Path::new("cfg/railnav.toml"), &c.to_toml(), Syntax::Toml).unwrap();
+    assert_eq!(t.align, c.align);
+    assert!(c.to_toml().contains("[align]\nkind = \"gnss_track\""));
 }
 
 #[test]
@@ -357,6 +383,13 @@ fn extension_key_errors() {
             "wheellever",
             "expected a list of 3 numbers",
         ),
+        (
+            "align: moving\n",
+            "align",
+            "expected config, static or gnss_track, got 'moving'",
+        ),
+        ("aligntime: 0\n", "aligntime", "must be > 0 s"),
+        ("alignspeed: -1\n", "alignspeed", "must be > 0 m/s"),
     ];
     for (add, key, msg) in cases {
         let text = format!("{KFGINS_YAML}{add}");

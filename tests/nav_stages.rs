@@ -86,8 +86,20 @@ fn drive(
     gnss: &[GnssFix],
     seed: u64,
 ) -> RunOut {
+    drive_with(cfg, imu, gnss, seed, false)
+}
+
+/// `mech_gnss`: mech reads the GNSS channel too (in-motion alignment).
+fn drive_with(
+    cfg: &railnav::nav::config::FilterConfig,
+    imu: &[ImuSample],
+    gnss: &[GnssFix],
+    seed: u64,
+    mech_gnss: bool,
+) -> RunOut {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut m = mech::MechStage::new(cfg).unwrap();
+    let mut m = mech::MechStage::new(cfg, &[true, true, mech_gnss]).unwrap();
+    let (mut gm, mut gm_eos) = (0usize, !mech_gnss);
     let mut f = filter::FilterStage::new(cfg, &[true, true, false]).unwrap();
     let mut o = Outs::default();
     let (mut ii, mut gi) = (0usize, 0usize);
@@ -118,6 +130,12 @@ fn drive(
         }
         if o.corrections.is_empty() && f.finished() && !corr_eos {
             cands.push(7);
+        }
+        if mech_gnss && gm < gnss.len() && m.accepts(mech::IN_GNSS) {
+            cands.push(8);
+        }
+        if gm == gnss.len() && !gm_eos {
+            cands.push(9);
         }
         if cands.is_empty() {
             break;
@@ -181,10 +199,20 @@ fn drive(
                 )
                 .unwrap();
             }
-            _ => {
+            7 => {
                 m.on_end_of_stream(mech::IN_CORRECTION, &mut MechOut(&mut o))
                     .unwrap();
                 corr_eos = true;
+            }
+            8 => {
+                m.on_message(mech::IN_GNSS, MsgRef::Gnss(&gnss[gm]), &mut MechOut(&mut o))
+                    .unwrap();
+                gm += 1;
+            }
+            _ => {
+                m.on_end_of_stream(mech::IN_GNSS, &mut MechOut(&mut o))
+                    .unwrap();
+                gm_eos = true;
             }
         }
     }
@@ -270,4 +298,70 @@ fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
         .map(|x| x.1.norm())
         .fold(0.0, f64::max);
     assert!(worst < 0.05, "worst position error {worst}");
+}
+
+/// In-motion alignment in the mech stage (it reads the GNSS channel too):
+/// whatever the interleaving, the stages align at the same fix, from the
+/// same bits as the engine, and then run bit-identically to it.
+#[test]
+fn gnss_track_alignment_in_mech_is_order_independent_and_equal_to_engine() {
+    let tr = Traj::default();
+    let mut g = GnssModel::default();
+    g.offset_s = 0.0; // fixes exactly on IMU samples (the t_g == t_k case)
+    let imu_m = ImuModel {
+        arw: 0.003f64.to_radians() / 60.0,
+        vrw: 0.03 / 60.0,
+        ..Default::default()
+    };
+    let mut d = generate(&tr, &imu_m, &g, 200.0, 1.0, 8);
+    for (i, fix) in d.gnss.iter_mut().enumerate() {
+        if i % 3 == 1 {
+            fix.header.t_s += 0.0021;
+        }
+    }
+    let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    cfg.init.att_rpy_rad = [0.0, 0.0, 0.0];
+    cfg.align = railnav::nav::config::AlignMode::GnssTrack { min_speed_mps: 1.0 };
+    cfg.init.att_std_rad = [0.01, 0.01, 0.05];
+    cfg.init.vel_std_ned_mps = [0.1; 3];
+    cfg.feedback = FeedbackMode::Slotted {
+        period_s: 1.0,
+        delay_s: 0.3,
+    };
+    // the stage refuses gnss_track without its gnss input
+    let e = mech::MechStage::new(&cfg, &[true, true, false])
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("needs the `gnss` input"), "{e}");
+    let imu = with_sync(&d.imu, &d.gnss);
+    let runs: Vec<RunOut> = [1u64, 2, 3]
+        .iter()
+        .map(|s| drive_with(&cfg, &imu, &d.gnss, *s, true))
+        .collect();
+    let t0 = runs[0].nav_filter[0].header.t_s;
+    assert!(t0 > 20.0 && t0 < 30.0, "navigation starts at {t0}");
+    for r in &runs[1..] {
+        assert_eq!(r.epoch_hash, runs[0].epoch_hash);
+        assert_eq!(r.nav_filter.len(), runs[0].nav_filter.len());
+        for (a, b) in r.nav_filter.iter().zip(&runs[0].nav_filter) {
+            assert_eq!(
+                bytes(a),
+                bytes(b),
+                "nav.filter differs at t = {}",
+                a.header.t_s
+            );
+        }
+    }
+    let (c, _) = run_engine(&cfg, &d, false);
+    assert_eq!(c.nav.len(), runs[0].nav_filter.len());
+    for (a, b) in c.nav.iter().zip(&runs[0].nav_filter) {
+        let mut a = *a;
+        a.header.sync = b.header.sync;
+        assert_eq!(
+            bytes(&a),
+            bytes(b),
+            "engine and stages differ at t = {}",
+            b.header.t_s
+        );
+    }
 }

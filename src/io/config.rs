@@ -45,6 +45,9 @@
 //! | `gnssvel` | true \| false (use GNSS velocity of 13-column files) | false (as KF-GINS) |
 //! | `smoother` | `none` \| `rts` \| `fixed_lag` | `rts` |
 //! | `fixedlag` | s (lag of the fixed-lag smoother) | 30 |
+//! | `align` | `config` (initial state as given) \| `static` (levelling + gyrocompassing; the trolley stands still for `aligntime`) \| `gnss_track` (in motion: heading from the GNSS track once faster than `alignspeed`) | `config` (as KF-GINS) |
+//! | `aligntime` | s (static alignment window, from `starttime`) | 60 |
+//! | `alignspeed` | m/s (minimum speed for the GNSS-track alignment) | 0.5 |
 //! | `gpsweek` | GPS week written in the .nav files | the week of `truthpath`'s first row if given, else 0 (as KF-GINS) |
 //!
 //! Relative paths are resolved as KF-GINS does (against the current directory)
@@ -187,6 +190,8 @@ pub struct Config {
     pub smoother: SmootherKind,
     /// Fixed-lag smoother lag, s.
     pub fixed_lag_s: f64,
+    /// Initial alignment (`align`, `aligntime`, `alignspeed`).
+    pub align: crate::nav::config::AlignMode,
     /// Keys present in the YAML file that railnav does not know (warned).
     pub unknown_keys: Vec<String>,
 }
@@ -268,12 +273,17 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("gnssvel", "aiding.gnss_vel"),
     ("smoother", "smoother.kind"),
     ("fixedlag", "smoother.lag_s"),
+    ("align", "align.kind"),
+    ("aligntime", "align.static_s"),
+    ("alignspeed", "align.min_speed_mps"),
 ];
 
 /// Extension-key defaults (documented in the module docs).
 pub use crate::nav::config::{DEFAULT_NHC_RATE_HZ, DEFAULT_NHC_STD_MPS};
 pub const DEFAULT_ODO_STD_MPS: f64 = 0.05;
 pub const DEFAULT_FIXED_LAG_S: f64 = 30.0;
+pub const DEFAULT_ALIGN_STATIC_S: f64 = 60.0;
+pub const DEFAULT_ALIGN_MIN_SPEED_MPS: f64 = 0.5;
 
 /// A parsed document with key lookup and line numbers.
 struct Doc<'a> {
@@ -665,6 +675,23 @@ impl Config {
             },
             self.fixed_lag_s
         );
+        let (kind, static_s, speed) = match self.align {
+            crate::nav::config::AlignMode::Config => (
+                "config",
+                DEFAULT_ALIGN_STATIC_S,
+                DEFAULT_ALIGN_MIN_SPEED_MPS,
+            ),
+            crate::nav::config::AlignMode::Static { duration_s } => {
+                ("static", duration_s, DEFAULT_ALIGN_MIN_SPEED_MPS)
+            }
+            crate::nav::config::AlignMode::GnssTrack { min_speed_mps } => {
+                ("gnss_track", DEFAULT_ALIGN_STATIC_S, min_speed_mps)
+            }
+        };
+        let _ = writeln!(
+            s,
+            "\n[align]\nkind = \"{kind}\"\nstatic_s = {static_s:?}\nmin_speed_mps = {speed:?}"
+        );
         s
     }
 }
@@ -1004,6 +1031,33 @@ impl<'a> Doc<'a> {
         if fixed_lag_s <= 0.0 {
             return Err(self.err("fixedlag", format!("must be > 0 s, got {fixed_lag_s}")));
         }
+        let align_static_s = self
+            .num("aligntime", "s")?
+            .unwrap_or(DEFAULT_ALIGN_STATIC_S);
+        if !(align_static_s > 0.0) {
+            return Err(self.err("aligntime", format!("must be > 0 s, got {align_static_s}")));
+        }
+        let align_speed = self
+            .num("alignspeed", "m/s")?
+            .unwrap_or(DEFAULT_ALIGN_MIN_SPEED_MPS);
+        if !(align_speed > 0.0) {
+            return Err(self.err("alignspeed", format!("must be > 0 m/s, got {align_speed}")));
+        }
+        let align = match self.string("align")?.as_deref() {
+            None | Some("config") => crate::nav::config::AlignMode::Config,
+            Some("static") => crate::nav::config::AlignMode::Static {
+                duration_s: align_static_s,
+            },
+            Some("gnss_track") => crate::nav::config::AlignMode::GnssTrack {
+                min_speed_mps: align_speed,
+            },
+            Some(o) => {
+                return Err(self.err(
+                    "align",
+                    format!("expected config, static or gnss_track, got '{o}'"),
+                ))
+            }
+        };
 
         Ok(Config {
             source: self.path.to_path_buf(),
@@ -1031,6 +1085,7 @@ impl<'a> Doc<'a> {
             gnss_vel,
             smoother,
             fixed_lag_s,
+            align,
             unknown_keys,
         })
     }
@@ -1090,6 +1145,7 @@ impl Config {
                 DEFAULT_ODO_STD_MPS
             },
             gnss_vel: self.gnss_vel,
+            align: self.align,
             ..FilterConfig::default()
         }
     }

@@ -4,8 +4,11 @@
 
 use nalgebra::Vector3;
 
+use crate::msg::{GnssFix, ImuSample};
+use crate::nav::config::{AlignMode, FilterConfig};
 use crate::nav::earth;
-use crate::nav::rotation::euler_to_dcm;
+use crate::nav::rotation::{euler_to_dcm, euler_to_quat};
+use crate::nav::state::Nominal;
 
 /// Roll and pitch from the mean specific force fᵇ of a stationary IMU
 /// (fᵇ = C_nᵇ [0, 0, −g]): roll = atan2(−f_y, −f_z), pitch = atan2(f_x, √(f_y²+f_z²)).
@@ -72,6 +75,171 @@ impl MeanRates {
     }
 }
 
+/// In-motion alignment from the GNSS track, as a state machine fed in time
+/// order (every fix with t ≤ t_imu before that IMU sample). It waits for two
+/// consecutive fixes at least max(min_speed·Δt, 0.5 m) apart, assumes the
+/// trolley moves forward, takes the yaw from the track between them, levels
+/// with the IMU's mean specific force over a full 1 s window (the last one
+/// while GNSS showed a standstill, if there was one: while moving, the
+/// along-track acceleration would tilt the solution by a/g), puts the IMU
+/// at the second fix minus the lever arm, and takes the velocity as the mean
+/// over the last interval extrapolated to its end. Navigation starts at the
+/// second fix. One implementation for `railnav process` (engine) and the
+/// live `mech` stage, so both start from the same bits.
+#[derive(Debug, Clone, Copy)]
+pub struct TrackAligner {
+    min_speed_mps: f64,
+    template: Nominal,
+    ant_lever_m: Vector3<f64>,
+    first: Option<GnssFix>,
+    window: MeanRates,
+    last_window: MeanRates,
+    /// Last complete IMU window while GNSS showed no motion (levelling).
+    still: Option<MeanRates>,
+    /// Previous fix-to-fix mean velocity (NED) and its mid time.
+    prev_vel: Option<(Vector3<f64>, f64)>,
+    /// Fixes consumed by the alignment (not used by the filter).
+    pub fixes_used: u64,
+    /// IMU samples consumed by the alignment (before navigation starts).
+    pub imu_used: u64,
+}
+
+/// The result of [`TrackAligner::add_gnss`]: the initial nominal state and
+/// the time navigation starts at.
+#[derive(Debug, Clone, Copy)]
+pub struct TrackAlignment {
+    pub nominal: Nominal,
+    pub t_start_s: f64,
+    /// Whether a standstill window was available for levelling.
+    pub levelled_at_standstill: bool,
+}
+
+impl TrackAligner {
+    /// `template`: the configured initial state (IMU errors, and what the
+    /// alignment does not determine); `ant_lever_m`: GNSS antenna lever arm,
+    /// body frame.
+    pub fn new(min_speed_mps: f64, template: Nominal, ant_lever_m: Vector3<f64>) -> Self {
+        Self {
+            min_speed_mps,
+            template,
+            ant_lever_m,
+            first: None,
+            window: MeanRates::default(),
+            last_window: MeanRates::default(),
+            still: None,
+            prev_vel: None,
+            fixes_used: 0,
+            imu_used: 0,
+        }
+    }
+
+    /// One raw IMU sample before the alignment.
+    pub fn add_imu(&mut self, imu: &ImuSample) {
+        self.imu_used += 1;
+        self.window.add(
+            &Vector3::from(imu.dtheta_rad),
+            &Vector3::from(imu.dvel_mps),
+            imu.dt_s,
+        );
+        if self.window.t_s >= 1.0 {
+            self.last_window = self.window;
+            self.window = MeanRates::default();
+        }
+    }
+
+    /// One fix; `Some` when the alignment is done (navigation starts at the
+    /// fix's time).
+    pub fn add_gnss(&mut self, fix: &GnssFix) -> Option<TrackAlignment> {
+        self.fixes_used += 1;
+        let Some(first) = self.first else {
+            self.first = Some(*fix);
+            return None;
+        };
+        let b0 = Vector3::new(first.lat_rad, first.lon_rad, first.h_m);
+        let b1 = Vector3::new(fix.lat_rad, fix.lon_rad, fix.h_m);
+        let dt = fix.header.t_s - first.header.t_s;
+        let min_d = (self.min_speed_mps * dt).max(0.5);
+        let disp = earth::ned_offset_m(&b0, &b1);
+        let vmean = if dt > 0.0 {
+            disp / dt
+        } else {
+            Vector3::zeros()
+        };
+        let t_mid = 0.5 * (fix.header.t_s + first.header.t_s);
+        match track_heading(&b0, &b1, min_d) {
+            Some(yaw) if dt > 0.0 => {
+                let w = self.still.unwrap_or(self.last_window);
+                let (roll, pitch) = w.mean().map(|(_, f)| level(&f)).unwrap_or((0.0, 0.0));
+                let mut init = self.template;
+                init.pva.q_bn = euler_to_quat(&Vector3::new(roll, pitch, yaw));
+                let lever = init.pva.c_bn() * self.ant_lever_m;
+                init.pva.blh = b1 - earth::dr_inv_matrix(&b1) * lever;
+                init.pva.vel_n = match self.prev_vel {
+                    Some((v0, t0)) if t_mid > t0 => {
+                        vmean + (vmean - v0) / (t_mid - t0) * (dt / 2.0)
+                    }
+                    _ => vmean,
+                };
+                init.pva.t_s = fix.header.t_s;
+                Some(TrackAlignment {
+                    nominal: init,
+                    t_start_s: fix.header.t_s,
+                    levelled_at_standstill: self.still.is_some(),
+                })
+            }
+            _ => {
+                // not moving enough: compare the next fix with this one, and
+                // keep the last full IMU window for levelling
+                self.first = Some(*fix);
+                if dt > 0.0 && disp.norm() < 0.05 * dt && self.last_window.t_s >= 0.99 {
+                    self.still = Some(self.last_window);
+                }
+                self.prev_vel = (dt > 0.0).then_some((vmean, t_mid));
+                None
+            }
+        }
+    }
+}
+
+/// Attitude of the GNSS-track alignment, 1σ floor (roll, pitch, yaw), rad:
+/// levelling while pulling away (a/g with a ≈ 0.02 m/s²) and a heading from
+/// two RTK fixes ≥ 0.5 m apart plus the IMU-to-track crab.
+pub const TRACK_ALIGN_ATT_STD_RAD: [f64; 3] = [1.75e-3, 1.75e-3, 1.75e-2];
+/// Velocity of the GNSS-track alignment (fix-to-fix mean, extrapolated
+/// with the previous interval's acceleration), 1σ floor, m/s: pulling away
+/// at ~1 m/s² the jerk within a 1 s interval leaves a few 0.1 m/s.
+pub const TRACK_ALIGN_VEL_STD_MPS: f64 = 0.3;
+
+/// The initial attitude and velocity std (rad, m/s) the filter starts with:
+/// the configured values (KF-GINS `initattstd`, `initvelstd`), raised to
+/// what the configured alignment delivers at best, so that a config written
+/// for a known initial attitude does not make the filter over-trust an
+/// aligned one. Static: levelling σ_ba/g, gyrocompassing σ_bg/(ω_ie cos φ)
+/// ([`static_alignment_std`], with the configured initial bias std);
+/// GNSS track: [`TRACK_ALIGN_ATT_STD_RAD`], [`TRACK_ALIGN_VEL_STD_MPS`].
+pub fn initial_att_vel_std(cfg: &FilterConfig) -> ([f64; 3], [f64; 3]) {
+    let i = &cfg.init;
+    let (mut att, mut vel) = (i.att_std_rad, i.vel_std_ned_mps);
+    match cfg.align {
+        AlignMode::Config => {}
+        AlignMode::Static { .. } => {
+            let ba = i.acc_bias_std_mps2.iter().cloned().fold(0.0, f64::max);
+            let bg = i.gyro_bias_std_radps.iter().cloned().fold(0.0, f64::max);
+            let s = static_alignment_std(ba, bg, i.blh[0]);
+            for k in 0..3 {
+                att[k] = att[k].max(s[k]);
+            }
+        }
+        AlignMode::GnssTrack { .. } => {
+            for k in 0..3 {
+                att[k] = att[k].max(TRACK_ALIGN_ATT_STD_RAD[k]);
+                vel[k] = vel[k].max(TRACK_ALIGN_VEL_STD_MPS);
+            }
+        }
+    }
+    (att, vel)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,5 +275,29 @@ mod tests {
         let h = track_heading(&o, &p, 1.0).unwrap();
         assert!((h - std::f64::consts::FRAC_PI_4).abs() < 1e-6);
         assert!(track_heading(&o, &o, 0.1).is_none());
+    }
+
+    #[test]
+    fn alignment_raises_the_initial_std_to_what_it_delivers() {
+        let mut cfg = FilterConfig::default();
+        cfg.init.att_std_rad = [1e-6; 3];
+        cfg.init.vel_std_ned_mps = [1e-3; 3];
+        cfg.init.blh = [0.6, 2.0, 10.0];
+        cfg.init.acc_bias_std_mps2 = [1e-4, 2e-4, 1e-4];
+        cfg.init.gyro_bias_std_radps = [1e-7; 3];
+        assert_eq!(initial_att_vel_std(&cfg), ([1e-6; 3], [1e-3; 3]));
+        cfg.align = AlignMode::Static { duration_s: 60.0 };
+        let (att, vel) = initial_att_vel_std(&cfg);
+        let g = earth::gravity_mps2(0.6, 0.0);
+        assert!((att[0] - 2e-4 / g).abs() < 1e-12, "{att:?}");
+        assert!((att[2] - 1e-7 / (earth::WGS84_WIE_RADPS * 0.6f64.cos())).abs() < 1e-9);
+        assert_eq!(vel, [1e-3; 3]);
+        cfg.align = AlignMode::GnssTrack { min_speed_mps: 0.5 };
+        let (att, vel) = initial_att_vel_std(&cfg);
+        assert_eq!(att, TRACK_ALIGN_ATT_STD_RAD);
+        assert_eq!(vel, [TRACK_ALIGN_VEL_STD_MPS; 3]);
+        // a looser config stays as it is
+        cfg.init.att_std_rad = [0.1; 3];
+        assert_eq!(initial_att_vel_std(&cfg).0, [0.1; 3]);
     }
 }

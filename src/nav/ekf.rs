@@ -602,11 +602,13 @@ impl Ekf {
 /// Initial covariance from the config (diagonal).
 pub fn initial_covariance(cfg: &FilterConfig) -> ErrMat {
     let i = &cfg.init;
+    // attitude/velocity: raised to what the configured alignment delivers
+    let (att_std_rad, vel_std_mps) = crate::nav::align::initial_att_vel_std(cfg);
     let mut p = ErrMat::zeros();
     for k in 0..3 {
         p[(P_ID + k, P_ID + k)] = i.pos_std_ned_m[k].powi(2);
-        p[(V_ID + k, V_ID + k)] = i.vel_std_ned_mps[k].powi(2);
-        p[(PHI_ID + k, PHI_ID + k)] = i.att_std_rad[k].powi(2);
+        p[(V_ID + k, V_ID + k)] = vel_std_mps[k].powi(2);
+        p[(PHI_ID + k, PHI_ID + k)] = att_std_rad[k].powi(2);
         p[(BG_ID + k, BG_ID + k)] = i.gyro_bias_std_radps[k].powi(2);
         p[(BA_ID + k, BA_ID + k)] = i.acc_bias_std_mps2[k].powi(2);
         p[(SG_ID + k, SG_ID + k)] = i.gyro_scale_std[k].powi(2);

@@ -950,22 +950,7 @@ pub fn mat_from_slice(s: &[f64; msg::N_STATES_SQ]) -> SMatrix<f64, N_STATES, N_S
 pub struct Engine {
     pub mech: MechCore,
     pub filter: FilterCore,
-    cfg: FilterConfig,
-    track: Option<TrackAlign>,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct TrackAlign {
-    min_speed_mps: f64,
-    first: Option<GnssFix>,
-    window: crate::nav::align::MeanRates,
-    last_window: crate::nav::align::MeanRates,
-    /// Last complete IMU window while GNSS showed no motion (levelling).
-    still: Option<crate::nav::align::MeanRates>,
-    /// Previous fix-to-fix mean velocity (NED) and its mid time.
-    prev_vel: Option<(Vector3<f64>, f64)>,
-    /// Fixes seen during alignment (not used by the filter, counted).
-    used: u64,
+    track: Option<crate::nav::align::TrackAligner>,
 }
 
 impl Engine {
@@ -981,87 +966,26 @@ impl Engine {
             }
             crate::nav::config::AlignMode::GnssTrack { min_speed_mps } => (
                 MechCore::new(init, f64::INFINITY),
-                Some(TrackAlign {
+                Some(crate::nav::align::TrackAligner::new(
                     min_speed_mps,
-                    first: None,
-                    window: Default::default(),
-                    last_window: Default::default(),
-                    still: None,
-                    prev_vel: None,
-                    used: 0,
-                }),
+                    init,
+                    Vector3::from(cfg.ant_lever_m),
+                )),
             ),
         };
         Ok(Self {
             mech,
             filter: FilterCore::new(cfg)?,
-            cfg: *cfg,
             track,
         })
     }
 
     pub fn add_gnss(&mut self, fix: &GnssFix) {
         if let Some(tr) = self.track.as_mut() {
-            tr.used += 1;
-            let Some(first) = tr.first else {
-                tr.first = Some(*fix);
-                return;
-            };
-            let b0 = Vector3::new(first.lat_rad, first.lon_rad, first.h_m);
-            let b1 = Vector3::new(fix.lat_rad, fix.lon_rad, fix.h_m);
-            let dt = fix.header.t_s - first.header.t_s;
-            let min_d = (tr.min_speed_mps * dt).max(0.5);
-            let disp = crate::nav::earth::ned_offset_m(&b0, &b1);
-            let vmean = if dt > 0.0 {
-                disp / dt
-            } else {
-                Vector3::zeros()
-            };
-            let t_mid = 0.5 * (fix.header.t_s + first.header.t_s);
-            match crate::nav::align::track_heading(&b0, &b1, min_d) {
-                Some(yaw) if dt > 0.0 => {
-                    // level with a window from standstill; while moving, the
-                    // along-track acceleration would tilt the solution by a/g
-                    let w = match tr.still {
-                        Some(w) => w,
-                        None => {
-                            tracing::warn!("GNSS track alignment without a standstill before: levelling while moving");
-                            tr.last_window
-                        }
-                    };
-                    let (roll, pitch) = w
-                        .mean()
-                        .map(|(_, f)| crate::nav::align::level(&f))
-                        .unwrap_or((0.0, 0.0));
-                    let mut init = initial_nominal(&self.cfg);
-                    init.pva.q_bn = rotation::euler_to_quat(&Vector3::new(roll, pitch, yaw));
-                    let lever = init.pva.c_bn() * Vector3::from(self.cfg.ant_lever_m);
-                    init.pva.blh = b1 - crate::nav::earth::dr_inv_matrix(&b1) * lever;
-                    // mean velocity over the last interval, extrapolated to its
-                    // end with the acceleration from the interval before
-                    init.pva.vel_n = match tr.prev_vel {
-                        Some((v0, t0)) if t_mid > t0 => {
-                            vmean + (vmean - v0) / (t_mid - t0) * (dt / 2.0)
-                        }
-                        _ => vmean,
-                    };
-                    tracing::info!(
-                        yaw_deg = yaw.to_degrees(),
-                        t = fix.header.t_s,
-                        "GNSS track alignment"
-                    );
-                    self.mech = MechCore::new(init, fix.header.t_s);
-                    self.track = None;
-                }
-                _ => {
-                    // not moving enough: compare the next fix with this one,
-                    // and keep the last full IMU window for levelling
-                    tr.first = Some(*fix);
-                    if dt > 0.0 && disp.norm() < 0.05 * dt && tr.last_window.t_s >= 0.99 {
-                        tr.still = Some(tr.last_window);
-                    }
-                    tr.prev_vel = (dt > 0.0).then_some((vmean, t_mid));
-                }
+            if let Some(al) = tr.add_gnss(fix) {
+                log_track_alignment(&al);
+                self.mech = MechCore::new(al.nominal, al.t_start_s);
+                self.track = None;
             }
             return;
         }
@@ -1082,15 +1006,7 @@ impl Engine {
     /// One raw IMU sample through mech and filter.
     pub fn add_imu(&mut self, imu: &ImuSample, sink: &mut dyn FilterSink) -> anyhow::Result<()> {
         if let Some(tr) = self.track.as_mut() {
-            tr.window.add(
-                &Vector3::from(imu.dtheta_rad),
-                &Vector3::from(imu.dvel_mps),
-                imu.dt_s,
-            );
-            if tr.window.t_s >= 1.0 {
-                tr.last_window = tr.window;
-                tr.window = Default::default();
-            }
+            tr.add_imu(imu);
             return Ok(());
         }
         let Some(nav) = self.mech.step_with(imu, false) else {
@@ -1119,6 +1035,21 @@ impl Engine {
             self.mech.gaps
         )
     }
+}
+
+/// One log line per GNSS-track alignment (engine and mech stage).
+pub fn log_track_alignment(al: &crate::nav::align::TrackAlignment) {
+    if !al.levelled_at_standstill {
+        tracing::warn!("GNSS track alignment without a standstill before: levelling while moving");
+    }
+    let rpy = rotation::quat_to_euler(&al.nominal.pva.q_bn);
+    tracing::info!(
+        roll_deg = rpy[0].to_degrees(),
+        pitch_deg = rpy[1].to_degrees(),
+        yaw_deg = rpy[2].to_degrees(),
+        t = al.t_start_s,
+        "GNSS track alignment"
+    );
 }
 
 #[allow(dead_code)]

@@ -563,7 +563,13 @@ pub fn pipeline_text(cfg: &Config, transport: Transport, name: &str) -> anyhow::
         writeln!(t, "inputs = {{ imu = \"imu.raw\", gnss = \"gnss.raw\" }}\noutputs = {{ imu = \"imu\", gnss = \"gnss\" }}")?;
     }
     writeln!(t, "stall_timeout_s = 1000000.0\n")?;
-    writeln!(t, "[stages.mech]\nkind = \"mech\"\ninputs = {{ imu = \"imu\", correction = \"filter.correction\" }}\noutputs = {{ nav_ins = \"nav.ins\" }}\nconfig = {}\n", toml_str(&config_abs))?;
+    // the in-motion alignment reads the GNSS track in mech as well
+    let mech_gnss = if matches!(fcfg.align, crate::nav::config::AlignMode::GnssTrack { .. }) {
+        ", gnss = \"gnss\""
+    } else {
+        ""
+    };
+    writeln!(t, "[stages.mech]\nkind = \"mech\"\ninputs = {{ imu = \"imu\", correction = \"filter.correction\"{mech_gnss} }}\noutputs = {{ nav_ins = \"nav.ins\" }}\nconfig = {}\n", toml_str(&config_abs))?;
     writeln!(t, "[stages.filter]\nkind = \"filter\"")?;
     if odo {
         writeln!(
@@ -619,7 +625,10 @@ pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<P
         .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
     let out_dir = out_dir.canonicalize()?;
     // unique per run: shm service names live in the whole machine
-    let name = format!("process-{}", std::process::id());
+    // unique per run, also for several runs in one process (library users, tests)
+    static RUNS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let run_no = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = format!("process-{}-{run_no}", std::process::id());
     let text = pipeline_text(cfg, opts.transport, &name)?;
     let path = out_dir.join(PIPELINE_FILE);
     std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;

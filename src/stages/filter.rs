@@ -14,7 +14,7 @@
 use crate::msg::{Correction, FilterEpoch, MsgKind, MsgRef, NavState};
 use crate::nav::config::{FeedbackMode, FilterConfig};
 use crate::nav::engine::{FilterCore, FilterSink, Ring};
-use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageSpec};
 
 pub const IN_NAV_INS: usize = 0;
 pub const IN_GNSS: usize = 1;
@@ -99,14 +99,6 @@ impl FilterStage {
             nav_ended: false,
             corrections_moot: 0,
         })
-    }
-
-    /// Build from pipeline settings: the table is a [`FilterConfig`].
-    pub fn from_settings(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        let cfg: FilterConfig = toml::Value::Table(settings.clone())
-            .try_into()
-            .map_err(|e| anyhow::anyhow!("filter settings: {e}"))?;
-        Self::new(&cfg, &ctx.inputs_connected)
     }
 
     pub fn core(&self) -> &FilterCore {

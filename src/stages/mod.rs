@@ -81,7 +81,10 @@ pub fn build(
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
         "recorder" => Ok(Box::new(recorder::Recorder::new(settings, ctx)?)),
         "mcap_replay" => Ok(Box::new(mcap_replay::McapReplay::new(settings, ctx)?)),
-        "mech" => Ok(Box::new(mech::MechStage::new(&nav_config(settings, ctx)?)?)),
+        "mech" => Ok(Box::new(mech::MechStage::new(
+            &nav_config(settings, ctx)?,
+            &ctx.inputs_connected,
+        )?)),
         "filter" => Ok(Box::new(filter::FilterStage::new(
             &nav_config(settings, ctx)?,
             &ctx.inputs_connected,
