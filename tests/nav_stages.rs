@@ -229,38 +229,37 @@ fn drive_with(
     }
 }
 
-#[test]
-fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
-    let tr = Traj {
-        times: [5.0, 25.0, 30.0, 50.0],
-        ..Default::default()
-    };
+/// The test survey: a navigation-grade IMU, RTK fixes on IMU samples (the
+/// t_g == t_k case) and every third one between samples; slotted feedback.
+fn survey(tr: &Traj, seed: u64) -> (Data, railnav::nav::config::FilterConfig) {
     let mut g = GnssModel::default();
-    g.offset_s = 0.0; // fixes exactly on IMU samples (the t_g == t_k case)
+    g.offset_s = 0.0;
     let imu_m = ImuModel {
         arw: 0.003f64.to_radians() / 60.0,
         vrw: 0.03 / 60.0,
         ..Default::default()
     };
-    let mut d = generate(&tr, &imu_m, &g, 200.0, 1.0, 11);
-    // a few fixes between samples as well
+    let mut d = generate(tr, &imu_m, &g, 200.0, 1.0, seed);
     for (i, fix) in d.gnss.iter_mut().enumerate() {
         if i % 3 == 1 {
             fix.header.t_s += 0.0021;
         }
     }
-    let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    let mut cfg = config_for(tr, &g, 1.0, NavMode::Nhc);
     cfg.feedback = FeedbackMode::Slotted {
         period_s: 1.0,
         delay_s: 0.3,
     };
-    let imu = with_sync(&d.imu, &d.gnss);
-    let runs: Vec<RunOut> = [1u64, 2, 3, 4]
-        .iter()
-        .map(|s| drive(&cfg, &imu, &d.gnss, *s))
-        .collect();
-    assert_eq!(runs[0].nav_filter.len(), imu.len());
-    assert!(runs[0].n_corr > 60 && runs[0].n_epochs > 700);
+    (d, cfg)
+}
+
+/// Every run bit-identical to the first, and the in-process engine with the
+/// same config too.
+fn assert_identical_and_equal_to_engine(
+    runs: &[RunOut],
+    cfg: &railnav::nav::config::FilterConfig,
+    d: &Data,
+) {
     for r in &runs[1..] {
         assert_eq!(r.n_epochs, runs[0].n_epochs);
         assert_eq!(r.n_corr, runs[0].n_corr);
@@ -268,6 +267,7 @@ fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
             r.epoch_hash, runs[0].epoch_hash,
             "filter epochs differ between interleavings"
         );
+        assert_eq!(r.nav_filter.len(), runs[0].nav_filter.len());
         for (a, b) in r.nav_filter.iter().zip(&runs[0].nav_filter) {
             assert_eq!(
                 bytes(a),
@@ -277,8 +277,7 @@ fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
             );
         }
     }
-    // the in-process engine with the same config gives the same bits
-    let (c, _) = run_engine(&cfg, &d, false);
+    let (c, _) = run_engine(cfg, d, false);
     assert_eq!(c.nav.len(), runs[0].nav_filter.len());
     for (a, b) in c.nav.iter().zip(&runs[0].nav_filter) {
         let mut a = *a;
@@ -290,6 +289,23 @@ fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
             b.header.t_s
         );
     }
+}
+
+#[test]
+fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
+    let tr = Traj {
+        times: [5.0, 25.0, 30.0, 50.0],
+        ..Default::default()
+    };
+    let (d, cfg) = survey(&tr, 11);
+    let imu = with_sync(&d.imu, &d.gnss);
+    let runs: Vec<RunOut> = [1u64, 2, 3, 4]
+        .iter()
+        .map(|s| drive(&cfg, &imu, &d.gnss, *s))
+        .collect();
+    assert_eq!(runs[0].nav_filter.len(), imu.len());
+    assert!(runs[0].n_corr > 60 && runs[0].n_epochs > 700);
+    assert_identical_and_equal_to_engine(&runs, &cfg, &d);
     // and the solution is good
     let e = errors(&tr, &runs[0].nav_filter);
     let worst = e
@@ -306,28 +322,11 @@ fn stages_bit_identical_under_any_interleaving_and_equal_to_engine() {
 #[test]
 fn gnss_track_alignment_in_mech_is_order_independent_and_equal_to_engine() {
     let tr = Traj::default();
-    let mut g = GnssModel::default();
-    g.offset_s = 0.0; // fixes exactly on IMU samples (the t_g == t_k case)
-    let imu_m = ImuModel {
-        arw: 0.003f64.to_radians() / 60.0,
-        vrw: 0.03 / 60.0,
-        ..Default::default()
-    };
-    let mut d = generate(&tr, &imu_m, &g, 200.0, 1.0, 8);
-    for (i, fix) in d.gnss.iter_mut().enumerate() {
-        if i % 3 == 1 {
-            fix.header.t_s += 0.0021;
-        }
-    }
-    let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+    let (d, mut cfg) = survey(&tr, 8);
     cfg.init.att_rpy_rad = [0.0, 0.0, 0.0];
     cfg.align = railnav::nav::config::AlignMode::GnssTrack { min_speed_mps: 1.0 };
     cfg.init.att_std_rad = [0.01, 0.01, 0.05];
     cfg.init.vel_std_ned_mps = [0.1; 3];
-    cfg.feedback = FeedbackMode::Slotted {
-        period_s: 1.0,
-        delay_s: 0.3,
-    };
     // the stage refuses gnss_track without its gnss input
     let e = mech::MechStage::new(&cfg, &[true, true, false])
         .err()
@@ -340,28 +339,5 @@ fn gnss_track_alignment_in_mech_is_order_independent_and_equal_to_engine() {
         .collect();
     let t0 = runs[0].nav_filter[0].header.t_s;
     assert!(t0 > 20.0 && t0 < 30.0, "navigation starts at {t0}");
-    for r in &runs[1..] {
-        assert_eq!(r.epoch_hash, runs[0].epoch_hash);
-        assert_eq!(r.nav_filter.len(), runs[0].nav_filter.len());
-        for (a, b) in r.nav_filter.iter().zip(&runs[0].nav_filter) {
-            assert_eq!(
-                bytes(a),
-                bytes(b),
-                "nav.filter differs at t = {}",
-                a.header.t_s
-            );
-        }
-    }
-    let (c, _) = run_engine(&cfg, &d, false);
-    assert_eq!(c.nav.len(), runs[0].nav_filter.len());
-    for (a, b) in c.nav.iter().zip(&runs[0].nav_filter) {
-        let mut a = *a;
-        a.header.sync = b.header.sync;
-        assert_eq!(
-            bytes(&a),
-            bytes(b),
-            "engine and stages differ at t = {}",
-            b.header.t_s
-        );
-    }
+    assert_identical_and_equal_to_engine(&runs, &cfg, &d);
 }
