@@ -256,13 +256,19 @@ pub mod setting {
 }
 
 pub trait Stage: Send {
-    /// A message arrived on input `input`. Must not block.
+    /// A message arrived on input `input`. Must not block. The default is for
+    /// sources (no inputs): a message is an error.
     fn on_message(
         &mut self,
         input: usize,
         msg: MsgRef<'_>,
-        out: &mut dyn Output,
-    ) -> anyhow::Result<()>;
+        _out: &mut dyn Output,
+    ) -> anyhow::Result<()> {
+        anyhow::bail!(
+            "this stage has no inputs: {} message on input #{input}",
+            msg.kind().name()
+        )
+    }
 
     /// Called on every wake of the loop (event or interval tick, 10–50 ms),
     /// after the inputs were drained. Sources produce here. `now_s` is a
@@ -273,7 +279,10 @@ pub trait Stage: Send {
 
     /// Input `input` delivered its END_OF_STREAM message (never called for the
     /// payload of that message: an EOS message carries no data).
-    fn on_end_of_stream(&mut self, input: usize, out: &mut dyn Output) -> anyhow::Result<()>;
+    /// The default (sources, or stages with nothing to flush) does nothing.
+    fn on_end_of_stream(&mut self, _input: usize, _out: &mut dyn Output) -> anyhow::Result<()> {
+        Ok(())
+    }
 
     /// Back-pressure: false leaves messages of `input` in the transport queue
     /// (e.g. mech waiting for a correction slot). Checked before each receive.

@@ -126,14 +126,6 @@ impl KfginsFiles {
 }
 
 impl Stage for KfginsFiles {
-    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
-
-    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
-
     fn on_tick(&mut self, _now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         for _ in 0..self.batch {
             let Some(imu) = self.imu.as_mut() else {

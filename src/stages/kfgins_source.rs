@@ -175,12 +175,6 @@ impl KfginsSource {
 }
 
 impl Stage for KfginsSource {
-    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
-    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         for _ in 0..self.batch {
             self.read_imu()?;

@@ -301,15 +301,6 @@ impl McapReplay {
 }
 
 impl Stage for McapReplay {
-    fn on_message(
-        &mut self,
-        input: usize,
-        _msg: crate::msg::MsgRef<'_>,
-        _out: &mut dyn Output,
-    ) -> Result<()> {
-        bail!("mcap_replay has no inputs (message on input #{input})")
-    }
-
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> Result<()> {
         match self.pace {
             Pace::Fast { batch } => {
@@ -335,10 +326,6 @@ impl Stage for McapReplay {
                 }
             },
         }
-        Ok(())
-    }
-
-    fn on_end_of_stream(&mut self, _input: usize, _out: &mut dyn Output) -> Result<()> {
         Ok(())
     }
 

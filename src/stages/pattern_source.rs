@@ -73,12 +73,6 @@ impl PatternSource {
 }
 
 impl Stage for PatternSource {
-    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
-    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         // (after a fast-forward to sample `next`, the pace continues from there)
         let (next, rate) = (self.next, self.rate_hz);

@@ -238,12 +238,6 @@ impl SimSource {
 }
 
 impl Stage for SimSource {
-    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
-    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         if self.done {
             return Ok(());
