@@ -389,3 +389,21 @@ fn feedback_on_a_fixed_port_kind_is_rejected() {
         "only stages with wildcard inputs",
     );
 }
+
+/// docs/runtime.md lists every stage kind with its ports exactly as the
+/// registry has them (`railnav stages`).
+#[test]
+fn docs_list_every_stage_kind_as_the_registry_has_it() {
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/runtime.md")).unwrap();
+    let table = railnav::stages::kinds_table();
+    assert!(
+        doc.contains(&table),
+        "docs/runtime.md's stage table is out of date: paste `railnav stages`:\n{table}"
+    );
+    for k in railnav::stages::kinds() {
+        assert!(railnav::stages::spec(k).is_some(), "{k}");
+        assert!(table.contains(&format!("| `{k}` |")), "{k}");
+    }
+    assert_eq!(railnav::stages::kinds().len(), 15);
+}

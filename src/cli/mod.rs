@@ -51,6 +51,8 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         restarts: u32,
     },
+    /// List the stage kinds a pipeline file can use: ports (channel types) and what they do.
+    Stages,
     /// Relative accuracy and track-irregularity report from .nav outputs.
     Report(crate::report::ReportArgs),
     /// Post-process a KF-GINS config: forward filter + smoother, KF-GINS output files.
@@ -70,6 +72,10 @@ pub fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Sim(a) => crate::sim::cli::run(a),
+        Command::Stages => {
+            print!("{}", crate::stages::kinds_table());
+            Ok(())
+        }
         Command::Mcap(cmd) => mcap::run(cmd),
         Command::Run { pipeline, out } => {
             let code = crate::pipeline::supervisor::run_cli(&pipeline, out)?;

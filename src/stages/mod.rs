@@ -21,47 +21,71 @@ pub mod timesync;
 
 use api::{Stage, StageContext, StageSpec};
 
+/// Every registered stage kind, in the order `railnav stages` lists them.
+pub const SPECS: &[StageSpec] = &[
+    kfgins_source::SPEC,
+    kfgins_files::SPEC,
+    sim_source::SPEC,
+    mcap_replay::SPEC,
+    pattern_source::SPEC,
+    timesync::SPEC,
+    mech::SPEC,
+    filter::SPEC,
+    smoother::SPEC,
+    monitor::SPEC,
+    kfgins_writer::SPEC,
+    recorder::SPEC,
+    sink::FILE_SINK,
+    sink::STATS_SINK,
+    passthrough::SPEC,
+];
+
 /// All registered stage kinds.
 pub fn kinds() -> Vec<&'static str> {
-    vec![
-        passthrough::SPEC.kind,
-        sink::FILE_SINK.kind,
-        sink::STATS_SINK.kind,
-        timesync::SPEC.kind,
-        kfgins_source::SPEC.kind,
-        pattern_source::SPEC.kind,
-        recorder::SPEC.kind,
-        mcap_replay::SPEC.kind,
-        mech::SPEC.kind,
-        filter::SPEC.kind,
-        smoother::SPEC.kind,
-        monitor::SPEC.kind,
-        sim_source::SPEC.kind,
-        kfgins_writer::SPEC.kind,
-        kfgins_files::SPEC.kind,
-    ]
+    SPECS.iter().map(|s| s.kind).collect()
 }
 
 /// The static description of stage kind `kind`.
 pub fn spec(kind: &str) -> Option<StageSpec> {
-    match kind {
-        "passthrough" => Some(passthrough::SPEC),
-        "file_sink" => Some(sink::FILE_SINK),
-        "stats_sink" => Some(sink::STATS_SINK),
-        "timesync" => Some(timesync::SPEC),
-        "kfgins_source" => Some(kfgins_source::SPEC),
-        "pattern_source" => Some(pattern_source::SPEC),
-        "recorder" => Some(recorder::SPEC),
-        "mcap_replay" => Some(mcap_replay::SPEC),
-        "mech" => Some(mech::SPEC),
-        "filter" => Some(filter::SPEC),
-        "smoother" => Some(smoother::SPEC),
-        "monitor" => Some(monitor::SPEC),
-        "sim_source" => Some(sim_source::SPEC),
-        "kfgins_writer" => Some(kfgins_writer::SPEC),
-        "kfgins_files" => Some(kfgins_files::SPEC),
-        _ => None,
+    SPECS.iter().find(|s| s.kind == kind).copied()
+}
+
+/// One port as `railnav stages` and docs/runtime.md show it: `name` (kind),
+/// `?` optional, `(feedback)`, `*` any number of any kind.
+fn port_text(p: &api::PortSpec) -> String {
+    if p.wildcard {
+        return format!("`{}`*", p.name);
     }
+    format!(
+        "`{}`{} ({}{})",
+        p.name,
+        if p.optional { "?" } else { "" },
+        p.kind.name(),
+        if p.feedback { ", feedback" } else { "" }
+    )
+}
+
+/// The registry as a Markdown table (`railnav stages`; docs/runtime.md
+/// carries the same rows, checked by a test).
+pub fn kinds_table() -> String {
+    let ports = |ps: &[api::PortSpec]| {
+        if ps.is_empty() {
+            "–".to_string()
+        } else {
+            ps.iter().map(port_text).collect::<Vec<_>>().join(", ")
+        }
+    };
+    let mut t = String::from("| kind | inputs | outputs | what |\n|---|---|---|---|\n");
+    for s in SPECS {
+        t += &format!(
+            "| `{}` | {} | {} | {} |\n",
+            s.kind,
+            ports(s.inputs),
+            ports(s.outputs),
+            s.description
+        );
+    }
+    t
 }
 
 /// Build an instance of `kind` from its settings (the stage table minus
