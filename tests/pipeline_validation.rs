@@ -389,3 +389,57 @@ fn feedback_on_a_fixed_port_kind_is_rejected() {
         "only stages with wildcard inputs",
     );
 }
+
+#[test]
+fn spin_settings_are_validated_and_named() {
+    // default: off, lead 150 µs
+    let p = Pipeline::parse(Path::new(FILE), GOOD, false, None).unwrap();
+    assert_eq!((p.spin_us, p.spin_lead_us), (0, 150));
+    assert!(!p.spin_config().enabled());
+    // out of range
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin_us = 5");
+    assert_names(
+        &error_of(&t),
+        3,
+        "pipeline.spin_us",
+        "0 (off) or an integer 10..=2000",
+    );
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin_us = 5000");
+    assert_names(&error_of(&t), 3, "pipeline.spin_us", "10..=2000");
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin_us = \"fast\"");
+    assert_names(&error_of(&t), 3, "pipeline.spin_us", "10..=2000");
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin_lead_us = -1");
+    assert_names(&error_of(&t), 3, "pipeline.spin_lead_us", "0..=1000");
+    // the lead must be shorter than the spin (named on the lead's line)
+    let t = GOOD.replace(
+        "name = \"ok\"",
+        "name = \"ok\"\nspin_us = 200\nspin_lead_us = 200",
+    );
+    assert_names(
+        &error_of(&t),
+        4,
+        "pipeline.spin_lead_us",
+        "less than spin_us (200)",
+    );
+    // ... or on spin_us's line when the lead is the default
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin_us = 100");
+    assert_names(
+        &error_of(&t),
+        3,
+        "pipeline.spin_lead_us",
+        "less than spin_us (100)",
+    );
+    // a misspelt key stays an error
+    let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin = 300");
+    assert_names(&error_of(&t), 3, "pipeline.spin", "unknown key");
+    // accepted
+    let ok = GOOD.replace(
+        "name = \"ok\"",
+        "name = \"ok\"\nspin_us = 300\nspin_lead_us = 100",
+    );
+    let p = Pipeline::parse(Path::new(FILE), &ok, false, None).unwrap();
+    assert_eq!((p.spin_us, p.spin_lead_us), (300, 100));
+    let c = p.spin_config();
+    assert!(c.enabled());
+    assert_eq!((c.budget.as_micros(), c.lead.as_micros()), (300, 100));
+}

@@ -5,11 +5,12 @@
 mod common;
 use common::*;
 
-fn pipeline(name: &str, transport: &str, data: &std::path::Path) -> String {
+fn pipeline(name: &str, transport: &str, spin_us: u64, data: &std::path::Path) -> String {
     format!(
         r#"[pipeline]
 name = "{name}"
 transport = "{transport}"
+spin_us = {spin_us}
 
 [channels."nav.ins"]
 type = "nav"
@@ -68,12 +69,19 @@ fn shm_and_inproc_outputs_are_byte_identical() {
     // 30 s at 200 Hz with a fix every second
     railnav::stages::kfgins_source::write_sample_pair(data.path(), 30.0, 200.0, 2.0).unwrap();
     let mut outs = Vec::new();
-    for transport in ["shm", "inproc"] {
+    // the spin before predicted arrivals (spin_us) changes when a stage
+    // wakes, never what it outputs
+    for (transport, spin_us) in [("shm", 0), ("inproc", 0), ("shm", 300)] {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("p.toml");
         std::fs::write(
             &file,
-            pipeline(&unique(&format!("eq-{transport}")), transport, data.path()),
+            pipeline(
+                &unique(&format!("eq-{transport}-{spin_us}")),
+                transport,
+                spin_us,
+                data.path(),
+            ),
         )
         .unwrap();
         let out = dir.path().join("out");
@@ -107,6 +115,7 @@ fn shm_and_inproc_outputs_are_byte_identical() {
     for (f, len) in expect {
         let a = std::fs::read(outs[0].1.join(f)).unwrap();
         let b = std::fs::read(outs[1].1.join(f)).unwrap();
+        let c = std::fs::read(outs[2].1.join(f)).unwrap();
         assert_eq!(
             a.len(),
             len,
@@ -115,5 +124,6 @@ fn shm_and_inproc_outputs_are_byte_identical() {
         );
         assert_eq!(b.len(), len, "{f}: every message, inproc");
         assert!(a == b, "{f}: shm and inproc outputs differ");
+        assert!(a == c, "{f}: shm with and without spin_us differ");
     }
 }

@@ -11,6 +11,9 @@
 //! ready_timeout_ms = 10000 # a publisher waits this long for every consumer's ready handshake
 //! stall_timeout_ms = 10000 # a stage whose upstream all finished and that makes no progress
 //!                          # (and gets no END_OF_STREAM) this long fails the run
+//! spin_us = 0              # busy-poll at most this long per predicted arrival of a periodic
+//!                          # input (0 = off, else 10..=2000; docs/runtime.md)
+//! spin_lead_us = 150       # start that spin this long before the predicted arrival (< spin_us)
 //!
 //! [channels.imu]           # optional: per-channel settings (defaults below)
 //! type = "imu"             # optional; required only when no fixed-kind port implies it
@@ -41,6 +44,10 @@ use crate::stages::api::{PortInfo, PortSpec, Role, SettingError, StageContext, S
 
 /// Name of the channel every stage publishes its `Health` on.
 pub const HEALTH_CHANNEL: &str = "health";
+/// Default `[pipeline] spin_us` (docs/runtime.md, "Latency at low rates").
+pub const DEFAULT_SPIN_US: u64 = 0;
+/// Default `[pipeline] spin_lead_us`.
+pub const DEFAULT_SPIN_LEAD_US: u64 = 150;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TransportKind {
@@ -116,6 +123,11 @@ pub struct Pipeline {
     /// heartbeats but makes no progress (received/published unchanged) and
     /// has not finished for this long is reported and the run fails.
     pub stall_timeout_ms: u64,
+    /// Longest busy-poll per predicted arrival of a periodic input, µs
+    /// (0 = off; `transport::spin`).
+    pub spin_us: u64,
+    /// The spin starts this long before the predicted arrival, µs.
+    pub spin_lead_us: u64,
     pub channels: BTreeMap<String, Channel>,
     pub stages: Vec<StageInst>,
     /// Settings-key line numbers: "stages.NAME.KEY" -> line.
@@ -212,6 +224,14 @@ struct RawChannel {
 }
 
 impl Pipeline {
+    /// The stage loop's spin setting (`spin_us`, `spin_lead_us`).
+    pub fn spin_config(&self) -> crate::transport::spin::SpinConfig {
+        crate::transport::spin::SpinConfig {
+            budget: std::time::Duration::from_micros(self.spin_us),
+            lead: std::time::Duration::from_micros(self.spin_lead_us),
+        }
+    }
+
     /// Parse and validate. With `check_settings`, every stage is also built
     /// once (settings validated, input files opened) and dropped.
     pub fn load(path: &Path, check_settings: bool) -> Result<Pipeline, PipelineError> {
@@ -300,6 +320,9 @@ impl Pipeline {
         let mut restart_backoff_ms = 200u64;
         let mut ready_timeout_ms = 10_000u64;
         let mut stall_timeout_ms = 10_000u64;
+        let mut spin_us = DEFAULT_SPIN_US;
+        let mut spin_lead_us = DEFAULT_SPIN_LEAD_US;
+        let mut spin_lead_line = 0usize;
         match root.get("pipeline").and_then(table_like) {
             None => c.err(
                 1,
@@ -352,12 +375,36 @@ impl Pipeline {
                             }
                             _ => c.err(l, key, "expected an integer 500..=3600000"),
                         },
+                        "spin_us" => match v.and_then(|v| v.as_integer()) {
+                            Some(0) => spin_us = 0,
+                            Some(x) if (10..=2000).contains(&x) => spin_us = x as u64,
+                            _ => c.err(l, key, "expected 0 (off) or an integer 10..=2000"),
+                        },
+                        "spin_lead_us" => match v.and_then(|v| v.as_integer()) {
+                            Some(x) if (0..=1000).contains(&x) => {
+                                spin_lead_us = x as u64;
+                                spin_lead_line = l;
+                            }
+                            _ => c.err(l, key, "expected an integer 0..=1000"),
+                        },
                         _ => c.err(
                             l,
                             key,
-                            "unknown key (expected name, description, transport, tick_ms, health_ms, max_restarts, restart_backoff_ms, ready_timeout_ms, stall_timeout_ms)",
+                            "unknown key (expected name, description, transport, tick_ms, health_ms, max_restarts, restart_backoff_ms, ready_timeout_ms, stall_timeout_ms, spin_us, spin_lead_us)",
                         ),
                     }
+                }
+                if spin_us > 0 && spin_lead_us >= spin_us {
+                    let l = if spin_lead_line > 0 {
+                        spin_lead_line
+                    } else {
+                        key_line(&c, t, "spin_us")
+                    };
+                    c.err(
+                        l,
+                        "pipeline.spin_lead_us",
+                        format!("expected less than spin_us ({spin_us}): the spin starts spin_lead_us before the predicted arrival and lasts at most spin_us"),
+                    );
                 }
                 if name.is_empty() && t.get("name").is_none() {
                     let l = key_line(&c, root, "pipeline");
@@ -890,6 +937,8 @@ impl Pipeline {
             restart_backoff_ms,
             ready_timeout_ms,
             stall_timeout_ms,
+            spin_us,
+            spin_lead_us,
             channels,
             stages,
             lines,

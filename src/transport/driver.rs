@@ -15,6 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use super::counters::{Counters, Received};
+use super::spin::{earliest_window, ArrivalPredictor, SpinConfig};
 use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
 use crate::stages::api::{Output, Role, Stage};
 
@@ -22,6 +23,10 @@ use crate::stages::api::{Output, Role, Stage};
 pub trait InPort {
     /// Take one message if there is one and hand it to `f`. Ok(false) if empty.
     fn recv_one(&mut self, f: &mut dyn FnMut(MsgRef<'_>)) -> anyhow::Result<bool>;
+    /// Is a message waiting? (The spin before a predicted arrival polls
+    /// this; it may take the message into the port, the next `recv_one`
+    /// hands it on.)
+    fn poll(&mut self) -> anyhow::Result<bool>;
 }
 
 /// One output port of a transport.
@@ -204,6 +209,9 @@ pub struct LoopConfig<'a> {
     /// before this stage can end, so no END_OF_STREAM is sent there: it could
     /// never be delivered, and would count as an undelivered send.
     pub feedback_outputs: Vec<bool>,
+    /// Bounded spin before a predicted arrival (`[pipeline] spin_us`,
+    /// `spin_lead_us`; `spin.rs`). [`SpinConfig::OFF`]: always the plain wait.
+    pub spin: SpinConfig,
 }
 
 impl LoopConfig<'_> {
@@ -220,8 +228,11 @@ impl LoopConfig<'_> {
 
 /// Run a stage until it finishes or `stop` is set.
 ///
-/// `wait(timeout)` blocks until an input event or `timeout`, and consumes the
-/// pending events; it is called with `Duration::ZERO` when there is more work.
+/// `wait(timeout, precise, accepting)` blocks until an input event or
+/// `timeout`, and consumes the pending events; it is called with
+/// `Duration::ZERO` when there is more work. With `precise` the timeout must
+/// end on time (to the microsecond, the sleep before a spin window): the
+/// iceoryx2 WaitSet rounds every timeout up to the next millisecond (epoll).
 #[allow(clippy::too_many_arguments)]
 pub fn run_loop<'p>(
     cfg: &LoopConfig<'_>,
@@ -230,7 +241,7 @@ pub fn run_loop<'p>(
     outputs: Vec<Option<Box<dyn OutPort + 'p>>>,
     counters: &mut Counters,
     health: &mut dyn HealthPort,
-    wait: &mut dyn FnMut(Duration, &[bool]) -> anyhow::Result<()>,
+    wait: &mut dyn FnMut(Duration, bool, &[bool]) -> anyhow::Result<()>,
 ) -> anyhow::Result<Ending> {
     let pid = std::process::id();
     let t0 = Instant::now();
@@ -272,6 +283,11 @@ pub fn run_loop<'p>(
         }
     }
     let mut accepting = vec![true; n_in];
+    let mut preds = vec![ArrivalPredictor::new(); n_in];
+    let mut spin_stats = SpinStats::default();
+    if cfg.spin.enabled() && n_in > 0 {
+        precise_timer_slack();
+    }
     let mut next_health = Instant::now() + cfg.health_period;
     let mut last_input = Instant::now();
     let mut silence_logged = false;
@@ -296,14 +312,14 @@ pub fn run_loop<'p>(
         for i in 0..n_in {
             accepting[i] = !ended[i] && stage.accepts(i);
         }
-        wait(
-            if busy || final_pass {
-                Duration::ZERO
-            } else {
-                cfg.tick
-            },
-            &accepting,
-        )?;
+        if busy || final_pass {
+            wait(Duration::ZERO, false, &accepting)?;
+        } else if cfg.spin.enabled() {
+            wait_or_spin(cfg, t0, &preds, &accepting, inputs, wait, &mut spin_stats)?;
+        } else {
+            wait(cfg.tick, false, &accepting)?;
+        }
+        let woke_s = t0.elapsed().as_secs_f64();
         busy = false;
         outs.sent_this_wake = 0;
         let mut got_any = false;
@@ -340,6 +356,14 @@ pub fn run_loop<'p>(
                 }
                 if n > 0 {
                     got_any = true;
+                    if taken[i] == 0 && cfg.spin.enabled() {
+                        if let Some(w) =
+                            preds[i].window(woke_s - 0.5 * cfg.spin.budget.as_secs_f64(), &cfg.spin)
+                        {
+                            spin_stats.residual(woke_s - (w.0 + cfg.spin.lead.as_secs_f64()));
+                        }
+                        preds[i].on_arrival(woke_s);
+                    }
                     taken[i] += n;
                     if n == ROUND && taken[i] < MAX_BATCH {
                         progressed = true;
@@ -405,10 +429,123 @@ pub fn run_loop<'p>(
         gaps = outs.counters.total_gaps(),
         undelivered = outs.counters.total_undelivered(),
         resume_skipped = outs.resume_skipped.iter().sum::<u64>(),
+        spin_windows = spin_stats.windows,
+        spin_caught = spin_stats.caught,
+        spin_s = spin_stats.spin_s,
+        spin_residual_hist_50us = ?spin_stats.hist,
         wall_s = t0.elapsed().as_secs_f64(),
         summary = summary.as_str(),
         "stage finished"
     );
     let _ = outs.notify_all();
     Ok(ending)
+}
+
+/// What the spin before predicted arrivals did (logged at the end).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct SpinStats {
+    /// Spin windows entered.
+    pub windows: u64,
+    /// Of those, the ones in which input data arrived.
+    pub caught: u64,
+    /// Time spent spinning (s).
+    pub spin_s: f64,
+    /// Arrival minus predicted arrival, 50 µs bins from -500 µs (first and
+    /// last bin: beyond).
+    pub hist: [u32; 22],
+}
+
+impl SpinStats {
+    fn residual(&mut self, r_s: f64) {
+        let b = ((r_s * 1e6 + 500.0) / 50.0).floor() + 1.0;
+        self.hist[b.clamp(0.0, 21.0) as usize] += 1;
+    }
+}
+
+/// Is a message waiting on any accepting input?
+fn any_waiting(
+    inputs: &mut [Option<Box<dyn InPort + '_>>],
+    accepting: &[bool],
+) -> anyhow::Result<bool> {
+    for (p, &a) in inputs.iter_mut().zip(accepting) {
+        if let (true, Some(p)) = (a, p.as_mut()) {
+            if p.poll()? {
+                return Ok(true);
+            }
+        }
+    }
+    Ok(false)
+}
+
+/// The wait of one loop turn with the spin on: like `wait(tick)` (returns on
+/// input data, on the tick, or on a stop request, having consumed the
+/// pending events), but when an accepting input's next arrival is predicted
+/// (`spin.rs`), it sleeps only until `spin.lead` before it and then
+/// busy-polls the inputs (yielding the core between polls) for at most
+/// `spin.budget`; a window that passes
+/// without data falls back to the plain wait (until the next window, at
+/// most until the tick).
+#[allow(clippy::too_many_arguments)]
+fn wait_or_spin(
+    cfg: &LoopConfig<'_>,
+    t0: Instant,
+    preds: &[ArrivalPredictor],
+    accepting: &[bool],
+    inputs: &mut [Option<Box<dyn InPort + '_>>],
+    wait: &mut dyn FnMut(Duration, bool, &[bool]) -> anyhow::Result<()>,
+    stats: &mut SpinStats,
+) -> anyhow::Result<()> {
+    let tick_end = Instant::now() + cfg.tick;
+    loop {
+        if any_waiting(inputs, accepting)? {
+            return wait(Duration::ZERO, false, accepting);
+        }
+        let now = Instant::now();
+        if now >= tick_end || cfg.stop.load(Ordering::Relaxed) {
+            return wait(Duration::ZERO, false, accepting);
+        }
+        let now_s = now.duration_since(t0).as_secs_f64();
+        let Some((start_s, end_s)) = earliest_window(preds, accepting, now_s, &cfg.spin) else {
+            return wait(tick_end - now, false, accepting);
+        };
+        if now_s < start_s {
+            let d = Duration::from_secs_f64(start_s - now_s).min(tick_end - now);
+            wait(d, true, accepting)?;
+            continue;
+        }
+        stats.windows += 1;
+        let end = t0 + Duration::from_secs_f64(end_s);
+        let mut caught = false;
+        let mut t = now;
+        while t < end && !cfg.stop.load(Ordering::Relaxed) {
+            if any_waiting(inputs, accepting)? {
+                caught = true;
+                break;
+            }
+            // Give the core away if anything else is runnable on it (on a
+            // saturated machine that is often the producer we wait for: a
+            // pure spin delays its wake-up until the window ends); on an
+            // idle core sched_yield returns at once and this stays a busy poll.
+            core::hint::spin_loop();
+            std::thread::yield_now();
+            t = Instant::now();
+        }
+        stats.spin_s += t.duration_since(now).as_secs_f64();
+        if caught {
+            stats.caught += 1;
+            return wait(Duration::ZERO, false, accepting);
+        }
+        // nothing in this window: the next one is a period on (or none)
+    }
+}
+
+/// With the spin on, the timed sleep before a window should end on time:
+/// Linux delays timer wake-ups of normal threads by up to their timer slack
+/// (50 µs by default); 1 µs for this thread.
+fn precise_timer_slack() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1000 as libc::c_ulong);
+    }
 }

@@ -117,6 +117,9 @@ impl<T: Message> InPort for InprocIn<T> {
             Err(_) => Ok(false),
         }
     }
+    fn poll(&mut self) -> anyhow::Result<bool> {
+        Ok(!self.rx.is_empty())
+    }
 }
 
 struct CollectHealth {
@@ -197,6 +200,7 @@ pub fn run_pipeline(
         let feedback_outputs = LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len());
         let tick = Duration::from_millis(p.tick_ms);
         let health_period = Duration::from_millis(p.health_ms);
+        let spin = p.spin_config();
         let hp = CollectHealth {
             slot: si,
             all: health.clone(),
@@ -224,18 +228,21 @@ pub fn run_pipeline(
                     silence_warn: Duration::from_secs(10),
                     stop: &stop_flag,
                     feedback_outputs,
+                    spin,
                 };
-                let mut wait = |timeout: Duration, _acc: &[bool]| -> anyhow::Result<()> {
-                    if timeout.is_zero() {
-                        let _ = bell.try_recv();
-                    } else {
-                        match bell.recv_timeout(timeout) {
-                            Ok(()) | Err(RecvTimeoutError::Timeout) => {}
-                            Err(RecvTimeoutError::Disconnected) => {}
+                // recv_timeout is precise to the microsecond: `precise` needs nothing more
+                let mut wait =
+                    |timeout: Duration, _precise: bool, _acc: &[bool]| -> anyhow::Result<()> {
+                        if timeout.is_zero() {
+                            let _ = bell.try_recv();
+                        } else {
+                            match bell.recv_timeout(timeout) {
+                                Ok(()) | Err(RecvTimeoutError::Timeout) => {}
+                                Err(RecvTimeoutError::Disconnected) => {}
+                            }
                         }
-                    }
-                    Ok(())
-                };
+                        Ok(())
+                    };
                 tracing::info!(
                     stage = name.as_str(),
                     kind = kind.as_str(),

@@ -344,6 +344,16 @@ impl<T: Message> InPort for ShmIn<T> {
         f(s.payload().as_msg_ref());
         Ok(true)
     }
+    #[inline]
+    fn poll(&mut self) -> anyhow::Result<bool> {
+        if self.pending.is_none() {
+            self.pending = self
+                .sub
+                .receive()
+                .map_err(|e| anyhow::anyhow!("receive on `{}`: {e:?}", self.service))?;
+        }
+        Ok(self.pending.is_some())
+    }
 }
 
 struct Pub<T: Message> {
@@ -718,12 +728,28 @@ pub fn run_stage_with(
         silence_warn: Duration::from_secs(10),
         stop,
         feedback_outputs: LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len()),
+        spin: p.spin_config(),
     };
-    let mut wait = |timeout: Duration, _accepting: &[bool]| -> anyhow::Result<()> {
+    // The precise sleep before a spin window: ppoll on the listeners' file
+    // descriptors (the WaitSet's epoll rounds timeouts up to the next ms).
+    let mut pollfds: Vec<libc::pollfd> = listeners
+        .iter()
+        .map(|l| libc::pollfd {
+            // SAFETY: the listener owns the descriptor and outlives the loop.
+            fd: unsafe { l.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let mut wait = |timeout: Duration, precise: bool, _accepting: &[bool]| -> anyhow::Result<()> {
         if !timeout.is_zero() {
-            waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-                .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+            if precise && !pollfds.is_empty() && timeout <= tick {
+                precise_wait(&mut pollfds, timeout);
+            } else {
+                waitset
+                    .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+                    .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+            }
         }
         consume_events(&listeners, &mut acks)
     };
@@ -738,6 +764,26 @@ pub fn run_stage_with(
     )?;
     drop(guards);
     Ok(ending)
+}
+
+/// Sleep until one of `fds` is readable (an event) or `timeout` passed, to
+/// the microsecond (ppoll; the timer slack of a spinning stage is 1 µs). An
+/// interrupted or failed ppoll just returns: the caller drains and decides.
+fn precise_wait(fds: &mut [libc::pollfd], timeout: Duration) {
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `fds` is a valid, exclusively borrowed pollfd array; `ts` lives
+    // across the call; no signal mask is passed.
+    unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &ts,
+            core::ptr::null(),
+        );
+    }
 }
 
 /// The consumer side of the ready handshake of one input.

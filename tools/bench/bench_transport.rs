@@ -13,7 +13,16 @@
 //! The source stamps `header.t_s` with CLOCK_MONOTONIC right before publishing;
 //! every stage keeps `t_s`; the sink records `now - t_s` per message.
 //!
-//! Usage: `cargo run --release --bin bench-transport -- [--seconds 10] [--reps 3] [--max-count 200000]`
+//! Every scenario runs once per `--spin-us` value (`[pipeline] spin_us`: 0 =
+//! off, the plain wait; else the bounded spin before predicted arrivals,
+//! `transport::spin`). Next to the latency it prints the CPU of the stage
+//! processes (user + system time over the process's wall time, getrusage):
+//! the mean and the max over the receiving stages (all but the source), and
+//! `/proc/loadavg` (1 min) when the row was printed. `--fifo PRIO` asks for
+//! SCHED_FIFO at PRIO in every stage process (sched_setscheduler) and prints
+//! whether it was granted.
+//!
+//! Usage: `cargo run --release --bin bench-transport -- [--seconds 10] [--reps 3] [--max-count 200000] [--spin-us 0,300] [--spin-lead-us 150] [--fifo 10]`
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -42,6 +51,15 @@ struct Cli {
     /// Only these scenarios (comma separated: hop200,hopmax,chain200,chainmax).
     #[arg(long)]
     only: Option<String>,
+    /// `[pipeline] spin_us` values to compare (comma separated; 0 = off).
+    #[arg(long, default_value = "0,300")]
+    spin_us: String,
+    /// `[pipeline] spin_lead_us` when the spin is on.
+    #[arg(long, default_value_t = 150)]
+    spin_lead_us: u64,
+    /// Run every stage process under SCHED_FIFO with this priority (1..=99).
+    #[arg(long)]
+    fifo: Option<i32>,
     #[command(subcommand)]
     child: Option<Child>,
 }
@@ -196,11 +214,92 @@ fn build(st: &railnav::pipeline::StageInst, ctx: &StageContext) -> anyhow::Resul
     }
 }
 
-fn pipeline_text(name: &str, chain: bool, count: u64, rate_hz: f64) -> String {
+/// Environment variable carrying `--fifo` to the stage processes.
+const FIFO_ENV: &str = "RAILNAV_BENCH_FIFO";
+
+/// In a stage process: SCHED_FIFO if asked for; "off", "granted" or the error.
+fn apply_fifo() -> String {
+    let Some(prio) = std::env::var(FIFO_ENV)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return "off".into();
+    };
+    let param = libc::sched_param {
+        sched_priority: prio,
+    };
+    // SAFETY: plain syscall on this process with a valid parameter struct.
+    let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if r == 0 {
+        "granted".into()
+    } else {
+        format!("refused: {}", std::io::Error::last_os_error())
+    }
+}
+
+/// User + system CPU time of this process, s.
+fn cpu_s() -> f64 {
+    // SAFETY: getrusage into a zeroed local.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "?".into())
+}
+
+/// CPU of the stage processes of one run (from their `cpu-<stage>.json`):
+/// (mean % over receivers, max % over receivers, source %, fifo status).
+fn stage_cpu(out: &Path) -> anyhow::Result<(f64, f64, f64, String)> {
+    let mut recv = Vec::new();
+    let mut src = f64::NAN;
+    let mut fifo = String::new();
+    for e in std::fs::read_dir(out)? {
+        let e = e?;
+        let n = e.file_name().to_string_lossy().to_string();
+        if !(n.starts_with("cpu-") && n.ends_with(".json")) {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(e.path())?)?;
+        let pct = 100.0 * v["cpu_s"].as_f64().unwrap_or(f64::NAN)
+            / v["wall_s"].as_f64().unwrap_or(f64::NAN);
+        if v["stage"] == "src" {
+            src = pct;
+        } else {
+            recv.push(pct);
+        }
+        fifo = v["fifo"].as_str().unwrap_or("?").to_string();
+    }
+    anyhow::ensure!(!recv.is_empty(), "no cpu-*.json in {}", out.display());
+    let mean = recv.iter().sum::<f64>() / recv.len() as f64;
+    let max = recv.iter().cloned().fold(f64::NAN, f64::max);
+    Ok((mean, max, src, fifo))
+}
+
+fn pipeline_text(
+    name: &str,
+    chain: bool,
+    count: u64,
+    rate_hz: f64,
+    spin_us: u64,
+    spin_lead_us: u64,
+) -> String {
+    let lead = if spin_us > 0 {
+        format!("spin_lead_us = {spin_lead_us}\n")
+    } else {
+        String::new()
+    };
     let mut s = format!(
         r#"[pipeline]
 name = "{name}"
 tick_ms = 10
+spin_us = {spin_us}
+{lead}
 
 [stages.src]
 kind = "pattern_source"
@@ -261,10 +360,15 @@ fn run_once(
     chain: bool,
     count: u64,
     rate_hz: f64,
+    spin_us: u64,
+    spin_lead_us: u64,
 ) -> anyhow::Result<serde_json::Value> {
     let name = format!("bench{}-{tag}", std::process::id());
     let file = dir.join(format!("{tag}.toml"));
-    std::fs::write(&file, pipeline_text(&name, chain, count, rate_hz))?;
+    std::fs::write(
+        &file,
+        pipeline_text(&name, chain, count, rate_hz, spin_us, spin_lead_us),
+    )?;
     let out = dir.join(format!("out-{tag}"));
     std::fs::create_dir_all(&out)?;
     let p = Pipeline::load(&file, true).map_err(anyhow::Error::new)?;
@@ -280,8 +384,13 @@ fn run_once(
             r.name
         );
     }
-    let v: serde_json::Value =
+    let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("bench.json"))?)?;
+    let (mean, max, src, fifo) = stage_cpu(&out)?;
+    v["cpu_mean_pct"] = mean.into();
+    v["cpu_max_pct"] = max.into();
+    v["cpu_src_pct"] = src.into();
+    v["fifo"] = fifo.into();
     anyhow::ensure!(
         v["n"].as_u64() == Some(count),
         "sink got {} of {count}",
@@ -296,6 +405,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() -> anyhow::Result<()> {
+    let t_start = std::time::Instant::now();
     let cli = Cli::parse();
     railnav::telemetry::init(false);
     if let Some(Child::Stage {
@@ -306,13 +416,31 @@ fn main() -> anyhow::Result<()> {
     }) = cli.child
     {
         railnav::transport::shm::quiet_iceoryx2_log();
+        let fifo = apply_fifo();
         let p = Pipeline::load(&pipeline, false).map_err(anyhow::Error::new)?;
         let out = out.unwrap_or_else(|| PathBuf::from("."));
         railnav::transport::shm::install_stop_signals()?;
         railnav::transport::shm::run_stage_with(&p, &name, &out, restarts, &mut build)?;
+        let cpu = serde_json::json!({
+            "stage": name,
+            "cpu_s": cpu_s(),
+            "wall_s": t_start.elapsed().as_secs_f64(),
+            "fifo": fifo,
+        });
+        std::fs::write(out.join(format!("cpu-{name}.json")), cpu.to_string())?;
         return Ok(());
     }
     railnav::transport::shm::quiet_iceoryx2_log();
+    if let Some(prio) = cli.fifo {
+        // inherited by the stage processes the supervisor spawns
+        std::env::set_var(FIFO_ENV, prio.to_string());
+    }
+    let spins: Vec<u64> = cli
+        .spin_us
+        .split(',')
+        .map(|x| x.trim().parse::<u64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("--spin-us: expected comma-separated integers: {e}"))?;
     let dir = tempfile_dir()?;
     let paced = (cli.seconds * 200.0) as u64;
     let all: [(&str, &str, bool, u64, f64, f64); 4] = [
@@ -336,12 +464,23 @@ fn main() -> anyhow::Result<()> {
         ),
     ];
     println!(
-        "bench-transport: {} rep(s) per scenario, medians over reps; latency one way, µs",
-        cli.reps
+        "bench-transport: {} rep(s) per scenario, medians over reps; latency one way, µs; spin_lead_us {}; fifo {:?}",
+        cli.reps, cli.spin_lead_us, cli.fifo
     );
     println!(
-        "{:<40} {:>9} {:>9} {:>9} {:>9} {:>14} {:>14}",
-        "scenario", "p50", "p99", "p99.9", "max", "msgs/s", "p99/hop"
+        "{:<38} {:>5} {:>8} {:>8} {:>8} {:>8} {:>10} {:>8} {:>9} {:>8} {:>6} {:>5}",
+        "scenario",
+        "spin",
+        "p50",
+        "p99",
+        "p99.9",
+        "max",
+        "msgs/s",
+        "p99/hop",
+        "cpu%mean",
+        "cpu%max",
+        "src%",
+        "load"
     );
     for (key, label, chain, count, rate, hops) in all {
         if let Some(o) = &cli.only {
@@ -349,27 +488,45 @@ fn main() -> anyhow::Result<()> {
                 continue;
             }
         }
-        let mut res: Vec<serde_json::Value> = Vec::new();
-        for r in 0..cli.reps {
-            res.push(run_once(&dir, &format!("{key}-{r}"), chain, count, rate)?);
-        }
-        let m = |k: &str| {
-            median(
-                res.iter()
-                    .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
-                    .collect(),
-            )
-        };
-        println!(
-            "{:<40} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>14.0} {:>14.1}",
+        for &spin in &spins {
+            let mut res: Vec<serde_json::Value> = Vec::new();
+            for r in 0..cli.reps {
+                res.push(run_once(
+                    &dir,
+                    &format!("{key}-s{spin}-{r}"),
+                    chain,
+                    count,
+                    rate,
+                    spin,
+                    cli.spin_lead_us,
+                )?);
+            }
+            let m = |k: &str| {
+                median(
+                    res.iter()
+                        .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
+                        .collect(),
+                )
+            };
+            println!(
+            "{:<38} {:>5} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>10.0} {:>8.1} {:>9.2} {:>8.2} {:>6.2} {:>5}",
             label,
+            spin,
             m("p50_us"),
             m("p99_us"),
             m("p999_us"),
             m("max_us"),
             m("throughput_msgs_per_s"),
-            m("p99_us") / hops
+            m("p99_us") / hops,
+            m("cpu_mean_pct"),
+            m("cpu_max_pct"),
+            m("cpu_src_pct"),
+            loadavg(),
         );
+            if cli.fifo.is_some() {
+                println!("    SCHED_FIFO in the stage processes: {}", res[0]["fifo"]);
+            }
+        }
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
