@@ -285,6 +285,7 @@ pub fn run_loop<'p>(
     let mut accepting = vec![true; n_in];
     let mut preds = vec![ArrivalPredictor::new(); n_in];
     let mut spin_stats = SpinStats::default();
+    let mut spin_pause = SpinPause::new();
     if cfg.spin.enabled() && n_in > 0 {
         precise_timer_slack();
     }
@@ -315,7 +316,16 @@ pub fn run_loop<'p>(
         if busy || final_pass {
             wait(Duration::ZERO, false, &accepting)?;
         } else if cfg.spin.enabled() {
-            wait_or_spin(cfg, t0, &preds, &accepting, inputs, wait, &mut spin_stats)?;
+            wait_or_spin(
+                cfg,
+                t0,
+                &preds,
+                &accepting,
+                inputs,
+                wait,
+                &mut spin_stats,
+                &mut spin_pause,
+            )?;
         } else {
             wait(cfg.tick, false, &accepting)?;
         }
@@ -431,6 +441,7 @@ pub fn run_loop<'p>(
         resume_skipped = outs.resume_skipped.iter().sum::<u64>(),
         spin_windows = spin_stats.windows,
         spin_caught = spin_stats.caught,
+        spin_contended = spin_stats.contended,
         spin_s = spin_stats.spin_s,
         spin_residual_hist_50us = ?spin_stats.hist,
         wall_s = t0.elapsed().as_secs_f64(),
@@ -441,6 +452,40 @@ pub fn run_loop<'p>(
     Ok(ending)
 }
 
+/// A `sched_yield` in a spin window that took longer than this means the
+/// core is contended (the window is given up).
+const YIELD_CONTENDED: Duration = Duration::from_micros(50);
+/// How long the spin stays off after a contended window: 50 ms, doubled
+/// (up to 2^6) for each contended window within 1 s of the end of the last
+/// pause, back to 50 ms otherwise. A rare long yield (the host preempting the
+/// VM) costs little; a loaded machine keeps the spin off.
+pub struct SpinPause {
+    until: Instant,
+    level: u32,
+}
+
+impl SpinPause {
+    const FIRST: Duration = Duration::from_millis(50);
+    const MAX_LEVEL: u32 = 6;
+    const MEMORY: Duration = Duration::from_secs(1);
+
+    fn new() -> Self {
+        Self {
+            until: Instant::now(),
+            level: 0,
+        }
+    }
+
+    fn contended(&mut self, now: Instant) {
+        self.level = if now < self.until + Self::MEMORY {
+            (self.level + 1).min(Self::MAX_LEVEL)
+        } else {
+            0
+        };
+        self.until = now + Self::FIRST * (1u32 << self.level);
+    }
+}
+
 /// What the spin before predicted arrivals did (logged at the end).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct SpinStats {
@@ -448,8 +493,11 @@ pub struct SpinStats {
     pub windows: u64,
     /// Of those, the ones in which input data arrived.
     pub caught: u64,
-    /// Time spent spinning (s).
+    /// Time spent spinning (s, wall: includes time yielded to others).
     pub spin_s: f64,
+    /// Windows given up because a yield took longer than [`YIELD_CONTENDED`]
+    /// (each pauses the spin, [`SpinPause`]).
+    pub contended: u64,
     /// Arrival minus predicted arrival, 50 µs bins from -500 µs (first and
     /// last bin: beyond).
     pub hist: [u32; 22],
@@ -494,8 +542,12 @@ fn wait_or_spin(
     inputs: &mut [Option<Box<dyn InPort + '_>>],
     wait: &mut dyn FnMut(Duration, bool, &[bool]) -> anyhow::Result<()>,
     stats: &mut SpinStats,
+    pause: &mut SpinPause,
 ) -> anyhow::Result<()> {
     let tick_end = Instant::now() + cfg.tick;
+    if Instant::now() < pause.until {
+        return wait(cfg.tick, false, accepting);
+    }
     loop {
         if any_waiting(inputs, accepting)? {
             return wait(Duration::ZERO, false, accepting);
@@ -527,8 +579,19 @@ fn wait_or_spin(
             // pure spin delays its wake-up until the window ends); on an
             // idle core sched_yield returns at once and this stays a busy poll.
             core::hint::spin_loop();
+            let y0 = Instant::now();
             std::thread::yield_now();
             t = Instant::now();
+            if t.duration_since(y0) > YIELD_CONTENDED {
+                // The core is contended: a yielding spinner comes back only
+                // after the others' time slices (ms), later than a sleeper
+                // woken by the event would. Sleep instead, and do not spin
+                // for a while.
+                stats.contended += 1;
+                stats.spin_s += t.duration_since(now).as_secs_f64();
+                pause.contended(t);
+                return wait(tick_end.saturating_duration_since(t), false, accepting);
+            }
         }
         stats.spin_s += t.duration_since(now).as_secs_f64();
         if caught {
