@@ -406,6 +406,7 @@ fn docs_list_every_stage_kind_as_the_registry_has_it() {
         assert!(table.contains(&format!("| `{k}` |")), "{k}");
     }
     assert_eq!(railnav::stages::kinds().len(), 15);
+}
 
 #[test]
 fn spin_settings_are_validated_and_named() {
