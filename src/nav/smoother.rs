@@ -63,6 +63,14 @@ pub enum SmootherError {
     TimeOrder { t_s: f64, prev_t_s: f64 },
     #[error("smoother: non-finite value in the epoch at t = {t_s} s")]
     NonFinite { t_s: f64 },
+    #[error(
+        "smoother: Φ at t = {t_s} s has off-diagonal entries in {rows} leading rows, the storage holds {max_rows}"
+    )]
+    PhiStructure {
+        t_s: f64,
+        rows: usize,
+        max_rows: usize,
+    },
 }
 
 /// One filter epoch as the smoother needs it (dimension `N`).
@@ -83,8 +91,15 @@ pub struct EpochInput<const N: usize> {
 /// matrices: forming A costs ~N³ per epoch, the factors ~N³/6, and the
 /// backward pass applies them to one vector, ~3N²). See
 /// [`StoredEpoch::gain_mul`].
+///
+/// Φ_{k+1} is stored as its `M` leading rows plus its diagonal: rows `M..N`
+/// must be diagonal (checked on push, [`SmootherError::PhiStructure`]). For
+/// the navigation filter M = 9 of N = 21 (the sensor-error rows are
+/// diagonal), which saves 232 of ~990 doubles per epoch: the full-run
+/// smoother's memory (touching fresh pages is a large part of its cost).
+/// `M = N` (the default) stores Φ whole.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StoredEpoch<const N: usize> {
+pub struct StoredEpoch<const N: usize, const M: usize = N> {
     pub t_s: f64,
     pub x_minus: SVector<f64, N>,
     pub x_plus: SVector<f64, N>,
@@ -97,14 +112,17 @@ pub struct StoredEpoch<const N: usize> {
     pub p_plus_diag: SVector<f64, N>,
     /// diag(D) of the next epoch (valid when `has_gain`).
     pub d_next: SVector<f64, N>,
-    /// Φ_{k+1}, the transition to the next epoch (valid when `has_gain`).
-    pub phi_next: SMatrix<f64, N, N>,
+    /// Rows 0..M of Φ_{k+1}, the transition to the next epoch (valid when
+    /// `has_gain`).
+    pub phi_next_rows: SMatrix<f64, M, N>,
+    /// diag(Φ_{k+1}) (rows M..N of Φ_{k+1} are diagonal).
+    pub phi_next_diag: SVector<f64, N>,
     pub has_gain: bool,
     /// Index of the epoch in the stream (0-based).
     pub index: u64,
 }
 
-impl<const N: usize> StoredEpoch<N> {
+impl<const N: usize, const M: usize> StoredEpoch<N, M> {
     /// A_k v = P⁺_k Φᵀ D L⁻ᵀ L⁻¹ D v (two triangular solves, Φᵀ·, P⁺·).
     pub fn gain_mul(&self, v: &SVector<f64, N>) -> SVector<f64, N> {
         let s = self.chol_p_plus.as_slice();
@@ -127,13 +145,18 @@ impl<const N: usize> StoredEpoch<N> {
             w[j] = acc / s[j * N + j];
         }
         let lam = w.component_mul(d);
-        // g = Φᵀ λ
-        let f = self.phi_next.as_slice();
+        // g = Φᵀ λ: the leading rows, then the diagonal of the others (the
+        // same sum in the same order as over the whole column: the terms
+        // left out are exact zeros)
+        let f = self.phi_next_rows.as_slice();
         let mut g = SVector::<f64, N>::zeros();
         for j in 0..N {
             let mut acc = 0.0;
-            for i in 0..N {
-                acc += f[j * N + i] * lam[i];
+            for i in 0..M {
+                acc += f[j * M + i] * lam[i];
+            }
+            if j >= M {
+                acc += self.phi_next_diag[j] * lam[j];
             }
             g[j] = acc;
         }
@@ -353,9 +376,9 @@ fn gain_into<const N: usize>(
 
 /// One backward step: (y_k, Pˢ_k) from (y_{k+1}, Pˢ_{k+1}).
 #[inline]
-fn backward_step<const N: usize>(
-    k: &StoredEpoch<N>,
-    next: &StoredEpoch<N>,
+fn backward_step<const N: usize, const M: usize>(
+    k: &StoredEpoch<N, M>,
+    next: &StoredEpoch<N, M>,
     y_next: &SVector<f64, N>,
 ) -> SVector<f64, N> {
     k.x_plus + k.gain_mul(&(y_next - next.x_minus))
@@ -472,15 +495,22 @@ impl<'a> EpochRef<'a> {
     }
 }
 
-/// True if no element is ±∞ or NaN (exponent bits all ones); branch-free so
-/// that it vectorizes (the matrices are checked once per epoch).
+/// True if no element is ±∞ or NaN: x·0 is ±0 for finite x and NaN
+/// otherwise, so the sum of the x·0 is 0 exactly when all are finite.
+/// Branch-free, in four independent sums so that it vectorizes (the
+/// matrices are checked once per epoch).
 fn all_finite(s: &[f64]) -> bool {
-    const EXP: u64 = 0x7ff0_0000_0000_0000;
-    let mut bad = 0u64;
-    for v in s {
-        bad |= u64::from(v.to_bits() & EXP == EXP);
+    let mut acc = [0.0f64; 4];
+    let mut chunks = s.chunks_exact(4);
+    for c in &mut chunks {
+        for l in 0..4 {
+            acc[l] += c[l] * 0.0;
+        }
     }
-    bad == 0
+    for (l, v) in chunks.remainder().iter().enumerate() {
+        acc[l] += v * 0.0;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) == 0.0
 }
 
 fn check_input(e: &EpochRef<'_>) -> Result<(), SmootherError> {
@@ -501,7 +531,7 @@ fn check_input(e: &EpochRef<'_>) -> Result<(), SmootherError> {
 /// Forward bookkeeping shared by both smoothers: factors the gain A_{k−1}
 /// when epoch k arrives (into the previous stored epoch, which holds P⁺_{k−1}).
 #[derive(Debug, Clone)]
-struct GainTracker<const N: usize> {
+struct GainTracker<const N: usize, const M: usize> {
     last_t_s: f64,
     count: u64,
     /// Scratch factor when the previous epoch is no longer held (the P⁻
@@ -510,7 +540,7 @@ struct GainTracker<const N: usize> {
     spare_d: SVector<f64, N>,
 }
 
-impl<const N: usize> GainTracker<N> {
+impl<const N: usize, const M: usize> GainTracker<N, M> {
     fn new() -> Self {
         Self {
             last_t_s: f64::NEG_INFINITY,
@@ -526,8 +556,8 @@ impl<const N: usize> GainTracker<N> {
     fn push(
         &mut self,
         e: &EpochRef<'_>,
-        prev: Option<&mut StoredEpoch<N>>,
-    ) -> Result<StoredEpoch<N>, SmootherError> {
+        prev: Option<&mut StoredEpoch<N, M>>,
+    ) -> Result<StoredEpoch<N, M>, SmootherError> {
         check_input(e)?;
         if self.count > 0 && e.t_s <= self.last_t_s {
             return Err(SmootherError::TimeOrder {
@@ -536,6 +566,14 @@ impl<const N: usize> GainTracker<N> {
             });
         }
         if self.count > 0 {
+            let rows = dense_rows::<N>(e.phi);
+            if rows > M {
+                return Err(SmootherError::PhiStructure {
+                    t_s: e.t_s,
+                    rows,
+                    max_rows: M,
+                });
+            }
             match prev {
                 Some(p) => {
                     factor_p_minus::<N>(
@@ -544,7 +582,13 @@ impl<const N: usize> GainTracker<N> {
                         p.d_next.as_mut_slice(),
                         p.chol_p_plus.as_mut_slice(),
                     )?;
-                    p.phi_next.copy_from_slice(e.phi);
+                    let (rows, diag) = (&mut p.phi_next_rows, &mut p.phi_next_diag);
+                    for j in 0..N {
+                        for i in 0..M {
+                            rows[(i, j)] = e.phi[j * N + i];
+                        }
+                        diag[j] = e.phi[j * N + j];
+                    }
                     p.has_gain = true;
                 }
                 None => factor_p_minus::<N>(
@@ -556,7 +600,7 @@ impl<const N: usize> GainTracker<N> {
             }
         }
         self.last_t_s = e.t_s;
-        let mut stored: StoredEpoch<N> = StoredEpoch {
+        let mut stored: StoredEpoch<N, M> = StoredEpoch {
             t_s: e.t_s,
             x_minus: SVector::from_column_slice(e.x_minus),
             x_plus: SVector::from_column_slice(e.x_plus),
@@ -564,7 +608,8 @@ impl<const N: usize> GainTracker<N> {
             chol_p_plus: SMatrix::zeros(),
             p_plus_diag: SVector::zeros(),
             d_next: SVector::zeros(),
-            phi_next: SMatrix::zeros(),
+            phi_next_rows: SMatrix::zeros(),
+            phi_next_diag: SVector::zeros(),
             has_gain: false,
             index: self.count,
         };
@@ -581,43 +626,80 @@ impl<const N: usize> GainTracker<N> {
     }
 }
 
-/// Runs the backward recursion over `epochs` (time order, newest last),
-/// starting from the newest (y = x⁺), calling `emit` for positions
-/// `< n_emit` (oldest first) with their smoothed epoch. Covariances are
-/// smoothed when `covs` is given (same indexing as `epochs`). `scratch`
-/// receives the emitted epochs before they are handed out in time order
-/// (reserved by the caller: no allocation here when large enough).
-fn backward_pass<const N: usize, E, C>(
-    epochs: &E,
-    covs: Option<&C>,
-    n: usize,
-    n_emit: usize,
-    scratch: &mut Vec<SmoothedEpoch<N>>,
-    emit: &mut dyn FnMut(&SmoothedEpoch<N>),
-) where
-    E: std::ops::Index<usize, Output = StoredEpoch<N>> + ?Sized,
-    C: std::ops::Index<usize, Output = StoredCov<N>> + ?Sized,
-{
-    if n == 0 || n_emit == 0 {
-        return;
+/// The smoothed errors y of a backward pass, newest first (no allocation
+/// once reserved): `y[i]` (and `p_diag[i]`, the diagonal of Pˢ, when
+/// covariances are smoothed) belongs to position `n − 1 − i`.
+#[derive(Debug, Clone, Default)]
+struct BackwardScratch<const N: usize> {
+    y: Vec<SVector<f64, N>>,
+    p_diag: Vec<SVector<f64, N>>,
+}
+
+impl<const N: usize> BackwardScratch<N> {
+    fn with_capacity(n: usize, with_cov: bool) -> Self {
+        Self {
+            y: Vec::with_capacity(n),
+            p_diag: Vec::with_capacity(if with_cov { n } else { 0 }),
+        }
     }
-    scratch.clear();
-    let newest = &epochs[n - 1];
-    let t_new = newest.t_s;
-    let mut y = newest.x_plus;
-    let mut ps = covs.map(|c| c[n - 1].p_plus).unwrap_or_else(SMatrix::zeros);
-    let mk = |e: &StoredEpoch<N>, y: &SVector<f64, N>, ps: &SMatrix<f64, N, N>| SmoothedEpoch {
+}
+
+/// The smoothed epoch of stored epoch `e` with smoothed error `y` (relative
+/// to the pre-feedback nominal) and, when `p_diag` is given, diag(Pˢ).
+#[inline]
+fn smoothed_epoch<const N: usize, const M: usize>(
+    e: &StoredEpoch<N, M>,
+    y: &SVector<f64, N>,
+    p_diag: Option<&SVector<f64, N>>,
+    t_new_s: f64,
+) -> SmoothedEpoch<N> {
+    SmoothedEpoch {
         t_s: e.t_s,
         index: e.index,
         dx_smoothed: y - e.dx_fed,
         corr_plus: y - e.x_plus,
         corr_minus: y - e.x_minus,
-        p_smoothed_diag: ps.diagonal(),
-        has_cov: covs.is_some(),
-        lag_s: t_new - e.t_s,
+        p_smoothed_diag: p_diag.copied().unwrap_or_else(SVector::zeros),
+        has_cov: p_diag.is_some(),
+        lag_s: t_new_s - e.t_s,
+    }
+}
+
+/// Runs the backward recursion over `epochs` (time order, newest last),
+/// starting from the newest (y = x⁺), calling `emit` for positions
+/// `< n_emit` (oldest first) with their smoothed epoch. Covariances are
+/// smoothed when `covs` is given (same indexing as `epochs`). `scratch`
+/// receives the smoothed errors (21 numbers per epoch, 42 with covariances)
+/// before the smoothed epochs are built and handed out in time order
+/// (reserved by the caller: no allocation here when large enough).
+fn backward_pass<const N: usize, const M: usize, E, C>(
+    epochs: &E,
+    covs: Option<&C>,
+    n: usize,
+    n_emit: usize,
+    scratch: &mut BackwardScratch<N>,
+    emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+) where
+    E: std::ops::Index<usize, Output = StoredEpoch<N, M>> + ?Sized,
+    C: std::ops::Index<usize, Output = StoredCov<N>> + ?Sized,
+{
+    if n == 0 || n_emit == 0 {
+        return;
+    }
+    scratch.y.clear();
+    scratch.p_diag.clear();
+    let newest = &epochs[n - 1];
+    let t_new = newest.t_s;
+    let mut y = newest.x_plus;
+    let mut ps = covs.map(|c| c[n - 1].p_plus).unwrap_or_else(SMatrix::zeros);
+    let mut keep = |y: &SVector<f64, N>, ps: &SMatrix<f64, N, N>| {
+        scratch.y.push(*y);
+        if covs.is_some() {
+            scratch.p_diag.push(ps.diagonal());
+        }
     };
     if n - 1 < n_emit {
-        scratch.push(mk(newest, &y, &ps));
+        keep(&y, &ps);
     }
     for k in (0..n - 1).rev() {
         let ek = &epochs[k];
@@ -628,23 +710,26 @@ fn backward_pass<const N: usize, E, C>(
         }
         y = y_k;
         if k < n_emit {
-            scratch.push(mk(ek, &y, &ps));
+            keep(&y, &ps);
         }
     }
-    for s in scratch.iter().rev() {
-        emit(s);
+    // oldest first: position k is at scratch index n − 1 − k
+    let n_kept = scratch.y.len();
+    for (pos, i) in (0..n_kept).rev().enumerate() {
+        let pd = covs.is_some().then(|| &scratch.p_diag[i]);
+        emit(&smoothed_epoch(&epochs[pos], &scratch.y[i], pd, t_new));
     }
 }
 
 /// Full-run RTS smoother: push every epoch, then [`RtsSmoother::finish`].
 #[derive(Debug, Clone)]
-pub struct RtsSmoother<const N: usize> {
-    tracker: GainTracker<N>,
-    epochs: Vec<StoredEpoch<N>>,
+pub struct RtsSmoother<const N: usize, const M: usize = N> {
+    tracker: GainTracker<N, M>,
+    epochs: Vec<StoredEpoch<N, M>>,
     covs: Option<Vec<StoredCov<N>>>,
 }
 
-impl<const N: usize> RtsSmoother<N> {
+impl<const N: usize, const M: usize> RtsSmoother<N, M> {
     /// `with_cov`: also smooth the covariance (stores P⁺ and P⁻ per epoch).
     /// `expected_epochs` reserves storage up front.
     pub fn new(with_cov: bool, expected_epochs: usize) -> Self {
@@ -679,7 +764,7 @@ impl<const N: usize> RtsSmoother<N> {
     /// Backward pass over everything pushed; emits every epoch, oldest first.
     pub fn smooth(&self, emit: &mut dyn FnMut(&SmoothedEpoch<N>)) {
         let n = self.epochs.len();
-        let mut scratch = Vec::with_capacity(n);
+        let mut scratch = BackwardScratch::with_capacity(n, self.covs.is_some());
         backward_pass(
             self.epochs.as_slice(),
             self.covs.as_deref(),
@@ -710,18 +795,18 @@ pub struct FixedLagStats {
 
 /// Fixed-lag RTS smoother with a ring buffer of the lag.
 #[derive(Debug, Clone)]
-pub struct FixedLagSmoother<const N: usize> {
+pub struct FixedLagSmoother<const N: usize, const M: usize = N> {
     lag_s: f64,
     block_s: f64,
-    tracker: GainTracker<N>,
-    ring: VecDeque<StoredEpoch<N>>,
+    tracker: GainTracker<N, M>,
+    ring: VecDeque<StoredEpoch<N, M>>,
     covs: Option<VecDeque<StoredCov<N>>>,
-    scratch: Vec<SmoothedEpoch<N>>,
+    scratch: BackwardScratch<N>,
     last_pass_t_s: f64,
     stats: FixedLagStats,
 }
 
-impl<const N: usize> FixedLagSmoother<N> {
+impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
     /// `lag_s`: minimum age of an emitted state (10–60 s typical);
     /// `block_s`: data between backward passes; `epoch_rate_hz`: covariance
     /// epoch rate, used to reserve the ring (`(lag + block) · rate` + margin).
@@ -733,7 +818,7 @@ impl<const N: usize> FixedLagSmoother<N> {
             tracker: GainTracker::new(),
             ring: VecDeque::with_capacity(cap),
             covs: with_cov.then(|| VecDeque::with_capacity(cap)),
-            scratch: Vec::with_capacity(cap),
+            scratch: BackwardScratch::with_capacity(cap, with_cov),
             last_pass_t_s: f64::NEG_INFINITY,
             stats: FixedLagStats::default(),
         }
@@ -843,6 +928,10 @@ pub fn epoch_input_from_msg(m: &crate::msg::FilterEpoch) -> EpochInput<{ crate::
 
 use crate::msg::{nav_status, FilterEpoch, NavState, SmoothedState, N_STATES};
 
+/// Leading rows of the navigation filter's Φ with off-diagonal entries (δr,
+/// δv, φ; the sensor-error rows are diagonal): what the smoothers store of Φ.
+pub const NAV_ROWS: usize = crate::nav::ekf::NAV;
+
 /// 21-state vector and matrix.
 pub type Vec21 = SVector<f64, N_STATES>;
 pub type Mat21 = SMatrix<f64, N_STATES, N_STATES>;
@@ -909,8 +998,8 @@ pub struct NavSmoother {
     kind: NavSmootherKind,
     output: NavOutput,
     apply: ApplyFn,
-    rts: Option<RtsSmoother<N_STATES>>,
-    fl: Option<FixedLagSmoother<N_STATES>>,
+    rts: Option<RtsSmoother<N_STATES, NAV_ROWS>>,
+    fl: Option<FixedLagSmoother<N_STATES, NAV_ROWS>>,
     /// Aux of the epochs not yet smoothed (index order).
     aux: VecDeque<EpochAux>,
     /// Smoothed epochs not yet passed by the navigation queue (with aux).
@@ -1086,16 +1175,42 @@ impl NavSmoother {
         }
     }
 
+    fn nav_drain(&mut self) -> NavDrain<'_> {
+        NavDrain {
+            navs: &mut self.navs,
+            smoothed: &mut self.smoothed,
+            stats: &mut self.stats,
+            apply: self.apply,
+        }
+    }
+
     /// End of both inputs: smooth what is left and emit every state.
     pub fn finish(&mut self, out: &mut dyn FnMut(&SmoothedState)) {
         if self.finished {
             return;
         }
         self.finished = true;
-        let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
         if let Some(r) = &self.rts {
-            r.smooth(&mut |s| take_smoothed(aux_q, sm_q, s));
+            // per navigation state: emit while the backward pass hands out
+            // the epochs (oldest first), so that only the epochs bracketing
+            // the queued navigation states are held (the same outputs as
+            // draining once at the end: each state depends on its bracket only)
+            let per_nav = self.output == NavOutput::PerNav;
+            let mut d = NavDrain {
+                navs: &mut self.navs,
+                smoothed: &mut self.smoothed,
+                stats: &mut self.stats,
+                apply: self.apply,
+            };
+            let aux_q = &mut self.aux;
+            r.smooth(&mut |s| {
+                take_smoothed(aux_q, d.smoothed, s);
+                if per_nav {
+                    Self::drain_navs(&mut d, false, out);
+                }
+            });
         } else if let Some(fl) = &mut self.fl {
+            let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
             fl.finish(&mut |s| take_smoothed(aux_q, sm_q, s));
         }
         self.drain(true, out);
@@ -1115,16 +1230,21 @@ impl NavSmoother {
                         s.gyro_bias_radps[i] += ep.dx_smoothed[9 + i];
                         s.acc_bias_mps2[i] += ep.dx_smoothed[12 + i];
                     }
-                    self.finalize(&mut s, &aux.nominal, &ep);
+                    Self::finalize(&mut self.stats, &mut s, &aux.nominal, &ep);
                     out(&s);
                 }
             }
-            NavOutput::PerNav => self.drain_navs(at_end, out),
+            NavOutput::PerNav => Self::drain_navs(&mut self.nav_drain(), at_end, out),
         }
     }
 
     /// Header, status, distance and std of an output state.
-    fn finalize(&mut self, s: &mut SmoothedState, src: &NavState, ep: &SmoothedEpoch<N_STATES>) {
+    fn finalize(
+        stats: &mut NavSmootherStats,
+        s: &mut SmoothedState,
+        src: &NavState,
+        ep: &SmoothedEpoch<N_STATES>,
+    ) {
         s.nav.header = src.header;
         s.nav.status = src.status | nav_status::SMOOTHED;
         s.nav.dist_m = src.dist_m;
@@ -1142,48 +1262,48 @@ impl NavSmoother {
             s.nav.vel_std_ned_mps = src.vel_std_ned_mps;
             s.nav.att_std_rad = src.att_std_rad;
         }
-        self.stats.out += 1;
+        stats.out += 1;
     }
 
     /// Emits the queued navigation states whose bracketing smoothed epochs
     /// are known (all of them when `at_end`).
-    fn drain_navs(&mut self, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
-        while let Some(&nav) = self.navs.front() {
+    fn drain_navs(d: &mut NavDrain<'_>, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
+        while let Some(&nav) = d.navs.front() {
             let t = nav.header.t_s;
             // epoch k is no longer needed once epoch k+1 is at or before t
-            while self.smoothed.len() >= 2 && self.smoothed[1].0.t_s <= t {
-                self.smoothed.pop_front();
+            while d.smoothed.len() >= 2 && d.smoothed[1].0.t_s <= t {
+                d.smoothed.pop_front();
             }
-            let Some(&(ep, aux)) = self.smoothed.front() else {
+            let Some(&(ep, aux)) = d.smoothed.front() else {
                 if !at_end {
                     return;
                 }
                 // no filter epoch at all: emitted as filtered, counted
-                self.navs.pop_front();
-                self.stats.navs_without_epochs += 1;
+                d.navs.pop_front();
+                d.stats.navs_without_epochs += 1;
                 let mut s = SmoothedState {
                     nav,
                     ..Default::default()
                 };
                 s.nav.status |= nav_status::SMOOTHED;
-                self.stats.out += 1;
+                d.stats.out += 1;
                 out(&s);
                 continue;
             };
             let (corr, lag_s) = if t < ep.t_s {
-                self.stats.navs_before_first_epoch += 1;
+                d.stats.navs_before_first_epoch += 1;
                 (ep.corr_minus, ep.t_s + ep.lag_s - t)
-            } else if let Some((next, _)) = self.smoothed.get(1) {
+            } else if let Some((next, _)) = d.smoothed.get(1) {
                 (ep.correction_at(Some(next), t), next.t_s + next.lag_s - t)
             } else if at_end {
                 if t > ep.t_s {
-                    self.stats.navs_after_last_epoch += 1;
+                    d.stats.navs_after_last_epoch += 1;
                 }
                 (ep.corr_plus, ep.t_s + ep.lag_s - t)
             } else {
                 return; // wait for epoch k+1
             };
-            self.navs.pop_front();
+            d.navs.pop_front();
             // smoothed sensor errors: nominal + filtered error + correction
             let mut bg = aux.gyro_bias_radps;
             let mut ba = aux.acc_bias_mps2;
@@ -1192,15 +1312,24 @@ impl NavSmoother {
                 ba[i] += ep.dx_smoothed[12 + i] - ep.corr_plus[12 + i] + corr[12 + i];
             }
             let mut s = SmoothedState {
-                nav: (self.apply)(&nav, &corr),
+                nav: (d.apply)(&nav, &corr),
                 lag_s: lag_s.max(0.0),
                 gyro_bias_radps: bg,
                 acc_bias_mps2: ba,
             };
-            self.finalize(&mut s, &nav, &ep);
+            Self::finalize(d.stats, &mut s, &nav, &ep);
             out(&s);
         }
     }
+}
+
+/// The output queues of a [`NavSmoother`], borrowed apart from its smoothers
+/// (so that the full-run backward pass can drain while it emits).
+struct NavDrain<'a> {
+    navs: &'a mut VecDeque<NavState>,
+    smoothed: &'a mut VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    stats: &'a mut NavSmootherStats,
+    apply: ApplyFn,
 }
 
 /// [`ApplyFn`] of the navigation filter: `apply_error_state` of
