@@ -560,6 +560,15 @@ impl Ekf {
 
     /// Gated Joseph-form update. `z` is the measured error (predicted minus
     /// measured), `gate` the chi-square threshold (∞ disables).
+    ///
+    /// H is used by its nonzero columns only (NHC: δv, φ, b_g, s_g, 12 of
+    /// 21; GNSS position: δr, φ, 6 of 21): PHᵀ, S = HPHᵀ + R and ν = z − Hx
+    /// skip exact zeros. The Joseph form (I − KH)P(I − KH)ᵀ + KRKᵀ is
+    /// evaluated expanded, P − K(PHᵀ)ᵀ − (PHᵀ)Kᵀ + K S Kᵀ (the same function
+    /// of K: an error δK of the gain still enters to second order only,
+    /// δK S δKᵀ), as M rank-one terms per element on the upper triangle,
+    /// mirrored (exactly symmetric): ~3·M·N²/2 multiply-adds instead of
+    /// ~6·M·N² + 2·N³·M/N for the dense products.
     pub fn update<const M: usize>(
         &mut self,
         z: &SVector<f64, M>,
@@ -568,7 +577,45 @@ impl Ekf {
         gate: f64,
         force: bool,
     ) -> UpdateOutcome {
-        let (nu, s) = self.innovation(z, h, r);
+        // nonzero columns of H
+        let mut cols = [0usize; N];
+        let mut n_cols = 0;
+        for c in 0..N {
+            if (0..M).any(|i| h[(i, c)] != 0.0) {
+                cols[n_cols] = c;
+                n_cols += 1;
+            }
+        }
+        let cols = &cols[..n_cols];
+        let ps = self.p.as_slice();
+        // PHᵀ (N×M)
+        let mut pht = SMatrix::<f64, N, M>::zeros();
+        for m in 0..M {
+            let col = &mut pht.as_mut_slice()[m * N..(m + 1) * N];
+            for &c in cols {
+                let hmc = h[(m, c)];
+                for (x, pv) in col.iter_mut().zip(&ps[c * N..(c + 1) * N]) {
+                    *x += pv * hmc;
+                }
+            }
+        }
+        // S = H PHᵀ + R, ν = z − Hx
+        let mut s = *r;
+        let mut nu = *z;
+        for a in 0..M {
+            for b in 0..M {
+                let mut acc = 0.0;
+                for &c in cols {
+                    acc += h[(a, c)] * pht[(c, b)];
+                }
+                s[(a, b)] += acc;
+            }
+            let mut hx = 0.0;
+            for &c in cols {
+                hx += h[(a, c)] * self.x[c];
+            }
+            nu[a] -= hx;
+        }
         let Some(s_inv) = s.try_inverse() else {
             return UpdateOutcome {
                 nis: f64::INFINITY,
@@ -582,16 +629,24 @@ impl Ekf {
                 accepted: false,
             };
         }
-        let pht = self.p * h.transpose();
         let k = pht * s_inv;
         self.x += k * nu;
-        // Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ, evaluated by
-        // associativity without forming the 21×21 (I − KH):
-        // B = P − K(HP);  B(I − KH)ᵀ = B − (BHᵀ)Kᵀ.
-        let b = self.p - k * pht.transpose();
-        let bht = b * h.transpose();
-        self.p = b - bht * k.transpose() + k * r * k.transpose();
-        symmetrize(&mut self.p);
+        // Joseph form, expanded: P⁺ = P − K(PHᵀ)ᵀ − (PHᵀ)Kᵀ + (KS)Kᵀ
+        let ks = k * s;
+        let (kk, pp, kss) = (k.as_slice(), pht.as_slice(), ks.as_slice());
+        let p = self.p.as_mut_slice();
+        for j in 0..N {
+            for i in 0..=j {
+                let mut d = 0.0;
+                for m in 0..M {
+                    let (ki, kj) = (kk[m * N + i], kk[m * N + j]);
+                    d += kss[m * N + i] * kj - ki * pp[m * N + j] - pp[m * N + i] * kj;
+                }
+                let v = p[j * N + i] + d;
+                p[j * N + i] = v;
+                p[i * N + j] = v;
+            }
+        }
         UpdateOutcome {
             nis,
             accepted: true,
