@@ -15,7 +15,7 @@
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use crate::nav::earth;
-use crate::nav::rotation::{quat_to_rotvec, rotvec_to_quat, skew};
+use crate::nav::rotation::{rotvec_to_quat, skew};
 use crate::nav::state::{ImuErrors, Pva};
 
 /// One IMU increment sample over (t − dt, t].
@@ -128,10 +128,12 @@ pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     cur.blh = Vector3::new(lat, lon, prev.blh[2] - midvel[2] * dt);
 
     // ---------------- attitude ----------------
-    // mid-point position from the q_ne half rotation
-    let r = quat_to_rotvec(&(qne_cur.inverse() * qne_pre));
-    let qne_mid = qne_pre * rotvec_to_quat(&(r / 2.0)).inverse();
-    let mlat = lat_from_qne(&qne_mid);
+    // mid-point latitude: the mean of the end latitudes (the rhumb-line
+    // mid-point). The latitude of the q_ne half rotation (KF-GINS) differs by
+    // the great-circle term Δλ² sin φ cos φ / 8: below the rounding of φ at
+    // trolley speeds (test `mid_latitude_is_the_half_rotation_latitude`).
+    // Saves a rotation vector, a quaternion and two atan2 per sample.
+    let mlat = (prev.blh[0] + cur.blh[0]) / 2.0;
     let mh = (cur.blh[2] + prev.blh[2]) / 2.0;
     let (rm, rn) = earth::radii_m(mlat);
     let wie_n = earth::wie_n(mlat);
@@ -146,7 +148,57 @@ pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nav::rotation::euler_to_quat;
+    use crate::nav::rotation::{euler_to_quat, quat_to_rotvec};
+
+    /// The mean of the end latitudes of a step against the latitude of the
+    /// q_ne half rotation (the mid-point KF-GINS uses): rounding at trolley
+    /// speeds; at 100 m/s, 20 ms the great-circle term Δλ² sin φ cos φ / 8
+    /// (1.6e-13 rad at 83°, where it changes ω_in by ~1e-17 rad/s).
+    #[test]
+    fn mid_latitude_is_the_half_rotation_latitude() {
+        let mut trolley: f64 = 0.0;
+        for (lat, v_n, v_e, dt) in [
+            (0.53, 3.0, 0.0, 0.005),
+            (-1.2, 40.0, -30.0, 0.01),
+            (1.45, -100.0, 100.0, 0.02),
+            (0.0, 0.0, 100.0, 0.02),
+        ] {
+            let prev = Pva {
+                t_s: 0.0,
+                blh: Vector3::new(lat, 2.0, 100.0),
+                vel_n: Vector3::new(v_n, v_e, 0.3),
+                q_bn: euler_to_quat(&Vector3::new(0.01, 0.02, 0.5)),
+            };
+            let inc = ImuInc {
+                t_s: dt,
+                dt_s: dt,
+                dtheta: Vector3::new(1e-4, -2e-4, 3e-4) * dt,
+                dvel: Vector3::new(0.5, -0.2, -9.8) * dt,
+            };
+            let cur = mechanize(&prev, &inc, &inc);
+            let qne_pre = earth::qne(prev.blh[0], prev.blh[1]);
+            let qne_cur = earth::qne(cur.blh[0], cur.blh[1]);
+            let r = quat_to_rotvec(&(qne_cur.inverse() * qne_pre));
+            let qne_mid = qne_pre * rotvec_to_quat(&(r / 2.0)).inverse();
+            let half = lat_from_qne(&qne_mid);
+            let mean = (prev.blh[0] + cur.blh[0]) / 2.0;
+            assert!((cur.blh[0] - prev.blh[0]).abs() > 0.0 || v_n == 0.0);
+            // the half rotation runs on a great circle: it lies poleward of
+            // the mean by about Δλ² sin φ cos φ / 8
+            let dlon = cur.blh[1] - prev.blh[1];
+            let bulge = (dlon * dlon / 8.0 * lat.sin() * lat.cos()).abs();
+            let d = (half - mean).abs();
+            assert!(
+                d <= 2.0 * bulge + 2e-15,
+                "{lat} {v_n} {v_e} {dt}: {d:e} vs {bulge:e}"
+            );
+            if v_n.abs() <= 10.0 && v_e.abs() <= 10.0 {
+                trolley = trolley.max(d);
+            }
+        }
+        // trolley speeds: rounding of φ only (one ulp of 0.5 rad is 1.1e-16)
+        assert!(trolley <= 2.3e-16, "{trolley:e}");
+    }
 
     /// Exact increments of a stationary IMU: Earth rate and −normal gravity.
     fn stationary_inc(pva: &Pva, t: f64, dt: f64) -> ImuInc {
