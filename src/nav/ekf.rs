@@ -981,6 +981,50 @@ mod tests {
         assert!((kf.x - k * z).amax() < 1e-14);
     }
 
+    /// An H with zero columns (the NHC's: δv, φ, b_g, s_g only), the
+    /// structured update equals the textbook Joseph product.
+    #[test]
+    fn sparse_h_update_matches_textbook_joseph() {
+        let mut p = ErrMat::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                p[(i, j)] = ((i * 3 + j * 7) as f64).sin() * 1e-2;
+            }
+        }
+        let p = p * p.transpose() + ErrMat::identity() * 1e-4;
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        for i in 0..2 {
+            for c in [V_ID, PHI_ID, BG_ID, SG_ID] {
+                for j in 0..3 {
+                    h[(i, c + j)] = ((i * 5 + c + 2 * j) as f64).cos();
+                }
+            }
+        }
+        let r = SMatrix::<f64, 2, 2>::new(1e-4, 2e-5, 2e-5, 3e-4);
+        let z = SVector::<f64, 2>::new(0.01, -0.02);
+        let mut kf = Ekf::new(p);
+        kf.x[V_ID] = 1e-3;
+        kf.x[P_ID] = 0.5;
+        let x0 = kf.x;
+        assert!(kf.update(&z, &h, &r, f64::INFINITY, false).accepted);
+        let s = h * p * h.transpose() + r;
+        let k = p * h.transpose() * s.try_inverse().unwrap();
+        let ikh = ErrMat::identity() - k * h;
+        let pj = ikh * p * ikh.transpose() + k * r * k.transpose();
+        assert!(
+            (kf.p - pj).amax() < 1e-12 * pj.amax(),
+            "{}",
+            (kf.p - pj).amax()
+        );
+        assert_eq!(kf.p, kf.p.transpose());
+        let xr = x0 + k * (z - h * x0);
+        assert!(
+            (kf.x - xr).amax() < 1e-14 * xr.amax(),
+            "{}",
+            (kf.x - xr).amax()
+        );
+    }
+
     #[test]
     fn joseph_update_scalar_closed_form() {
         let mut p = ErrMat::identity() * 4.0;

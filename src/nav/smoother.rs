@@ -1431,6 +1431,31 @@ mod tests {
             assert!(!all_finite(&[1.0, bad, 2.0]));
         }
         assert_eq!(dense_rows::<21>(phi(true).as_slice()), 9);
+        // storage for 9 dense rows: a Φ with more is an error naming the epoch
+        let mut r9 = RtsSmoother::<21, 9>::new(false, 3);
+        r9.push(&input(0.0, spd(0.1), spd(0.7), M21::identity(), 0.0))
+            .unwrap();
+        r9.push(&input(1.0, spd(1.3), spd(2.0), phi(true), 1.0))
+            .unwrap();
+        let e = r9
+            .push(&input(2.0, spd(1.3), spd(2.0), phi(false), 2.0))
+            .unwrap_err();
+        assert_eq!(
+            e,
+            SmootherError::PhiStructure {
+                t_s: 2.0,
+                rows: 21,
+                max_rows: 9
+            }
+        );
+        // the compact gain equals the full-storage one bit for bit
+        let mut r21 = RtsSmoother::<21>::new(false, 3);
+        r21.push(&input(0.0, spd(0.1), spd(0.7), M21::identity(), 0.0))
+            .unwrap();
+        r21.push(&input(1.0, spd(1.3), spd(2.0), phi(true), 1.0))
+            .unwrap();
+        let v = V21::from_fn(|i, _| ((i * 5) as f64).cos());
+        assert_eq!(r9.epochs[0].gain_mul(&v), r21.epochs[0].gain_mul(&v));
         assert_eq!(dense_rows::<21>(phi(false).as_slice()), 21);
     }
 }
