@@ -425,7 +425,19 @@ fn factor_p_minus<const N: usize>(
     for j in 0..N {
         let (done, rest) = l.split_at_mut(j * N);
         let col = &mut rest[j..N];
-        for k in 0..j {
+        // col −= L[j.., k] L[j, k] for k = 0..j, two columns per sweep (each
+        // element still subtracts in k order: the same bits as one by one)
+        let mut k = 0;
+        while k + 1 < j {
+            let c0 = &done[k * N + j..k * N + N];
+            let c1 = &done[(k + 1) * N + j..(k + 1) * N + N];
+            let (l0, l1) = (c0[0], c1[0]);
+            for ((x, y0), y1) in col.iter_mut().zip(c0).zip(c1) {
+                *x = (*x - y0 * l0) - y1 * l1;
+            }
+            k += 2;
+        }
+        if k < j {
             let ck = &done[k * N + j..k * N + N];
             let ljk = ck[0];
             for (x, y) in col.iter_mut().zip(ck) {
