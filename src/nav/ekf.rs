@@ -560,6 +560,15 @@ impl Ekf {
 
     /// Gated Joseph-form update. `z` is the measured error (predicted minus
     /// measured), `gate` the chi-square threshold (∞ disables).
+    ///
+    /// H is used by its nonzero columns only (NHC: δv, φ, b_g, s_g, 12 of
+    /// 21; GNSS position: δr, φ, 6 of 21): PHᵀ, S = HPHᵀ + R and ν = z − Hx
+    /// skip exact zeros. The Joseph form (I − KH)P(I − KH)ᵀ + KRKᵀ is
+    /// evaluated expanded, P − K(PHᵀ)ᵀ − (PHᵀ)Kᵀ + K S Kᵀ (the same function
+    /// of K: an error δK of the gain still enters to second order only,
+    /// δK S δKᵀ), as M rank-one terms per element on the upper triangle,
+    /// mirrored (exactly symmetric): ~3·M·N²/2 multiply-adds instead of
+    /// ~6·M·N² + 2·N³·M/N for the dense products.
     pub fn update<const M: usize>(
         &mut self,
         z: &SVector<f64, M>,
@@ -568,7 +577,45 @@ impl Ekf {
         gate: f64,
         force: bool,
     ) -> UpdateOutcome {
-        let (nu, s) = self.innovation(z, h, r);
+        // nonzero columns of H
+        let mut cols = [0usize; N];
+        let mut n_cols = 0;
+        for c in 0..N {
+            if (0..M).any(|i| h[(i, c)] != 0.0) {
+                cols[n_cols] = c;
+                n_cols += 1;
+            }
+        }
+        let cols = &cols[..n_cols];
+        let ps = self.p.as_slice();
+        // PHᵀ (N×M)
+        let mut pht = SMatrix::<f64, N, M>::zeros();
+        for m in 0..M {
+            let col = &mut pht.as_mut_slice()[m * N..(m + 1) * N];
+            for &c in cols {
+                let hmc = h[(m, c)];
+                for (x, pv) in col.iter_mut().zip(&ps[c * N..(c + 1) * N]) {
+                    *x += pv * hmc;
+                }
+            }
+        }
+        // S = H PHᵀ + R, ν = z − Hx
+        let mut s = *r;
+        let mut nu = *z;
+        for a in 0..M {
+            for b in 0..M {
+                let mut acc = 0.0;
+                for &c in cols {
+                    acc += h[(a, c)] * pht[(c, b)];
+                }
+                s[(a, b)] += acc;
+            }
+            let mut hx = 0.0;
+            for &c in cols {
+                hx += h[(a, c)] * self.x[c];
+            }
+            nu[a] -= hx;
+        }
         let Some(s_inv) = s.try_inverse() else {
             return UpdateOutcome {
                 nis: f64::INFINITY,
@@ -582,16 +629,24 @@ impl Ekf {
                 accepted: false,
             };
         }
-        let pht = self.p * h.transpose();
         let k = pht * s_inv;
         self.x += k * nu;
-        // Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ, evaluated by
-        // associativity without forming the 21×21 (I − KH):
-        // B = P − K(HP);  B(I − KH)ᵀ = B − (BHᵀ)Kᵀ.
-        let b = self.p - k * pht.transpose();
-        let bht = b * h.transpose();
-        self.p = b - bht * k.transpose() + k * r * k.transpose();
-        symmetrize(&mut self.p);
+        // Joseph form, expanded: P⁺ = P − K(PHᵀ)ᵀ − (PHᵀ)Kᵀ + (KS)Kᵀ
+        let ks = k * s;
+        let (kk, pp, kss) = (k.as_slice(), pht.as_slice(), ks.as_slice());
+        let p = self.p.as_mut_slice();
+        for j in 0..N {
+            for i in 0..=j {
+                let mut d = 0.0;
+                for m in 0..M {
+                    let (ki, kj) = (kk[m * N + i], kk[m * N + j]);
+                    d += kss[m * N + i] * kj - ki * pp[m * N + j] - pp[m * N + i] * kj;
+                }
+                let v = p[j * N + i] + d;
+                p[j * N + i] = v;
+                p[i * N + j] = v;
+            }
+        }
         UpdateOutcome {
             nis,
             accepted: true,
@@ -926,6 +981,50 @@ mod tests {
             (kf.p - pj).amax()
         );
         assert!((kf.x - k * z).amax() < 1e-14);
+    }
+
+    /// An H with zero columns (the NHC's: δv, φ, b_g, s_g only), the
+    /// structured update equals the textbook Joseph product.
+    #[test]
+    fn sparse_h_update_matches_textbook_joseph() {
+        let mut p = ErrMat::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                p[(i, j)] = ((i * 3 + j * 7) as f64).sin() * 1e-2;
+            }
+        }
+        let p = p * p.transpose() + ErrMat::identity() * 1e-4;
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        for i in 0..2 {
+            for c in [V_ID, PHI_ID, BG_ID, SG_ID] {
+                for j in 0..3 {
+                    h[(i, c + j)] = ((i * 5 + c + 2 * j) as f64).cos();
+                }
+            }
+        }
+        let r = SMatrix::<f64, 2, 2>::new(1e-4, 2e-5, 2e-5, 3e-4);
+        let z = SVector::<f64, 2>::new(0.01, -0.02);
+        let mut kf = Ekf::new(p);
+        kf.x[V_ID] = 1e-3;
+        kf.x[P_ID] = 0.5;
+        let x0 = kf.x;
+        assert!(kf.update(&z, &h, &r, f64::INFINITY, false).accepted);
+        let s = h * p * h.transpose() + r;
+        let k = p * h.transpose() * s.try_inverse().unwrap();
+        let ikh = ErrMat::identity() - k * h;
+        let pj = ikh * p * ikh.transpose() + k * r * k.transpose();
+        assert!(
+            (kf.p - pj).amax() < 1e-12 * pj.amax(),
+            "{}",
+            (kf.p - pj).amax()
+        );
+        assert_eq!(kf.p, kf.p.transpose());
+        let xr = x0 + k * (z - h * x0);
+        assert!(
+            (kf.x - xr).amax() < 1e-14 * xr.amax(),
+            "{}",
+            (kf.x - xr).amax()
+        );
     }
 
     #[test]
