@@ -123,6 +123,11 @@ fn kfgins_dataset_config_loads_unchanged_in_si() {
     assert_eq!(c.nhc_rate_hz, DEFAULT_NHC_RATE_HZ);
     assert!(c.nhc_deweight);
     assert!(c.to_filter_config().nhc_deweight);
+    assert_eq!(c.gnss_corr_time_s, DEFAULT_GNSS_CORR_TIME_S);
+    assert_eq!(
+        c.to_filter_config().gnss_corr_time_s,
+        DEFAULT_GNSS_CORR_TIME_S
+    );
     assert_eq!(c.odo_path, None);
     assert_eq!(c.odo_std_mps, DEFAULT_ODO_STD_MPS);
     assert!(!c.gnss_vel);
@@ -139,7 +144,7 @@ fn optional_init_std_and_extension_keys() {
     let text = format!(
         "{KFGINS_YAML}\ninitbgstd: [1, 2, 3]\ninitbastd: [50, 50, 50]\ninitsgstd: [100, 100, 100]\ninitsastd: [200, 200, 200]\n\
          mode: nhc\nwheellever: [0.1, 0.2, 0.5]\ninstallangle: [0.1, -0.2, 1.5]\nnhcstd: [0.02, 0.03]\nnhcrate: 20\nnhcdeweight: false\n\
-         odostd: 0.1\ngnssvel: true\nsmoother: fixed_lag\nfixedlag: 45\ngpsweek: 2290\n"
+         odostd: 0.1\ngnssvel: true\ngnsscorrtime: 0\nsmoother: fixed_lag\nfixedlag: 45\ngpsweek: 2290\n"
     );
     let c = load_yaml(&text).unwrap();
     let d2r = std::f64::consts::PI / 180.0;
@@ -154,6 +159,8 @@ fn optional_init_std_and_extension_keys() {
     assert_eq!(c.nhc_rate_hz, 20.0);
     assert!(!c.nhc_deweight);
     assert!(!c.to_filter_config().nhc_deweight);
+    assert_eq!(c.gnss_corr_time_s, 0.0);
+    assert_eq!(c.to_filter_config().gnss_corr_time_s, 0.0);
     assert_eq!(c.odo_std_mps, 0.1);
     assert!(c.gnss_vel);
     assert_eq!(c.smoother, SmootherKind::FixedLag);
@@ -164,7 +171,7 @@ fn optional_init_std_and_extension_keys() {
 #[test]
 fn toml_form_round_trips_to_the_same_settings() {
     let text =
-        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nnhcdeweight: false\nfixedlag: 20\nendtime: 457000\n")
+        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nnhcdeweight: false\ngnsscorrtime: 150\nfixedlag: 20\nendtime: 457000\n")
             .replace("endtime: -1\n", "");
     let c = load_yaml(&text).unwrap();
     let toml_text = c.to_toml();
@@ -177,6 +184,7 @@ fn toml_form_round_trips_to_the_same_settings() {
     assert_eq!(t2.mode, Mode::Nhc);
     assert_eq!(t2.nhc_std_mps, [0.02, 0.03]);
     assert!(!t2.nhc_deweight);
+    assert_eq!(t2.gnss_corr_time_s, 150.0);
     assert_eq!(t2.fixed_lag_s, 20.0);
     let a = c.init_std.as_state_std();
     let b = t2.init_std.as_state_std();
@@ -352,6 +360,7 @@ fn extension_key_errors() {
             "must be > 0 m/s",
         ),
         ("nhcrate: 0\n", "nhcrate", "must be > 0 Hz"),
+        ("gnsscorrtime: -1\n", "gnsscorrtime", "must be >= 0 s"),
         (
             "wheellever: 3\n",
             "wheellever",

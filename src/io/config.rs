@@ -43,6 +43,7 @@
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
 //! | `truthpath` | reference .nav (IMU centre) for accuracy figures (empty = none) | none |
 //! | `gnssvel` | true \| false (use GNSS velocity of 13-column files) | false (as KF-GINS) |
+//! | `gnsscorrtime` | s, correlation time of the GNSS position error (each fix's variance × (1+ρ)/(1−ρ), ρ = e^(−Δt/τ)); 0 = white (as KF-GINS) | 60 (see docs/nav.md, "GNSS error correlation") |
 //! | `smoother` | `none` \| `rts` \| `fixed_lag` | `rts` |
 //! | `fixedlag` | s (lag of the fixed-lag smoother) | 30 |
 //! | `gpsweek` | GPS week written in the .nav files | the week of `truthpath`'s first row if given, else 0 (as KF-GINS) |
@@ -184,6 +185,8 @@ pub struct Config {
     pub odo_std_mps: f64,
     /// Use the GNSS velocity (13-column GNSS files).
     pub gnss_vel: bool,
+    /// Correlation time of the GNSS position error, s (0 = white).
+    pub gnss_corr_time_s: f64,
     pub smoother: SmootherKind,
     /// Fixed-lag smoother lag, s.
     pub fixed_lag_s: f64,
@@ -266,12 +269,13 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("nhcdeweight", "aiding.nhc_deweight"),
     ("odostd", "aiding.odo_std_mps"),
     ("gnssvel", "aiding.gnss_vel"),
+    ("gnsscorrtime", "aiding.gnss_corr_time_s"),
     ("smoother", "smoother.kind"),
     ("fixedlag", "smoother.lag_s"),
 ];
 
 /// Extension-key defaults (documented in the module docs).
-pub use crate::nav::config::{DEFAULT_NHC_RATE_HZ, DEFAULT_NHC_STD_MPS};
+pub use crate::nav::config::{DEFAULT_GNSS_CORR_TIME_S, DEFAULT_NHC_RATE_HZ, DEFAULT_NHC_STD_MPS};
 pub const DEFAULT_ODO_STD_MPS: f64 = 0.05;
 pub const DEFAULT_FIXED_LAG_S: f64 = 30.0;
 
@@ -642,7 +646,7 @@ impl Config {
         );
         let _ = writeln!(
             s,
-            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}",
+            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}\ngnss_corr_time_s = {:?}",
             match self.mode {
                 Mode::GnssIns => "gnss_ins",
                 Mode::Nhc => "nhc",
@@ -653,7 +657,8 @@ impl Config {
             self.nhc_rate_hz,
             self.nhc_deweight,
             self.odo_std_mps,
-            self.gnss_vel
+            self.gnss_vel,
+            self.gnss_corr_time_s
         );
         let _ = writeln!(
             s,
@@ -989,6 +994,15 @@ impl<'a> Doc<'a> {
         }
         let gnss_vel = self.boolean("gnssvel")?.unwrap_or(false);
         let nhc_deweight = self.boolean("nhcdeweight")?.unwrap_or(true);
+        let gnss_corr_time_s = self
+            .num("gnsscorrtime", "s")?
+            .unwrap_or(DEFAULT_GNSS_CORR_TIME_S);
+        if gnss_corr_time_s < 0.0 {
+            return Err(self.err(
+                "gnsscorrtime",
+                format!("must be >= 0 s (0 = white GNSS errors), got {gnss_corr_time_s}"),
+            ));
+        }
         let smoother = match self.string("smoother")?.as_deref() {
             None | Some("rts") => SmootherKind::Rts,
             Some("none") => SmootherKind::None,
@@ -1029,6 +1043,7 @@ impl<'a> Doc<'a> {
             nhc_deweight,
             odo_std_mps,
             gnss_vel,
+            gnss_corr_time_s,
             smoother,
             fixed_lag_s,
             unknown_keys,
@@ -1090,6 +1105,7 @@ impl Config {
                 DEFAULT_ODO_STD_MPS
             },
             gnss_vel: self.gnss_vel,
+            gnss_corr_time_s: self.gnss_corr_time_s,
             ..FilterConfig::default()
         }
     }

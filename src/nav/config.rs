@@ -111,6 +111,16 @@ impl Default for InitState {
 /// flange play), hence the tighter value. Measured on railnav's and on an
 /// independent simulator's surveys in docs/nav.md, "NHC noise".
 pub const DEFAULT_NHC_STD_MPS: [f64; 2] = [0.001, 0.0005];
+/// Default correlation time of the GNSS position error, s (`gnsscorrtime`).
+/// RTK position errors (multipath, residual troposphere and ionosphere) are
+/// correlated over minutes, not white: the 21-state model (eq. 17) has no
+/// GNSS error states, so each fix's variance is scaled by
+/// [`crate::nav::updates::gnss::corr_variance_factor`] (≈ 2τ/Δt), which
+/// gives the white model the correlated error's low-frequency power. Without
+/// it the filter averages fixes whose errors do not average, follows the
+/// correlated error and turns it into track-direction errors (docs/nav.md,
+/// "GNSS error correlation"). 0 = white (KF-GINS).
+pub const DEFAULT_GNSS_CORR_TIME_S: f64 = 60.0;
 /// Default NHC update rate, Hz (`nhcrate`).
 pub const DEFAULT_NHC_RATE_HZ: f64 = 20.0;
 
@@ -158,6 +168,10 @@ pub struct FilterConfig {
     pub gnss_vel: bool,
     /// Floor for the GNSS position std, m (0 = use the file's std as is).
     pub gnss_pos_std_floor_m: f64,
+    /// Correlation time of the GNSS position error, s (`gnsscorrtime`;
+    /// 0 = white): the file's σ is taken as a first-order Gauss–Markov error
+    /// and each fix's variance scaled by `gnss::corr_variance_factor`.
+    pub gnss_corr_time_s: f64,
     /// IMU samples per covariance epoch (1 = every sample, as KF-GINS).
     pub cov_every_n: u32,
     /// Zero-velocity updates while standing still.
@@ -206,6 +220,7 @@ impl Default for FilterConfig {
             odo_std_mps: 0.05,
             gnss_vel: false,
             gnss_pos_std_floor_m: 0.0,
+            gnss_corr_time_s: DEFAULT_GNSS_CORR_TIME_S,
             cov_every_n: 20,
             zupt_enabled: true,
             zupt_std_mps: 0.002,
@@ -252,6 +267,7 @@ impl FilterConfig {
         pos("nhc_std_mps[1]", self.nhc_std_mps[1])?;
         pos("nhc_rate_hz", self.nhc_rate_hz)?;
         pos("odo_std_mps", self.odo_std_mps)?;
+        nonneg("gnss_corr_time_s", &[self.gnss_corr_time_s])?;
         pos("zupt_std_mps", self.zupt_std_mps)?;
         pos("zupt_window_s", self.zupt_window_s)?;
         if self.cov_every_n == 0 {

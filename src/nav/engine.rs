@@ -333,6 +333,8 @@ pub struct FilterCore {
     last_epoch_k: u64,
     zupt_det: StandstillDetector,
     gnss_consec_reject: u32,
+    /// Time of the previous usable GNSS fix (for `gnss_corr_time_s`).
+    last_gnss_t: f64,
     slots: Option<SlotTracker>,
     sent: [(u64, ErrState); crate::nav::feedback::CAP],
     n_sent: usize,
@@ -394,6 +396,7 @@ impl FilterCore {
             odo_dist_m: 0.0,
             odo_dt_s: 0.0,
             last_aux_t: f64::NEG_INFINITY,
+            last_gnss_t: f64::NEG_INFINITY,
             last_epoch_k: 0,
             zupt_det: StandstillDetector::new(
                 cfg.zupt_window_s,
@@ -784,8 +787,17 @@ impl FilterCore {
             self.stats.gate.skipped[kind::GNSS_POS] += 1;
             return;
         }
+        // time-correlated GNSS error in the white model (gnss::corr_variance_factor)
+        let dt_fix = g.header.t_s - self.last_gnss_t;
+        self.last_gnss_t = g.header.t_s;
         let meas = Vector3::new(g.lat_rad, g.lon_rad, g.h_m);
-        let lin = gnss::position(&nom.pva, &self.ant_lever, &meas, &std);
+        let mut lin = gnss::position(&nom.pva, &self.ant_lever, &meas, &std);
+        if self.cfg.mode == NavMode::Nhc {
+            // across the track only (the NHC carries the velocity there)
+            let k = gnss::corr_variance_factor(dt_fix, self.cfg.gnss_corr_time_s);
+            let along_n = nom.pva.c_bn() * (self.c_bv.transpose() * Vector3::x());
+            lin.r = gnss::cross_track_corr_r(&std, &along_n, k);
+        }
         let force = self.cfg.gate_gnss_reset_after > 0
             && self.gnss_consec_reject >= self.cfg.gate_gnss_reset_after;
         if self.apply_update(&lin, kind::GNSS_POS, force) {

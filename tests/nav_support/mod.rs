@@ -252,6 +252,8 @@ pub fn config_for(tr: &Traj, g: &GnssModel, t0: f64, mode: NavMode) -> FilterCon
     c.wheel_lever_m = [0.0, 0.0, 0.4];
     c.odo_enabled = false;
     c.feedback = FeedbackMode::Immediate;
+    // the fixtures' GNSS errors are white (`generate`): the white model matches
+    c.gnss_corr_time_s = 0.0;
     c
 }
 
