@@ -253,3 +253,76 @@ fn gnss_track_alignment_in_motion() {
     let s = summary(&tr, &c, 60.0);
     assert!(s.0 < 0.01 && s.1 < 0.015, "{s:?}");
 }
+
+/// `gnss_corr_time_s` (the GNSS error's correlation time): GNSS/INS mode is
+/// untouched; in NHC mode the fixes are de-weighted across the track only
+/// (`gnss::cross_track_corr_r`), so the filter's cross-track position
+/// variance grows while the along-track one stays about where it was.
+#[test]
+fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
+    use railnav::msg::{FilterEpoch, NavState};
+    use railnav::nav::engine::{Engine, FilterSink};
+    #[derive(Default)]
+    struct Sink {
+        nav: Vec<NavState>,
+        p: Vec<f64>,
+        epochs: usize,
+    }
+    impl FilterSink for Sink {
+        fn nav(&mut self, n: &NavState) {
+            self.nav.push(*n);
+        }
+        fn epoch(&mut self, e: &FilterEpoch) {
+            self.p = e.p_plus.to_vec();
+            self.epochs += 1;
+        }
+    }
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let d = generate(&tr, &ImuModel::default(), &g, 200.0, 1.0, 11);
+    let run = |mode: NavMode, tau: f64| {
+        let mut cfg = config_for(&tr, &g, 1.0, mode);
+        cfg.gnss_corr_time_s = tau;
+        let mut e = Engine::new(&cfg).unwrap();
+        let mut sink = Sink::default();
+        let mut gi = 0;
+        for s in &d.imu {
+            while gi < d.gnss.len() && d.gnss[gi].header.t_s <= s.header.t_s + 1e-9 {
+                e.add_gnss(&d.gnss[gi]);
+                gi += 1;
+            }
+            e.add_imu(s, &mut sink).unwrap();
+        }
+        sink
+    };
+    // GNSS/INS: bit-identical output
+    let a = run(NavMode::GnssIns, 0.0);
+    let b = run(NavMode::GnssIns, 60.0);
+    assert_eq!(a.nav.len(), b.nav.len());
+    assert!(a
+        .nav
+        .iter()
+        .zip(&b.nav)
+        .all(|(x, y)| x.lat_rad == y.lat_rad && x.lon_rad == y.lon_rad && x.h_m == y.h_m));
+    // NHC: position covariance across vs along the track at the end
+    let p0 = run(NavMode::Nhc, 0.0);
+    let p1 = run(NavMode::Nhc, 60.0);
+    assert!(p0.epochs > 100 && p1.epochs > 100);
+    let blk = |p: &[f64]| {
+        let m = nalgebra::SMatrix::<f64, 21, 21>::from_column_slice(p);
+        m.fixed_view::<3, 3>(0, 0).into_owned()
+    };
+    let (c, s) = (tr.heading_rad.cos(), tr.heading_rad.sin());
+    let along = Vector3::new(c, s, 0.0);
+    let across = Vector3::new(-s, c, 0.0);
+    let var = |p: &nalgebra::Matrix3<f64>, u: &Vector3<f64>| (u.transpose() * p * u)[(0, 0)];
+    let (q0, q1) = (blk(&p0.p), blk(&p1.p));
+    let r_along = var(&q1, &along) / var(&q0, &along);
+    let r_across = var(&q1, &across) / var(&q0, &across);
+    let r_down = q1[(2, 2)] / q0[(2, 2)];
+    eprintln!(
+        "position variance, tau 60 s / white: along {r_along:.2} across {r_across:.2} down {r_down:.2}"
+    );
+    assert!(r_along < 2.0, "along-track variance ratio {r_along}");
+    assert!(r_across > 4.0 && r_down > 4.0, "{r_across} {r_down}");
+}

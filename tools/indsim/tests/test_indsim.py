@@ -94,6 +94,14 @@ def _report(d, **kw):
 def perfect_dir(tmp_path_factory):
     d = str(tmp_path_factory.mktemp("perfect"))
     I.generate(d, "short", seed=1, perfect=True, quiet=True)
+    # error-free data has no time-correlated GNSS error: the white GNSS model
+    # (gnsscorrtime 0, as KF-GINS) is the one that matches it; these tests
+    # check the conventions at the micrometre level (railnav's default of
+    # 60 s de-weights the fixes across the track and leaves the initial
+    # heading error of a 3.5 min survey partly uncorrected: 0.12 mm RMS).
+    for c in ("config_nhc.yaml", "config_gnss_ins.yaml"):
+        with open(os.path.join(d, c), "a") as f:
+            f.write("gnsscorrtime: 0\n")
     return d
 
 
