@@ -324,5 +324,7 @@ fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
         "position variance, tau 60 s / white: along {r_along:.2} across {r_across:.2} down {r_down:.2}"
     );
     assert!(r_along < 2.0, "along-track variance ratio {r_along}");
-    assert!(r_across > 4.0 && r_down > 4.0, "{r_across} {r_down}");
+    // the factor ramps up with the baseline (gnss::corr_variance_factor_ramped),
+    // so on this short fixture it is well below its full 2τ/Δt ≈ 120
+    assert!(r_across > 4.0 && r_down > 2.0, "{r_across} {r_down}");
 }

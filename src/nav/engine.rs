@@ -335,6 +335,8 @@ pub struct FilterCore {
     gnss_consec_reject: u32,
     /// Time of the previous usable GNSS fix (for `gnss_corr_time_s`).
     last_gnss_t: f64,
+    /// Time of the first usable GNSS fix (baseline for the factor's ramp).
+    first_gnss_t: f64,
     slots: Option<SlotTracker>,
     sent: [(u64, ErrState); crate::nav::feedback::CAP],
     n_sent: usize,
@@ -397,6 +399,7 @@ impl FilterCore {
             odo_dt_s: 0.0,
             last_aux_t: f64::NEG_INFINITY,
             last_gnss_t: f64::NEG_INFINITY,
+            first_gnss_t: f64::NAN,
             last_epoch_k: 0,
             zupt_det: StandstillDetector::new(
                 cfg.zupt_window_s,
@@ -790,11 +793,18 @@ impl FilterCore {
         // time-correlated GNSS error in the white model (gnss::corr_variance_factor)
         let dt_fix = g.header.t_s - self.last_gnss_t;
         self.last_gnss_t = g.header.t_s;
+        if self.first_gnss_t.is_nan() {
+            self.first_gnss_t = g.header.t_s;
+        }
         let meas = Vector3::new(g.lat_rad, g.lon_rad, g.h_m);
         let mut lin = gnss::position(&nom.pva, &self.ant_lever, &meas, &std);
         if self.cfg.mode == NavMode::Nhc {
             // across the track only (the NHC carries the velocity there)
-            let k = gnss::corr_variance_factor(dt_fix, self.cfg.gnss_corr_time_s);
+            let k = gnss::corr_variance_factor_ramped(
+                dt_fix,
+                self.cfg.gnss_corr_time_s,
+                g.header.t_s - self.first_gnss_t,
+            );
             let along_n = nom.pva.c_bn() * (self.c_bv.transpose() * Vector3::x());
             lin.r = gnss::cross_track_corr_r(&std, &along_n, k);
         }

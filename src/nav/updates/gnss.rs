@@ -44,6 +44,23 @@ pub fn corr_variance_factor(dt_s: f64, tau_s: f64) -> f64 {
     (1.0 + rho) / (1.0 - rho)
 }
 
+/// [`corr_variance_factor`] limited by the baseline the filter has had so
+/// far: `since_first_s` is the time since the first fix. Over a baseline
+/// T ≪ τ a Gauss–Markov error is a random walk of density q = 2σ²/τ, and what
+/// the GNSS then tells the filter (heading: the slope of the track) is
+/// corrupted by it with the least-squares slope variance 6q/(5T), against
+/// 12σ²Δt/T³ for white fixes: a factor T²/(5τΔt). So the factor is
+/// min((1+ρ)/(1−ρ), 1 + T²/(5τΔt)): a fresh survey corrects its initial
+/// heading error as with white fixes, and after T ≈ √(10) τ the full factor
+/// holds (τ 60 s: about 3 min).
+pub fn corr_variance_factor_ramped(dt_s: f64, tau_s: f64, since_first_s: f64) -> f64 {
+    let k = corr_variance_factor(dt_s, tau_s);
+    if k <= 1.0 || !(since_first_s >= 0.0) {
+        return k;
+    }
+    k.min(1.0 + since_first_s * since_first_s / (5.0 * tau_s * dt_s))
+}
+
 /// GNSS position noise covariance (NED) with the correlation factor `k`
 /// ([`corr_variance_factor`]) applied across the track only:
 /// R = S (t tᵀ + k (I − t tᵀ)) S, S = diag(σ_N, σ_E, σ_D), t the unit
@@ -160,6 +177,25 @@ mod tests {
         assert_eq!(corr_variance_factor(0.0, 120.0), 1.0);
         assert_eq!(corr_variance_factor(f64::INFINITY, 120.0), 1.0);
         assert!((corr_variance_factor(3600.0, 120.0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn corr_variance_factor_ramped_limits() {
+        // T = 0: white; T = 60 s, tau 60 s, dt 1 s: 1 + 3600/300 = 13;
+        // long baselines: the full factor (1+rho)/(1-rho)
+        assert_eq!(corr_variance_factor_ramped(1.0, 60.0, 0.0), 1.0);
+        assert!((corr_variance_factor_ramped(1.0, 60.0, 60.0) - 13.0).abs() < 1e-12);
+        let full = corr_variance_factor(1.0, 60.0);
+        assert_eq!(corr_variance_factor_ramped(1.0, 60.0, 1e4), full);
+        // white model and first fix untouched
+        assert_eq!(corr_variance_factor_ramped(1.0, 0.0, 100.0), 1.0);
+        assert_eq!(corr_variance_factor_ramped(f64::INFINITY, 60.0, 100.0), 1.0);
+        // the slope-variance ratio T²/(5τΔt) from its two closed forms:
+        // random walk 6q/(5T) with q = 2σ²/τ, white 12σ²Δt/T³
+        let (sig, tau, dt, t): (f64, f64, f64, f64) = (0.007, 120.0, 1.0, 90.0);
+        let q = 2.0 * sig * sig / tau;
+        let ratio = (6.0 * q / (5.0 * t)) / (12.0 * sig * sig * dt / t.powi(3));
+        assert!((ratio - t * t / (5.0 * tau * dt)).abs() < 1e-9 * ratio);
     }
 
     #[test]

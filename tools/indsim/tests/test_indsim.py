@@ -97,8 +97,9 @@ def perfect_dir(tmp_path_factory):
     # error-free data has no time-correlated GNSS error: the white GNSS model
     # (gnsscorrtime 0, as KF-GINS) is the one that matches it; these tests
     # check the conventions at the micrometre level (railnav's default of
-    # 60 s de-weights the fixes across the track and leaves the initial
-    # heading error of a 3.5 min survey partly uncorrected: 0.12 mm RMS).
+    # 60 s de-weights the fixes across the track once the baseline exceeds a
+    # minute or so, and leaves the initial errors of a 3.5 min survey partly
+    # uncorrected: smoothed RMS 0.025 / 0.039 mm lateral / vertical).
     for c in ("config_nhc.yaml", "config_gnss_ins.yaml"):
         with open(os.path.join(d, c), "a") as f:
             f.write("gnsscorrtime: 0\n")
