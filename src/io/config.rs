@@ -43,7 +43,7 @@
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
 //! | `truthpath` | reference .nav (IMU centre) for accuracy figures (empty = none) | none |
 //! | `gnssvel` | true \| false (use GNSS velocity of 13-column files) | false (as KF-GINS) |
-//! | `gnsscorrtime` | s, correlation time of the GNSS position error (each fix's variance × (1+ρ)/(1−ρ), ρ = e^(−Δt/τ)); 0 = white (as KF-GINS) | 60 (see docs/nav.md, "GNSS error correlation") |
+//! | `gnsscorrtime` | s, correlation time of the GNSS position error (NHC mode: each fix's cross-track variance × min((1+ρ)/(1−ρ), 1 + T²/(5τΔt)), ρ = e^(−Δt/τ), T since the first fix); 0 = white (as KF-GINS) | 60 (see docs/nav.md, "GNSS error correlation") |
 //! | `smoother` | `none` \| `rts` \| `fixed_lag` | `rts` |
 //! | `fixedlag` | s (lag of the fixed-lag smoother) | 30 |
 //! | `gpsweek` | GPS week written in the .nav files | the week of `truthpath`'s first row if given, else 0 (as KF-GINS) |

@@ -114,8 +114,9 @@ pub const DEFAULT_NHC_STD_MPS: [f64; 2] = [0.001, 0.0005];
 /// Default correlation time of the GNSS position error, s (`gnsscorrtime`).
 /// RTK position errors (multipath, residual troposphere and ionosphere) are
 /// correlated over minutes, not white: the 21-state model (eq. 17) has no
-/// GNSS error states, so each fix's variance is scaled by
-/// [`crate::nav::updates::gnss::corr_variance_factor`] (≈ 2τ/Δt), which
+/// GNSS error states, so in NHC mode each fix's cross-track variance is
+/// scaled by [`crate::nav::updates::gnss::corr_variance_factor_ramped`]
+/// (≈ 2τ/Δt once the baseline is a few τ), which
 /// gives the white model the correlated error's low-frequency power. Without
 /// it the filter averages fixes whose errors do not average, follows the
 /// correlated error and turns it into track-direction errors (docs/nav.md,
@@ -169,8 +170,9 @@ pub struct FilterConfig {
     /// Floor for the GNSS position std, m (0 = use the file's std as is).
     pub gnss_pos_std_floor_m: f64,
     /// Correlation time of the GNSS position error, s (`gnsscorrtime`;
-    /// 0 = white): the file's σ is taken as a first-order Gauss–Markov error
-    /// and each fix's variance scaled by `gnss::corr_variance_factor`.
+    /// 0 = white): the file's σ is taken as a first-order Gauss–Markov error;
+    /// in NHC mode each fix's cross-track variance is scaled by
+    /// `gnss::corr_variance_factor_ramped` (`gnss::cross_track_corr_r`).
     pub gnss_corr_time_s: f64,
     /// IMU samples per covariance epoch (1 = every sample, as KF-GINS).
     pub cov_every_n: u32,
