@@ -94,6 +94,15 @@ def _report(d, **kw):
 def perfect_dir(tmp_path_factory):
     d = str(tmp_path_factory.mktemp("perfect"))
     I.generate(d, "short", seed=1, perfect=True, quiet=True)
+    # error-free data has no time-correlated GNSS error: the white GNSS model
+    # (gnsscorrtime 0, as KF-GINS) is the one that matches it; these tests
+    # check the conventions at the micrometre level (railnav's default of
+    # 60 s de-weights the fixes across the track once the baseline exceeds a
+    # minute or so, and leaves the initial errors of a 3.5 min survey partly
+    # uncorrected: smoothed RMS 0.025 / 0.039 mm lateral / vertical).
+    for c in ("config_nhc.yaml", "config_gnss_ins.yaml"):
+        with open(os.path.join(d, c), "a") as f:
+            f.write("gnsscorrtime: 0\n")
     return d
 
 
