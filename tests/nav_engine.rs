@@ -261,7 +261,7 @@ fn gnss_track_alignment_in_motion() {
 #[test]
 fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
     use railnav::msg::{FilterEpoch, NavState};
-    use railnav::nav::engine::{Engine, FilterSink};
+    use railnav::nav::engine::FilterSink;
     #[derive(Default)]
     struct Sink {
         nav: Vec<NavState>,
@@ -283,16 +283,8 @@ fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
     let run = |mode: NavMode, tau: f64| {
         let mut cfg = config_for(&tr, &g, 1.0, mode);
         cfg.gnss_corr_time_s = tau;
-        let mut e = Engine::new(&cfg).unwrap();
         let mut sink = Sink::default();
-        let mut gi = 0;
-        for s in &d.imu {
-            while gi < d.gnss.len() && d.gnss[gi].header.t_s <= s.header.t_s + 1e-9 {
-                e.add_gnss(&d.gnss[gi]);
-                gi += 1;
-            }
-            e.add_imu(s, &mut sink).unwrap();
-        }
+        run_engine_into(&cfg, &d, false, &mut sink);
         sink
     };
     // GNSS/INS: bit-identical output

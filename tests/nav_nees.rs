@@ -8,7 +8,7 @@ use nav_support::*;
 use railnav::msg::FilterEpoch;
 use railnav::nav::config::NavMode;
 use railnav::nav::earth;
-use railnav::nav::engine::{Engine, FilterSink};
+use railnav::nav::engine::FilterSink;
 use railnav::nav::updates::gate::chi2_quantile;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -89,16 +89,8 @@ fn monte_carlo(mode: NavMode, runs: usize, zupt: bool) -> (Vec<[f64; 3]>, [f64; 
         let rpy = railnav::nav::rotation::quat_to_euler(&qh);
         cfg.init.att_rpy_rad = rpy.into();
         let d = generate(&tr, &imu, &g, 200.0, 1.0, 500 + run as u64);
-        let mut e = Engine::new(&cfg).unwrap();
         let mut sink = Epochs::default();
-        let mut gi = 0;
-        for s in &d.imu {
-            while gi < d.gnss.len() && d.gnss[gi].header.t_s <= s.header.t_s + 1e-9 {
-                e.add_gnss(&d.gnss[gi]);
-                gi += 1;
-            }
-            e.add_imu(s, &mut sink).unwrap();
-        }
+        run_engine_into(&cfg, &d, false, &mut sink);
         // one NEES sample per second (epochs at the GNSS times)
         let mut k = 0;
         for (t, blh, vel, q, p) in &sink.0 {

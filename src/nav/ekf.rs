@@ -952,15 +952,16 @@ mod tests {
         assert_eq!(qd, qd.transpose());
     }
 
+    /// A well-conditioned symmetric positive definite covariance A·Aᵀ·1e-4 + 1e-4·I
+    /// from the entries a(i, j) of A.
+    fn spd_test_matrix(a: impl Fn(usize, usize) -> f64) -> ErrMat {
+        let m = ErrMat::from_fn(|i, j| a(i, j) * 1e-2);
+        m * m.transpose() + ErrMat::identity() * 1e-4
+    }
+
     #[test]
     fn joseph_matches_textbook_product() {
-        let mut p = ErrMat::zeros();
-        for i in 0..N {
-            for j in 0..N {
-                p[(i, j)] = ((i * 5 + j * 11) as f64).cos() * 1e-2;
-            }
-        }
-        let p = p * p.transpose() + ErrMat::identity() * 1e-4;
+        let p = spd_test_matrix(|i, j| ((i * 5 + j * 11) as f64).cos());
         let mut h = SMatrix::<f64, 3, N>::zeros();
         for i in 0..3 {
             for j in 0..N {
@@ -987,13 +988,7 @@ mod tests {
     /// structured update equals the textbook Joseph product.
     #[test]
     fn sparse_h_update_matches_textbook_joseph() {
-        let mut p = ErrMat::zeros();
-        for i in 0..N {
-            for j in 0..N {
-                p[(i, j)] = ((i * 3 + j * 7) as f64).sin() * 1e-2;
-            }
-        }
-        let p = p * p.transpose() + ErrMat::identity() * 1e-4;
+        let p = spd_test_matrix(|i, j| ((i * 3 + j * 7) as f64).sin());
         let mut h = SMatrix::<f64, 2, N>::zeros();
         for i in 0..2 {
             for c in [V_ID, PHI_ID, BG_ID, SG_ID] {

@@ -280,8 +280,20 @@ impl FilterSink for Collect {
 
 /// Run the engine over the data, measurements fed in time order.
 pub fn run_engine(cfg: &FilterConfig, d: &Data, use_odo: bool) -> (Collect, Engine) {
-    let mut e = Engine::new(cfg).unwrap();
     let mut sink = Collect::default();
+    let e = run_engine_into(cfg, d, use_odo, &mut sink);
+    (sink, e)
+}
+
+/// [`run_engine`] into any sink: every measurement with t ≤ t_imu goes in
+/// before the IMU sample, as `railnav process` feeds the engine.
+pub fn run_engine_into(
+    cfg: &FilterConfig,
+    d: &Data,
+    use_odo: bool,
+    sink: &mut dyn railnav::nav::engine::FilterSink,
+) -> Engine {
+    let mut e = Engine::new(cfg).unwrap();
     let (mut gi, mut oi) = (0, 0);
     for s in &d.imu {
         while gi < d.gnss.len() && d.gnss[gi].header.t_s <= s.header.t_s + 1e-9 {
@@ -292,9 +304,9 @@ pub fn run_engine(cfg: &FilterConfig, d: &Data, use_odo: bool) -> (Collect, Engi
             e.add_odo(&d.odo[oi]);
             oi += 1;
         }
-        e.add_imu(s, &mut sink).unwrap();
+        e.add_imu(s, sink).unwrap();
     }
-    (sink, e)
+    e
 }
 
 /// NED error of each nav output vs truth: (ned errors, velocity errors, attitude errors (rotvec)).
