@@ -58,6 +58,22 @@ inputs = {{ c = "c" }}
     )
 }
 
+/// Run pipeline `file` into `out`, SIGKILL stage `name` after `after_ms`,
+/// wait for the supervisor, and require that it exited 0. Returns the run's
+/// stderr (plain text).
+fn run_kill_expect_success(
+    file: &std::path::Path,
+    out: &std::path::Path,
+    name: &str,
+    after_ms: u64,
+) -> String {
+    let mut run = spawn(file, out);
+    let status = kill_then_wait(&mut run, file, name, after_ms);
+    let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
+    assert!(status.success(), "{status:?}\n{stderr}");
+    stderr
+}
+
 /// SIGKILL the first process of stage `name` once the pipeline has run
 /// `after_ms`, then wait (bounded) for the supervisor to exit.
 fn kill_then_wait(
@@ -283,10 +299,7 @@ inputs = {{ b = "b" }}
     )
     .unwrap();
     let out = dir.path().join("out");
-    let mut run = spawn(&file, &out);
-    let status = kill_then_wait(&mut run, &file, "b", 1500);
-    let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
-    assert!(status.success(), "{status:?}\n{stderr}");
+    let stderr = run_kill_expect_success(&file, &out, "b", 1500);
     assert!(
         stderr.contains("all its upstream stages finished; stopping it"),
         "{stderr}"
@@ -340,10 +353,7 @@ inputs = {{ x = "src" }}
     )
     .unwrap();
     let out = dir.path().join("out");
-    let mut run = spawn(&file, &out);
-    let status = kill_then_wait(&mut run, &file, "src", 2000);
-    let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
-    assert!(status.success(), "{status:?}\n{stderr}");
+    let stderr = run_kill_expect_success(&file, &out, "src", 2000);
     let s = summary(&out);
     assert_eq!(u(stage(&s, "src"), "restarts"), 1, "{s}");
     let st = sink_stats(&out);

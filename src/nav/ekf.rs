@@ -959,6 +959,19 @@ mod tests {
         m * m.transpose() + ErrMat::identity() * 1e-4
     }
 
+    /// The textbook gain and Joseph-form covariance: K = PHᵀ(HPHᵀ+R)⁻¹,
+    /// P⁺ = (I−KH)P(I−KH)ᵀ + KRKᵀ.
+    fn textbook_joseph<const M: usize>(
+        p: &ErrMat,
+        h: &SMatrix<f64, M, N>,
+        r: &SMatrix<f64, M, M>,
+    ) -> (SMatrix<f64, N, M>, ErrMat) {
+        let s = h * p * h.transpose() + r;
+        let k = p * h.transpose() * s.try_inverse().unwrap();
+        let ikh = ErrMat::identity() - k * h;
+        (k, ikh * p * ikh.transpose() + k * r * k.transpose())
+    }
+
     #[test]
     fn joseph_matches_textbook_product() {
         let p = spd_test_matrix(|i, j| ((i * 5 + j * 11) as f64).cos());
@@ -972,10 +985,7 @@ mod tests {
         let z = SVector::<f64, 3>::new(0.1, -0.2, 0.05);
         let mut kf = Ekf::new(p);
         kf.update(&z, &h, &r, f64::INFINITY, false);
-        let s = h * p * h.transpose() + r;
-        let k = p * h.transpose() * s.try_inverse().unwrap();
-        let ikh = ErrMat::identity() - k * h;
-        let pj = ikh * p * ikh.transpose() + k * r * k.transpose();
+        let (k, pj) = textbook_joseph(&p, &h, &r);
         assert!(
             (kf.p - pj).amax() < 1e-12 * pj.amax(),
             "{}",
@@ -1004,10 +1014,7 @@ mod tests {
         kf.x[P_ID] = 0.5;
         let x0 = kf.x;
         assert!(kf.update(&z, &h, &r, f64::INFINITY, false).accepted);
-        let s = h * p * h.transpose() + r;
-        let k = p * h.transpose() * s.try_inverse().unwrap();
-        let ikh = ErrMat::identity() - k * h;
-        let pj = ikh * p * ikh.transpose() + k * r * k.transpose();
+        let (k, pj) = textbook_joseph(&p, &h, &r);
         assert!(
             (kf.p - pj).amax() < 1e-12 * pj.amax(),
             "{}",
