@@ -375,6 +375,31 @@ pub fn square_structured(a: &ErrMat) -> ErrMat {
     r
 }
 
+/// The navigation block of R = T Φ_n·ᵀ, written into the column-major
+/// slice `rs` of R: R_nn[.., j] = Σ_{l ≥ l0} T[.., l] Φ[j, l] (T column-major
+/// NAV×N, columns below `l0` known to be zero), then made exactly symmetric.
+/// Shared by [`phi_p_phit`] and [`phi_q_phit`].
+#[inline(always)]
+fn nav_block_times_phit(rs: &mut [f64], t: &[f64; NAV * N], f: &[f64], l0: usize) {
+    for j in 0..NAV {
+        let mut col = [0.0f64; NAV];
+        for l in l0..N {
+            let fjl = f[l * N + j];
+            for (x, tv) in col.iter_mut().zip(&t[l * NAV..(l + 1) * NAV]) {
+                *x += tv * fjl;
+            }
+        }
+        rs[j * N..j * N + NAV].copy_from_slice(&col);
+    }
+    for j in 0..NAV {
+        for i in (j + 1)..NAV {
+            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
+            rs[j * N + i] = v;
+            rs[i * N + j] = v;
+        }
+    }
+}
+
 /// Φ P Φᵀ for Φ with the structure of the transition (Φ_sn = 0, Φ_ss
 /// diagonal) and a symmetric P; the result is exactly symmetric. Column-major
 /// kernels without temporaries: T = Φ_n· P (9×21, ~4k multiply-adds), then
@@ -396,26 +421,7 @@ pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
     }
     let mut r = ErrMat::zeros();
     let rs = r.as_mut_slice();
-    // R_nn[.., j] = Σ_l T[.., l] Φ[j, l]
-    for j in 0..NAV {
-        let mut col = [0.0f64; NAV];
-        for l in 0..N {
-            let fjl = f[l * N + j];
-            let tl = &t[l * NAV..l * NAV + NAV];
-            for (x, tv) in col.iter_mut().zip(tl) {
-                *x += tv * fjl;
-            }
-        }
-        rs[j * N..j * N + NAV].copy_from_slice(&col);
-    }
-    // exact symmetry of the navigation block
-    for j in 0..NAV {
-        for i in (j + 1)..NAV {
-            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
-            rs[j * N + i] = v;
-            rs[i * N + j] = v;
-        }
-    }
+    nav_block_times_phit(rs, &t, f, 0);
     for j in NAV..N {
         let dj = f[j * N + j];
         for i in 0..NAV {
@@ -464,24 +470,8 @@ pub fn phi_q_phit(
     }
     let mut r = ErrMat::zeros();
     let rs = r.as_mut_slice();
-    // R_nn[.., j] = Σ_l M[.., l] Φ[j, l]
-    for j in 0..NAV {
-        let mut col = [0.0f64; NAV];
-        for l in V_ID..N {
-            let fjl = f[l * N + j];
-            for (x, mv) in col.iter_mut().zip(&m[l * NAV..(l + 1) * NAV]) {
-                *x += mv * fjl;
-            }
-        }
-        rs[j * N..j * N + NAV].copy_from_slice(&col);
-    }
-    for j in 0..NAV {
-        for i in (j + 1)..NAV {
-            let v = 0.5 * (rs[j * N + i] + rs[i * N + j]);
-            rs[j * N + i] = v;
-            rs[i * N + j] = v;
-        }
-    }
+    // the δr columns of M are zero
+    nav_block_times_phit(rs, &m, f, V_ID);
     for (j, &qj) in q_sens.iter().enumerate() {
         let c = NAV + j;
         let dj = f[c * N + c];
