@@ -64,6 +64,26 @@ pub trait FilterSink {
 pub struct NullSink;
 impl FilterSink for NullSink {}
 
+/// A sink that counts the outputs and sums a checksum of them (h of every
+/// nav state, P⁺[0] of every epoch), so benchmarks cannot optimise the
+/// filter away; nothing is kept.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct CountSink {
+    pub navs: u64,
+    pub epochs: u64,
+    pub checksum: f64,
+}
+impl FilterSink for CountSink {
+    fn nav(&mut self, n: &NavState) {
+        self.navs += 1;
+        self.checksum += n.h_m;
+    }
+    fn epoch(&mut self, e: &FilterEpoch) {
+        self.epochs += 1;
+        self.checksum += e.p_plus[0];
+    }
+}
+
 /// Initial nominal state from the config.
 pub fn initial_nominal(cfg: &FilterConfig) -> Nominal {
     let i = &cfg.init;

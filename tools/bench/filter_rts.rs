@@ -30,7 +30,7 @@ use railnav::io::kfgins::{GnssRecord, ImuRecord};
 use railnav::msg::{FilterEpoch, GnssFix as GnssMsg, ImuSample as ImuMsg, NavState, SmoothedState};
 use railnav::nav::config::{FilterConfig, NavMode};
 use railnav::nav::earth;
-use railnav::nav::engine::{Engine, FilterSink};
+use railnav::nav::engine::{CountSink, Engine, FilterSink};
 use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
 
 /// Counts heap allocations (to show none happen per sample).
@@ -200,25 +200,6 @@ impl FilterSink for Sink {
         }) {
             panic!("smoother: {err}");
         }
-    }
-}
-
-/// Filter outputs counted, nothing kept.
-#[derive(Default)]
-struct CountSink {
-    navs: u64,
-    epochs: u64,
-    checksum: f64,
-}
-
-impl FilterSink for CountSink {
-    fn nav(&mut self, n: &NavState) {
-        self.navs += 1;
-        self.checksum += n.h_m;
-    }
-    fn epoch(&mut self, e: &FilterEpoch) {
-        self.epochs += 1;
-        self.checksum += e.p_plus[0];
     }
 }
 

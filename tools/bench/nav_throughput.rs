@@ -7,10 +7,10 @@
 use std::time::Instant;
 
 use nalgebra::Vector3;
-use railnav::msg::{self, FilterEpoch, GnssFix, ImuSample, NavState};
+use railnav::msg::{self, GnssFix, ImuSample};
 use railnav::nav::config::{FeedbackMode, FilterConfig, NavMode};
 use railnav::nav::earth;
-use railnav::nav::engine::{Engine, FilterSink};
+use railnav::nav::engine::{CountSink, Engine};
 use railnav::nav::rotation::euler_to_quat;
 
 /// Straight track at heading 0.6 rad, speed 3 sin(2π t / 600) m/s (back and forth).
@@ -50,22 +50,6 @@ impl Truth {
             cnb * (wie + wen),
             cnb * (acc - earth::gravity_n(blh[0], blh[2]) + (2.0 * wie + wen).cross(&vel)),
         )
-    }
-}
-
-struct Count {
-    nav: u64,
-    epochs: u64,
-    check: f64,
-}
-impl FilterSink for Count {
-    fn nav(&mut self, n: &NavState) {
-        self.nav += 1;
-        self.check += n.h_m;
-    }
-    fn epoch(&mut self, e: &FilterEpoch) {
-        self.epochs += 1;
-        self.check += e.p_plus[0];
     }
 }
 
@@ -173,11 +157,7 @@ fn main() {
     let mut ratios = Vec::new();
     for r in 0..runs {
         let mut e = Engine::new(&cfg).expect("config");
-        let mut sink = Count {
-            nav: 0,
-            epochs: 0,
-            check: 0.0,
-        };
+        let mut sink = CountSink::default();
         let t0 = Instant::now();
         let mut gi = 0;
         for s in &imu {
@@ -191,9 +171,9 @@ fn main() {
         let ratio = dur / el;
         eprintln!(
             "run {r}: {el:.3} s, {ratio:.0}x real time ({} nav, {} epochs, check {:.3}) | {}",
-            sink.nav,
+            sink.navs,
             sink.epochs,
-            sink.check,
+            sink.checksum,
             e.summary()
         );
         ratios.push(ratio);
