@@ -124,7 +124,8 @@ pub struct NavRecord {
 }
 
 /// Line tokenizer and number parser shared by the readers.
-struct LineSource {
+#[doc(hidden)]
+pub struct LineSource {
     path: PathBuf,
     reader: Box<dyn BufRead + Send>,
     buf: String,
@@ -237,6 +238,82 @@ impl LineSource {
     }
 }
 
+/// One text layout: the column names its messages use, and how the numbers
+/// of one line become a record (with the per-file state its checks need,
+/// e.g. the previous time). [`TextReader`] does the rest, once for all.
+pub trait Layout {
+    type Record;
+    /// Column meanings for error messages while parsing a line.
+    const NAMES: &'static [&'static str];
+    /// The record from the `n` numbers of the current line (`src.vals`).
+    #[doc(hidden)]
+    fn record(&mut self, src: &LineSource, n: usize) -> Result<Self::Record, KfginsError>;
+}
+
+/// Streaming reader of one KF-GINS text layout ([`ImuReader`],
+/// [`GnssReader`], [`OdoReader`], [`NavReader`]). After the first error it
+/// returns `None`: one bad line ends the file, with its message.
+#[derive(Debug)]
+pub struct TextReader<L> {
+    src: LineSource,
+    layout: L,
+    failed: bool,
+}
+
+impl<L: Layout> TextReader<L> {
+    fn from_source(src: LineSource, layout: L) -> Self {
+        Self {
+            src,
+            layout,
+            failed: false,
+        }
+    }
+
+    /// Line number (1-based) of the record returned last.
+    pub fn line_no(&self) -> u64 {
+        self.src.line_no
+    }
+}
+
+impl<L: Layout> Iterator for TextReader<L> {
+    type Item = Result<L::Record, KfginsError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let r = match self.src.next_line(L::NAMES)? {
+            Ok(n) => self.layout.record(&self.src, n),
+            Err(e) => Err(e),
+        };
+        self.failed = r.is_err();
+        Some(r)
+    }
+}
+
+/// The strictly increasing time of a file's records.
+#[derive(Debug, Default)]
+pub struct Clock {
+    prev_t_s: Option<f64>,
+}
+
+impl Clock {
+    /// `t_s` minus the previous record's time (0 for the first record), or
+    /// the error for a time that does not increase.
+    fn step(&mut self, src: &LineSource, t_s: f64) -> Result<f64, KfginsError> {
+        let dt_s = match self.prev_t_s {
+            None => 0.0,
+            Some(p) if t_s > p => t_s - p,
+            Some(p) => {
+                return Err(src.err(format!(
+                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
+                )))
+            }
+        };
+        self.prev_t_s = Some(t_s);
+        Ok(dt_s)
+    }
+}
+
 const IMU_NAMES: [&str; 8] = [
     "t s",
     "dθx rad",
@@ -248,16 +325,17 @@ const IMU_NAMES: [&str; 8] = [
     "odometer speed m/s",
 ];
 
-/// Streaming reader of a KF-GINS IMU text file.
+/// The KF-GINS IMU layout (`imudatalen` >= 7 columns).
 #[derive(Debug)]
-pub struct ImuReader {
-    src: LineSource,
+pub struct ImuLayout {
     min_cols: usize,
-    prev_t_s: Option<f64>,
-    failed: bool,
+    clock: Clock,
 }
 
-impl ImuReader {
+/// Streaming reader of a KF-GINS IMU text file.
+pub type ImuReader = TextReader<ImuLayout>;
+
+impl TextReader<ImuLayout> {
     /// Opens an IMU file with at least 7 columns.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
         Self::open_with_len(path, 7)
@@ -275,12 +353,13 @@ impl ImuReader {
                 msg: format!("imudatalen must be in 7..={MAX_COLUMNS}, got {imudatalen}"),
             });
         }
-        Ok(Self {
-            src: LineSource::open(path)?,
-            min_cols: imudatalen,
-            prev_t_s: None,
-            failed: false,
-        })
+        Ok(Self::from_source(
+            LineSource::open(path)?,
+            ImuLayout {
+                min_cols: imudatalen,
+                clock: Clock::default(),
+            },
+        ))
     }
 
     /// Reads from any buffered reader; `path` is only used in messages.
@@ -289,19 +368,21 @@ impl ImuReader {
         reader: Box<dyn BufRead + Send>,
         imudatalen: usize,
     ) -> Self {
-        Self {
-            src: LineSource::from_reader(path.as_ref(), reader),
-            min_cols: imudatalen.clamp(7, MAX_COLUMNS),
-            prev_t_s: None,
-            failed: false,
-        }
+        Self::from_source(
+            LineSource::from_reader(path.as_ref(), reader),
+            ImuLayout {
+                min_cols: imudatalen.clamp(7, MAX_COLUMNS),
+                clock: Clock::default(),
+            },
+        )
     }
+}
 
-    fn next_record(&mut self) -> Option<Result<ImuRecord, KfginsError>> {
-        let n = match self.src.next_line(&IMU_NAMES)? {
-            Ok(n) => n,
-            Err(e) => return Some(Err(e)),
-        };
+impl Layout for ImuLayout {
+    type Record = ImuRecord;
+    const NAMES: &'static [&'static str] = &IMU_NAMES;
+
+    fn record(&mut self, src: &LineSource, n: usize) -> Result<ImuRecord, KfginsError> {
         if n < self.min_cols {
             let msg = if self.min_cols == 7 {
                 format!(
@@ -313,42 +394,18 @@ impl ImuReader {
                     self.min_cols
                 )
             };
-            return Some(Err(self.src.err(msg)));
+            return Err(src.err(msg));
         }
-        let v = &self.src.vals;
+        let v = &src.vals;
         let t_s = v[0];
-        let dt_s = match self.prev_t_s {
-            None => 0.0,
-            Some(p) if t_s > p => t_s - p,
-            Some(p) => {
-                let msg = format!(
-                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
-                );
-                return Some(Err(self.src.err(msg)));
-            }
-        };
-        self.prev_t_s = Some(t_s);
-        Some(Ok(ImuRecord {
+        let dt_s = self.clock.step(src, t_s)?;
+        Ok(ImuRecord {
             t_s,
             dtheta_rad: [v[1], v[2], v[3]],
             dvel_mps: [v[4], v[5], v[6]],
             dt_s,
             odo_speed_mps: if self.min_cols >= 8 { Some(v[7]) } else { None },
-        }))
-    }
-}
-
-impl Iterator for ImuReader {
-    type Item = Result<ImuRecord, KfginsError>;
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
-        }
-        let r = self.next_record();
-        if matches!(r, Some(Err(_))) {
-            self.failed = true;
-        }
-        r
+        })
     }
 }
 
@@ -374,61 +431,67 @@ const GNSS_NAMES_13: [&str; 13] = [
     "σvN m/s", "σvE m/s", "σvD m/s",
 ];
 
-fn check_latlon(src: &LineSource, lat_deg: f64, lon_deg: f64) -> Result<(), KfginsError> {
+/// Checks latitude and longitude in degrees; `col` is the 1-based column
+/// of the latitude (longitude follows it).
+fn check_latlon(
+    src: &LineSource,
+    col: usize,
+    lat_deg: f64,
+    lon_deg: f64,
+) -> Result<(), KfginsError> {
     if !(-90.0..=90.0).contains(&lat_deg) {
         return Err(src.err(format!(
-            "column 2 (lat deg): {lat_deg} is outside [-90, 90] (expected degrees)"
+            "column {col} (lat deg): {lat_deg} is outside [-90, 90] (expected degrees)"
         )));
     }
     if !(-360.0..=360.0).contains(&lon_deg) {
         return Err(src.err(format!(
-            "column 3 (lon deg): {lon_deg} is outside [-360, 360] (expected degrees)"
+            "column {} (lon deg): {lon_deg} is outside [-360, 360] (expected degrees)",
+            col + 1
         )));
     }
     Ok(())
 }
 
-/// Streaming reader of a KF-GINS GNSS text file (7 or 13 columns).
-#[derive(Debug)]
-pub struct GnssReader {
-    src: LineSource,
-    prev_t_s: Option<f64>,
-    failed: bool,
+/// The KF-GINS GNSS layout (7 or 13 columns).
+#[derive(Debug, Default)]
+pub struct GnssLayout {
+    clock: Clock,
 }
 
-impl GnssReader {
+/// Streaming reader of a KF-GINS GNSS text file (7 or 13 columns).
+pub type GnssReader = TextReader<GnssLayout>;
+
+impl TextReader<GnssLayout> {
     pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
-        Ok(Self {
-            src: LineSource::open(path.as_ref())?,
-            prev_t_s: None,
-            failed: false,
-        })
+        Ok(Self::from_source(
+            LineSource::open(path.as_ref())?,
+            GnssLayout::default(),
+        ))
     }
 
     /// Reads from any buffered reader; `path` is only used in messages.
     pub fn from_reader(path: impl AsRef<Path>, reader: Box<dyn BufRead + Send>) -> Self {
-        Self {
-            src: LineSource::from_reader(path.as_ref(), reader),
-            prev_t_s: None,
-            failed: false,
-        }
+        Self::from_source(
+            LineSource::from_reader(path.as_ref(), reader),
+            GnssLayout::default(),
+        )
     }
+}
 
-    fn next_record(&mut self) -> Option<Result<GnssRecord, KfginsError>> {
-        let n = match self.src.next_line(&GNSS_PARSE_NAMES)? {
-            Ok(n) => n,
-            Err(e) => return Some(Err(e)),
-        };
+impl Layout for GnssLayout {
+    type Record = GnssRecord;
+    const NAMES: &'static [&'static str] = &GNSS_PARSE_NAMES;
+
+    fn record(&mut self, src: &LineSource, n: usize) -> Result<GnssRecord, KfginsError> {
         if n != 7 && n != 13 {
-            return Some(Err(self.src.err(format!(
+            return Err(src.err(format!(
                 "expected 7 columns (t s, lat lon deg, h m, σN σE σD m) or 13 columns \
                  (t, lat, lon, h, vN vE vD m/s, σN σE σD m, σvN σvE σvD m/s), found {n}"
-            ))));
+            )));
         }
-        let v = self.src.vals;
-        if let Err(e) = check_latlon(&self.src, v[1], v[2]) {
-            return Some(Err(e));
-        }
+        let v = &src.vals;
+        check_latlon(src, 2, v[1], v[2])?;
         let (std_at, names): (usize, &[&str]) = if n == 7 {
             (4, &GNSS_NAMES_7)
         } else {
@@ -441,29 +504,22 @@ impl GnssReader {
         };
         for &c in std_cols {
             if v[c] <= 0.0 {
-                return Some(Err(self.src.err(format!(
+                return Err(src.err(format!(
                     "column {} ({}): std {} must be positive",
                     c + 1,
                     names[c],
                     v[c]
-                ))));
+                )));
             }
         }
         let t_s = v[0];
-        if let Some(p) = self.prev_t_s {
-            if t_s <= p {
-                return Some(Err(self.src.err(format!(
-                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
-                ))));
-            }
-        }
-        self.prev_t_s = Some(t_s);
+        self.clock.step(src, t_s)?;
         let (vel, vel_std) = if n == 13 {
             (Some([v[4], v[5], v[6]]), Some([v[10], v[11], v[12]]))
         } else {
             (None, None)
         };
-        Some(Ok(GnssRecord {
+        Ok(GnssRecord {
             t_s,
             lat_rad: v[1] * DEG_TO_RAD,
             lon_rad: v[2] * DEG_TO_RAD,
@@ -471,21 +527,7 @@ impl GnssReader {
             pos_std_ned_m: [v[std_at], v[std_at + 1], v[std_at + 2]],
             vel_ned_mps: vel,
             vel_std_ned_mps: vel_std,
-        }))
-    }
-}
-
-impl Iterator for GnssReader {
-    type Item = Result<GnssRecord, KfginsError>;
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
-        }
-        let r = self.next_record();
-        if matches!(r, Some(Err(_))) {
-            self.failed = true;
-        }
-        r
+        })
     }
 }
 
@@ -504,70 +546,48 @@ pub struct OdoRecord {
     pub speed_mps: f64,
 }
 
-/// Streaming reader of an odometer text file (2 or 3 columns).
-#[derive(Debug)]
-pub struct OdoReader {
-    src: LineSource,
-    prev_t_s: Option<f64>,
-    failed: bool,
+/// railnav's odometer layout (2 or 3 columns).
+#[derive(Debug, Default)]
+pub struct OdoLayout {
+    clock: Clock,
 }
 
-impl OdoReader {
-    pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
-        Ok(Self {
-            src: LineSource::open(path.as_ref())?,
-            prev_t_s: None,
-            failed: false,
-        })
-    }
+/// Streaming reader of an odometer text file (2 or 3 columns).
+pub type OdoReader = TextReader<OdoLayout>;
 
-    fn next_record(&mut self) -> Option<Result<OdoRecord, KfginsError>> {
-        let n = match self.src.next_line(&ODO_NAMES)? {
-            Ok(n) => n,
-            Err(e) => return Some(Err(e)),
-        };
+impl TextReader<OdoLayout> {
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self::from_source(
+            LineSource::open(path.as_ref())?,
+            OdoLayout::default(),
+        ))
+    }
+}
+
+impl Layout for OdoLayout {
+    type Record = OdoRecord;
+    const NAMES: &'static [&'static str] = &ODO_NAMES;
+
+    fn record(&mut self, src: &LineSource, n: usize) -> Result<OdoRecord, KfginsError> {
         if n != 2 && n != 3 {
-            return Some(Err(self.src.err(format!(
+            return Err(src.err(format!(
                 "expected 3 columns (t s, ddist m, speed m/s) or 2 columns (t s, speed m/s), found {n}"
-            ))));
+            )));
         }
-        let v = self.src.vals;
+        let v = &src.vals;
         let t_s = v[0];
-        let dt_s = match self.prev_t_s {
-            None => 0.0,
-            Some(p) if t_s > p => t_s - p,
-            Some(p) => {
-                return Some(Err(self.src.err(format!(
-                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
-                ))))
-            }
-        };
-        self.prev_t_s = Some(t_s);
+        let dt_s = self.clock.step(src, t_s)?;
         let (ddist_m, speed_mps) = if n == 3 {
             (v[1], v[2])
         } else {
             (v[1] * dt_s, v[1])
         };
-        Some(Ok(OdoRecord {
+        Ok(OdoRecord {
             t_s,
             ddist_m,
             dt_s,
             speed_mps,
-        }))
-    }
-}
-
-impl Iterator for OdoReader {
-    type Item = Result<OdoRecord, KfginsError>;
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
-        }
-        let r = self.next_record();
-        if matches!(r, Some(Err(_))) {
-            self.failed = true;
-        }
-        r
+        })
     }
 }
 
@@ -620,62 +640,46 @@ const NAV_NAMES: [&str; 11] = [
     "yaw deg",
 ];
 
-/// Streaming reader of a KF-GINS .nav file (11 columns).
-#[derive(Debug)]
-pub struct NavReader {
-    src: LineSource,
-    failed: bool,
-}
+/// The KF-GINS .nav layout (11 columns).
+#[derive(Debug, Default)]
+pub struct NavLayout;
 
-impl NavReader {
+/// Streaming reader of a KF-GINS .nav file (11 columns).
+pub type NavReader = TextReader<NavLayout>;
+
+impl TextReader<NavLayout> {
     pub fn open(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
-        Ok(Self {
-            src: LineSource::open(path.as_ref())?,
-            failed: false,
-        })
+        Ok(Self::from_source(
+            LineSource::open(path.as_ref())?,
+            NavLayout,
+        ))
     }
 
     /// Reads from any buffered reader; `path` is only used in messages.
     pub fn from_reader(path: impl AsRef<Path>, reader: Box<dyn BufRead + Send>) -> Self {
-        Self {
-            src: LineSource::from_reader(path.as_ref(), reader),
-            failed: false,
-        }
+        Self::from_source(LineSource::from_reader(path.as_ref(), reader), NavLayout)
     }
+}
 
-    /// Line number (1-based) of the record returned last.
-    pub fn line_no(&self) -> u64 {
-        self.src.line_no
-    }
+impl Layout for NavLayout {
+    type Record = NavRecord;
+    const NAMES: &'static [&'static str] = &NAV_NAMES;
 
-    fn next_record(&mut self) -> Option<Result<NavRecord, KfginsError>> {
-        let n = match self.src.next_line(&NAV_NAMES)? {
-            Ok(n) => n,
-            Err(e) => return Some(Err(e)),
-        };
+    fn record(&mut self, src: &LineSource, n: usize) -> Result<NavRecord, KfginsError> {
         if n != 11 {
-            return Some(Err(self.src.err(format!(
+            return Err(src.err(format!(
                 "expected 11 columns (week, sow s, lat lon deg, h m, vN vE vD m/s, roll pitch yaw deg), found {n}"
-            ))));
+            )));
         }
-        let v = self.src.vals;
+        let v = &src.vals;
         let w = v[0];
         if w < 0.0 || w.fract() != 0.0 || w > u32::MAX as f64 {
-            return Some(Err(self.src.err(format!(
+            return Err(src.err(format!(
                 "column 1 (week): {w} is not a non-negative integer GPS week"
-            ))));
+            )));
         }
-        if let Err(e) = check_latlon(&self.src, v[2], v[3]) {
-            // check_latlon numbers the GNSS columns; renumber for .nav.
-            let msg = match e {
-                KfginsError::Line { msg, .. } => msg
-                    .replace("column 2 (lat", "column 3 (lat")
-                    .replace("column 3 (lon", "column 4 (lon"),
-                other => return Some(Err(other)),
-            };
-            return Some(Err(self.src.err(msg)));
-        }
-        Some(Ok(NavRecord {
+        check_latlon(src, 3, v[2], v[3])?;
+        Ok(NavRecord {
             week: w as u32,
             t_s: v[1],
             lat_rad: v[2] * DEG_TO_RAD,
@@ -683,21 +687,7 @@ impl NavReader {
             h_m: v[4],
             vel_ned_mps: [v[5], v[6], v[7]],
             att_rpy_rad: [v[8] * DEG_TO_RAD, v[9] * DEG_TO_RAD, v[10] * DEG_TO_RAD],
-        }))
-    }
-}
-
-impl Iterator for NavReader {
-    type Item = Result<NavRecord, KfginsError>;
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
-        }
-        let r = self.next_record();
-        if matches!(r, Some(Err(_))) {
-            self.failed = true;
-        }
-        r
+        })
     }
 }
 
