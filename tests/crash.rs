@@ -258,6 +258,76 @@ inputs = {{ imu = "imu" }}
     assert_eq!(u(stage(&s, "src"), "restarts"), 2);
 }
 
+/// The same failing source in `transport = "inproc"` (stages as threads):
+/// there is nothing to restart, so the failure stops the whole pipeline at
+/// once with the stage's error and a non-zero exit. Before, the sink waited
+/// forever for an END_OF_STREAM that the failed thread never sent.
+#[test]
+fn a_failing_inproc_stage_stops_the_pipeline_with_its_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut imu = String::new();
+    for i in 0..2000 {
+        imu += &format!("{} 0 0 0 0 0 0\n", 100.0 + i as f64 * 0.005);
+    }
+    imu += "111.0 0 0 zero 0 0 0\n";
+    std::fs::write(dir.path().join("imu.txt"), imu).unwrap();
+    let file = dir.path().join("fail_inproc.toml");
+    std::fs::write(
+        &file,
+        format!(
+            r#"[pipeline]
+name = "{}"
+transport = "inproc"
+
+[channels.mid]
+type = "imu"
+buffer = 16
+
+[stages.src]
+kind = "kfgins_source"
+outputs = {{ imu = "imu" }}
+imu_file = "imu.txt"
+
+[stages.mid]
+kind = "passthrough"
+inputs = {{ in = "imu" }}
+outputs = {{ out = "mid" }}
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ imu = "mid" }}
+"#,
+            unique("fail_inproc")
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let mut child = spawn(&file, &out);
+    // a deadlock check, not a timing assertion: the run takes well under a
+    // second; 120 s means it hung
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("railnav run (inproc) did not end after its source failed");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let text = plain(&format!(
+        "{}{}",
+        std::fs::read_to_string(out.join("run.stdout")).unwrap_or_default(),
+        std::fs::read_to_string(out.join("run.stderr")).unwrap_or_default()
+    ));
+    assert_eq!(status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("stage `src`: ") && text.contains("imu.txt:2001: column 4"),
+        "the failed stage and its error are named: {text}"
+    );
+}
+
 #[test]
 fn restarted_stage_whose_upstream_already_ended_is_ended_and_the_loss_reported() {
     // src finishes at once (big buffer); b is slow (1 ms per message), so

@@ -58,10 +58,16 @@ impl<T: Message> OutPort for InprocOut<T> {
         for c in &self.consumers {
             let ok = match self.overflow {
                 Overflow::Block => {
-                    // wait in slices so a stop request is honoured
+                    // wait in slices so a stop request is honoured; once
+                    // stopped, a full channel is not waited on at all (its
+                    // consumer may be gone: the producer's own `rx` clone
+                    // keeps the channel connected)
                     let t0 = Instant::now();
                     let mut item = v;
                     loop {
+                        if self.stop.load(Ordering::Relaxed) {
+                            break c.tx.try_send(item).is_ok();
+                        }
                         match c.tx.send_timeout(item, Duration::from_millis(20)) {
                             Ok(()) => break true,
                             Err(SendTimeoutError::Timeout(x)) => {
@@ -279,8 +285,38 @@ pub fn run_pipeline(
         handles.push(h);
     }
     // Watch: signal -> stop the sources; then give the rest time to drain.
+    // A stage that fails (error or panic) is joined at once and stops the
+    // whole pipeline: its consumers would otherwise wait for an
+    // END_OF_STREAM that never comes, and its producers block on a full
+    // channel. (The shm supervisor restarts a failed process instead; a
+    // thread has no separate state to restart from.)
+    let mut handles: Vec<Option<_>> = handles.into_iter().map(Some).collect();
+    let mut results: Vec<Option<Result<StageReport, String>>> = (0..n).map(|_| None).collect();
     let mut stop_seen: Option<Instant> = None;
-    while handles.iter().any(|h| !h.is_finished()) {
+    let mut failed_at: Option<Instant> = None;
+    while handles.iter().any(Option::is_some) {
+        for si in 0..n {
+            if !handles[si].as_ref().is_some_and(|h| h.is_finished()) {
+                continue;
+            }
+            let h = handles[si].take().expect("checked above");
+            let r = match h.join() {
+                Ok(Ok(r)) => Ok(r),
+                Ok(Err(e)) => Err(format!("stage `{}`: {e:#}", p.stages[si].name)),
+                Err(_) => Err(format!("stage `{}` panicked", p.stages[si].name)),
+            };
+            if let Err(e) = &r {
+                tracing::error!(
+                    stage = p.stages[si].name.as_str(),
+                    error = e.as_str(),
+                    "stage failed: stopping the pipeline"
+                );
+                failed_at.get_or_insert_with(Instant::now);
+                stop_sources.store(true, Ordering::Relaxed);
+                stop_all.store(true, Ordering::Relaxed);
+            }
+            results[si] = Some(r);
+        }
         if stop.load(Ordering::Relaxed) && stop_seen.is_none() {
             tracing::info!("stop requested: stopping sources, draining downstream");
             stop_sources.store(true, Ordering::Relaxed);
@@ -291,20 +327,31 @@ pub fn run_pipeline(
                 stop_all.store(true, Ordering::Relaxed);
             }
         }
+        if failed_at.is_some_and(|t| t.elapsed() > drain_timeout) {
+            // a stage that does not even stop on the stop flag: give up on it
+            for (si, h) in handles.iter_mut().enumerate() {
+                if h.take().is_some() {
+                    results[si] = Some(Err(format!(
+                        "stage `{}` did not stop within {:?} after a failure",
+                        p.stages[si].name, drain_timeout
+                    )));
+                }
+            }
+            break;
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
     let mut reports = Vec::new();
     let mut errors = Vec::new();
-    for (si, h) in handles.into_iter().enumerate() {
-        match h.join() {
-            Ok(Ok(mut r)) => {
+    for (si, r) in results.into_iter().enumerate() {
+        match r.expect("every stage joined or given up") {
+            Ok(mut r) => {
                 if let Some(hh) = health.lock().ok().and_then(|v| v[si]) {
                     r.rejected = hh.rejected;
                 }
                 reports.push(r)
             }
-            Ok(Err(e)) => errors.push(format!("stage `{}`: {e:#}", p.stages[si].name)),
-            Err(_) => errors.push(format!("stage `{}` panicked", p.stages[si].name)),
+            Err(e) => errors.push(e),
         }
     }
     if !errors.is_empty() {
