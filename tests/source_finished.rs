@@ -276,3 +276,71 @@ fn sigterm_with_a_lost_end_of_stream_drains_without_the_drain_timeout() {
     assert!(u(mid, "missed") > 0, "{s}");
     assert!(u(stage(&s, "src"), "undelivered") > 0, "{s}");
 }
+
+/// A lossy channel (`overflow = "drop_newest"`, 4 messages) in front of a
+/// slow stage: messages are dropped, and every one is counted, and the stream
+/// still ends by itself on both transports. inproc never drops
+/// END_OF_STREAM; over shm iceoryx2 may discard it on the full buffer
+/// (the publisher is not told), and the supervisor then ends the stage.
+#[test]
+fn a_lossy_channel_counts_its_drops_and_the_stream_still_ends() {
+    for transport in ["shm", "inproc"] {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.toml");
+        let name = unique(&format!("lossy-{transport}"));
+        std::fs::write(
+            &file,
+            format!(
+                r#"[pipeline]
+name = "{name}"
+transport = "{transport}"
+stall_timeout_ms = 60000
+
+[channels.imu]
+buffer = 4
+overflow = "drop_newest"
+
+[stages.src]
+kind = "pattern_source"
+outputs = {{ imu = "imu" }}
+count = 3000
+rate_hz = 0.0
+
+[stages.mid]
+kind = "passthrough"
+inputs = {{ in = "imu" }}
+outputs = {{ out = "nav" }}
+busy_us = 300
+
+[channels.nav]
+type = "nav"
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ nav = "nav" }}
+"#
+            ),
+        )
+        .unwrap();
+        let out = dir.path().join("out");
+        let o = run(&file, &out);
+        assert!(o.status.success(), "{transport}: {}", show(&o));
+        let s = summary(&out);
+        for st in s["stages"].as_array().unwrap() {
+            assert_eq!(st["ending"], "finished", "{transport}: {st}");
+        }
+        let (src, mid) = (stage(&s, "src"), stage(&s, "mid"));
+        assert!(
+            u(src, "undelivered") > 0,
+            "{transport}: the test must overflow"
+        );
+        // every message is accounted for at the consumer: received, seen
+        // missing in the sequence (gaps), or missing at the end (missed)
+        assert_eq!(
+            u(mid, "msgs_in") + u(mid, "gaps") + u(mid, "missed"),
+            3000,
+            "{transport}: {mid}"
+        );
+        assert_eq!(sink_count(&out), u(mid, "msgs_out"), "{transport}");
+    }
+}

@@ -698,28 +698,54 @@ impl<'a> Supervisor<'a> {
 
     /// A restarted stage may have missed the END_OF_STREAM of an upstream
     /// stage that finished while it was down (the dead process consumed it,
-    /// or it was sent before the new one subscribed). Once all its upstream
-    /// stages have finished, give it `ORPHAN_GRACE` to end by itself, then
-    /// SIGTERM it: it drains what is queued and sends END_OF_STREAM on.
+    /// or it was sent before the new one subscribed). So may a stage behind a
+    /// lossy channel (`overflow = "drop_newest"`): iceoryx2 discards a sample
+    /// that finds the buffer full, END_OF_STREAM included, and the publisher
+    /// is not told. Once all its upstream stages have finished, give such a
+    /// stage `ORPHAN_GRACE` to end by itself, then SIGTERM it: it drains what
+    /// is queued and sends END_OF_STREAM on. The loss is in its `missed`.
     fn end_orphans(&mut self, now: Instant) {
         const ORPHAN_GRACE: Duration = Duration::from_secs(3);
         for i in 0..self.slots.len() {
-            if self.slots[i].restarts == 0 || !matches!(self.slots[i].state, State::Running) {
+            if !matches!(self.slots[i].state, State::Running) || self.slots[i].term_sent.is_some() {
                 continue;
             }
-            let st = &self.p.stages[i];
+            let restarted = self.slots[i].restarts > 0;
+            let lossy = self.has_lossy_input(i);
+            if !restarted && !lossy {
+                continue;
+            }
             let Some(t) = self.slots[i].upstream_done_at else {
                 continue;
             };
-            if now.duration_since(t) > ORPHAN_GRACE && self.slots[i].term_sent.is_none() {
-                tracing::warn!(
-                    stage = st.name.as_str(),
-                    "restarted stage: all its upstream stages finished; stopping it (its END_OF_STREAM may have been lost in the crash)"
-                );
+            if now.duration_since(t) > ORPHAN_GRACE {
+                let st = &self.p.stages[i];
+                if restarted {
+                    tracing::warn!(
+                        stage = st.name.as_str(),
+                        "restarted stage: all its upstream stages finished; stopping it (its END_OF_STREAM may have been lost in the crash)"
+                    );
+                } else {
+                    tracing::warn!(
+                        stage = st.name.as_str(),
+                        missed = self.missed(i),
+                        "all upstream stages finished but no END_OF_STREAM arrived on a drop_newest input (discarded on a full buffer); stopping it (drain and end)"
+                    );
+                }
                 self.signal(i, libc::SIGTERM);
                 self.slots[i].term_sent = Some(now);
             }
         }
+    }
+
+    /// Whether stage `i` has a forward input on a `drop_newest` channel.
+    fn has_lossy_input(&self, i: usize) -> bool {
+        self.p.stages[i]
+            .inputs
+            .iter()
+            .filter(|p| p.connected() && !p.feedback)
+            .filter_map(|p| self.p.channels.get(&p.channel))
+            .any(|c| c.overflow == crate::pipeline::file::Overflow::DropNewest)
     }
 
     /// Sum over the inputs of stage `i`: published upstream - received - gaps.

@@ -54,9 +54,18 @@ impl<T: Message> OutPort for InprocOut<T> {
         };
         let mut v = *v;
         stamp(v.header_mut());
+        // END_OF_STREAM is never dropped nor timed out: a consumer that
+        // missed it would wait forever. It waits for room until delivered or
+        // the pipeline stops (a failed consumer stops the pipeline).
+        let eos = v.header().flags & crate::msg::flags::END_OF_STREAM != 0;
+        let (overflow, timeout) = if eos {
+            (Overflow::Block, Duration::MAX)
+        } else {
+            (self.overflow, self.timeout)
+        };
         let mut n = 0;
         for c in &self.consumers {
-            let ok = match self.overflow {
+            let ok = match overflow {
                 Overflow::Block => {
                     // wait in slices so a stop request is honoured; once
                     // stopped, a full channel is not waited on at all (its
@@ -71,8 +80,7 @@ impl<T: Message> OutPort for InprocOut<T> {
                         match c.tx.send_timeout(item, Duration::from_millis(20)) {
                             Ok(()) => break true,
                             Err(SendTimeoutError::Timeout(x)) => {
-                                if t0.elapsed() >= self.timeout || self.stop.load(Ordering::Relaxed)
-                                {
+                                if t0.elapsed() >= timeout || self.stop.load(Ordering::Relaxed) {
                                     break false;
                                 }
                                 let _ = c.bell.try_send(());
