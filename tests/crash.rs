@@ -97,16 +97,11 @@ fn kill_then_wait(
     };
     // SAFETY: kill(2) on our own pipeline's stage
     assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
-    loop {
-        if let Some(s) = run.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "pipeline hung after the crash"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_bounded(
+        run,
+        Duration::from_secs(60),
+        "pipeline hung after the crash",
+    )
 }
 
 /// The stats_sink's `sink.stats.json` in the run's out dir.
@@ -140,16 +135,11 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
     // SAFETY: kill(2) on a pid we found as our own pipeline's stage
     assert_eq!(unsafe { libc::kill(victim as i32, libc::SIGKILL) }, 0);
 
-    let status = loop {
-        if let Some(s) = run.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(90) {
-            let _ = run.kill();
-            panic!("pipeline did not finish after the crash");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = wait_bounded(
+        &mut run,
+        Duration::from_secs(90),
+        "pipeline did not finish after the crash",
+    );
     let stderr = std::fs::read_to_string(out.join("run.stderr")).unwrap();
     let stdout = std::fs::read_to_string(out.join("run.stdout")).unwrap();
     assert!(status.success(), "{status:?}\n{stdout}\n{stderr}");
@@ -303,19 +293,12 @@ inputs = {{ imu = "mid" }}
     .unwrap();
     let out = dir.path().join("out");
     let mut child = spawn(&file, &out);
-    // a deadlock check, not a timing assertion: the run takes well under a
-    // second; 120 s means it hung
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            break st;
-        }
-        if t0.elapsed() > Duration::from_secs(120) {
-            let _ = child.kill();
-            panic!("railnav run (inproc) did not end after its source failed");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    // the run takes well under a second; 120 s means it hung
+    let status = wait_bounded(
+        &mut child,
+        Duration::from_secs(120),
+        "railnav run (inproc) did not end after its source failed",
+    );
     let text = plain(&format!(
         "{}{}",
         std::fs::read_to_string(out.join("run.stdout")).unwrap_or_default(),

@@ -82,17 +82,11 @@ fn stop_with(transport: &str, sig: i32) {
     std::thread::sleep(Duration::from_millis(2500));
     // SAFETY: kill(2) on our own child
     assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(30) {
-            let _ = child.kill();
-            panic!("{transport}: supervisor did not exit after signal {sig}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = wait_bounded(
+        &mut child,
+        Duration::from_secs(30),
+        &format!("{transport}: supervisor did not exit after signal {sig}"),
+    );
     let stdout = std::fs::read_to_string(out.join("run.stdout")).unwrap();
     let stderr = std::fs::read_to_string(out.join("run.stderr")).unwrap();
     assert!(
@@ -181,17 +175,7 @@ fn wait_exit(
     child: &mut std::process::Child,
     out: &std::path::Path,
 ) -> (std::process::ExitStatus, String) {
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            panic!("supervisor did not exit");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = wait_bounded(child, Duration::from_secs(60), "supervisor did not exit");
     let log = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
     (status, log)
 }

@@ -2,7 +2,8 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
 
 pub fn railnav() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_railnav"))
@@ -118,4 +119,22 @@ pub fn plain(s: &str) -> String {
         out.push(c);
     }
     out
+}
+
+/// Waits for a spawned `railnav run` to exit. After `limit` it kills it and
+/// panics with `what`: a deadlock check, not a timing assertion (the limits
+/// are many times what a run takes).
+pub fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} (no exit within {limit:?})");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
