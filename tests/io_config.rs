@@ -128,6 +128,17 @@ fn kfgins_dataset_config_loads_unchanged_in_si() {
         c.to_filter_config().gnss_corr_time_s,
         DEFAULT_GNSS_CORR_TIME_S
     );
+    // consistency extension keys: defaults
+    {
+        use railnav::nav::config::{GnssCorrModel, DEFAULT_GNSS_CORR_FRAC, DEFAULT_ODO_SCALE_STD};
+        assert_eq!(c.gnss_corr_model, GnssCorrModel::Adaptive);
+        assert_eq!(c.gnss_corr_frac, DEFAULT_GNSS_CORR_FRAC);
+        assert_eq!(c.odo_scale_std, DEFAULT_ODO_SCALE_STD);
+        let f = c.to_filter_config();
+        assert_eq!(f.gnss_corr_model, GnssCorrModel::Adaptive);
+        assert_eq!(f.gnss_corr_frac, DEFAULT_GNSS_CORR_FRAC);
+        assert_eq!(f.odo_scale_std, DEFAULT_ODO_SCALE_STD);
+    }
     assert_eq!(c.odo_path, None);
     assert_eq!(c.odo_std_mps, DEFAULT_ODO_STD_MPS);
     assert!(!c.gnss_vel);
@@ -172,7 +183,7 @@ fn optional_init_std_and_extension_keys() {
 #[test]
 fn toml_form_round_trips_to_the_same_settings() {
     let text =
-        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nnhcdeweight: false\ngnsscorrtime: 150\nfixedlag: 20\nendtime: 457000\n")
+        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nnhcdeweight: false\ngnsscorrtime: 150\ngnsscorrmodel: cross_track\ngnsscorrfrac: 0.25\nodoscalestd: 300\nfixedlag: 20\nendtime: 457000\n")
             .replace("endtime: -1\n", "");
     let c = load_yaml(&text).unwrap();
     let toml_text = c.to_toml();
@@ -186,6 +197,15 @@ fn toml_form_round_trips_to_the_same_settings() {
     assert_eq!(t2.nhc_std_mps, [0.02, 0.03]);
     assert!(!t2.nhc_deweight);
     assert_eq!(t2.gnss_corr_time_s, 150.0);
+    assert_eq!(
+        t2.gnss_corr_model,
+        railnav::nav::config::GnssCorrModel::CrossTrack
+    );
+    assert_eq!(t2.gnss_corr_frac, 0.25);
+    // ppm at the edge, dimensionless inside
+    assert!((c.odo_scale_std - 300e-6).abs() < 1e-18);
+    assert!((t2.odo_scale_std - 300e-6).abs() < 1e-18);
+    assert!((c.to_filter_config().odo_scale_std - 300e-6).abs() < 1e-18);
     assert_eq!(t2.fixed_lag_s, 20.0);
     let a = c.init_std.as_state_std();
     let b = t2.init_std.as_state_std();
@@ -387,6 +407,13 @@ fn extension_key_errors() {
         ),
         ("nhcrate: 0\n", "nhcrate", "must be > 0 Hz"),
         ("gnsscorrtime: -1\n", "gnsscorrtime", "must be >= 0 s"),
+        (
+            "gnsscorrmodel: ar1\n",
+            "gnsscorrmodel",
+            "expected cross_track or adaptive, got 'ar1'",
+        ),
+        ("gnsscorrfrac: 1.5\n", "gnsscorrfrac", "must be in [0, 1]"),
+        ("odoscalestd: -5\n", "odoscalestd", "must be >= 0 ppm"),
         (
             "wheellever: 3\n",
             "wheellever",

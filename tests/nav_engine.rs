@@ -254,10 +254,12 @@ fn gnss_track_alignment_in_motion() {
     assert!(s.0 < 0.01 && s.1 < 0.015, "{s:?}");
 }
 
-/// `gnss_corr_time_s` (the GNSS error's correlation time): GNSS/INS mode is
-/// untouched; in NHC mode the fixes are de-weighted across the track only
+/// `gnss_corr_time_s` (the GNSS error's correlation time) with
+/// `gnss_corr_model: cross_track`: GNSS/INS mode is untouched; in NHC mode
+/// the fixes are de-weighted across the track only
 /// (`gnss::cross_track_corr_r`), so the filter's cross-track position
-/// variance grows while the along-track one stays about where it was.
+/// variance grows while the along-track one stays about where it was. With
+/// the default `adaptive` model every axis is de-weighted, in both modes.
 #[test]
 fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
     use railnav::msg::{FilterEpoch, NavState};
@@ -280,13 +282,16 @@ fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
     let tr = Traj::default();
     let g = GnssModel::default();
     let d = generate(&tr, &ImuModel::default(), &g, 200.0, 1.0, 11);
-    let run = |mode: NavMode, tau: f64| {
+    use railnav::nav::config::GnssCorrModel;
+    let run_with = |mode: NavMode, tau: f64, model: GnssCorrModel| {
         let mut cfg = config_for(&tr, &g, 1.0, mode);
         cfg.gnss_corr_time_s = tau;
+        cfg.gnss_corr_model = model;
         let mut sink = Sink::default();
         run_engine_into(&cfg, &d, false, &mut sink);
         sink
     };
+    let run = |mode: NavMode, tau: f64| run_with(mode, tau, GnssCorrModel::CrossTrack);
     // GNSS/INS: bit-identical output
     let a = run(NavMode::GnssIns, 0.0);
     let b = run(NavMode::GnssIns, 60.0);
@@ -319,4 +324,17 @@ fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
     // the factor ramps up with the baseline (gnss::corr_variance_factor_ramped),
     // so on this short fixture it is well below its full 2τ/Δt ≈ 120
     assert!(r_across > 4.0 && r_down > 2.0, "{r_across} {r_down}");
+    // adaptive: all axes, both modes
+    for mode in [NavMode::GnssIns, NavMode::Nhc] {
+        let w = run_with(mode, 0.0, GnssCorrModel::Adaptive);
+        let a = run_with(mode, 60.0, GnssCorrModel::Adaptive);
+        let (q0, q1) = (blk(&w.p), blk(&a.p));
+        let r = [
+            var(&q1, &along) / var(&q0, &along),
+            var(&q1, &across) / var(&q0, &across),
+            q1[(2, 2)] / q0[(2, 2)],
+        ];
+        eprintln!("adaptive {mode:?}: position variance ratio along/across/down {r:?}");
+        assert!(r.iter().all(|x| *x > 4.0), "{mode:?}: {r:?}");
+    }
 }

@@ -47,8 +47,18 @@ fn nees(e: &Vector3<f64>, p: &Matrix3<f64>) -> f64 {
 }
 
 fn monte_carlo(mode: NavMode, runs: usize, zupt: bool) -> (Vec<[f64; 3]>, [f64; 3]) {
+    monte_carlo_with(mode, runs, zupt, &GnssModel::default(), &|_| {})
+}
+
+fn monte_carlo_with(
+    mode: NavMode,
+    runs: usize,
+    zupt: bool,
+    g: &GnssModel,
+    tweak: &dyn Fn(&mut railnav::nav::config::FilterConfig),
+) -> (Vec<[f64; 3]>, [f64; 3]) {
     let tr = Traj::default();
-    let g = GnssModel::default();
+    let g = *g;
     let mut per_epoch: Vec<[f64; 3]> = Vec::new();
     let mut counts: Vec<usize> = Vec::new();
     for run in 0..runs {
@@ -88,6 +98,7 @@ fn monte_carlo(mode: NavMode, runs: usize, zupt: bool) -> (Vec<[f64; 3]>, [f64; 
         let qh = railnav::nav::rotation::rotvec_to_quat(&(-phi)) * ts.q_bn;
         let rpy = railnav::nav::rotation::quat_to_euler(&qh);
         cfg.init.att_rpy_rad = rpy.into();
+        tweak(&mut cfg);
         let d = generate(&tr, &imu, &g, 200.0, 1.0, 500 + run as u64);
         let mut sink = Epochs::default();
         run_engine_into(&cfg, &d, false, &mut sink);
@@ -205,4 +216,79 @@ fn nees_within_95_percent_bounds() {
             );
         }
     }
+}
+
+/// Correlated GNSS errors (white + first-order Gauss–Markov, τ 60 s, two
+/// thirds of the variance correlated, the fix reporting the total σ): with
+/// `gnsscorrmodel: adaptive` (the correlated fraction and τ as in the data)
+/// position, velocity and attitude NEES are inside the 95 % bounds of the
+/// run average; the white model is overconfident in position on the same
+/// data (its mean NEES above the band).
+#[test]
+fn nees_within_95_percent_bounds_correlated_gnss() {
+    let runs = 10;
+    let g = GnssModel {
+        std_h_m: 0.005,
+        std_v_m: 0.010,
+        gm_std_h_m: 0.007,
+        gm_std_v_m: 0.014,
+        gm_tau_s: 60.0,
+        ..GnssModel::default()
+    };
+    let frac = 0.007f64.powi(2) / (0.005f64.powi(2) + 0.007f64.powi(2));
+    let lo = chi2_quantile(3 * runs, 0.025) / runs as f64;
+    let hi = chi2_quantile(3 * runs, 0.975) / runs as f64;
+    for mode in [NavMode::GnssIns, NavMode::Nhc] {
+        let (per, mean) = monte_carlo_with(mode, runs, false, &g, &|c| {
+            c.gnss_corr_time_s = 60.0;
+            c.gnss_corr_model = railnav::nav::config::GnssCorrModel::Adaptive;
+            c.gnss_corr_frac = frac;
+        });
+        let frac_in: Vec<f64> = (0..3)
+            .map(|j| {
+                per.iter().filter(|s| s[j] >= lo && s[j] <= hi).count() as f64 / per.len() as f64
+            })
+            .collect();
+        eprintln!(
+            "correlated GNSS, adaptive, {mode:?}: {runs} runs, {} epochs; mean NEES pos {:.2} vel {:.2} att {:.2} (band [{lo:.2}, {hi:.2}]); inside: {:.2} {:.2} {:.2}",
+            per.len(),
+            mean[0],
+            mean[1],
+            mean[2],
+            frac_in[0],
+            frac_in[1],
+            frac_in[2]
+        );
+        for j in 0..3 {
+            // NHC velocity: the fixture satisfies the constraint exactly (see
+            // nees_within_95_percent_bounds), conservative is the safe side
+            if mode == NavMode::Nhc && j == 1 {
+                assert!(mean[1] < hi, "Nhc velocity: mean NEES {}", mean[1]);
+                continue;
+            }
+            assert!(
+                mean[j] > lo && mean[j] < hi,
+                "correlated GNSS {mode:?} block {j}: mean NEES {}",
+                mean[j]
+            );
+            assert!(
+                frac_in[j] > 0.75,
+                "correlated GNSS {mode:?} block {j}: only {} of epochs inside",
+                frac_in[j]
+            );
+        }
+    }
+    // the control: the white model on the same data
+    let (_, mean) = monte_carlo_with(NavMode::GnssIns, runs, false, &g, &|c| {
+        c.gnss_corr_time_s = 0.0;
+    });
+    eprintln!(
+        "correlated GNSS, white model, GnssIns: mean NEES pos {:.2}",
+        mean[0]
+    );
+    assert!(
+        mean[0] > hi,
+        "white model: position NEES {} not above the band",
+        mean[0]
+    );
 }

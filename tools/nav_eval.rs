@@ -5,26 +5,45 @@
 //!
 //! With `--nees` it also prints the filter's consistency on this one run:
 //! the time-averaged NEES of position, velocity and attitude (3 dof each,
-//! full 3×3 covariance blocks of the post-update P at every whole second)
+//! full 3×3 covariance blocks of the post-update P, once a second)
 //! and the fraction of epochs inside the two-sided 95 % χ²(3) band
 //! [0.216, 9.348]. A consistent filter gives a mean near 3 and about 95 %
 //! inside; a mean well above 3 means the filter is overconfident.
 //!
-//! usage: nav_eval CONFIG.yaml [--mode gnss_ins|nhc] [--truth truth.nav] [--out FILE.nav]
-//!                 [--cov-every N] [--feedback slotted|immediate] [--no-odo] [--skip-s 60]
-//!                 [--nhcstd MPS] [--nhcrate HZ] [--smooth] [--nees]
+//! The truth is interpolated to the filter's epoch times (linear in
+//! position and velocity, slerp in attitude, over truth rows at most 50 ms
+//! apart), so surveys whose truth rows and fixes never share a time (the
+//! independent simulator's) give a NEES too. One NEES epoch per second: the
+//! first covariance epoch at or after each whole second.
+//!
+//! Monte Carlo: with several configs (e.g. the same scenario with different
+//! seeds) each run prints its own lines, and `--nees` then also prints the
+//! NEES averaged over the runs at each second (relative to each run's first
+//! epoch), its time mean and the fraction of epochs where that run average
+//! is inside the two-sided 95 % band of χ²(3·runs)/runs.
+//!
+//! usage: nav_eval CONFIG.yaml [CONFIG.yaml ...] [--mode gnss_ins|nhc] [--truth truth.nav]
+//!                 [--out FILE.nav] [--cov-every N] [--feedback slotted|immediate] [--no-odo]
+//!                 [--skip-s 60] [--nhcstd MPS] [--nhcrate HZ] [--gnsscorrtime S]
+//!                 [--gnsscorrmodel cross_track|adaptive] [--gnsscorrfrac C]
+//!                 [--odoscalestd PPM] [--smooth] [--nees]
+//!
+//! `--nees` also prints the NEES per body axis (forward, right, down; 1 dof
+//! each, e_i²/P_ii in the body frame) of position and velocity, which shows
+//! where an inconsistency comes from.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use railnav::io::config::Config;
-use railnav::io::kfgins::{GnssReader, ImuReader, NavReader, NavWriter, OdoReader};
+use railnav::io::kfgins::{GnssReader, ImuReader, NavReader, NavRecord, NavWriter, OdoReader};
 use railnav::msg::{self, FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, SmoothedState};
 use railnav::nav::config::{FeedbackMode, NavMode};
 use railnav::nav::earth;
 use railnav::nav::engine::{Engine, FilterSink};
 use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
+use railnav::nav::updates::gate::chi2_quantile;
 
 struct Writer {
     w: NavWriter,
@@ -35,6 +54,8 @@ struct Writer {
     sw: Option<NavWriter>,
     /// (t, blh, v, q_bn, [P_rr, P_vv, P_φφ]) at whole seconds, for `--nees`.
     nees: Option<Vec<NeesEpoch>>,
+    /// The whole second of the last NEES epoch taken.
+    nees_last_s: f64,
 }
 
 type NeesEpoch = (
@@ -87,8 +108,11 @@ impl FilterSink for Writer {
     }
     fn epoch(&mut self, e: &FilterEpoch) {
         if let Some(v) = self.nees.as_mut() {
+            // one epoch per second: the first one at or after each whole second
             let t = e.header.t_s;
-            if (t - t.round()).abs() < 1e-6 {
+            let sec = (t + 1e-6).floor();
+            if sec > self.nees_last_s {
+                self.nees_last_s = sec;
                 let p = nalgebra::SMatrix::<f64, 21, 21>::from_column_slice(&e.p_plus);
                 let blk = |i: usize| -> Matrix3<f64> { p.fixed_view::<3, 3>(i, i).into_owned() };
                 let q = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
@@ -163,51 +187,112 @@ fn compare(
     ])
 }
 
-/// Time-averaged NEES (pos, vel, att) and the fraction of epochs inside the
-/// 95 % χ²(3) band, against the truth file (matched at identical times).
-fn nees_report(
+/// The truth at `t`: the row at that time, or linear interpolation between
+/// the two rows around it (position, velocity; attitude by slerp) when they
+/// are at most `max_gap_s` apart. `None` outside the truth or across a gap.
+fn truth_at(truth: &[NavRecord], t: f64, max_gap_s: f64) -> Option<TruthPoint> {
+    let i = truth.partition_point(|r| r.t_s < t - 1e-6);
+    let at = |r: &NavRecord| TruthPoint {
+        blh: Vector3::new(r.lat_rad, r.lon_rad, r.h_m),
+        vel: Vector3::from(r.vel_ned_mps),
+        q_bn: railnav::nav::rotation::euler_to_quat(&Vector3::from(r.att_rpy_rad)),
+    };
+    let hi = truth.get(i)?;
+    if (hi.t_s - t).abs() <= 1e-6 {
+        return Some(at(hi));
+    }
+    let lo = truth.get(i.checked_sub(1)?)?;
+    let gap = hi.t_s - lo.t_s;
+    if !(gap > 0.0 && gap <= max_gap_s) {
+        return None;
+    }
+    let u = (t - lo.t_s) / gap;
+    let (a, b) = (at(lo), at(hi));
+    Some(TruthPoint {
+        blh: a.blh + (b.blh - a.blh) * u,
+        vel: a.vel + (b.vel - a.vel) * u,
+        q_bn: a.q_bn.slerp(&b.q_bn, u),
+    })
+}
+
+struct TruthPoint {
+    blh: Vector3<f64>,
+    vel: Vector3<f64>,
+    q_bn: UnitQuaternion<f64>,
+}
+
+/// Largest truth-row spacing interpolated over, s (truth files are at the
+/// IMU rate; a longer gap is a hole in the truth, not interpolated).
+const TRUTH_MAX_GAP_S: f64 = 0.05;
+
+/// NEES (pos, vel, att) at every NEES epoch after `skip_s`, against the
+/// truth file (interpolated to the epoch time, [`truth_at`]); returns the
+/// (t, NEES) samples and the number of epochs without truth.
+fn nees_samples(
     truth_path: &std::path::Path,
     ep: &[NeesEpoch],
     skip_s: f64,
-) -> anyhow::Result<(usize, [f64; 3], [f64; 3])> {
-    const LO: f64 = 0.215_795_3; // χ²(3) 2.5 %
-    const HI: f64 = 9.348_404; // χ²(3) 97.5 %
-    let mut truth = NavReader::open(truth_path)?;
+) -> anyhow::Result<(Vec<(f64, [f64; 3])>, usize)> {
+    let truth: Vec<NavRecord> = NavReader::open(truth_path)?.collect::<Result<_, _>>()?;
     let t_start = ep.first().map(|x| x.0).unwrap_or(0.0);
-    let (mut sum, mut inside, mut n) = ([0.0; 3], [0usize; 3], 0usize);
-    let mut ti = truth.next();
+    let mut out = Vec::with_capacity(ep.len());
+    let mut no_truth = 0usize;
+    let (mut axes, mut n_axes) = ([0.0f64; 6], 0usize);
     for (t, blh, vel, q, p) in ep {
-        let tr = loop {
-            match &ti {
-                Some(Ok(r)) if r.t_s < t - 1e-6 => ti = truth.next(),
-                Some(Ok(r)) => break Some(*r),
-                Some(Err(_)) => return Err(ti.take().unwrap().unwrap_err().into()),
-                None => break None,
-            }
-        };
-        let Some(tr) = tr else { break };
-        if (tr.t_s - t).abs() > 1e-6 || *t < t_start + skip_s {
+        if *t < t_start + skip_s {
             continue;
         }
-        let tb = Vector3::new(tr.lat_rad, tr.lon_rad, tr.h_m);
-        let er = earth::ned_offset_m(&tb, blh);
-        let ev = vel - Vector3::from(tr.vel_ned_mps);
-        let q_true = railnav::nav::rotation::euler_to_quat(&Vector3::from(tr.att_rpy_rad));
-        let ea = railnav::nav::rotation::quat_to_rotvec(&(q_true * q.inverse()));
+        let Some(tr) = truth_at(&truth, *t, TRUTH_MAX_GAP_S) else {
+            no_truth += 1;
+            continue;
+        };
+        let er = earth::ned_offset_m(&tr.blh, blh);
+        let ev = vel - tr.vel;
+        let ea = railnav::nav::rotation::quat_to_rotvec(&(tr.q_bn * q.inverse()));
+        // per body axis (forward, right, down), 1 dof each: e_i²/P_ii in b
+        let c = q.to_rotation_matrix().into_inner();
+        for (j, (e, pj)) in [(er, &p[0]), (ev, &p[1])].iter().enumerate() {
+            let eb = c.transpose() * e;
+            let pb = c.transpose() * *pj * c;
+            for i in 0..3 {
+                axes[3 * j + i] += eb[i] * eb[i] / pb[(i, i)];
+            }
+        }
+        n_axes += 1;
+        let mut x = [0.0; 3];
         for (j, e) in [er, ev, ea].iter().enumerate() {
             let Some(pi) = p[j].try_inverse() else {
                 anyhow::bail!("covariance block {j} at t = {t} is singular");
             };
-            let x = (e.transpose() * pi * e)[(0, 0)];
-            sum[j] += x;
-            if (LO..=HI).contains(&x) {
+            x[j] = (e.transpose() * pi * e)[(0, 0)];
+        }
+        out.push((*t, x));
+    }
+    let a = axes.map(|v| v / n_axes.max(1) as f64);
+    println!(
+        "nav_eval NEES per body axis (1 dof each, expected 1): pos fwd {:.2} right {:.2} down {:.2}; vel fwd {:.2} right {:.2} down {:.2}",
+        a[0], a[1], a[2], a[3], a[4], a[5]
+    );
+    Ok((out, no_truth))
+}
+
+/// Mean NEES of `samples` averaged over `runs` runs per epoch, and the
+/// fraction of those averages inside the two-sided 95 % band
+/// [χ²(3·runs, 2.5 %), χ²(3·runs, 97.5 %)] / runs.
+fn nees_stats(samples: &[[f64; 3]], runs: usize) -> ([f64; 3], [f64; 3], (f64, f64)) {
+    let lo = chi2_quantile(3 * runs, 0.025) / runs as f64;
+    let hi = chi2_quantile(3 * runs, 0.975) / runs as f64;
+    let (mut sum, mut inside) = ([0.0; 3], [0usize; 3]);
+    for x in samples {
+        for j in 0..3 {
+            sum[j] += x[j];
+            if (lo..=hi).contains(&x[j]) {
                 inside[j] += 1;
             }
         }
-        n += 1;
     }
-    let m = n.max(1) as f64;
-    Ok((n, sum.map(|s| s / m), inside.map(|i| i as f64 / m)))
+    let m = samples.len().max(1) as f64;
+    (sum.map(|s| s / m), inside.map(|i| i as f64 / m), (lo, hi))
 }
 
 fn arg(args: &[String], name: &str) -> Option<String> {
@@ -219,10 +304,68 @@ fn arg(args: &[String], name: &str) -> Option<String> {
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let cfg_path = PathBuf::from(
-        args.get(1)
-            .context("usage: nav_eval CONFIG.yaml [options]")?,
-    );
+    // the configs: every argument before the first option
+    let configs: Vec<PathBuf> = args
+        .iter()
+        .skip(1)
+        .take_while(|a| !a.starts_with("--"))
+        .map(PathBuf::from)
+        .collect();
+    if configs.is_empty() {
+        anyhow::bail!("usage: nav_eval CONFIG.yaml [CONFIG.yaml ...] [options]");
+    }
+    if configs.len() > 1 && args.iter().any(|a| a == "--truth" || a == "--out") {
+        anyhow::bail!("--truth and --out take one config only");
+    }
+    // Monte Carlo: NEES per whole second (relative to each run's first
+    // epoch), averaged over the runs that have it
+    let mut per_epoch: std::collections::BTreeMap<i64, ([f64; 3], usize)> = Default::default();
+    let mut mode_name = "";
+    for cfg_path in &configs {
+        let (m, samples) = run_one(cfg_path, &args)?;
+        mode_name = m;
+        if let Some(samples) = samples {
+            let t0 = samples.first().map(|x| x.0).unwrap_or(0.0);
+            for (t, x) in samples {
+                let e = per_epoch.entry((t - t0).round() as i64).or_default();
+                for j in 0..3 {
+                    e.0[j] += x[j];
+                }
+                e.1 += 1;
+            }
+        }
+    }
+    let runs = configs.len();
+    if runs > 1 && !per_epoch.is_empty() {
+        let avg: Vec<[f64; 3]> = per_epoch
+            .values()
+            .filter(|(_, n)| *n == runs)
+            .map(|(s, _)| s.map(|v| v / runs as f64))
+            .collect();
+        let (mean, inside, (lo, hi)) = nees_stats(&avg, runs);
+        println!(
+            "nav_eval NEES Monte Carlo: mode {mode_name}, {runs} runs, {} epochs in all runs: mean pos {:.2} vel {:.2} att {:.2} (expected 3); run-averaged NEES inside the 95 % band [{lo:.3}, {hi:.3}] (χ²(3·{runs})/{runs}): pos {:.0} % vel {:.0} % att {:.0} %",
+            avg.len(),
+            mean[0],
+            mean[1],
+            mean[2],
+            inside[0] * 1e2,
+            inside[1] * 1e2,
+            inside[2] * 1e2
+        );
+    }
+    Ok(())
+}
+
+/// Runs the filter on one config; prints its accuracy and (with `--nees`)
+/// its NEES line; returns the mode name and the NEES samples.
+#[allow(clippy::type_complexity)]
+fn run_one(
+    cfg_path: &std::path::Path,
+    args: &[String],
+) -> anyhow::Result<(&'static str, Option<Vec<(f64, [f64; 3])>>)> {
+    let args = args.to_vec();
+    let cfg_path = cfg_path.to_path_buf();
     let conf = Config::load(&cfg_path)?;
     let mut cfg = conf.to_filter_config();
     if let Some(m) = arg(&args, "--mode") {
@@ -238,6 +381,23 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(v) = arg(&args, "--nhcrate") {
         cfg.nhc_rate_hz = v.parse().context("--nhcrate: Hz")?;
+    }
+    if let Some(v) = arg(&args, "--gnsscorrtime") {
+        cfg.gnss_corr_time_s = v.parse().context("--gnsscorrtime: s")?;
+    }
+    if let Some(v) = arg(&args, "--gnsscorrmodel") {
+        cfg.gnss_corr_model = match v.as_str() {
+            "cross_track" => railnav::nav::config::GnssCorrModel::CrossTrack,
+            "adaptive" => railnav::nav::config::GnssCorrModel::Adaptive,
+            _ => anyhow::bail!("--gnsscorrmodel must be cross_track or adaptive"),
+        };
+    }
+    if let Some(v) = arg(&args, "--gnsscorrfrac") {
+        cfg.gnss_corr_frac = v.parse().context("--gnsscorrfrac: 0..1")?;
+    }
+    if let Some(v) = arg(&args, "--odoscalestd") {
+        let ppm: f64 = v.parse().context("--odoscalestd: ppm")?;
+        cfg.odo_scale_std = ppm * 1e-6;
     }
     if let Some(n) = arg(&args, "--cov-every") {
         cfg.cov_every_n = n.parse()?;
@@ -287,6 +447,7 @@ fn main() -> anyhow::Result<()> {
         }),
         smoothed: Vec::new(),
         nees: args.iter().any(|a| a == "--nees").then(Vec::new),
+        nees_last_s: f64::NEG_INFINITY,
         sw: if smooth {
             Some(NavWriter::create(&sm_path, conf.gps_week)?)
         } else {
@@ -388,13 +549,17 @@ fn main() -> anyhow::Result<()> {
             cfg_path.display(),
         );
     }
+    let mut nees = None;
     if let Some(ep) = sink.nees.as_ref() {
-        let (n, mean, inside) = nees_report(&truth_path, ep, skip_s)?;
+        let (samples, no_truth) = nees_samples(&truth_path, ep, skip_s)?;
+        let x: Vec<[f64; 3]> = samples.iter().map(|s| s.1).collect();
+        let (mean, inside, (lo, hi)) = nees_stats(&x, 1);
         println!(
-            "nav_eval NEES: mode {mode_name}, {n} epochs (1 Hz, after the first {skip_s} s): mean pos {:.2} vel {:.2} att {:.2} (expected 3); inside the 95 % band: pos {:.0} % vel {:.0} % att {:.0} %",
-            mean[0], mean[1], mean[2], inside[0] * 1e2, inside[1] * 1e2, inside[2] * 1e2
+            "nav_eval NEES: mode {mode_name}, {} epochs (1 Hz, after the first {skip_s} s; {no_truth} without truth): mean pos {:.2} vel {:.2} att {:.2} (expected 3); inside the 95 % band [{lo:.3}, {hi:.3}]: pos {:.0} % vel {:.0} % att {:.0} %",
+            x.len(), mean[0], mean[1], mean[2], inside[0] * 1e2, inside[1] * 1e2, inside[2] * 1e2
         );
+        nees = Some(samples);
     }
     eprintln!("wrote {}", out_path.display());
-    Ok(())
+    Ok((mode_name, nees))
 }

@@ -43,7 +43,10 @@
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
 //! | `truthpath` | reference .nav (IMU centre) for accuracy figures (empty = none) | none |
 //! | `gnssvel` | true \| false (use GNSS velocity of 13-column files) | false (as KF-GINS) |
-//! | `gnsscorrtime` | s, correlation time of the GNSS position error (NHC mode: each fix's cross-track variance × min((1+ρ)/(1−ρ), 1 + T²/(5τΔt)), ρ = e^(−Δt/τ), T since the first fix); 0 = white (as KF-GINS) | 60 (see docs/nav.md, "GNSS error correlation") |
+//! | `gnsscorrtime` | s, correlation time τ of the GNSS position error (see `gnsscorrmodel`; `cross_track`: each fix's cross-track variance × min((1+ρ)/(1−ρ), 1 + T²/(5τΔt)), ρ = e^(−Δt/τ), T since the first fix); 0 = white (as KF-GINS) | 150 (see docs/nav.md, "GNSS error correlation", "Consistency") |
+//! | `gnsscorrmodel` | `adaptive` (both modes, every track-frame axis: variance × ((1 − c) + c·(1 + aρ)/(1 − aρ)), a = 1 − g for the filter's own gain g on that axis, a fixed point) \| `cross_track` (NHC mode only, across the track only, the ramped factor of `gnsscorrtime`'s line) | `adaptive` (see docs/nav.md, "Consistency") |
+//! | `gnsscorrfrac` | c in [0, 1], the correlated part of each fix's variance (`adaptive` only) | 0.5 |
+//! | `odoscalestd` | ppm, odometer scale-factor error std (the 21 states have no odometer scale): speed variance (odostd² + (σ_ε v)²) × `odo::scale_error_multiplier`; 0 = white (the odometer as before) | 1000 |
 //! | `smoother` | `none` \| `rts` \| `fixed_lag` | `rts` |
 //! | `fixedlag` | s (lag of the fixed-lag smoother) | 30 |
 //! | `align` | `config` (initial state as given) \| `static` (levelling + gyrocompassing; the trolley stands still for `aligntime`) \| `gnss_track` (in motion: heading from the GNSS track once faster than `alignspeed`) | `config` (as KF-GINS) |
@@ -190,6 +193,12 @@ pub struct Config {
     pub gnss_vel: bool,
     /// Correlation time of the GNSS position error, s (0 = white).
     pub gnss_corr_time_s: f64,
+    /// How the GNSS correlation enters the filter.
+    pub gnss_corr_model: GnssCorrModel,
+    /// Correlated fraction of each fix's variance (adaptive model).
+    pub gnss_corr_frac: f64,
+    /// Odometer scale-factor error std (dimensionless; 0 = white odometer).
+    pub odo_scale_std: f64,
     pub smoother: SmootherKind,
     /// Fixed-lag smoother lag, s.
     pub fixed_lag_s: f64,
@@ -275,6 +284,9 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("odostd", "aiding.odo_std_mps"),
     ("gnssvel", "aiding.gnss_vel"),
     ("gnsscorrtime", "aiding.gnss_corr_time_s"),
+    ("gnsscorrmodel", "aiding.gnss_corr_model"),
+    ("gnsscorrfrac", "aiding.gnss_corr_frac"),
+    ("odoscalestd", "aiding.odo_scale_std_ppm"),
     ("smoother", "smoother.kind"),
     ("fixedlag", "smoother.lag_s"),
     ("align", "align.kind"),
@@ -282,6 +294,7 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("alignspeed", "align.min_speed_mps"),
 ];
 
+use crate::nav::config::{GnssCorrModel, DEFAULT_GNSS_CORR_FRAC, DEFAULT_ODO_SCALE_STD};
 /// Extension-key defaults (documented in the module docs).
 pub use crate::nav::config::{DEFAULT_GNSS_CORR_TIME_S, DEFAULT_NHC_RATE_HZ, DEFAULT_NHC_STD_MPS};
 pub const DEFAULT_ODO_STD_MPS: f64 = 0.05;
@@ -656,7 +669,7 @@ impl Config {
         );
         let _ = writeln!(
             s,
-            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}\ngnss_corr_time_s = {:?}",
+            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}\ngnss_corr_time_s = {:?}\ngnss_corr_model = \"{}\"\ngnss_corr_frac = {:?}\nodo_scale_std_ppm = {:?}",
             match self.mode {
                 Mode::GnssIns => "gnss_ins",
                 Mode::Nhc => "nhc",
@@ -668,7 +681,13 @@ impl Config {
             self.nhc_deweight,
             self.odo_std_mps,
             self.gnss_vel,
-            self.gnss_corr_time_s
+            self.gnss_corr_time_s,
+            match self.gnss_corr_model {
+                GnssCorrModel::CrossTrack => "cross_track",
+                GnssCorrModel::Adaptive => "adaptive",
+            },
+            self.gnss_corr_frac,
+            self.odo_scale_std / PPM
         );
         let _ = writeln!(
             s,
@@ -1030,6 +1049,35 @@ impl<'a> Doc<'a> {
                 format!("must be >= 0 s (0 = white GNSS errors), got {gnss_corr_time_s}"),
             ));
         }
+        let gnss_corr_model = match self.string("gnsscorrmodel")?.as_deref() {
+            Some("cross_track") => GnssCorrModel::CrossTrack,
+            None | Some("adaptive") => GnssCorrModel::Adaptive,
+            Some(o) => {
+                return Err(self.err(
+                    "gnsscorrmodel",
+                    format!("expected cross_track or adaptive, got '{o}'"),
+                ))
+            }
+        };
+        let gnss_corr_frac = self
+            .num("gnsscorrfrac", "0..1")?
+            .unwrap_or(DEFAULT_GNSS_CORR_FRAC);
+        if !(0.0..=1.0).contains(&gnss_corr_frac) {
+            return Err(self.err(
+                "gnsscorrfrac",
+                format!("must be in [0, 1], got {gnss_corr_frac}"),
+            ));
+        }
+        let odo_scale_ppm = self
+            .num("odoscalestd", "ppm")?
+            .unwrap_or(DEFAULT_ODO_SCALE_STD / PPM);
+        if odo_scale_ppm < 0.0 {
+            return Err(self.err(
+                "odoscalestd",
+                format!("must be >= 0 ppm (0 = white odometer), got {odo_scale_ppm}"),
+            ));
+        }
+        let odo_scale_std = odo_scale_ppm * PPM;
         let smoother = match self.string("smoother")?.as_deref() {
             None | Some("rts") => SmootherKind::Rts,
             Some("none") => SmootherKind::None,
@@ -1098,6 +1146,9 @@ impl<'a> Doc<'a> {
             odo_std_mps,
             gnss_vel,
             gnss_corr_time_s,
+            gnss_corr_model,
+            gnss_corr_frac,
+            odo_scale_std,
             smoother,
             fixed_lag_s,
             align,
@@ -1162,6 +1213,9 @@ impl Config {
             gnss_vel: self.gnss_vel,
             align: self.align,
             gnss_corr_time_s: self.gnss_corr_time_s,
+            gnss_corr_model: self.gnss_corr_model,
+            gnss_corr_frac: self.gnss_corr_frac,
+            odo_scale_std: self.odo_scale_std,
             ..FilterConfig::default()
         }
     }

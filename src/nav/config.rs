@@ -111,17 +111,43 @@ impl Default for InitState {
 /// flange play), hence the tighter value. Measured on railnav's and on an
 /// independent simulator's surveys in docs/nav.md, "NHC noise".
 pub const DEFAULT_NHC_STD_MPS: [f64; 2] = [0.001, 0.0005];
+/// How a time-correlated GNSS error is given to the 21-state filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GnssCorrModel {
+    /// NHC mode only, across the track only, factor
+    /// `gnss::corr_variance_factor_ramped`.
+    CrossTrack,
+    /// Every axis of the track frame, both modes (default): the factor for
+    /// the window the filter itself averages over,
+    /// `gnss::adaptive_corr_multiplier` (docs/nav.md, "Consistency").
+    #[default]
+    Adaptive,
+}
+
 /// Default correlation time of the GNSS position error, s (`gnsscorrtime`).
 /// RTK position errors (multipath, residual troposphere and ionosphere) are
 /// correlated over minutes, not white: the 21-state model (eq. 17) has no
-/// GNSS error states, so in NHC mode each fix's cross-track variance is
-/// scaled by [`crate::nav::updates::gnss::corr_variance_factor_ramped`]
-/// (≈ 2τ/Δt once the baseline is a few τ), which
-/// gives the white model the correlated error's low-frequency power. Without
-/// it the filter averages fixes whose errors do not average, follows the
-/// correlated error and turns it into track-direction errors (docs/nav.md,
-/// "GNSS error correlation"). 0 = white (KF-GINS).
-pub const DEFAULT_GNSS_CORR_TIME_S: f64 = 60.0;
+/// GNSS error states, so each fix's variance is scaled, per track-frame axis,
+/// by [`crate::nav::updates::gnss::adaptive_corr_multiplier`] (the
+/// correlated part's effective variance for the window the filter averages
+/// over; up to ≈ 2τ/Δt), which gives the white model the correlated error's
+/// power there. Without it the filter averages fixes whose errors do not
+/// average: overconfident (position NEES 8–17 on both simulators) and, in
+/// NHC mode, following the correlated error across the track (docs/nav.md,
+/// "GNSS error correlation", "Consistency"). 150 s: between the two
+/// simulators' 120 s and 300 s; the accuracy is flat in τ, the consistency
+/// is not (60 s: NHC position NEES 5.2). 0 = white (KF-GINS).
+pub const DEFAULT_GNSS_CORR_TIME_S: f64 = 150.0;
+/// Default correlated part of a fix's variance (`gnsscorrfrac`): the
+/// simulators have 0.36–0.39 (railnav's) and 0.69 (indsim's).
+pub const DEFAULT_GNSS_CORR_FRAC: f64 = 0.5;
+/// Default odometer scale-factor error std (`odoscalestd`, 1000 ppm): an
+/// uncalibrated wheel (diameter tolerance and wear ~0.1 %). The 21 states
+/// have no odometer scale; with a white odometer its 1500 ppm error in
+/// railnav's simulator pulled the along-track position and velocity (NEES
+/// forward 7.7 / 1.6 per axis); 500 and 1500 ppm give the same NEES.
+pub const DEFAULT_ODO_SCALE_STD: f64 = 1.0e-3;
 /// Default NHC update rate, Hz (`nhcrate`).
 pub const DEFAULT_NHC_RATE_HZ: f64 = 20.0;
 
@@ -170,10 +196,21 @@ pub struct FilterConfig {
     /// Floor for the GNSS position std, m (0 = use the file's std as is).
     pub gnss_pos_std_floor_m: f64,
     /// Correlation time of the GNSS position error, s (`gnsscorrtime`;
-    /// 0 = white): the file's σ is taken as a first-order Gauss–Markov error;
-    /// in NHC mode each fix's cross-track variance is scaled by
-    /// `gnss::corr_variance_factor_ramped` (`gnss::cross_track_corr_r`).
+    /// 0 = white): the correlated part of the file's σ is taken as a
+    /// first-order Gauss–Markov error (see `gnss_corr_model`).
     pub gnss_corr_time_s: f64,
+    /// How the GNSS correlation enters (`gnsscorrmodel`): per track-frame axis
+    /// for the filter's own averaging window in both modes (default,
+    /// `gnss::adaptive_corr_multiplier`), or cross-track only in NHC mode
+    /// (`gnss::corr_variance_factor_ramped`, the earlier model).
+    pub gnss_corr_model: GnssCorrModel,
+    /// Correlated fraction of each fix's variance (`gnsscorrfrac`, adaptive
+    /// model only; the rest is white).
+    pub gnss_corr_frac: f64,
+    /// Odometer scale-factor error std (`odoscalestd`, dimensionless;
+    /// 0 = a white odometer): the 21 states have no odometer scale, so each
+    /// speed's variance is (σ² + (σ_ε v)²)·`odo::scale_error_multiplier`.
+    pub odo_scale_std: f64,
     /// IMU samples per covariance epoch (1 = every sample, as KF-GINS).
     pub cov_every_n: u32,
     /// Zero-velocity updates while standing still.
@@ -223,6 +260,9 @@ impl Default for FilterConfig {
             gnss_vel: false,
             gnss_pos_std_floor_m: 0.0,
             gnss_corr_time_s: DEFAULT_GNSS_CORR_TIME_S,
+            gnss_corr_model: GnssCorrModel::Adaptive,
+            gnss_corr_frac: DEFAULT_GNSS_CORR_FRAC,
+            odo_scale_std: DEFAULT_ODO_SCALE_STD,
             cov_every_n: 20,
             zupt_enabled: true,
             zupt_std_mps: 0.002,
@@ -270,6 +310,13 @@ impl FilterConfig {
         pos("nhc_rate_hz", self.nhc_rate_hz)?;
         pos("odo_std_mps", self.odo_std_mps)?;
         nonneg("gnss_corr_time_s", &[self.gnss_corr_time_s])?;
+        nonneg("odo_scale_std", &[self.odo_scale_std])?;
+        if !(self.gnss_corr_frac >= 0.0 && self.gnss_corr_frac <= 1.0) {
+            anyhow::bail!(
+                "gnss_corr_frac must be in [0, 1], got {}",
+                self.gnss_corr_frac
+            );
+        }
         pos("zupt_std_mps", self.zupt_std_mps)?;
         pos("zupt_window_s", self.zupt_window_s)?;
         if self.cov_every_n == 0 {

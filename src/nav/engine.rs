@@ -37,14 +37,14 @@ use nalgebra::{Matrix3, SMatrix, Vector3};
 use crate::msg::{
     self, Correction, FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, N_STATES,
 };
-use crate::nav::config::{FeedbackMode, FilterConfig, NavMode};
+use crate::nav::config::{FeedbackMode, FilterConfig, GnssCorrModel, NavMode};
 use crate::nav::ekf::{self, Ekf, PropAccum};
 use crate::nav::feedback::SlotTracker;
 use crate::nav::mech::{compensate, mechanize, split, ImuInc};
 use crate::nav::rotation;
 use crate::nav::state::{
     apply_error_state, pva_from_nav_msg, to_nav_msg, ErrMat, ErrState, ImuErrors, Nominal, Pva,
-    BA_ID, BG_ID, N, PHI_ID, SA_ID, SG_ID, V_ID,
+    BA_ID, BG_ID, N, PHI_ID, P_ID, SA_ID, SG_ID, V_ID,
 };
 use crate::nav::updates::gate::{kind, Gate, GateStats};
 use crate::nav::updates::zupt::StandstillDetector;
@@ -353,6 +353,8 @@ pub struct FilterCore {
     last_epoch_k: u64,
     zupt_det: StandstillDetector,
     gnss_consec_reject: u32,
+    /// Odometer speeds used so far (for `odo_scale_std`).
+    n_odo: u64,
     /// Time of the previous usable GNSS fix (for `gnss_corr_time_s`).
     last_gnss_t: f64,
     /// Time of the first usable GNSS fix (baseline for the factor's ramp).
@@ -419,6 +421,7 @@ impl FilterCore {
             odo_dt_s: 0.0,
             last_aux_t: f64::NEG_INFINITY,
             last_gnss_t: f64::NEG_INFINITY,
+            n_odo: 0,
             first_gnss_t: f64::NAN,
             last_epoch_k: 0,
             zupt_det: StandstillDetector::new(
@@ -818,15 +821,40 @@ impl FilterCore {
         }
         let meas = Vector3::new(g.lat_rad, g.lon_rad, g.h_m);
         let mut lin = gnss::position(&nom.pva, &self.ant_lever, &meas, &std);
-        if self.cfg.mode == NavMode::Nhc {
-            // across the track only (the NHC carries the velocity there)
-            let k = gnss::corr_variance_factor_ramped(
-                dt_fix,
-                self.cfg.gnss_corr_time_s,
-                g.header.t_s - self.first_gnss_t,
-            );
-            let along_n = nom.pva.c_bn() * (self.c_bv.transpose() * Vector3::x());
-            lin.r = gnss::cross_track_corr_r(&std, &along_n, k);
+        let k = gnss::corr_variance_factor_ramped(
+            dt_fix,
+            self.cfg.gnss_corr_time_s,
+            g.header.t_s - self.first_gnss_t,
+        );
+        let along_n = nom.pva.c_bn() * (self.c_bv.transpose() * Vector3::x());
+        match self.cfg.gnss_corr_model {
+            GnssCorrModel::CrossTrack if self.cfg.mode == NavMode::Nhc => {
+                // across the track only (the NHC carries the velocity there)
+                lin.r = gnss::cross_track_corr_r(&std, &along_n, k);
+            }
+            GnssCorrModel::CrossTrack => {}
+            GnssCorrModel::Adaptive if k > 1.0 => {
+                // per track-frame axis, for the filter's own window
+                let rho = (-dt_fix / self.cfg.gnss_corr_time_s).exp();
+                let u = gnss::track_frame(&along_n);
+                let prr = self.ekf.p.fixed_view::<3, 3>(P_ID, P_ID).into_owned();
+                let r0 = lin.r;
+                let mut m = Vector3::repeat(1.0);
+                for i in 0..3 {
+                    let ui = u.column(i);
+                    let p = (ui.transpose() * prr * ui)[(0, 0)];
+                    let s2 = (ui.transpose() * r0 * ui)[(0, 0)];
+                    m[i] = gnss::adaptive_corr_multiplier(
+                        p,
+                        s2,
+                        rho,
+                        self.cfg.gnss_corr_frac,
+                        f64::INFINITY,
+                    );
+                }
+                lin.r = gnss::track_frame_corr_r(&std, &along_n, &m);
+            }
+            GnssCorrModel::Adaptive => {}
         }
         let force = self.cfg.gate_gnss_reset_after > 0
             && self.gnss_consec_reject >= self.cfg.gate_gnss_reset_after;
@@ -889,6 +917,16 @@ impl FilterCore {
                 v,
                 self.cfg.odo_std_mps,
             );
+            let mut lin = lin;
+            self.n_odo += 1;
+            if self.cfg.odo_scale_std > 0.0 {
+                // the unmodelled scale error (odo::scale_error_multiplier)
+                let b = self.cfg.odo_scale_std * v.abs();
+                let s2 = lin.r[(0, 0)] + b * b;
+                let hph = (lin.h * self.ekf.p * lin.h.transpose())[(0, 0)];
+                let m = odo::scale_error_multiplier(hph, s2, b * b / s2, self.n_odo as f64);
+                lin.r[(0, 0)] = s2 * m;
+            }
             if self.apply_update(&lin, kind::ODO, false) {
                 self.epoch_status |= msg::nav_status::ODO_UPDATED;
             }

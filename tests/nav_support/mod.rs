@@ -129,6 +129,12 @@ pub struct GnssModel {
     pub std_h_m: f64,
     pub std_v_m: f64,
     pub lever: Vector3<f64>,
+    /// Correlated (first-order Gauss–Markov) part of the position error:
+    /// std horizontal / vertical, m, and correlation time, s (0 = none).
+    /// The fix reports √(std² + gm_std²).
+    pub gm_std_h_m: f64,
+    pub gm_std_v_m: f64,
+    pub gm_tau_s: f64,
 }
 
 impl Default for GnssModel {
@@ -139,6 +145,9 @@ impl Default for GnssModel {
             std_h_m: 0.01,
             std_v_m: 0.02,
             lever: Vector3::new(0.2, -0.1, -1.2),
+            gm_std_h_m: 0.0,
+            gm_std_v_m: 0.0,
+            gm_tau_s: 0.0,
         }
     }
 }
@@ -207,6 +216,17 @@ pub fn generate(
         }
     }
     let mut gnss = vec![];
+    // the Gauss–Markov part, from its stationary distribution
+    let gm_s = Vector3::new(g.gm_std_h_m, g.gm_std_h_m, g.gm_std_v_m);
+    // (no draws without it: the white fixtures keep their random sequences)
+    let mut gm = if g.gm_tau_s > 0.0 {
+        Vector3::new(n(), n(), n()).component_mul(&gm_s)
+    } else {
+        Vector3::zeros()
+    };
+    let mut t_prev: Option<f64> = None;
+    let rep_h = (g.std_h_m * g.std_h_m + g.gm_std_h_m * g.gm_std_h_m).sqrt();
+    let rep_v = (g.std_v_m * g.std_v_m + g.gm_std_v_m * g.gm_std_v_m).sqrt();
     let mut k = (t0 * g.rate_hz).ceil() as i64;
     loop {
         let t = k as f64 / g.rate_hz + g.offset_s;
@@ -220,7 +240,16 @@ pub fn generate(
         let ts = tr.truth(t);
         let ant = ts.blh
             + earth::dr_inv_matrix(&ts.blh) * (ts.q_bn.to_rotation_matrix().into_inner() * g.lever);
-        let noise = Vector3::new(n() * g.std_h_m, n() * g.std_h_m, n() * g.std_v_m);
+        let mut noise = Vector3::new(n() * g.std_h_m, n() * g.std_h_m, n() * g.std_v_m);
+        if g.gm_tau_s > 0.0 {
+            if let Some(tp) = t_prev {
+                let rho = (-(t - tp) / g.gm_tau_s).exp();
+                let w = Vector3::new(n(), n(), n()).component_mul(&gm_s);
+                gm = gm * rho + w * (1.0 - rho * rho).sqrt();
+            }
+            t_prev = Some(t);
+            noise += gm;
+        }
         let blh = ant + earth::dr_inv_matrix(&ant) * noise;
         gnss.push(GnssFix {
             header: msg::Header {
@@ -230,7 +259,7 @@ pub fn generate(
             lat_rad: blh[0],
             lon_rad: blh[1],
             h_m: blh[2],
-            pos_std_ned_m: [g.std_h_m, g.std_h_m, g.std_v_m],
+            pos_std_ned_m: [rep_h, rep_h, rep_v],
             quality: msg::gnss_quality::RTK_FIXED,
             n_sats: 20,
             ..Default::default()

@@ -88,6 +88,79 @@ pub fn cross_track_corr_r(
     (r + r.transpose()) * 0.5
 }
 
+/// Variance factor of a first-order loop's estimate for AR(1) noise: an
+/// estimate that weights the fixes geometrically, x̂_k = a x̂_{k−1} + (1 − a) z_k
+/// (a steady-state filter with gain g = 1 − a per fix), has, for noise with
+/// autocorrelation σ²ρ^|j|, the variance (1 − a)²σ²/(1 − a²) ·
+/// (1 + aρ)/(1 − aρ), i.e. the white-noise value times (1 + aρ)/(1 − aρ)
+/// (Σ_i Σ_j a^(i+j) ρ^|i−j| = (1 + aρ)/((1 − a²)(1 − aρ))). a = 0 (the fix
+/// alone) gives 1, a → 1 (a long average) [`corr_variance_factor`].
+pub fn window_corr_factor(a: f64, rho: f64) -> f64 {
+    let ar = (a * rho).clamp(0.0, 1.0 - 1e-12);
+    (1.0 + ar) / (1.0 - ar)
+}
+
+/// The variance multiplier m of one GNSS axis for the window the filter
+/// itself averages over (`gnsscorrmodel: adaptive`): the fix's variance
+/// `s2` is a part `1 − frac` white and `frac` first-order Gauss–Markov
+/// (ρ = e^(−Δt/τ)); the filter with prior variance `p` on that axis gives it
+/// the gain g = p/(p + m·s2), whose window a = 1 − g makes the correlated
+/// part's effective variance [`window_corr_factor`] times larger:
+/// m = (1 − frac) + frac · min(factor(1 − g, ρ), `cap`). The smallest fixed
+/// point m ≥ 1, by iteration from m = 1 (monotone). Returns 1 for `rho` ≤ 0
+/// (white), `p` or `s2` not positive.
+pub fn adaptive_corr_multiplier(p: f64, s2: f64, rho: f64, frac: f64, cap: f64) -> f64 {
+    if !(rho > 0.0 && p > 0.0 && s2 > 0.0 && frac > 0.0) {
+        return 1.0;
+    }
+    let frac = frac.min(1.0);
+    let mut m = 1.0f64;
+    for _ in 0..200 {
+        let g = p / (p + m * s2);
+        let f = window_corr_factor(1.0 - g, rho).min(cap.max(1.0));
+        let next = (1.0 - frac) + frac * f;
+        if (next - m).abs() <= 1e-9 * m {
+            return next;
+        }
+        m = next;
+    }
+    m
+}
+
+/// GNSS position noise covariance (NED) with the multipliers `m` =
+/// [along, across (horizontal), across (the third axis)] of the trolley's
+/// track frame: R = S (Σ m_i u_i u_iᵀ) S, S = diag(σ_N, σ_E, σ_D), u_0 the unit
+/// along-track direction, u_1 = u_0 × down normalized (horizontal, across),
+/// u_2 = u_0 × u_1. [`cross_track_corr_r`] is m = [1, k, k].
+pub fn track_frame_corr_r(
+    std_ned_m: &Vector3<f64>,
+    along_n: &Vector3<f64>,
+    m: &Vector3<f64>,
+) -> Matrix3<f64> {
+    let u = track_frame(along_n);
+    let mut a = Matrix3::zeros();
+    for i in 0..3 {
+        a += u.column(i) * u.column(i).transpose() * m[i];
+    }
+    let s = Matrix3::from_diagonal(std_ned_m);
+    let r = s * a * s;
+    (r + r.transpose()) * 0.5
+}
+
+/// Columns: along-track unit vector, horizontal across-track, and the third
+/// axis (≈ down) of a right-handed frame.
+pub fn track_frame(along_n: &Vector3<f64>) -> Matrix3<f64> {
+    let t = along_n.normalize();
+    let c = t.cross(&Vector3::z());
+    let u = if c.norm() > 1e-9 {
+        c.normalize()
+    } else {
+        Vector3::y()
+    };
+    let w = t.cross(&u);
+    Matrix3::from_columns(&[t, u, w])
+}
+
 /// Position measurement (eq. 19): z = D_R(r̂_GNSS − r_meas) (NED, m),
 /// H: I at δr, (C_bⁿ l ×) at φ. `std_ned_m` is the fix's 1σ.
 pub fn position(
@@ -225,6 +298,95 @@ mod tests {
         assert!((r1 - d).abs().max() < 1e-18);
         // positive definite
         assert!(r.cholesky().is_some());
+    }
+
+    #[test]
+    fn window_corr_factor_matches_the_weighted_sum() {
+        // independent: Var(Σ a^i e_i)/Σ a^(2i) for AR(1) e, summed directly
+        for (a, rho) in [
+            (0.0, 0.9),
+            (0.5, 0.99),
+            (0.9, 0.98),
+            (0.99, 0.9967),
+            (0.3, 0.0),
+        ] {
+            let n = 20_000usize;
+            let (mut num, mut den) = (0.0, 0.0);
+            for i in 0..n {
+                let ai = f64::powi(a, i as i32);
+                den += ai * ai;
+                for d in 0..(n - i).min(4000) {
+                    let w = if d == 0 { 1.0 } else { 2.0 };
+                    num += w * ai * f64::powi(a, (i + d) as i32) * f64::powi(rho, d as i32);
+                }
+                if ai < 1e-12 {
+                    break;
+                }
+            }
+            let f = window_corr_factor(a, rho);
+            assert!(
+                (f - num / den).abs() < 1e-6 * f,
+                "a {a} rho {rho}: {f} vs {}",
+                num / den
+            );
+        }
+        // limits: a = 0 → 1; a → 1 → (1+ρ)/(1−ρ)
+        assert_eq!(window_corr_factor(0.0, 0.99), 1.0);
+        let rho = f64::exp(-1.0 / 60.0);
+        assert!((window_corr_factor(1.0, rho) - corr_variance_factor(1.0, 60.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn adaptive_corr_multiplier_is_a_fixed_point() {
+        let rho = f64::exp(-1.0 / 120.0);
+        for (p, s2, frac) in [
+            (1e-6, 1e-4, 1.0),
+            (1e-4, 1e-4, 0.7),
+            (1e-2, 1e-4, 1.0),
+            (1e-8, 5e-5, 0.36),
+        ] {
+            let m = adaptive_corr_multiplier(p, s2, rho, frac, f64::INFINITY);
+            let g = p / (p + m * s2);
+            let want = (1.0 - frac) + frac * window_corr_factor(1.0 - g, rho);
+            assert!((m - want).abs() < 1e-6 * m, "{m} vs {want}");
+            assert!(m >= 1.0);
+        }
+        // a large prior (fresh filter): the fix alone, m ≈ 1
+        let m = adaptive_corr_multiplier(1.0, 1e-4, rho, 1.0, f64::INFINITY);
+        assert!(m < 1.001, "{m}");
+        // a tight prior: the long-average factor (1+ρ)/(1−ρ) with a → 1
+        let m = adaptive_corr_multiplier(1e-12, 1e-4, rho, 1.0, f64::INFINITY);
+        assert!(
+            (m / corr_variance_factor(1.0, 120.0) - 1.0).abs() < 1e-3,
+            "{m}"
+        );
+        // the cap, the white part, the white model
+        let m = adaptive_corr_multiplier(1e-12, 1e-4, rho, 0.5, 10.0);
+        assert!((m - (0.5 + 0.5 * 10.0)).abs() < 1e-9);
+        assert_eq!(adaptive_corr_multiplier(1e-6, 1e-4, 0.0, 1.0, 1e9), 1.0);
+    }
+
+    #[test]
+    fn track_frame_corr_r_closed_forms() {
+        let s = Vector3::new(0.007, 0.008, 0.014);
+        let t = Vector3::new(0.6, 0.8, 0.0);
+        // m = [1, k, k] is the cross-track form
+        let k = 50.0;
+        let r = track_frame_corr_r(&s, &t, &Vector3::new(1.0, k, k));
+        assert!((r - cross_track_corr_r(&s, &t, k)).abs().max() < 1e-18);
+        // equal σ: the frame axes are eigenvectors with σ² m_i
+        let sig = 0.01;
+        let m = Vector3::new(3.0, 20.0, 7.0);
+        let r = track_frame_corr_r(&Vector3::repeat(sig), &t, &m);
+        let u = track_frame(&t);
+        for i in 0..3 {
+            let v = u.column(i).into_owned();
+            assert!((r * v - v * m[i] * sig * sig).norm() < 1e-17, "{i}");
+        }
+        // the frame: orthonormal, right-handed, u_1 horizontal
+        assert!((u.transpose() * u - Matrix3::identity()).abs().max() < 1e-15);
+        assert!((u.determinant() - 1.0).abs() < 1e-15);
+        assert!(u[(2, 1)].abs() < 1e-15);
     }
 
     #[test]
