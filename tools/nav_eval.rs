@@ -24,7 +24,7 @@
 //!
 //! usage: nav_eval CONFIG.yaml [CONFIG.yaml ...] [--mode gnss_ins|nhc] [--truth truth.nav]
 //!                 [--out FILE.nav] [--cov-every N] [--feedback slotted|immediate] [--no-odo]
-//!                 [--skip-s 60] [--nhcstd MPS] [--nhcrate HZ] [--gnsscorrtime S]
+//!                 [--skip-s 60] [--nhcstd MPS|LAT,VERT] [--nhcrate HZ] [--gnsscorrtime S]
 //!                 [--gnsscorrmodel cross_track|adaptive] [--gnsscorrfrac C]
 //!                 [--odoscalestd PPM] [--smooth] [--nees]
 //!
@@ -376,8 +376,17 @@ fn run_one(
         };
     }
     if let Some(v) = arg(&args, "--nhcstd") {
-        let x: f64 = v.parse().context("--nhcstd: m/s")?;
-        cfg.nhc_std_mps = [x, x];
+        // one number (both axes) or LAT,VERT
+        let x: Vec<f64> = v
+            .split(',')
+            .map(|t| t.parse())
+            .collect::<Result<_, _>>()
+            .context("--nhcstd: m/s, or LAT,VERT m/s")?;
+        cfg.nhc_std_mps = match x[..] {
+            [a] => [a, a],
+            [a, b] => [a, b],
+            _ => anyhow::bail!("--nhcstd: m/s, or LAT,VERT m/s"),
+        };
     }
     if let Some(v) = arg(&args, "--nhcrate") {
         cfg.nhc_rate_hz = v.parse().context("--nhcrate: Hz")?;
