@@ -137,7 +137,8 @@ pub enum GnssCorrModel {
 /// NHC mode, following the correlated error across the track (docs/nav.md,
 /// "GNSS error correlation", "Consistency"). 150 s: between the two
 /// simulators' 120 s and 300 s; the accuracy is flat in τ, the consistency
-/// is not (60 s: NHC position NEES 5.2). 0 = white (KF-GINS).
+/// is not (60 s: NHC position NEES 4.55 over 6 runs, 150 s: 3.21).
+/// 0 = white (KF-GINS).
 pub const DEFAULT_GNSS_CORR_TIME_S: f64 = 150.0;
 /// Default correlated part of a fix's variance (`gnsscorrfrac`): the
 /// simulators have 0.36–0.39 (railnav's) and 0.69 (indsim's).
