@@ -314,7 +314,7 @@ impl FilterConfig {
         nonneg("odo_scale_std", &[self.odo_scale_std])?;
         if !(self.gnss_corr_frac >= 0.0 && self.gnss_corr_frac <= 1.0) {
             anyhow::bail!(
-                "gnss_corr_frac must be in [0, 1], got {}",
+                "filter config: `gnss_corr_frac` must be in [0, 1], got {}",
                 self.gnss_corr_frac
             );
         }
