@@ -513,21 +513,16 @@ impl FilterCore {
             while self.odo.front().is_some_and(|o| o.header.t_s <= t_k + 1e-9) {
                 self.odo.pop();
             }
-            // epoch 0: the prior
-            let phi = ErrMat::identity();
-            let x = self.ekf.x;
-            let p = self.ekf.p;
-            self.fill_epoch(
-                t_k,
-                0.0,
-                &self.nominal.clone(),
-                &x,
-                &p,
-                &x,
-                &p,
-                &phi,
-                &ErrState::zeros(),
-            );
+            // epoch 0: the prior (x⁻ = x⁺, P⁻ = P⁺, Φ = I)
+            {
+                let e = &mut *self.ep;
+                e.x_minus.copy_from_slice(self.ekf.x.as_slice());
+                e.p_minus.copy_from_slice(self.ekf.p.as_slice());
+                e.phi.copy_from_slice(ErrMat::identity().as_slice());
+            }
+            self.store_updated();
+            let nom0 = self.nominal;
+            self.fill_epoch(t_k, 0.0, &nom0, &ErrState::zeros());
             sink.epoch(&self.ep);
             self.stats.epochs += 1;
             self.emit_nav(nav, sink);
@@ -581,20 +576,10 @@ impl FilterCore {
             };
             let w = a.dtheta / a.dt_s;
             self.epoch_status = 0;
-            let (xm, pm, phi) = self.predict();
+            self.predict();
             self.update_gnss(&nom_g, &w, &g);
-            let (x, p) = (self.ekf.x, self.ekf.p);
-            self.fill_epoch(
-                tg,
-                self.acc_dt_prev(),
-                &nom_g,
-                &xm,
-                &pm,
-                &x,
-                &p,
-                &phi,
-                &ErrState::zeros(),
-            );
+            self.store_updated();
+            self.fill_epoch(tg, self.acc_dt_prev(), &nom_g, &ErrState::zeros());
             sink.epoch(&self.ep);
             self.stats.epochs += 1;
             self.start_interval(&pva_g);
@@ -656,7 +641,7 @@ impl FilterCore {
         }
 
         self.epoch_status = 0;
-        let (xm, pm, phi) = self.predict();
+        self.predict();
         if let Some(g) = gnss_at_k {
             let w = cur.dtheta / cur.dt_s;
             self.update_gnss(&nom_k, &w, &g);
@@ -666,7 +651,8 @@ impl FilterCore {
             let w = cur.dtheta / cur.dt_s;
             self.update_aux(&nom_k, &w, still);
         }
-        let (xp, pp) = (self.ekf.x, self.ekf.p);
+        // x⁺, P⁺ into the epoch message before the feedback changes x
+        self.store_updated();
 
         // ---- feedback
         let mut fed = ErrState::zeros();
@@ -722,17 +708,7 @@ impl FilterCore {
             self.c_prev = self.nominal.pva.c_bn();
         }
         let nomc = self.nominal;
-        self.fill_epoch(
-            t_k,
-            self.acc_dt_prev(),
-            &nomc,
-            &xm,
-            &pm,
-            &xp,
-            &pp,
-            &phi,
-            &fed,
-        );
+        self.fill_epoch(t_k, self.acc_dt_prev(), &nomc, &fed);
         sink.epoch(&self.ep);
         self.stats.epochs += 1;
         self.start_interval(&self.nominal.pva.clone());
@@ -751,11 +727,22 @@ impl FilterCore {
         self.last_epoch_k = self.sample_idx;
     }
 
-    /// Predict over the accumulated interval; returns (x⁻, P⁻, Φ).
-    fn predict(&mut self) -> (ErrState, ErrMat, ErrMat) {
+    /// Predict over the accumulated interval; x⁻, P⁻ and Φ go straight into
+    /// the epoch message (no intermediate copies of the 21×21 matrices).
+    fn predict(&mut self) {
         let (phi, qd) = ekf::transition_with_fslow(&self.acc, &self.cfg, &self.fslow);
         self.ekf.predict(&phi, &qd);
-        (self.ekf.x, self.ekf.p, phi)
+        let e = &mut *self.ep;
+        e.x_minus.copy_from_slice(self.ekf.x.as_slice());
+        e.p_minus.copy_from_slice(self.ekf.p.as_slice());
+        e.phi.copy_from_slice(phi.as_slice());
+    }
+
+    /// x⁺ and P⁺ (after the updates, before feedback) into the epoch message.
+    fn store_updated(&mut self) {
+        let e = &mut *self.ep;
+        e.x_plus.copy_from_slice(self.ekf.x.as_slice());
+        e.p_plus.copy_from_slice(self.ekf.p.as_slice());
     }
 
     /// Φ_pred(D)·x with F̄ = A/T of the interval just closed (slotted feedback).
@@ -897,19 +884,9 @@ impl FilterCore {
         self.odo_dt_s = 0.0;
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn fill_epoch(
-        &mut self,
-        t: f64,
-        dt: f64,
-        nom: &Nominal,
-        xm: &ErrState,
-        pm: &ErrMat,
-        xp: &ErrState,
-        pp: &ErrMat,
-        phi: &ErrMat,
-        fed: &ErrState,
-    ) {
+    /// The rest of the epoch message ([`Self::predict`] wrote x⁻, P⁻, Φ and
+    /// [`Self::store_updated`] x⁺, P⁺).
+    fn fill_epoch(&mut self, t: f64, dt: f64, nom: &Nominal, fed: &ErrState) {
         let e = &mut *self.ep;
         e.header = msg::Header {
             t_s: t,
@@ -926,12 +903,7 @@ impl FilterCore {
         e.acc_bias_mps2 = nom.imu_err.acc_bias_mps2.into();
         e.gyro_scale = nom.imu_err.gyro_scale.into();
         e.acc_scale = nom.imu_err.acc_scale.into();
-        e.x_minus.copy_from_slice(xm.as_slice());
-        e.x_plus.copy_from_slice(xp.as_slice());
         e.dx_fed_back.copy_from_slice(fed.as_slice());
-        e.p_minus.copy_from_slice(pm.as_slice());
-        e.p_plus.copy_from_slice(pp.as_slice());
-        e.phi.copy_from_slice(phi.as_slice());
         e.dist_m = self.dist_m;
         e.status = self.epoch_status | msg::nav_status::ALIGNED;
     }

@@ -570,6 +570,20 @@ impl<const N: usize, const M: usize> GainTracker<N, M> {
         e: &EpochRef<'_>,
         prev: Option<&mut StoredEpoch<N, M>>,
     ) -> Result<StoredEpoch<N, M>, SmootherError> {
+        let index = self.begin(e, prev)?;
+        let mut stored = StoredEpoch::zeroed();
+        init_stored(e, index, &mut stored);
+        Ok(stored)
+    }
+
+    /// [`Self::push`] without building the stored epoch: checks `e`,
+    /// completes the gain factors of `prev` and returns the index of `e`
+    /// (its stored epoch is then made by [`init_stored`], in place).
+    fn begin(
+        &mut self,
+        e: &EpochRef<'_>,
+        prev: Option<&mut StoredEpoch<N, M>>,
+    ) -> Result<u64, SmootherError> {
         check_input(e)?;
         if self.count > 0 && e.t_s <= self.last_t_s {
             return Err(SmootherError::TimeOrder {
@@ -612,29 +626,52 @@ impl<const N: usize, const M: usize> GainTracker<N, M> {
             }
         }
         self.last_t_s = e.t_s;
-        let mut stored: StoredEpoch<N, M> = StoredEpoch {
-            t_s: e.t_s,
-            x_minus: SVector::from_column_slice(e.x_minus),
-            x_plus: SVector::from_column_slice(e.x_plus),
-            dx_fed: SVector::from_column_slice(e.dx_fed),
+        let index = self.count;
+        self.count += 1;
+        Ok(index)
+    }
+}
+
+impl<const N: usize, const M: usize> StoredEpoch<N, M> {
+    /// All zeros (no gain yet).
+    fn zeroed() -> Self {
+        Self {
+            t_s: 0.0,
+            x_minus: SVector::zeros(),
+            x_plus: SVector::zeros(),
+            dx_fed: SVector::zeros(),
             chol_p_plus: SMatrix::zeros(),
             p_plus_diag: SVector::zeros(),
             d_next: SVector::zeros(),
             phi_next_rows: SMatrix::zeros(),
             phi_next_diag: SVector::zeros(),
             has_gain: false,
-            index: self.count,
-        };
-        let pp = e.p_plus;
-        let s = stored.chol_p_plus.as_mut_slice();
-        for j in 0..N {
-            for i in 0..j {
-                s[j * N + i] = 0.5 * (pp[j * N + i] + pp[i * N + j]);
-            }
-            stored.p_plus_diag[j] = pp[j * N + j];
+            index: 0,
         }
-        self.count += 1;
-        Ok(stored)
+    }
+}
+
+/// Fills the zeroed stored epoch `s` from `e` (index `index`): the states,
+/// P⁺ (strict upper triangle symmetrized, diagonal apart); the gain factors
+/// stay zero until the next epoch ([`GainTracker::begin`]).
+fn init_stored<const N: usize, const M: usize>(
+    e: &EpochRef<'_>,
+    index: u64,
+    s: &mut StoredEpoch<N, M>,
+) {
+    s.t_s = e.t_s;
+    s.x_minus.copy_from_slice(e.x_minus);
+    s.x_plus.copy_from_slice(e.x_plus);
+    s.dx_fed.copy_from_slice(e.dx_fed);
+    s.has_gain = false;
+    s.index = index;
+    let pp = e.p_plus;
+    let c = s.chol_p_plus.as_mut_slice();
+    for j in 0..N {
+        for i in 0..j {
+            c[j * N + i] = 0.5 * (pp[j * N + i] + pp[i * N + j]);
+        }
+        s.p_plus_diag[j] = pp[j * N + j];
     }
 }
 
@@ -757,8 +794,11 @@ impl<const N: usize, const M: usize> RtsSmoother<N, M> {
     }
 
     fn push_ref(&mut self, e: &EpochRef<'_>) -> Result<(), SmootherError> {
-        let stored = self.tracker.push(e, self.epochs.last_mut())?;
-        self.epochs.push(stored);
+        let index = self.tracker.begin(e, self.epochs.last_mut())?;
+        // built in place in the storage (no ~6 kB copy per epoch)
+        self.epochs.push(StoredEpoch::zeroed());
+        let last = self.epochs.last_mut().expect("just pushed");
+        init_stored(e, index, last);
         if let Some(c) = &mut self.covs {
             c.push(e.cov());
         }
@@ -1286,7 +1326,8 @@ impl NavSmoother {
             while d.smoothed.len() >= 2 && d.smoothed[1].0.t_s <= t {
                 d.smoothed.pop_front();
             }
-            let Some(&(ep, aux)) = d.smoothed.front() else {
+            // borrowed, not copied (~1 kB per IMU sample)
+            let Some((ep, aux)) = d.smoothed.front() else {
                 if !at_end {
                     return;
                 }
