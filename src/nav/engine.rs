@@ -476,6 +476,20 @@ impl FilterCore {
         nav: &NavState,
         sink: &mut dyn FilterSink,
     ) -> anyhow::Result<StepResult> {
+        let mut r = StepResult::none();
+        self.step_nav_into(nav, sink, &mut r)?;
+        Ok(r)
+    }
+
+    /// [`Self::step_nav`] into a caller-held result (`result.n` is reset;
+    /// the ~0.7 kB of corrections are neither zeroed nor copied per sample).
+    pub fn step_nav_into(
+        &mut self,
+        nav: &NavState,
+        sink: &mut dyn FilterSink,
+        result: &mut StepResult,
+    ) -> anyhow::Result<()> {
+        result.n = 0;
         let pva_k = pva_from_nav_msg(nav);
         let t_k = pva_k.t_s;
         let dt_rates = |dt: f64| ImuInc {
@@ -527,7 +541,7 @@ impl FilterCore {
             self.stats.epochs += 1;
             self.emit_nav(nav, sink);
             self.stats.samples += 1;
-            return Ok(StepResult::none());
+            return Ok(());
         }
         self.sample_idx += 1;
         self.stats.samples += 1;
@@ -631,13 +645,12 @@ impl FilterCore {
             || k - self.last_epoch_k >= u64::from(self.cfg.cov_every_n);
         self.force_next_epoch = false;
 
-        let mut result = StepResult::none();
         self.nominal = nom_k;
         self.c_prev = c_k;
         self.prev_inc = cur;
         if !epoch {
             self.emit_nav(nav, sink);
-            return Ok(result);
+            return Ok(());
         }
 
         self.epoch_status = 0;
@@ -713,7 +726,7 @@ impl FilterCore {
         self.stats.epochs += 1;
         self.start_interval(&self.nominal.pva.clone());
         self.emit_nav(nav, sink);
-        Ok(result)
+        Ok(())
     }
 
     fn acc_dt_prev(&self) -> f64 {
@@ -965,6 +978,8 @@ pub struct Engine {
     pub mech: MechCore,
     pub filter: FilterCore,
     track: Option<crate::nav::align::TrackAligner>,
+    /// The filter's result of the current sample (reused, not returned).
+    step: StepResult,
 }
 
 impl Engine {
@@ -991,6 +1006,7 @@ impl Engine {
             mech,
             filter: FilterCore::new(cfg)?,
             track,
+            step: StepResult::none(),
         })
     }
 
@@ -1026,8 +1042,8 @@ impl Engine {
         let Some(nav) = self.mech.step_with(imu, false) else {
             return Ok(());
         };
-        let r = self.filter.step_nav(&nav, sink)?;
-        for dx in r.corrections() {
+        self.filter.step_nav_into(&nav, sink, &mut self.step)?;
+        for dx in self.step.corrections() {
             self.mech.apply(dx);
         }
         Ok(())

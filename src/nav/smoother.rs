@@ -770,12 +770,96 @@ fn backward_pass<const N: usize, const M: usize, E, C>(
     }
 }
 
+/// Faults in the reserved, not yet written part of a growing `Vec` a chunk
+/// ahead of the writes (Linux `madvise(MADV_POPULATE_WRITE)`: one system
+/// call per [`Prefault::CHUNK_BYTES`] instead of one page fault per 4 kB
+/// page; first-touch faults were ~20 % of a full-run RTS). Only a hint: the
+/// contents are unchanged (the range is spare capacity, never read before
+/// it is written); on other systems or older kernels the call fails and the
+/// pages fault in as before.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Prefault {
+    /// Allocation the state belongs to (a reallocated Vec starts over).
+    base: usize,
+    /// Address up to which the capacity has been populated.
+    done: usize,
+    /// Calls that failed (the hint is then dropped for this Vec).
+    pub failed: u64,
+}
+
+impl Prefault {
+    /// Bytes populated per call.
+    pub const CHUNK_BYTES: usize = 2 << 20;
+    const PAGE: usize = 4096;
+
+    /// Call before writing element `v.len()`: populates the next chunk of
+    /// `v`'s spare capacity when the write would reach unpopulated memory.
+    #[inline]
+    pub fn ahead<T>(&mut self, v: &Vec<T>) {
+        let sz = std::mem::size_of::<T>();
+        self.ahead_raw(v.as_ptr() as usize, v.len() * sz, sz, v.capacity() * sz);
+    }
+
+    /// [`Self::ahead`] for an allocation at `base` of `cap_bytes`, of which
+    /// `written_bytes` are in use and the next `next_bytes` are about to be
+    /// written. The caller guarantees that `[base, base + cap_bytes)` is one
+    /// allocation it owns whose unwritten part is not read before written.
+    #[inline]
+    fn ahead_raw(
+        &mut self,
+        base: usize,
+        written_bytes: usize,
+        next_bytes: usize,
+        cap_bytes: usize,
+    ) {
+        if base != self.base {
+            // new allocation: what is written so far is resident
+            self.base = base;
+            self.done = (base + written_bytes).div_ceil(Self::PAGE) * Self::PAGE;
+        }
+        let need = base + written_bytes + next_bytes;
+        if need <= self.done || self.failed > 0 {
+            return;
+        }
+        let cap_end = (base + cap_bytes) / Self::PAGE * Self::PAGE;
+        let start = self.done;
+        let end = (start + Self::CHUNK_BYTES).max(need.div_ceil(Self::PAGE) * Self::PAGE);
+        let end = end.min(cap_end);
+        if end <= start {
+            return;
+        }
+        #[cfg(target_os = "linux")]
+        {
+            // SAFETY: [start, end) is page-aligned and lies inside the
+            // allocation (its spare capacity, not yet written and not read
+            // before it is); MADV_POPULATE_WRITE only faults the pages in
+            // (zero-filled or as they are), it changes no contents.
+            let r = unsafe {
+                libc::madvise(
+                    start as *mut libc::c_void,
+                    end - start,
+                    libc::MADV_POPULATE_WRITE,
+                )
+            };
+            if r != 0 {
+                self.failed += 1;
+            }
+        }
+        #[cfg(not(target_os = "linux"))]
+        {
+            self.failed += 1;
+        }
+        self.done = end;
+    }
+}
+
 /// Full-run RTS smoother: push every epoch, then [`RtsSmoother::finish`].
 #[derive(Debug, Clone)]
 pub struct RtsSmoother<const N: usize, const M: usize = N> {
     tracker: GainTracker<N, M>,
     epochs: Vec<StoredEpoch<N, M>>,
     covs: Option<Vec<StoredCov<N>>>,
+    prefault: Prefault,
 }
 
 impl<const N: usize, const M: usize> RtsSmoother<N, M> {
@@ -786,6 +870,7 @@ impl<const N: usize, const M: usize> RtsSmoother<N, M> {
             tracker: GainTracker::new(),
             epochs: Vec::with_capacity(expected_epochs),
             covs: with_cov.then(|| Vec::with_capacity(expected_epochs)),
+            prefault: Prefault::default(),
         }
     }
 
@@ -796,6 +881,7 @@ impl<const N: usize, const M: usize> RtsSmoother<N, M> {
     fn push_ref(&mut self, e: &EpochRef<'_>) -> Result<(), SmootherError> {
         let index = self.tracker.begin(e, self.epochs.last_mut())?;
         // built in place in the storage (no ~6 kB copy per epoch)
+        self.prefault.ahead(&self.epochs);
         self.epochs.push(StoredEpoch::zeroed());
         let last = self.epochs.last_mut().expect("just pushed");
         init_stored(e, index, last);
@@ -1058,6 +1144,11 @@ pub struct NavSmoother {
     smoothed: VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
     /// Navigation states waiting for their bracketing smoothed epochs.
     navs: VecDeque<NavState>,
+    /// Buffer of `navs` as reserved (address, capacity in states; made from
+    /// a `Vec`, so known exactly) and its prefault state (full-run RTS: the
+    /// queue holds the whole run, ~200 MB per hour at 200 Hz).
+    navs_buf: (usize, usize),
+    navs_prefault: Prefault,
     last_nav_t_s: f64,
     finished: bool,
     stats: NavSmootherStats,
@@ -1137,6 +1228,10 @@ impl NavSmoother {
             NavOutput::PerNav => ((span_s * nav_rate_hz).ceil() as usize).saturating_add(64),
             NavOutput::PerEpoch => 0,
         };
+        // VecDeque::from(Vec) keeps the Vec's buffer (O(1), no reallocation)
+        let navs_vec: Vec<NavState> = Vec::with_capacity(n_nav);
+        let navs_buf = (navs_vec.as_ptr() as usize, navs_vec.capacity());
+        let navs = VecDeque::from(navs_vec);
         Self {
             kind,
             output,
@@ -1156,7 +1251,9 @@ impl NavSmoother {
                 NavSmootherKind::Rts => n_ep,
                 NavSmootherKind::FixedLag { .. } => n_ep,
             }),
-            navs: VecDeque::with_capacity(n_nav),
+            navs,
+            navs_buf,
+            navs_prefault: Prefault::default(),
             last_nav_t_s: f64::NEG_INFINITY,
             finished: false,
             stats: NavSmootherStats::default(),
@@ -1221,6 +1318,17 @@ impl NavSmoother {
             return;
         }
         self.last_nav_t_s = n.header.t_s;
+        if self.rts.is_some() && self.navs.capacity() == self.navs_buf.1 {
+            // the full-run queue fills its buffer from the start (nothing is
+            // popped before `finish`); any position is inside the buffer
+            let sz = std::mem::size_of::<NavState>();
+            self.navs_prefault.ahead_raw(
+                self.navs_buf.0,
+                self.navs.len() * sz,
+                sz,
+                self.navs_buf.1 * sz,
+            );
+        }
         self.navs.push_back(*n);
         if self.fl.is_some() {
             self.drain(false, out);
@@ -1320,7 +1428,9 @@ impl NavSmoother {
     /// Emits the queued navigation states whose bracketing smoothed epochs
     /// are known (all of them when `at_end`).
     fn drain_navs(d: &mut NavDrain<'_>, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
-        while let Some(&nav) = d.navs.front() {
+        // the queued state and its bracketing epoch are borrowed, not copied;
+        // the state is popped once its output is out
+        while let Some(nav) = d.navs.front() {
             let t = nav.header.t_s;
             // epoch k is no longer needed once epoch k+1 is at or before t
             while d.smoothed.len() >= 2 && d.smoothed[1].0.t_s <= t {
@@ -1332,15 +1442,15 @@ impl NavSmoother {
                     return;
                 }
                 // no filter epoch at all: emitted as filtered, counted
-                d.navs.pop_front();
                 d.stats.navs_without_epochs += 1;
                 let mut s = SmoothedState {
-                    nav,
+                    nav: *nav,
                     ..Default::default()
                 };
                 s.nav.status |= nav_status::SMOOTHED;
                 d.stats.out += 1;
                 out(&s);
+                d.navs.pop_front();
                 continue;
             };
             let (corr, lag_s) = if t < ep.t_s {
@@ -1356,7 +1466,6 @@ impl NavSmoother {
             } else {
                 return; // wait for epoch k+1
             };
-            d.navs.pop_front();
             // smoothed sensor errors: nominal + filtered error + correction
             let mut bg = aux.gyro_bias_radps;
             let mut ba = aux.acc_bias_mps2;
@@ -1365,13 +1474,14 @@ impl NavSmoother {
                 ba[i] += ep.dx_smoothed[12 + i] - ep.corr_plus[12 + i] + corr[12 + i];
             }
             let mut s = SmoothedState {
-                nav: (d.apply)(&nav, &corr),
+                nav: (d.apply)(nav, &corr),
                 lag_s: lag_s.max(0.0),
                 gyro_bias_radps: bg,
                 acc_bias_mps2: ba,
             };
-            Self::finalize(d.stats, &mut s, &nav, &ep);
+            Self::finalize(d.stats, &mut s, nav, ep);
             out(&s);
+            d.navs.pop_front();
         }
     }
 }
