@@ -238,6 +238,14 @@ impl Default for FilterConfig {
 }
 
 impl FilterConfig {
+    /// Upper bound of the covariance epoch rate, Hz, for buffer
+    /// reservations: an epoch every `cov_every_n` IMU samples or on each aux
+    /// (NHC/odometer/ZUPT) tick of the `nhc_rate_hz` grid, whichever is
+    /// denser, plus 2 Hz for GNSS splits and feedback slots off that grid.
+    pub fn epoch_rate_bound_hz(&self, imu_rate_hz: f64) -> f64 {
+        (imu_rate_hz / f64::from(self.cov_every_n.max(1))).max(self.nhc_rate_hz) + 2.0
+    }
+
     /// Check the settings; the error names the offending field.
     pub fn validate(&self) -> anyhow::Result<()> {
         let pos = |name: &str, v: f64| -> anyhow::Result<()> {
@@ -310,6 +318,21 @@ impl FilterConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reservation bound is the denser of the two grids plus 2 Hz.
+    #[test]
+    fn epoch_rate_bound_is_the_denser_grid_plus_two() {
+        let mut c = FilterConfig::default();
+        c.cov_every_n = 20;
+        c.nhc_rate_hz = 20.0;
+        // 200 Hz / 20 = 10 Hz < 20 Hz aux grid
+        assert_eq!(c.epoch_rate_bound_hz(200.0), 22.0);
+        c.cov_every_n = 5;
+        // 40 Hz > 20 Hz
+        assert_eq!(c.epoch_rate_bound_hz(200.0), 42.0);
+        c.cov_every_n = 0;
+        assert_eq!(c.epoch_rate_bound_hz(100.0), 102.0);
+    }
     #[test]
     fn default_is_valid_and_bad_values_are_named() {
         FilterConfig::default().validate().unwrap();

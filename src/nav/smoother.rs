@@ -425,9 +425,21 @@ fn factor_p_minus<const N: usize>(
     for j in 0..N {
         let (done, rest) = l.split_at_mut(j * N);
         let col = &mut rest[j..N];
-        // col −= L[j.., k] L[j, k] for k = 0..j, two columns per sweep (each
-        // element still subtracts in k order: the same bits as one by one)
+        // col −= L[j.., k] L[j, k] for k = 0..j, four (then two) columns per
+        // sweep (each element still subtracts in k order: the same bits as
+        // one by one; fewer loads and stores of `col`)
         let mut k = 0;
+        while k + 3 < j {
+            let c0 = &done[k * N + j..k * N + N];
+            let c1 = &done[(k + 1) * N + j..(k + 1) * N + N];
+            let c2 = &done[(k + 2) * N + j..(k + 2) * N + N];
+            let c3 = &done[(k + 3) * N + j..(k + 3) * N + N];
+            let (l0, l1, l2, l3) = (c0[0], c1[0], c2[0], c3[0]);
+            for ((((x, y0), y1), y2), y3) in col.iter_mut().zip(c0).zip(c1).zip(c2).zip(c3) {
+                *x = (((*x - y0 * l0) - y1 * l1) - y2 * l2) - y3 * l3;
+            }
+            k += 4;
+        }
         while k + 1 < j {
             let c0 = &done[k * N + j..k * N + N];
             let c1 = &done[(k + 1) * N + j..(k + 1) * N + N];
@@ -1247,9 +1259,14 @@ impl NavSmoother {
                 NavSmootherKind::Rts => None,
             },
             aux: VecDeque::with_capacity(n_ep),
-            smoothed: VecDeque::with_capacity(match kind {
-                NavSmootherKind::Rts => n_ep,
-                NavSmootherKind::FixedLag { .. } => n_ep,
+            // full-run RTS per navigation state: the backward pass hands the
+            // epochs out while the queued states drain, so only the bracketing
+            // ones are held (a small ring that stays in cache; reserving the
+            // whole run made the ring sweep, and touch, ~80 MB per hour)
+            smoothed: VecDeque::with_capacity(match (kind, output) {
+                (NavSmootherKind::Rts, NavOutput::PerNav) => 64,
+                (NavSmootherKind::Rts, NavOutput::PerEpoch) => n_ep,
+                (NavSmootherKind::FixedLag { .. }, _) => n_ep,
             }),
             navs,
             navs_buf,

@@ -273,7 +273,7 @@ pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<Pro
         .min(file_end.max(cfg.start_time_s));
     let span_s = (end_s - cfg.start_time_s).max(0.0);
     // covariance epoch rate (buffer reservation only)
-    let epoch_rate_hz = cfg.imu_rate_hz / f64::from(fcfg.cov_every_n.max(1)) + 2.0;
+    let epoch_rate_hz = fcfg.epoch_rate_bound_hz(cfg.imu_rate_hz);
 
     let mut files = vec![
         out_dir.join(FILTER_NAV),
@@ -500,7 +500,7 @@ pub fn pipeline_text(cfg: &Config, transport: Transport, name: &str) -> anyhow::
         })
     };
     let fcfg = cfg.to_filter_config();
-    let epoch_rate_hz = cfg.imu_rate_hz / f64::from(fcfg.cov_every_n.max(1)) + 2.0;
+    let epoch_rate_hz = fcfg.epoch_rate_bound_hz(cfg.imu_rate_hz);
     let mut t = String::new();
     writeln!(
         t,

@@ -282,7 +282,7 @@ fn main() -> anyhow::Result<()> {
         let c0 = thread_cpu_s();
         let t0 = Instant::now();
         let mut engine = Engine::new(&cfg)?;
-        let epoch_rate = rate / f64::from(cfg.cov_every_n) + 2.0;
+        let epoch_rate = cfg.epoch_rate_bound_hz(rate);
         let mut sink = Sink {
             smoother: NavSmoother::new(
                 NavSmootherKind::Rts,
