@@ -1106,8 +1106,6 @@ struct EpochAux {
     /// Nominal biases after feedback (rad/s, m/s²).
     gyro_bias_radps: [f64; 3],
     acc_bias_mps2: [f64; 3],
-    /// Nominal navigation state after feedback (per-epoch output only).
-    nominal: NavState,
 }
 
 /// Counters of a [`NavSmoother`].
@@ -1152,6 +1150,10 @@ pub struct NavSmoother {
     fl: Option<FixedLagSmoother<N_STATES, NAV_ROWS>>,
     /// Aux of the epochs not yet smoothed (index order).
     aux: VecDeque<EpochAux>,
+    /// Nominal navigation state after feedback of the epochs not yet output
+    /// (with their index; [`NavOutput::PerEpoch`] only: kept apart so that
+    /// the per-nav aux stays 56 bytes per epoch instead of ~330).
+    nominals: VecDeque<(u64, NavState)>,
     /// Smoothed epochs not yet passed by the navigation queue (with aux).
     smoothed: VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
     /// Navigation states waiting for their bracketing smoothed epochs.
@@ -1259,6 +1261,10 @@ impl NavSmoother {
                 NavSmootherKind::Rts => None,
             },
             aux: VecDeque::with_capacity(n_ep),
+            nominals: VecDeque::with_capacity(match output {
+                NavOutput::PerEpoch => n_ep,
+                NavOutput::PerNav => 0,
+            }),
             // full-run RTS per navigation state: the backward pass hands the
             // epochs out while the queued states drain, so only the bracketing
             // ones are held (a small ring that stays in cache; reserving the
@@ -1301,20 +1307,27 @@ impl NavSmoother {
             index: self.stats.epochs_in,
             gyro_bias_radps: m.gyro_bias_radps,
             acc_bias_mps2: m.acc_bias_mps2,
-            nominal: if self.output == NavOutput::PerEpoch {
-                nominal_nav_of_epoch(m)
-            } else {
-                NavState::default()
-            },
         };
+        let per_epoch = self.output == NavOutput::PerEpoch;
         if let Some(r) = &mut self.rts {
             r.push_ref(&input)?;
             self.aux.push_back(aux);
+            if per_epoch {
+                self.nominals
+                    .push_back((aux.index, nominal_nav_of_epoch(m)));
+            }
         } else if let Some(fl) = &mut self.fl {
             self.aux.push_back(aux);
+            if per_epoch {
+                self.nominals
+                    .push_back((aux.index, nominal_nav_of_epoch(m)));
+            }
             let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
             if let Err(e) = fl.push_ref(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
                 self.aux.pop_back();
+                if per_epoch {
+                    self.nominals.pop_back();
+                }
                 return Err(e);
             }
             self.drain(false, out);
@@ -1397,8 +1410,17 @@ impl NavSmoother {
         match self.output {
             NavOutput::PerEpoch => {
                 while let Some((ep, aux)) = self.smoothed.pop_front() {
+                    // nominals are in index order and every epoch is output
+                    // once, in order (as the aux entries in take_smoothed)
+                    let mut nominal = NavState::default();
+                    while let Some((i, n)) = self.nominals.pop_front() {
+                        if i == ep.index {
+                            nominal = n;
+                            break;
+                        }
+                    }
                     let mut s = SmoothedState {
-                        nav: (self.apply)(&aux.nominal, &ep.dx_smoothed),
+                        nav: (self.apply)(&nominal, &ep.dx_smoothed),
                         lag_s: ep.lag_s,
                         gyro_bias_radps: aux.gyro_bias_radps,
                         acc_bias_mps2: aux.acc_bias_mps2,
@@ -1407,7 +1429,7 @@ impl NavSmoother {
                         s.gyro_bias_radps[i] += ep.dx_smoothed[9 + i];
                         s.acc_bias_mps2[i] += ep.dx_smoothed[12 + i];
                     }
-                    Self::finalize(&mut self.stats, &mut s, &aux.nominal, &ep);
+                    Self::finalize(&mut self.stats, &mut s, &nominal, &ep);
                     out(&s);
                 }
             }
@@ -1515,20 +1537,19 @@ struct NavDrain<'a> {
 /// [`ApplyFn`] of the navigation filter: `apply_error_state` of
 /// [`crate::nav::state`] on the PVA of `n` (other fields kept).
 pub fn apply_to_nav(n: &NavState, dx: &Vec21) -> NavState {
-    use crate::nav::state::{apply_error_state, pva_from_nav_msg, to_nav_msg, ImuErrors, Nominal};
-    let nom = Nominal {
-        pva: pva_from_nav_msg(n),
-        imu_err: ImuErrors::default(),
-    };
-    let c = apply_error_state(&nom, dx);
-    let m = to_nav_msg(&c.pva, n.header.sync);
+    use crate::nav::state::{apply_error_state_pva, pva_from_nav_msg};
+    // the PVA part of apply_error_state and the fields of to_nav_msg, without
+    // building the intermediate Nominal and NavState (same operations)
+    let c = apply_error_state_pva(&pva_from_nav_msg(n), dx);
+    let rpy = crate::nav::rotation::quat_to_euler(&c.q_bn);
+    let q = c.q_bn.into_inner();
     let mut o = *n;
-    o.lat_rad = m.lat_rad;
-    o.lon_rad = m.lon_rad;
-    o.h_m = m.h_m;
-    o.vel_ned_mps = m.vel_ned_mps;
-    o.att_rpy_rad = m.att_rpy_rad;
-    o.q_nb = m.q_nb;
+    o.lat_rad = c.blh[0];
+    o.lon_rad = c.blh[1];
+    o.h_m = c.blh[2];
+    o.vel_ned_mps = [c.vel_n[0], c.vel_n[1], c.vel_n[2]];
+    o.att_rpy_rad = [rpy[0], rpy[1], rpy[2]];
+    o.q_nb = [q.w, q.i, q.j, q.k];
     o
 }
 

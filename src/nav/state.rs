@@ -100,18 +100,25 @@ pub struct Nominal {
 /// Feedback: remove the error `dx` from the nominal (see module doc).
 pub fn apply_error_state(nominal: &Nominal, dx: &ErrState) -> Nominal {
     let mut n = *nominal;
-    let dr = Vector3::new(dx[P_ID], dx[P_ID + 1], dx[P_ID + 2]);
-    let dri = earth::dr_inv_matrix(&nominal.pva.blh);
-    n.pva.blh -= dri * dr;
-    n.pva.vel_n -= Vector3::new(dx[V_ID], dx[V_ID + 1], dx[V_ID + 2]);
-    let phi = Vector3::new(dx[PHI_ID], dx[PHI_ID + 1], dx[PHI_ID + 2]);
-    n.pva.q_bn =
-        UnitQuaternion::new_normalize((rotation::rotvec_to_quat(&phi) * n.pva.q_bn).into_inner());
+    n.pva = apply_error_state_pva(&nominal.pva, dx);
     n.imu_err.gyro_bias_radps += Vector3::new(dx[BG_ID], dx[BG_ID + 1], dx[BG_ID + 2]);
     n.imu_err.acc_bias_mps2 += Vector3::new(dx[BA_ID], dx[BA_ID + 1], dx[BA_ID + 2]);
     n.imu_err.gyro_scale += Vector3::new(dx[SG_ID], dx[SG_ID + 1], dx[SG_ID + 2]);
     n.imu_err.acc_scale += Vector3::new(dx[SA_ID], dx[SA_ID + 1], dx[SA_ID + 2]);
     n
+}
+
+/// The PVA part of [`apply_error_state`] (the same operations).
+#[inline]
+pub fn apply_error_state_pva(pva: &Pva, dx: &ErrState) -> Pva {
+    let mut p = *pva;
+    let dr = Vector3::new(dx[P_ID], dx[P_ID + 1], dx[P_ID + 2]);
+    let dri = earth::dr_inv_matrix(&pva.blh);
+    p.blh -= dri * dr;
+    p.vel_n -= Vector3::new(dx[V_ID], dx[V_ID + 1], dx[V_ID + 2]);
+    let phi = Vector3::new(dx[PHI_ID], dx[PHI_ID + 1], dx[PHI_ID + 2]);
+    p.q_bn = UnitQuaternion::new_normalize((rotation::rotvec_to_quat(&phi) * p.q_bn).into_inner());
+    p
 }
 
 /// Error state of `est` with respect to `truth` (est ⊖ truth), the inverse of
