@@ -1592,6 +1592,41 @@ mod tests {
         }
     }
 
+    /// The prefault hint populates the spare capacity a chunk ahead without
+    /// touching the contents, stays inside the allocation, and starts over
+    /// after a reallocation.
+    #[test]
+    fn prefault_runs_ahead_inside_the_capacity() {
+        let n = 3 * Prefault::CHUNK_BYTES / std::mem::size_of::<[f64; 64]>();
+        let mut v: Vec<[f64; 64]> = Vec::with_capacity(n);
+        let mut pf = Prefault::default();
+        let sz = std::mem::size_of::<[f64; 64]>();
+        for i in 0..n {
+            pf.ahead(&v);
+            let base = v.as_ptr() as usize;
+            let cap_end = base + v.capacity() * sz;
+            assert!(pf.done <= cap_end, "{i}: populated past the allocation");
+            if cfg!(target_os = "linux") {
+                assert_eq!(pf.failed, 0);
+                // the element about to be written is populated (up to the last page)
+                assert!(pf.done >= (base + (i + 1) * sz).min(cap_end / 4096 * 4096));
+            }
+            v.push([i as f64; 64]);
+        }
+        assert!(v
+            .iter()
+            .enumerate()
+            .all(|(i, x)| x.iter().all(|y| *y == i as f64)));
+        // growth beyond the reservation: a new allocation, tracked from its end of data
+        pf.ahead(&v);
+        v.push([-1.0; 64]);
+        pf.ahead(&v);
+        assert_eq!(pf.base, v.as_ptr() as usize);
+        assert!(pf.done <= v.as_ptr() as usize + v.capacity() * sz);
+        assert_eq!(v[n], [-1.0; 64]);
+        assert_eq!(v[n - 1], [(n - 1) as f64; 64]);
+    }
+
     /// The factored gain (Cholesky of the equilibrated P⁻, P⁺, Φ) equals
     /// P⁺Φᵀ(P⁻)⁻¹ by an explicit inverse, and `smoother_gain` (structured
     /// and dense Φ) agrees with both.
