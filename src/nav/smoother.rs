@@ -425,9 +425,21 @@ fn factor_p_minus<const N: usize>(
     for j in 0..N {
         let (done, rest) = l.split_at_mut(j * N);
         let col = &mut rest[j..N];
-        // col −= L[j.., k] L[j, k] for k = 0..j, two columns per sweep (each
-        // element still subtracts in k order: the same bits as one by one)
+        // col −= L[j.., k] L[j, k] for k = 0..j, four (then two) columns per
+        // sweep (each element still subtracts in k order: the same bits as
+        // one by one; fewer loads and stores of `col`)
         let mut k = 0;
+        while k + 3 < j {
+            let c0 = &done[k * N + j..k * N + N];
+            let c1 = &done[(k + 1) * N + j..(k + 1) * N + N];
+            let c2 = &done[(k + 2) * N + j..(k + 2) * N + N];
+            let c3 = &done[(k + 3) * N + j..(k + 3) * N + N];
+            let (l0, l1, l2, l3) = (c0[0], c1[0], c2[0], c3[0]);
+            for ((((x, y0), y1), y2), y3) in col.iter_mut().zip(c0).zip(c1).zip(c2).zip(c3) {
+                *x = (((*x - y0 * l0) - y1 * l1) - y2 * l2) - y3 * l3;
+            }
+            k += 4;
+        }
         while k + 1 < j {
             let c0 = &done[k * N + j..k * N + N];
             let c1 = &done[(k + 1) * N + j..(k + 1) * N + N];
@@ -570,6 +582,20 @@ impl<const N: usize, const M: usize> GainTracker<N, M> {
         e: &EpochRef<'_>,
         prev: Option<&mut StoredEpoch<N, M>>,
     ) -> Result<StoredEpoch<N, M>, SmootherError> {
+        let index = self.begin(e, prev)?;
+        let mut stored = StoredEpoch::zeroed();
+        init_stored(e, index, &mut stored);
+        Ok(stored)
+    }
+
+    /// [`Self::push`] without building the stored epoch: checks `e`,
+    /// completes the gain factors of `prev` and returns the index of `e`
+    /// (its stored epoch is then made by [`init_stored`], in place).
+    fn begin(
+        &mut self,
+        e: &EpochRef<'_>,
+        prev: Option<&mut StoredEpoch<N, M>>,
+    ) -> Result<u64, SmootherError> {
         check_input(e)?;
         if self.count > 0 && e.t_s <= self.last_t_s {
             return Err(SmootherError::TimeOrder {
@@ -612,29 +638,52 @@ impl<const N: usize, const M: usize> GainTracker<N, M> {
             }
         }
         self.last_t_s = e.t_s;
-        let mut stored: StoredEpoch<N, M> = StoredEpoch {
-            t_s: e.t_s,
-            x_minus: SVector::from_column_slice(e.x_minus),
-            x_plus: SVector::from_column_slice(e.x_plus),
-            dx_fed: SVector::from_column_slice(e.dx_fed),
+        let index = self.count;
+        self.count += 1;
+        Ok(index)
+    }
+}
+
+impl<const N: usize, const M: usize> StoredEpoch<N, M> {
+    /// All zeros (no gain yet).
+    fn zeroed() -> Self {
+        Self {
+            t_s: 0.0,
+            x_minus: SVector::zeros(),
+            x_plus: SVector::zeros(),
+            dx_fed: SVector::zeros(),
             chol_p_plus: SMatrix::zeros(),
             p_plus_diag: SVector::zeros(),
             d_next: SVector::zeros(),
             phi_next_rows: SMatrix::zeros(),
             phi_next_diag: SVector::zeros(),
             has_gain: false,
-            index: self.count,
-        };
-        let pp = e.p_plus;
-        let s = stored.chol_p_plus.as_mut_slice();
-        for j in 0..N {
-            for i in 0..j {
-                s[j * N + i] = 0.5 * (pp[j * N + i] + pp[i * N + j]);
-            }
-            stored.p_plus_diag[j] = pp[j * N + j];
+            index: 0,
         }
-        self.count += 1;
-        Ok(stored)
+    }
+}
+
+/// Fills the zeroed stored epoch `s` from `e` (index `index`): the states,
+/// P⁺ (strict upper triangle symmetrized, diagonal apart); the gain factors
+/// stay zero until the next epoch ([`GainTracker::begin`]).
+fn init_stored<const N: usize, const M: usize>(
+    e: &EpochRef<'_>,
+    index: u64,
+    s: &mut StoredEpoch<N, M>,
+) {
+    s.t_s = e.t_s;
+    s.x_minus.copy_from_slice(e.x_minus);
+    s.x_plus.copy_from_slice(e.x_plus);
+    s.dx_fed.copy_from_slice(e.dx_fed);
+    s.has_gain = false;
+    s.index = index;
+    let pp = e.p_plus;
+    let c = s.chol_p_plus.as_mut_slice();
+    for j in 0..N {
+        for i in 0..j {
+            c[j * N + i] = 0.5 * (pp[j * N + i] + pp[i * N + j]);
+        }
+        s.p_plus_diag[j] = pp[j * N + j];
     }
 }
 
@@ -733,12 +782,96 @@ fn backward_pass<const N: usize, const M: usize, E, C>(
     }
 }
 
+/// Faults in the reserved, not yet written part of a growing `Vec` a chunk
+/// ahead of the writes (Linux `madvise(MADV_POPULATE_WRITE)`: one system
+/// call per [`Prefault::CHUNK_BYTES`] instead of one page fault per 4 kB
+/// page; first-touch faults were ~20 % of a full-run RTS). Only a hint: the
+/// contents are unchanged (the range is spare capacity, never read before
+/// it is written); on other systems or older kernels the call fails and the
+/// pages fault in as before.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Prefault {
+    /// Allocation the state belongs to (a reallocated Vec starts over).
+    base: usize,
+    /// Address up to which the capacity has been populated.
+    done: usize,
+    /// Calls that failed (the hint is then dropped for this Vec).
+    pub failed: u64,
+}
+
+impl Prefault {
+    /// Bytes populated per call.
+    pub const CHUNK_BYTES: usize = 2 << 20;
+    const PAGE: usize = 4096;
+
+    /// Call before writing element `v.len()`: populates the next chunk of
+    /// `v`'s spare capacity when the write would reach unpopulated memory.
+    #[inline]
+    pub fn ahead<T>(&mut self, v: &Vec<T>) {
+        let sz = std::mem::size_of::<T>();
+        self.ahead_raw(v.as_ptr() as usize, v.len() * sz, sz, v.capacity() * sz);
+    }
+
+    /// [`Self::ahead`] for an allocation at `base` of `cap_bytes`, of which
+    /// `written_bytes` are in use and the next `next_bytes` are about to be
+    /// written. The caller guarantees that `[base, base + cap_bytes)` is one
+    /// allocation it owns whose unwritten part is not read before written.
+    #[inline]
+    fn ahead_raw(
+        &mut self,
+        base: usize,
+        written_bytes: usize,
+        next_bytes: usize,
+        cap_bytes: usize,
+    ) {
+        if base != self.base {
+            // new allocation: what is written so far is resident
+            self.base = base;
+            self.done = (base + written_bytes).div_ceil(Self::PAGE) * Self::PAGE;
+        }
+        let need = base + written_bytes + next_bytes;
+        if need <= self.done || self.failed > 0 {
+            return;
+        }
+        let cap_end = (base + cap_bytes) / Self::PAGE * Self::PAGE;
+        let start = self.done;
+        let end = (start + Self::CHUNK_BYTES).max(need.div_ceil(Self::PAGE) * Self::PAGE);
+        let end = end.min(cap_end);
+        if end <= start {
+            return;
+        }
+        #[cfg(target_os = "linux")]
+        {
+            // SAFETY: [start, end) is page-aligned and lies inside the
+            // allocation (its spare capacity, not yet written and not read
+            // before it is); MADV_POPULATE_WRITE only faults the pages in
+            // (zero-filled or as they are), it changes no contents.
+            let r = unsafe {
+                libc::madvise(
+                    start as *mut libc::c_void,
+                    end - start,
+                    libc::MADV_POPULATE_WRITE,
+                )
+            };
+            if r != 0 {
+                self.failed += 1;
+            }
+        }
+        #[cfg(not(target_os = "linux"))]
+        {
+            self.failed += 1;
+        }
+        self.done = end;
+    }
+}
+
 /// Full-run RTS smoother: push every epoch, then [`RtsSmoother::finish`].
 #[derive(Debug, Clone)]
 pub struct RtsSmoother<const N: usize, const M: usize = N> {
     tracker: GainTracker<N, M>,
     epochs: Vec<StoredEpoch<N, M>>,
     covs: Option<Vec<StoredCov<N>>>,
+    prefault: Prefault,
 }
 
 impl<const N: usize, const M: usize> RtsSmoother<N, M> {
@@ -749,6 +882,7 @@ impl<const N: usize, const M: usize> RtsSmoother<N, M> {
             tracker: GainTracker::new(),
             epochs: Vec::with_capacity(expected_epochs),
             covs: with_cov.then(|| Vec::with_capacity(expected_epochs)),
+            prefault: Prefault::default(),
         }
     }
 
@@ -757,8 +891,12 @@ impl<const N: usize, const M: usize> RtsSmoother<N, M> {
     }
 
     fn push_ref(&mut self, e: &EpochRef<'_>) -> Result<(), SmootherError> {
-        let stored = self.tracker.push(e, self.epochs.last_mut())?;
-        self.epochs.push(stored);
+        let index = self.tracker.begin(e, self.epochs.last_mut())?;
+        // built in place in the storage (no ~6 kB copy per epoch)
+        self.prefault.ahead(&self.epochs);
+        self.epochs.push(StoredEpoch::zeroed());
+        let last = self.epochs.last_mut().expect("just pushed");
+        init_stored(e, index, last);
         if let Some(c) = &mut self.covs {
             c.push(e.cov());
         }
@@ -968,8 +1106,6 @@ struct EpochAux {
     /// Nominal biases after feedback (rad/s, m/s²).
     gyro_bias_radps: [f64; 3],
     acc_bias_mps2: [f64; 3],
-    /// Nominal navigation state after feedback (per-epoch output only).
-    nominal: NavState,
 }
 
 /// Counters of a [`NavSmoother`].
@@ -1014,10 +1150,19 @@ pub struct NavSmoother {
     fl: Option<FixedLagSmoother<N_STATES, NAV_ROWS>>,
     /// Aux of the epochs not yet smoothed (index order).
     aux: VecDeque<EpochAux>,
+    /// Nominal navigation state after feedback of the epochs not yet output
+    /// (with their index; [`NavOutput::PerEpoch`] only: kept apart so that
+    /// the per-nav aux stays 56 bytes per epoch instead of ~330).
+    nominals: VecDeque<(u64, NavState)>,
     /// Smoothed epochs not yet passed by the navigation queue (with aux).
     smoothed: VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
     /// Navigation states waiting for their bracketing smoothed epochs.
     navs: VecDeque<NavState>,
+    /// Buffer of `navs` as reserved (address, capacity in states; made from
+    /// a `Vec`, so known exactly) and its prefault state (full-run RTS: the
+    /// queue holds the whole run, ~200 MB per hour at 200 Hz).
+    navs_buf: (usize, usize),
+    navs_prefault: Prefault,
     last_nav_t_s: f64,
     finished: bool,
     stats: NavSmootherStats,
@@ -1097,6 +1242,10 @@ impl NavSmoother {
             NavOutput::PerNav => ((span_s * nav_rate_hz).ceil() as usize).saturating_add(64),
             NavOutput::PerEpoch => 0,
         };
+        // VecDeque::from(Vec) keeps the Vec's buffer (O(1), no reallocation)
+        let navs_vec: Vec<NavState> = Vec::with_capacity(n_nav);
+        let navs_buf = (navs_vec.as_ptr() as usize, navs_vec.capacity());
+        let navs = VecDeque::from(navs_vec);
         Self {
             kind,
             output,
@@ -1112,11 +1261,22 @@ impl NavSmoother {
                 NavSmootherKind::Rts => None,
             },
             aux: VecDeque::with_capacity(n_ep),
-            smoothed: VecDeque::with_capacity(match kind {
-                NavSmootherKind::Rts => n_ep,
-                NavSmootherKind::FixedLag { .. } => n_ep,
+            nominals: VecDeque::with_capacity(match output {
+                NavOutput::PerEpoch => n_ep,
+                NavOutput::PerNav => 0,
             }),
-            navs: VecDeque::with_capacity(n_nav),
+            // full-run RTS per navigation state: the backward pass hands the
+            // epochs out while the queued states drain, so only the bracketing
+            // ones are held (a small ring that stays in cache; reserving the
+            // whole run made the ring sweep, and touch, ~80 MB per hour)
+            smoothed: VecDeque::with_capacity(match (kind, output) {
+                (NavSmootherKind::Rts, NavOutput::PerNav) => 64,
+                (NavSmootherKind::Rts, NavOutput::PerEpoch) => n_ep,
+                (NavSmootherKind::FixedLag { .. }, _) => n_ep,
+            }),
+            navs,
+            navs_buf,
+            navs_prefault: Prefault::default(),
             last_nav_t_s: f64::NEG_INFINITY,
             finished: false,
             stats: NavSmootherStats::default(),
@@ -1147,20 +1307,27 @@ impl NavSmoother {
             index: self.stats.epochs_in,
             gyro_bias_radps: m.gyro_bias_radps,
             acc_bias_mps2: m.acc_bias_mps2,
-            nominal: if self.output == NavOutput::PerEpoch {
-                nominal_nav_of_epoch(m)
-            } else {
-                NavState::default()
-            },
         };
+        let per_epoch = self.output == NavOutput::PerEpoch;
         if let Some(r) = &mut self.rts {
             r.push_ref(&input)?;
             self.aux.push_back(aux);
+            if per_epoch {
+                self.nominals
+                    .push_back((aux.index, nominal_nav_of_epoch(m)));
+            }
         } else if let Some(fl) = &mut self.fl {
             self.aux.push_back(aux);
+            if per_epoch {
+                self.nominals
+                    .push_back((aux.index, nominal_nav_of_epoch(m)));
+            }
             let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
             if let Err(e) = fl.push_ref(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
                 self.aux.pop_back();
+                if per_epoch {
+                    self.nominals.pop_back();
+                }
                 return Err(e);
             }
             self.drain(false, out);
@@ -1181,6 +1348,17 @@ impl NavSmoother {
             return;
         }
         self.last_nav_t_s = n.header.t_s;
+        if self.rts.is_some() && self.navs.capacity() == self.navs_buf.1 {
+            // the full-run queue fills its buffer from the start (nothing is
+            // popped before `finish`); any position is inside the buffer
+            let sz = std::mem::size_of::<NavState>();
+            self.navs_prefault.ahead_raw(
+                self.navs_buf.0,
+                self.navs.len() * sz,
+                sz,
+                self.navs_buf.1 * sz,
+            );
+        }
         self.navs.push_back(*n);
         if self.fl.is_some() {
             self.drain(false, out);
@@ -1232,8 +1410,17 @@ impl NavSmoother {
         match self.output {
             NavOutput::PerEpoch => {
                 while let Some((ep, aux)) = self.smoothed.pop_front() {
+                    // nominals are in index order and every epoch is output
+                    // once, in order (as the aux entries in take_smoothed)
+                    let mut nominal = NavState::default();
+                    while let Some((i, n)) = self.nominals.pop_front() {
+                        if i == ep.index {
+                            nominal = n;
+                            break;
+                        }
+                    }
                     let mut s = SmoothedState {
-                        nav: (self.apply)(&aux.nominal, &ep.dx_smoothed),
+                        nav: (self.apply)(&nominal, &ep.dx_smoothed),
                         lag_s: ep.lag_s,
                         gyro_bias_radps: aux.gyro_bias_radps,
                         acc_bias_mps2: aux.acc_bias_mps2,
@@ -1242,7 +1429,7 @@ impl NavSmoother {
                         s.gyro_bias_radps[i] += ep.dx_smoothed[9 + i];
                         s.acc_bias_mps2[i] += ep.dx_smoothed[12 + i];
                     }
-                    Self::finalize(&mut self.stats, &mut s, &aux.nominal, &ep);
+                    Self::finalize(&mut self.stats, &mut s, &nominal, &ep);
                     out(&s);
                 }
             }
@@ -1280,26 +1467,29 @@ impl NavSmoother {
     /// Emits the queued navigation states whose bracketing smoothed epochs
     /// are known (all of them when `at_end`).
     fn drain_navs(d: &mut NavDrain<'_>, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
-        while let Some(&nav) = d.navs.front() {
+        // the queued state and its bracketing epoch are borrowed, not copied;
+        // the state is popped once its output is out
+        while let Some(nav) = d.navs.front() {
             let t = nav.header.t_s;
             // epoch k is no longer needed once epoch k+1 is at or before t
             while d.smoothed.len() >= 2 && d.smoothed[1].0.t_s <= t {
                 d.smoothed.pop_front();
             }
-            let Some(&(ep, aux)) = d.smoothed.front() else {
+            // borrowed, not copied (~1 kB per IMU sample)
+            let Some((ep, aux)) = d.smoothed.front() else {
                 if !at_end {
                     return;
                 }
                 // no filter epoch at all: emitted as filtered, counted
-                d.navs.pop_front();
                 d.stats.navs_without_epochs += 1;
                 let mut s = SmoothedState {
-                    nav,
+                    nav: *nav,
                     ..Default::default()
                 };
                 s.nav.status |= nav_status::SMOOTHED;
                 d.stats.out += 1;
                 out(&s);
+                d.navs.pop_front();
                 continue;
             };
             let (corr, lag_s) = if t < ep.t_s {
@@ -1315,7 +1505,6 @@ impl NavSmoother {
             } else {
                 return; // wait for epoch k+1
             };
-            d.navs.pop_front();
             // smoothed sensor errors: nominal + filtered error + correction
             let mut bg = aux.gyro_bias_radps;
             let mut ba = aux.acc_bias_mps2;
@@ -1324,13 +1513,14 @@ impl NavSmoother {
                 ba[i] += ep.dx_smoothed[12 + i] - ep.corr_plus[12 + i] + corr[12 + i];
             }
             let mut s = SmoothedState {
-                nav: (d.apply)(&nav, &corr),
+                nav: (d.apply)(nav, &corr),
                 lag_s: lag_s.max(0.0),
                 gyro_bias_radps: bg,
                 acc_bias_mps2: ba,
             };
-            Self::finalize(d.stats, &mut s, &nav, &ep);
+            Self::finalize(d.stats, &mut s, nav, ep);
             out(&s);
+            d.navs.pop_front();
         }
     }
 }
@@ -1347,20 +1537,19 @@ struct NavDrain<'a> {
 /// [`ApplyFn`] of the navigation filter: `apply_error_state` of
 /// [`crate::nav::state`] on the PVA of `n` (other fields kept).
 pub fn apply_to_nav(n: &NavState, dx: &Vec21) -> NavState {
-    use crate::nav::state::{apply_error_state, pva_from_nav_msg, to_nav_msg, ImuErrors, Nominal};
-    let nom = Nominal {
-        pva: pva_from_nav_msg(n),
-        imu_err: ImuErrors::default(),
-    };
-    let c = apply_error_state(&nom, dx);
-    let m = to_nav_msg(&c.pva, n.header.sync);
+    use crate::nav::state::{apply_error_state_pva, pva_from_nav_msg};
+    // the PVA part of apply_error_state and the fields of to_nav_msg, without
+    // building the intermediate Nominal and NavState (same operations)
+    let c = apply_error_state_pva(&pva_from_nav_msg(n), dx);
+    let rpy = crate::nav::rotation::quat_to_euler(&c.q_bn);
+    let q = c.q_bn.into_inner();
     let mut o = *n;
-    o.lat_rad = m.lat_rad;
-    o.lon_rad = m.lon_rad;
-    o.h_m = m.h_m;
-    o.vel_ned_mps = m.vel_ned_mps;
-    o.att_rpy_rad = m.att_rpy_rad;
-    o.q_nb = m.q_nb;
+    o.lat_rad = c.blh[0];
+    o.lon_rad = c.blh[1];
+    o.h_m = c.blh[2];
+    o.vel_ned_mps = [c.vel_n[0], c.vel_n[1], c.vel_n[2]];
+    o.att_rpy_rad = [rpy[0], rpy[1], rpy[2]];
+    o.q_nb = [q.w, q.i, q.j, q.k];
     o
 }
 
@@ -1401,6 +1590,41 @@ mod tests {
             p_plus,
             phi,
         }
+    }
+
+    /// The prefault hint populates the spare capacity a chunk ahead without
+    /// touching the contents, stays inside the allocation, and starts over
+    /// after a reallocation.
+    #[test]
+    fn prefault_runs_ahead_inside_the_capacity() {
+        let n = 3 * Prefault::CHUNK_BYTES / std::mem::size_of::<[f64; 64]>();
+        let mut v: Vec<[f64; 64]> = Vec::with_capacity(n);
+        let mut pf = Prefault::default();
+        let sz = std::mem::size_of::<[f64; 64]>();
+        for i in 0..n {
+            pf.ahead(&v);
+            let base = v.as_ptr() as usize;
+            let cap_end = base + v.capacity() * sz;
+            assert!(pf.done <= cap_end, "{i}: populated past the allocation");
+            if cfg!(target_os = "linux") {
+                assert_eq!(pf.failed, 0);
+                // the element about to be written is populated (up to the last page)
+                assert!(pf.done >= (base + (i + 1) * sz).min(cap_end / 4096 * 4096));
+            }
+            v.push([i as f64; 64]);
+        }
+        assert!(v
+            .iter()
+            .enumerate()
+            .all(|(i, x)| x.iter().all(|y| *y == i as f64)));
+        // growth beyond the reservation: a new allocation, tracked from its end of data
+        pf.ahead(&v);
+        v.push([-1.0; 64]);
+        pf.ahead(&v);
+        assert_eq!(pf.base, v.as_ptr() as usize);
+        assert!(pf.done <= v.as_ptr() as usize + v.capacity() * sz);
+        assert_eq!(v[n], [-1.0; 64]);
+        assert_eq!(v[n - 1], [(n - 1) as f64; 64]);
     }
 
     /// The factored gain (Cholesky of the equilibrated P⁻, P⁺, Φ) equals
