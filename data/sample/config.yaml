@@ -35,6 +35,9 @@ antlever: [ 0.0500, 0.1200, -0.5500 ]  # m, IMU -> GNSS antenna, body FRD
 mode: nhc
 wheellever: [ 0.0800, -0.3500, 0.4200 ]  # m, IMU -> rail contact point, body FRD
 installangle: [ 0.1200, -0.2500, 0.3500 ]  # deg, IMU body w.r.t. trolley frame (roll, pitch, yaw)
+# the simulated body motion's RMS NHC violation at the contact point at 3 m/s:
+# [ 0.001738, 0.000815 ] m/s (lateral, vertical); nhcstd below is tighter on purpose
+# (the filter default; the consistent alternative and its cost: docs/nav.md, Consistency)
 nhcstd: [ 0.001, 0.0005 ]  # m/s, lateral and vertical
 nhcrate: 20  # Hz
 gpsweek: 2345

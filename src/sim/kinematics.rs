@@ -131,6 +131,35 @@ impl BodyMotion {
     }
 }
 
+impl BodyMotion {
+    /// RMS of the NHC violation the body motion causes at the rail contact
+    /// point (the filter's wheel point), [lateral, vertical] in the trolley
+    /// frame, m/s, at a constant speed `speed_mps` on a straight track.
+    ///
+    /// The wheel point o = P + C_r^t d moves with ṡ (P' + C_r^t d') (C_r^t
+    /// constant on a straight), seen in v through C_r^v = (C_v^r)ᵀ ≈ I − [θ×],
+    /// θ = (roll, pitch, yaw): v^v ≈ ṡ [1, d_y' − ψ, d_z' + θ_p]. Each term is
+    /// a sum of sines a sin(k s + φ) with distinct wavenumbers, so over a long
+    /// run the cross terms average out and the mean square is
+    ///   lateral:  ṡ² (Σ_dy (a k)²/2 + Σ_yaw a²/2),
+    ///   vertical: ṡ² (Σ_dz (a k)²/2 + Σ_pitch a²/2).
+    /// Roll turns about x_v through the point and adds nothing to first order.
+    pub fn nhc_violation_rms_mps(&self, speed_mps: f64) -> [f64; 2] {
+        let slope_ms = |x: &SineSum| {
+            x.comps
+                .iter()
+                .map(|&(k, a, _)| 0.5 * (a * k).powi(2))
+                .sum::<f64>()
+        };
+        let angle_ms = |x: &SineSum| x.comps.iter().map(|&(_, a, _)| 0.5 * a * a).sum::<f64>();
+        let v = speed_mps.abs();
+        [
+            v * (slope_ms(&self.dy) + angle_ms(&self.dyaw)).sqrt(),
+            v * (slope_ms(&self.dz) + angle_ms(&self.dpitch)).sqrt(),
+        ]
+    }
+}
+
 /// Geometry of the trolley and IMU at one chainage: series in h = s − s0.
 #[derive(Debug, Clone, Copy)]
 pub struct PoseSeries {
@@ -380,6 +409,43 @@ mod tests {
             assert!((k.rail_speed_mps + 2.7).abs() < 1e-6);
         }
     }
+    #[test]
+    fn nhc_violation_rms_closed_form_matches_simulated_motion() {
+        // numerical RMS of the exact wheel-point velocity in v (as the filter's
+        // NHC sees it, lever arm and mounting included) over 2 km of straight
+        let straight = flat_circle(1.0e12, false);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let body = BodyMotion::new(&BodyMotionSpec::default(), &mut rng);
+        let tr = Trolley::new(straight.track, body, MountSpec::default());
+        let v = 3.0;
+        let (mut ss_lat, mut ss_vert, mut n) = (0.0, 0.0, 0.0);
+        let mut s = 0.0;
+        while s < 1999.0 {
+            let k = tr.kinematics(s, v, 0.0);
+            let v_w_b = k.c_be.transpose() * k.v_e + k.omega_eb_b.cross(&tr.l_wheel_b);
+            let v_w_v = tr.c_bv * v_w_b;
+            ss_lat += v_w_v[1] * v_w_v[1];
+            ss_vert += v_w_v[2] * v_w_v[2];
+            n += 1.0;
+            s += 0.013;
+        }
+        let num = [(ss_lat / n).sqrt(), (ss_vert / n).sqrt()];
+        let cf = tr.body.nhc_violation_rms_mps(v);
+        println!("NHC violation RMS: numerical {num:?}, closed form {cf:?} m/s");
+        for i in 0..2 {
+            assert!(
+                (num[i] / cf[i] - 1.0).abs() < 0.02,
+                "axis {i}: numerical {num:?} vs closed form {cf:?}"
+            );
+        }
+        // the default play is far beyond the filter's default NHC std
+        assert!(cf[0] > 1.5e-3 && cf[1] > 0.6e-3, "{cf:?}");
+        // it scales with speed and vanishes without body motion
+        let cf2 = tr.body.nhc_violation_rms_mps(-1.5);
+        assert!((cf2[0] - 0.5 * cf[0]).abs() < 1e-15 && (cf2[1] - 0.5 * cf[1]).abs() < 1e-15);
+        assert_eq!(BodyMotion::default().nhc_violation_rms_mps(3.0), [0.0, 0.0]);
+    }
+
     #[test]
     fn cant_grade_and_vertical_curve_closed_forms() {
         // arc R = 500 m with cant 0.06 rad, grade 0.004 then a vertical curve

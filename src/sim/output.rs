@@ -412,6 +412,11 @@ fn write_config(
     } else {
         "odopath: \"\"\nodostd: 0.0\n".to_string()
     };
+    // what the trolley's wheel play, bounce and rocking do to the NHC
+    let viol = sim
+        .trolley
+        .body
+        .nhc_violation_rms_mps(sc.motion.cruise_speed_mps);
     let text = format!(
         "# railnav sim: scenario '{name}', seed {seed}{perfect}\n\
          # KF-GINS-style configuration; railnav extension keys follow the imunoise block.\n\
@@ -450,6 +455,9 @@ fn write_config(
          mode: nhc\n\
          wheellever: {wheel}  # m, IMU -> rail contact point, body FRD\n\
          installangle: {inst}  # deg, IMU body w.r.t. trolley frame (roll, pitch, yaw)\n\
+         # the simulated body motion's RMS NHC violation at the contact point at {cruise} m/s:\n\
+         # [ {viol_lat:.6}, {viol_vert:.6} ] m/s (lateral, vertical); nhcstd below is tighter on purpose\n\
+         # (the filter default; the consistent alternative and its cost: docs/nav.md, Consistency)\n\
          nhcstd: [ {nhc_lat}, {nhc_vert} ]  # m/s, lateral and vertical\n\
          nhcrate: {nhc_rate}  # Hz\n\
          gpsweek: {week}\n\
@@ -486,6 +494,9 @@ fn write_config(
         inst = v3(sc.mount.mount_rpy_deg, 4),
         nhc_lat = sc.nhc_std_mps[0],
         nhc_vert = sc.nhc_std_mps[1],
+        cruise = sc.motion.cruise_speed_mps,
+        viol_lat = viol[0],
+        viol_vert = viol[1],
         nhc_rate = crate::nav::config::DEFAULT_NHC_RATE_HZ,
         week = sc.gps_week,
         odo_line = odo_line,
