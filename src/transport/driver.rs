@@ -11,11 +11,11 @@
 //!
 //! Silence is never taken as the end of a stream; a watchdog logs it.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::time::{Duration, Instant};
 
 use super::counters::{Counters, Received};
-use super::spin::{earliest_window, ArrivalPredictor, SpinConfig};
+use super::spin::{earliest_window, ArrivalPredictor, SpinConfig, SpinPause, SpinTuning};
 use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
 use crate::stages::api::{Output, Role, Stage};
 
@@ -64,6 +64,84 @@ const ROUND: usize = 64;
 /// A source that published at least this many messages in one wake is
 /// called again at once (it has a backlog); otherwise the loop sleeps.
 const SOURCE_BACKLOG: usize = 64;
+
+/// How the loop turn that found input data had waited (issue 2: which path
+/// makes the latency tail). Counted per turn with data
+/// ([`SpinStats::paths`]); [`wake_path`] tells a stage (the bench sink) the
+/// path of the turn it is being called in.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WakePath {
+    /// Spin off: the plain wait (an input event, or the interval tick).
+    Event = 0,
+    /// No wait: more work was pending (a backlog, the final pass), or the
+    /// data was already there when the wait began.
+    Backlog = 1,
+    /// Spin on: found by the busy poll inside a spin window.
+    SpinHit = 2,
+    /// Spin on: came during the sleep before its window (earlier than
+    /// predicted by more than the lead), woken by the event.
+    Early = 3,
+    /// Spin on: came after a window had ended without it (later than the
+    /// window, or a skipped sample), woken by the event.
+    AfterMiss = 4,
+    /// Spin on but paused (contention pause): the plain wait.
+    Paused = 5,
+    /// Spin on: its window was given up on slow yields: the plain wait.
+    Contended = 6,
+    /// Spin on: no input predictable (yet): the plain wait.
+    NoPrediction = 7,
+}
+
+/// Number of [`WakePath`] values.
+pub const N_WAKE_PATHS: usize = 8;
+
+impl WakePath {
+    pub const ALL: [WakePath; N_WAKE_PATHS] = [
+        WakePath::Event,
+        WakePath::Backlog,
+        WakePath::SpinHit,
+        WakePath::Early,
+        WakePath::AfterMiss,
+        WakePath::Paused,
+        WakePath::Contended,
+        WakePath::NoPrediction,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            WakePath::Event => "event",
+            WakePath::Backlog => "backlog",
+            WakePath::SpinHit => "spin_hit",
+            WakePath::Early => "early",
+            WakePath::AfterMiss => "after_miss",
+            WakePath::Paused => "paused",
+            WakePath::Contended => "contended",
+            WakePath::NoPrediction => "no_prediction",
+        }
+    }
+
+    pub fn from_u8(v: u8) -> WakePath {
+        WakePath::ALL
+            .get(v as usize)
+            .copied()
+            .unwrap_or(WakePath::Event)
+    }
+}
+
+static WAKE_PATH: AtomicU8 = AtomicU8::new(WakePath::Event as u8);
+static FINAL_SPIN_STATS: std::sync::Mutex<Option<SpinStats>> = std::sync::Mutex::new(None);
+
+/// The [`WakePath`] of the current (or last) loop turn of this process's
+/// stage loop (one stage per process under `shm`).
+pub fn wake_path() -> WakePath {
+    WakePath::from_u8(WAKE_PATH.load(Ordering::Relaxed))
+}
+
+/// The [`SpinStats`] of the last stage loop of this process that ended.
+pub fn final_spin_stats() -> Option<SpinStats> {
+    FINAL_SPIN_STATS.lock().ok().and_then(|g| *g)
+}
 
 /// Outputs seen by the stage: stamps headers, counts, remembers errors.
 pub struct Outputs<'c, 'p> {
@@ -283,7 +361,8 @@ pub fn run_loop<'p>(
         }
     }
     let mut accepting = vec![true; n_in];
-    let mut preds = vec![ArrivalPredictor::new(); n_in];
+    let tuning = super::spin::tuning();
+    let mut preds = vec![ArrivalPredictor::with_gain(tuning.phase_gain); n_in];
     let mut spin_stats = SpinStats::default();
     let mut spin_pause = SpinPause::new();
     if cfg.spin.enabled() && n_in > 0 {
@@ -313,11 +392,13 @@ pub fn run_loop<'p>(
         for i in 0..n_in {
             accepting[i] = !ended[i] && stage.accepts(i);
         }
-        if busy || final_pass {
+        let path = if busy || final_pass {
             wait(Duration::ZERO, false, &accepting)?;
+            WakePath::Backlog
         } else if cfg.spin.enabled() {
             wait_or_spin(
                 cfg,
+                &tuning,
                 t0,
                 &preds,
                 &accepting,
@@ -325,10 +406,12 @@ pub fn run_loop<'p>(
                 wait,
                 &mut spin_stats,
                 &mut spin_pause,
-            )?;
+            )?
         } else {
             wait(cfg.tick, false, &accepting)?;
-        }
+            WakePath::Event
+        };
+        WAKE_PATH.store(path as u8, Ordering::Relaxed);
         let woke_s = t0.elapsed().as_secs_f64();
         busy = false;
         outs.sent_this_wake = 0;
@@ -399,6 +482,8 @@ pub fn run_loop<'p>(
         }
         let now = Instant::now();
         if got_any {
+            spin_stats.paths[path as usize] += 1;
+            spin_stats.missed_since_data = false;
             last_input = now;
             silence_logged = false;
         } else if n_in > 0
@@ -442,71 +527,63 @@ pub fn run_loop<'p>(
         spin_windows = spin_stats.windows,
         spin_caught = spin_stats.caught,
         spin_contended = spin_stats.contended,
+        spin_missed = spin_stats.missed,
+        spin_pauses = spin_stats.pauses,
+        spin_slow_yields = spin_stats.slow_yields,
         spin_s = spin_stats.spin_s,
         spin_residual_hist_50us = ?spin_stats.hist,
+        wake_paths = ?spin_stats.path_counts(),
         wall_s = t0.elapsed().as_secs_f64(),
         summary = summary.as_str(),
         "stage finished"
     );
     let _ = outs.notify_all();
+    if let Ok(mut g) = FINAL_SPIN_STATS.lock() {
+        *g = Some(spin_stats);
+    }
     Ok(ending)
 }
 
-/// A `sched_yield` in a spin window that took longer than this means the
-/// core is contended (the window is given up).
-const YIELD_CONTENDED: Duration = Duration::from_micros(50);
-/// How long the spin stays off after a contended window: 50 ms, doubled
-/// (up to 2^6) for each contended window within 1 s of the end of the last
-/// pause, back to 50 ms otherwise. A rare long yield (the host preempting the
-/// VM) costs little; a loaded machine keeps the spin off.
-pub struct SpinPause {
-    until: Instant,
-    level: u32,
-}
-
-impl SpinPause {
-    const FIRST: Duration = Duration::from_millis(50);
-    const MAX_LEVEL: u32 = 6;
-    const MEMORY: Duration = Duration::from_secs(1);
-
-    fn new() -> Self {
-        Self {
-            until: Instant::now(),
-            level: 0,
-        }
-    }
-
-    fn contended(&mut self, now: Instant) {
-        self.level = if now < self.until + Self::MEMORY {
-            (self.level + 1).min(Self::MAX_LEVEL)
-        } else {
-            0
-        };
-        self.until = now + Self::FIRST * (1u32 << self.level);
-    }
-}
-
-/// What the spin before predicted arrivals did (logged at the end).
+/// What the spin before predicted arrivals did (logged at the end;
+/// [`final_spin_stats`]).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct SpinStats {
     /// Spin windows entered.
     pub windows: u64,
     /// Of those, the ones in which input data arrived.
     pub caught: u64,
+    /// Of those, the ones that ended without data.
+    pub missed: u64,
     /// Time spent spinning (s, wall: includes time yielded to others).
     pub spin_s: f64,
-    /// Windows given up because a yield took longer than [`YIELD_CONTENDED`]
-    /// (each pauses the spin, [`SpinPause`]).
+    /// Windows given up on slow yields ([`SpinTuning::slow_per_window`]).
     pub contended: u64,
+    /// Yields slower than [`SpinTuning::slow_yield`].
+    pub slow_yields: u64,
+    /// Contention pauses started ([`SpinPause`]).
+    pub pauses: u64,
     /// Arrival minus predicted arrival, 50 µs bins from -500 µs (first and
     /// last bin: beyond).
     pub hist: [u32; 22],
+    /// Loop turns that found input data, by [`WakePath`].
+    pub paths: [u64; N_WAKE_PATHS],
+    /// A window ended without data since the last turn with data.
+    pub missed_since_data: bool,
 }
 
 impl SpinStats {
     fn residual(&mut self, r_s: f64) {
         let b = ((r_s * 1e6 + 500.0) / 50.0).floor() + 1.0;
         self.hist[b.clamp(0.0, 21.0) as usize] += 1;
+    }
+
+    /// `(path name, turns)` for every path that occurred.
+    pub fn path_counts(&self) -> Vec<(&'static str, u64)> {
+        WakePath::ALL
+            .iter()
+            .filter(|p| self.paths[**p as usize] > 0)
+            .map(|p| (p.name(), self.paths[*p as usize]))
+            .collect()
     }
 }
 
@@ -532,10 +609,11 @@ fn any_waiting(
 /// busy-polls the inputs (yielding the core between polls) for at most
 /// `spin.budget`; a window that passes
 /// without data falls back to the plain wait (until the next window, at
-/// most until the tick).
+/// most until the tick). Returns the path by which data (if any) came.
 #[allow(clippy::too_many_arguments)]
 fn wait_or_spin(
     cfg: &LoopConfig<'_>,
+    tuning: &SpinTuning,
     t0: Instant,
     preds: &[ArrivalPredictor],
     accepting: &[bool],
@@ -543,31 +621,48 @@ fn wait_or_spin(
     wait: &mut dyn FnMut(Duration, bool, &[bool]) -> anyhow::Result<()>,
     stats: &mut SpinStats,
     pause: &mut SpinPause,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<WakePath> {
     let tick_end = Instant::now() + cfg.tick;
-    if Instant::now() < pause.until {
-        return wait(cfg.tick, false, accepting);
+    if pause.paused(Instant::now()) {
+        wait(cfg.tick, false, accepting)?;
+        return Ok(WakePath::Paused);
     }
+    // What data found at the top of the loop came by: nothing slept yet.
+    let mut slept = WakePath::Backlog;
     loop {
         if any_waiting(inputs, accepting)? {
-            return wait(Duration::ZERO, false, accepting);
+            wait(Duration::ZERO, false, accepting)?;
+            return Ok(slept);
         }
         let now = Instant::now();
         if now >= tick_end || cfg.stop.load(Ordering::Relaxed) {
-            return wait(Duration::ZERO, false, accepting);
+            wait(Duration::ZERO, false, accepting)?;
+            return Ok(slept);
         }
+        let sleeping = if stats.missed_since_data {
+            WakePath::AfterMiss
+        } else {
+            WakePath::Early
+        };
         let now_s = now.duration_since(t0).as_secs_f64();
         let Some((start_s, end_s)) = earliest_window(preds, accepting, now_s, &cfg.spin) else {
-            return wait(tick_end - now, false, accepting);
+            wait(tick_end - now, false, accepting)?;
+            return Ok(if stats.missed_since_data {
+                WakePath::AfterMiss
+            } else {
+                WakePath::NoPrediction
+            });
         };
         if now_s < start_s {
             let d = Duration::from_secs_f64(start_s - now_s).min(tick_end - now);
             wait(d, true, accepting)?;
+            slept = sleeping;
             continue;
         }
         stats.windows += 1;
         let end = t0 + Duration::from_secs_f64(end_s);
         let mut caught = false;
+        let mut slow = 0u32;
         let mut t = now;
         while t < end && !cfg.stop.load(Ordering::Relaxed) {
             if any_waiting(inputs, accepting)? {
@@ -582,23 +677,38 @@ fn wait_or_spin(
             let y0 = Instant::now();
             std::thread::yield_now();
             t = Instant::now();
-            if t.duration_since(y0) > YIELD_CONTENDED {
-                // The core is contended: a yielding spinner comes back only
-                // after the others' time slices (ms), later than a sleeper
-                // woken by the event would. Sleep instead, and do not spin
-                // for a while.
-                stats.contended += 1;
-                stats.spin_s += t.duration_since(now).as_secs_f64();
-                pause.contended(t);
-                return wait(tick_end.saturating_duration_since(t), false, accepting);
+            if t.duration_since(y0) > tuning.slow_yield {
+                stats.slow_yields += 1;
+                slow += 1;
+                if slow >= tuning.slow_per_window.max(1) {
+                    // The core is contended: a yielding spinner comes back
+                    // only after the others' time slices (ms), later than a
+                    // sleeper woken by the event would. Sleep instead (and,
+                    // if this keeps happening, do not spin for a while).
+                    stats.contended += 1;
+                    stats.spin_s += t.duration_since(now).as_secs_f64();
+                    if pause.window_given_up(t, tuning.windows_to_pause) {
+                        stats.pauses += 1;
+                    }
+                    if any_waiting(inputs, accepting)? {
+                        wait(Duration::ZERO, false, accepting)?;
+                    } else {
+                        wait(tick_end.saturating_duration_since(t), false, accepting)?;
+                    }
+                    return Ok(WakePath::Contended);
+                }
             }
         }
         stats.spin_s += t.duration_since(now).as_secs_f64();
         if caught {
             stats.caught += 1;
-            return wait(Duration::ZERO, false, accepting);
+            wait(Duration::ZERO, false, accepting)?;
+            return Ok(WakePath::SpinHit);
         }
         // nothing in this window: the next one is a period on (or none)
+        stats.missed += 1;
+        stats.missed_since_data = true;
+        slept = WakePath::AfterMiss;
     }
 }
 

@@ -17,7 +17,7 @@
 //! Everything here is a pure function of the arrival times and `now` (tested
 //! with known answers); the loop in `driver.rs` owns the clock.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// The pipeline's spin setting (`[pipeline] spin_us`, `spin_lead_us`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,6 +44,12 @@ pub const ALPHA: f64 = 0.125;
 pub const MAX_PERIOD_S: f64 = 2.0;
 /// The spin budget is at most this fraction of the period (CPU bound).
 pub const MAX_DUTY: f64 = 0.25;
+/// Phase-locking gain: the predicted arrival moves by this fraction of the
+/// residual (arrival − predicted) of each arrival. Small, because a sample
+/// that came on the event path is detected tens of µs after it arrived.
+pub const PHASE_GAIN: f64 = 0.25;
+/// A residual beyond this fraction of the period re-anchors the phase.
+pub const PHASE_RESET: f64 = 0.2;
 
 impl SpinConfig {
     pub const OFF: SpinConfig = SpinConfig {
@@ -61,6 +67,60 @@ impl SpinConfig {
     }
 }
 
+/// How the spin reacts to a contended core and how its predictor locks on:
+/// [`SpinTuning::DEFAULT`] everywhere; [`set_tuning`] replaces it for a
+/// process (bench-transport compares the session-3 behaviour,
+/// [`SpinTuning::SESSION3`], with the default).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpinTuning {
+    /// A `sched_yield` inside a spin window that took longer than this is
+    /// slow (another task ran on the core, or the host preempted the vCPU).
+    pub slow_yield: Duration,
+    /// Slow yields in one window that give that window up (fall back to the
+    /// sleeping wait for this arrival).
+    pub slow_per_window: u32,
+    /// Given-up windows within [`SpinPause`]'s memory (1 s) that pause the
+    /// spin (50 ms, doubling): 1 = every given-up window pauses.
+    pub windows_to_pause: u32,
+    /// The predictor's phase-locking gain ([`PHASE_GAIN`]; 1 = anchor every
+    /// prediction at the last detected arrival).
+    pub phase_gain: f64,
+}
+
+impl SpinTuning {
+    /// Session 3 (main 1d606ae): one slow yield gives the window up and
+    /// pauses the spin; predictions anchored at the last detected arrival.
+    pub const SESSION3: SpinTuning = SpinTuning {
+        slow_yield: Duration::from_micros(50),
+        slow_per_window: 1,
+        windows_to_pause: 1,
+        phase_gain: 1.0,
+    };
+    /// A single slow yield (a host hiccup on an idle machine) is ignored; the
+    /// second in one window gives the window up; the spin pauses only when
+    /// a second window is given up within 1 s (a really loaded core); the
+    /// predictor phase-locks on the sender's grid.
+    pub const DEFAULT: SpinTuning = SpinTuning {
+        slow_yield: Duration::from_micros(50),
+        slow_per_window: 2,
+        windows_to_pause: 2,
+        phase_gain: PHASE_GAIN,
+    };
+}
+
+static TUNING: std::sync::OnceLock<SpinTuning> = std::sync::OnceLock::new();
+
+/// Replace [`SpinTuning::DEFAULT`] for this process (before any stage loop
+/// starts; a second call is ignored and returns false).
+pub fn set_tuning(t: SpinTuning) -> bool {
+    TUNING.set(t).is_ok()
+}
+
+/// This process's spin tuning.
+pub fn tuning() -> SpinTuning {
+    TUNING.get().copied().unwrap_or(SpinTuning::DEFAULT)
+}
+
 /// The arrival-period estimate of one input.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArrivalPredictor {
@@ -72,6 +132,13 @@ pub struct ArrivalPredictor {
     pub agreeing: u32,
     /// Consecutive deltas that did not.
     pub outliers: u32,
+    /// Phase-locked arrival time of the last arrival's slot (s; NaN before
+    /// the first arrival): the predicted time `phase + k·period` follows the
+    /// sender's grid, a late-detected arrival (an event wake, tens of µs
+    /// after the data came) moves it by only [`PHASE_GAIN`] of its residual.
+    pub phase_s: f64,
+    /// Phase-locking gain (1 = anchor at the last detected arrival).
+    pub gain: f64,
 }
 
 impl Default for ArrivalPredictor {
@@ -87,13 +154,23 @@ impl ArrivalPredictor {
             period_s: f64::NAN,
             agreeing: 0,
             outliers: 0,
+            phase_s: f64::NAN,
+            gain: PHASE_GAIN,
         }
+    }
+
+    /// A predictor with phase-locking gain `gain` (in (0, 1]).
+    pub const fn with_gain(gain: f64) -> Self {
+        let mut p = Self::new();
+        p.gain = gain;
+        p
     }
 
     /// Input data seen at `t_s` (the first message of a wake).
     pub fn on_arrival(&mut self, t_s: f64) {
         if self.last_s.is_nan() {
             self.last_s = t_s;
+            self.phase_s = t_s;
             return;
         }
         let d = t_s - self.last_s;
@@ -103,8 +180,10 @@ impl ArrivalPredictor {
         self.last_s = t_s;
         if self.period_s.is_nan() {
             self.period_s = d;
+            self.phase_s = t_s;
             return;
         }
+        self.lock_phase(t_s);
         if d <= self.period_s * OUTLIER && d >= self.period_s / OUTLIER {
             self.period_s += ALPHA * (d - self.period_s);
             self.agreeing = self.agreeing.saturating_add(1);
@@ -117,6 +196,36 @@ impl ArrivalPredictor {
                 self.outliers = 0;
             }
         }
+    }
+
+    /// Phase-lock on an arrival at `t_s` (with the period estimate before it):
+    /// the nearest predicted slot `phase + k·period` (k ≥ 1) moves toward
+    /// `t_s` by `gain` ([`PHASE_GAIN`]) of the residual; a residual beyond
+    /// [`PHASE_RESET`] of a period (a new grid: the sender restarted or
+    /// skipped) or an arrival off the grid re-anchors at `t_s`.
+    fn lock_phase(&mut self, t_s: f64) {
+        let p = self.period_s;
+        if !(p > 0.0) || self.phase_s.is_nan() {
+            self.phase_s = t_s;
+            return;
+        }
+        let k = ((t_s - self.phase_s) / p).round();
+        if k < 1.0 || k > (1 + MAX_MISSED) as f64 {
+            self.phase_s = t_s;
+            return;
+        }
+        let pred = self.phase_s + k * p;
+        let r = t_s - pred;
+        if r.abs() > PHASE_RESET * p {
+            self.phase_s = t_s;
+        } else {
+            self.phase_s = pred + self.gain * r;
+        }
+    }
+
+    /// The predicted time of the next arrival after the last one (s).
+    pub fn next_predicted_s(&self) -> f64 {
+        self.phase_s + self.period_s
     }
 
     /// The spin window `(start_s, end_s)` of the next predicted arrival
@@ -133,14 +242,75 @@ impl ArrivalPredictor {
         }
         let lead = cfg.lead.as_secs_f64();
         let budget = cfg.budget.as_secs_f64();
-        // window k (k >= 1): [last + k p - lead, last + k p - lead + budget]
-        let first_open = ((now_s - self.last_s + lead - budget) / p).floor() + 1.0;
+        // window k (k >= 1): [phase + k p - lead, phase + k p - lead + budget]
+        let first_open = ((now_s - self.phase_s + lead - budget) / p).floor() + 1.0;
         let k = first_open.max(1.0);
         if k > (1 + MAX_MISSED) as f64 {
             return None;
         }
-        let start = self.last_s + k * p - lead;
+        let start = self.phase_s + k * p - lead;
         Some((start, start + budget))
+    }
+}
+
+/// How long the spin stays off once the core looks contended
+/// ([`SpinTuning::windows_to_pause`] windows given up within 1 s): 50 ms,
+/// doubled (up to 2^6) for each pause that starts within 1 s of the end of
+/// the last one, back to 50 ms otherwise. A rare long yield (the host
+/// preempting the VM) costs little; a loaded machine keeps the spin off.
+pub struct SpinPause {
+    until: Option<Instant>,
+    level: u32,
+    /// Windows given up since the last pause, and when the last one was.
+    given_up: u32,
+    last_given_up: Option<Instant>,
+}
+
+impl SpinPause {
+    const FIRST: Duration = Duration::from_millis(50);
+    const MAX_LEVEL: u32 = 6;
+    const MEMORY: Duration = Duration::from_secs(1);
+
+    pub fn new() -> Self {
+        Self {
+            until: None,
+            level: 0,
+            given_up: 0,
+            last_given_up: None,
+        }
+    }
+
+    /// Is the spin paused at `now`?
+    pub fn paused(&self, now: Instant) -> bool {
+        self.until.is_some_and(|u| now < u)
+    }
+
+    /// A window was given up at `now` (slow yields): returns true if that
+    /// starts a pause (`windows_to_pause` given up within [`Self::MEMORY`]
+    /// of each other).
+    pub fn window_given_up(&mut self, now: Instant, windows_to_pause: u32) -> bool {
+        let recent = self
+            .last_given_up
+            .is_some_and(|t| now.saturating_duration_since(t) <= Self::MEMORY);
+        self.given_up = if recent { self.given_up + 1 } else { 1 };
+        self.last_given_up = Some(now);
+        if self.given_up < windows_to_pause.max(1) {
+            return false;
+        }
+        self.given_up = 0;
+        self.level = if self.until.is_some_and(|u| now < u + Self::MEMORY) {
+            (self.level + 1).min(Self::MAX_LEVEL)
+        } else {
+            0
+        };
+        self.until = Some(now + Self::FIRST * (1u32 << self.level));
+        true
+    }
+}
+
+impl Default for SpinPause {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
@@ -283,5 +453,114 @@ mod tests {
         let w = earliest_window(&[a, b], &[false, true], now, &CFG).unwrap();
         assert!(close(w.0, 0.0519), "{w:?}");
         assert_eq!(earliest_window(&[a, b], &[false, false], now, &CFG), None);
+    }
+
+    #[test]
+    fn a_late_detected_arrival_moves_the_phase_by_the_gain_only() {
+        // a 5 ms grid; the 7th arrival is detected 80 µs late (an event wake)
+        let mut p = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
+        assert!(close(p.phase_s, 0.025));
+        p.on_arrival(0.030 + 80e-6);
+        assert!(
+            close(p.phase_s, 0.030 + PHASE_GAIN * 80e-6),
+            "{}",
+            p.phase_s
+        );
+        // the next window opens lead before 35 ms + 20 µs, not 35.08 ms
+        let (s, _) = p.window(0.031, &CFG).unwrap();
+        let period = p.period_s;
+        assert!(close(s, p.phase_s + period - 0.0001), "{s}");
+        // (the period estimate moved by ALPHA of the 80 µs too)
+        assert!(close(s, 0.0349 + 20e-6 + ALPHA * 80e-6), "{s}");
+        // the session-3 anchor (gain 1): at the late arrival itself
+        let mut q = ArrivalPredictor::with_gain(SpinTuning::SESSION3.phase_gain);
+        for t in [0.0, 0.005, 0.010, 0.015, 0.020, 0.025, 0.030 + 80e-6] {
+            q.on_arrival(t);
+        }
+        assert!(close(q.phase_s, 0.030 + 80e-6));
+        assert!(close(q.phase_s, q.last_s));
+    }
+
+    #[test]
+    fn the_phase_converges_on_the_mean_of_a_jittery_grid() {
+        // arrivals alternately on the grid and 60 µs late: the phase error
+        // stays within [0, 60] µs and settles near the mean (30 µs) after a
+        // few dozen arrivals (geometric, factor 1 - gain per arrival)
+        let mut p = ArrivalPredictor::new();
+        let mut t = 0.0;
+        for i in 0..200 {
+            t = i as f64 * 0.005 + if i % 2 == 1 { 60e-6 } else { 0.0 };
+            p.on_arrival(t);
+        }
+        let grid = 199.0 * 0.005;
+        let err = p.phase_s - grid;
+        assert!((0.0..=60e-6).contains(&err), "{err}");
+        // after an on-grid (even) and a late (odd) arrival the lock sits at
+        // 60 µs·g/(2-g) (even) or 60 µs/(2-g) (odd) of the alternation
+        let g = PHASE_GAIN;
+        // (within the few µs by which the period estimate oscillates)
+        assert!((err - 60e-6 / (2.0 - g)).abs() < 6e-6, "{err}");
+        assert!(t > grid);
+    }
+
+    #[test]
+    fn a_jump_of_the_grid_re_anchors_the_phase() {
+        let mut p = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
+        // 1.5 ms off the grid (> PHASE_RESET of 5 ms = 1 ms): re-anchor
+        p.on_arrival(0.0315);
+        assert!(close(p.phase_s, 0.0315));
+        // 0.9 ms off: still locked (moves by the gain)
+        let mut q = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
+        q.on_arrival(0.0309);
+        assert!(close(q.phase_s, 0.030 + PHASE_GAIN * 0.0009));
+        // a skipped sample (k = 2) keeps the lock on the grid
+        let mut r = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
+        r.on_arrival(0.035 + 40e-6);
+        assert!(close(r.phase_s, 0.035 + PHASE_GAIN * 40e-6));
+    }
+
+    #[test]
+    fn one_given_up_window_does_not_pause_two_within_a_second_do() {
+        let mut pause = SpinPause::new();
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        // default: windows_to_pause 2
+        assert!(!pause.window_given_up(t0, 2));
+        assert!(!pause.paused(t0));
+        // the next one 1.5 s later: isolated again, no pause
+        assert!(!pause.window_given_up(t0 + ms(1500), 2));
+        assert!(!pause.paused(t0 + ms(1501)));
+        // a second within 1 s: a 50 ms pause
+        assert!(pause.window_given_up(t0 + ms(1600), 2));
+        assert!(pause.paused(t0 + ms(1649)));
+        assert!(!pause.paused(t0 + ms(1651)));
+        // two more within 1 s of that pause's end: 100 ms
+        assert!(!pause.window_given_up(t0 + ms(1700), 2));
+        assert!(pause.window_given_up(t0 + ms(1710), 2));
+        assert!(pause.paused(t0 + ms(1809)));
+        assert!(!pause.paused(t0 + ms(1811)));
+    }
+
+    #[test]
+    fn session3_pauses_on_every_given_up_window_doubling_up_to_3_2_s() {
+        let mut pause = SpinPause::new();
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let n = SpinTuning::SESSION3.windows_to_pause;
+        assert!(pause.window_given_up(t0, n));
+        assert!(pause.paused(t0 + ms(49)) && !pause.paused(t0 + ms(51)));
+        // contended again right after each pause: 100, 200, ... 3200 ms
+        let mut t = t0 + ms(50);
+        for level in 1..=7u32 {
+            assert!(pause.window_given_up(t, n));
+            let len = ms(50 * (1 << level.min(6)));
+            assert!(pause.paused(t + len - ms(1)), "level {level}");
+            assert!(!pause.paused(t + len + ms(1)), "level {level}");
+            t += len;
+        }
+        // quiet for more than 1 s after the end of a pause: back to 50 ms
+        t += ms(1100);
+        assert!(pause.window_given_up(t, n));
+        assert!(!pause.paused(t + ms(51)));
     }
 }

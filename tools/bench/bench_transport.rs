@@ -60,6 +60,19 @@ struct Cli {
     /// Run every stage process under SCHED_FIFO with this priority (1..=99).
     #[arg(long)]
     fifo: Option<i32>,
+    /// Spin tunings to compare (comma separated): `default` (this build's
+    /// `SpinTuning::DEFAULT`) and/or `session3` (main 1d606ae's behaviour:
+    /// one slow yield gives the window up and pauses the spin, predictions
+    /// anchored at the last detected arrival).
+    #[arg(long, default_value = "default")]
+    tuning: String,
+    /// How the paced source waits for each sample's due time: `abs`
+    /// (clock_nanosleep to the absolute deadline, timer slack 1 µs) or
+    /// `sleep` (std::thread::sleep for the remaining time, default timer
+    /// slack: the session-3 bench). The stamp is taken after the wait
+    /// either way; this only changes how regular the arrivals are.
+    #[arg(long, default_value = "abs")]
+    sender: String,
     #[command(subcommand)]
     child: Option<Child>,
 }
@@ -93,6 +106,46 @@ struct BenchSource {
     rate_hz: f64,
     next: u64,
     start: f64,
+    /// clock_nanosleep to absolute deadlines (`--sender abs`).
+    abs: bool,
+    /// Stamp minus due time per paced sample, ns (the sender's own jitter).
+    late_ns: Vec<u64>,
+    path: PathBuf,
+    written: bool,
+}
+
+/// Sleep until CLOCK_MONOTONIC reaches `due_s` (absolute deadline).
+fn sleep_until_mono(due_s: f64) {
+    let ts = libc::timespec {
+        tv_sec: due_s.floor() as libc::time_t,
+        tv_nsec: ((due_s - due_s.floor()) * 1e9) as libc::c_long,
+    };
+    // SAFETY: plain syscall with a valid timespec; EINTR just returns early
+    // (the caller re-checks the time).
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            core::ptr::null_mut(),
+        )
+    };
+}
+
+/// Percentiles (µs) of a vector of ns values, as JSON.
+fn pct_json(v: &mut [u64]) -> serde_json::Value {
+    v.sort_unstable();
+    let q = |p: f64| -> f64 {
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v[((v.len() - 1) as f64 * p).round() as usize] as f64 / 1e3
+    };
+    serde_json::json!({
+        "n": v.len(),
+        "p50_us": q(0.5), "p99_us": q(0.99), "p999_us": q(0.999), "max_us": q(1.0),
+        "over_100us": v.iter().filter(|&&x| x > 100_000).count(),
+    })
 }
 
 impl Stage for BenchSource {
@@ -120,6 +173,10 @@ impl Stage for BenchSource {
         }
         if self.start == 0.0 {
             self.start = mono_s() + 0.2;
+            if self.abs {
+                // SAFETY: prctl(PR_SET_TIMERSLACK) only changes this thread's timer slack.
+                unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+            }
         }
         let t_enter = mono_s();
         while self.next < self.count {
@@ -129,11 +186,26 @@ impl Stage for BenchSource {
                 return Ok(()); // let the loop publish health
             }
             if due > now {
-                std::thread::sleep(std::time::Duration::from_secs_f64(due - now));
+                if self.abs {
+                    while mono_s() < due {
+                        sleep_until_mono(due);
+                    }
+                } else {
+                    std::thread::sleep(std::time::Duration::from_secs_f64(due - now));
+                }
             }
             s.header.t_s = mono_s();
+            if self.late_ns.len() < self.late_ns.capacity() {
+                self.late_ns
+                    .push(((s.header.t_s - due) * 1e9).max(0.0) as u64);
+            }
             out.publish(0, MsgRef::Imu(&s));
             self.next += 1;
+        }
+        if !self.written {
+            self.written = true;
+            let v = pct_json(&mut self.late_ns);
+            std::fs::write(&self.path, v.to_string())?;
         }
         Ok(())
     }
@@ -158,14 +230,29 @@ impl Stage for BenchSink {
             self.first_stamp = t;
         }
         if self.lat_ns.len() < self.lat_ns.capacity() {
-            self.lat_ns.push(((now - t) * 1e9).max(0.0) as u64);
+            // the wake path of this loop turn in the top byte (no allocation)
+            let path = railnav::transport::driver::wake_path() as u64;
+            let ns = (((now - t) * 1e9).max(0.0) as u64).min(PATH_SHIFT_MASK);
+            self.lat_ns.push(ns | path << PATH_SHIFT);
         }
         self.last_recv = now;
         Ok(())
     }
     fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
         self.ended = true;
-        let mut v = self.lat_ns.clone();
+        let mut by_path = serde_json::Map::new();
+        for p in railnav::transport::driver::WakePath::ALL {
+            let mut w: Vec<u64> = self
+                .lat_ns
+                .iter()
+                .filter(|&&x| x >> PATH_SHIFT == p as u64)
+                .map(|&x| x & PATH_SHIFT_MASK)
+                .collect();
+            if !w.is_empty() {
+                by_path.insert(p.name().to_string(), pct_json(&mut w));
+            }
+        }
+        let mut v: Vec<u64> = self.lat_ns.iter().map(|&x| x & PATH_SHIFT_MASK).collect();
         v.sort_unstable();
         let q = |p: f64| -> f64 {
             if v.is_empty() {
@@ -178,6 +265,8 @@ impl Stage for BenchSink {
             "n": v.len(),
             "p50_us": q(0.5), "p99_us": q(0.99), "p999_us": q(0.999), "max_us": q(1.0),
             "throughput_msgs_per_s": n / (self.last_recv - self.first_stamp),
+            "over_100us": v.iter().filter(|&&x| x > 100_000).count(),
+            "by_path": by_path,
         });
         std::fs::write(&self.path, res.to_string())?;
         Ok(())
@@ -186,6 +275,10 @@ impl Stage for BenchSink {
         self.ended
     }
 }
+
+/// The sink packs the wake path into the top byte of each latency.
+const PATH_SHIFT: u32 = 56;
+const PATH_SHIFT_MASK: u64 = (1 << PATH_SHIFT) - 1;
 
 fn build(st: &railnav::pipeline::StageInst, ctx: &StageContext) -> anyhow::Result<Box<dyn Stage>> {
     match st.name.as_str() {
@@ -202,6 +295,12 @@ fn build(st: &railnav::pipeline::StageInst, ctx: &StageContext) -> anyhow::Resul
                 .unwrap_or(0.0),
             next: 0,
             start: 0.0,
+            abs: std::env::var(SENDER_ENV)
+                .map(|v| v != "sleep")
+                .unwrap_or(true),
+            late_ns: Vec::with_capacity(8_000_000),
+            path: ctx.out_dir.join("sender.json"),
+            written: false,
         })),
         "sink" => Ok(Box::new(BenchSink {
             lat_ns: Vec::with_capacity(8_000_000),
@@ -216,6 +315,19 @@ fn build(st: &railnav::pipeline::StageInst, ctx: &StageContext) -> anyhow::Resul
 
 /// Environment variable carrying `--fifo` to the stage processes.
 const FIFO_ENV: &str = "RAILNAV_BENCH_FIFO";
+/// Environment variables carrying `--tuning` (one value per run) and
+/// `--sender` to the stage processes.
+const TUNING_ENV: &str = "RAILNAV_BENCH_TUNING";
+const SENDER_ENV: &str = "RAILNAV_BENCH_SENDER";
+
+fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuning> {
+    use railnav::transport::spin::SpinTuning;
+    match name {
+        "default" => Ok(SpinTuning::DEFAULT),
+        "session3" => Ok(SpinTuning::SESSION3),
+        x => anyhow::bail!("--tuning: expected `default` or `session3`, got `{x}`"),
+    }
+}
 
 /// In a stage process: SCHED_FIFO if asked for; "off", "granted" or the error.
 fn apply_fifo() -> String {
@@ -255,8 +367,9 @@ fn loadavg() -> String {
 
 /// CPU of the stage processes of one run (from their `cpu-<stage>.json`):
 /// (mean % over receivers, max % over receivers, source %, fifo status).
-fn stage_cpu(out: &Path) -> anyhow::Result<(f64, f64, f64, String)> {
+fn stage_cpu(out: &Path) -> anyhow::Result<(f64, f64, f64, String, serde_json::Value)> {
     let mut recv = Vec::new();
+    let mut spin = serde_json::Map::new();
     let mut src = f64::NAN;
     let mut fifo = String::new();
     for e in std::fs::read_dir(out)? {
@@ -272,13 +385,17 @@ fn stage_cpu(out: &Path) -> anyhow::Result<(f64, f64, f64, String)> {
             src = pct;
         } else {
             recv.push(pct);
+            spin.insert(
+                v["stage"].as_str().unwrap_or("?").to_string(),
+                v["spin"].clone(),
+            );
         }
         fifo = v["fifo"].as_str().unwrap_or("?").to_string();
     }
     anyhow::ensure!(!recv.is_empty(), "no cpu-*.json in {}", out.display());
     let mean = recv.iter().sum::<f64>() / recv.len() as f64;
     let max = recv.iter().cloned().fold(f64::NAN, f64::max);
-    Ok((mean, max, src, fifo))
+    Ok((mean, max, src, fifo, serde_json::Value::Object(spin)))
 }
 
 fn pipeline_text(
@@ -386,7 +503,12 @@ fn run_once(
     }
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("bench.json"))?)?;
-    let (mean, max, src, fifo) = stage_cpu(&out)?;
+    let (mean, max, src, fifo, spin) = stage_cpu(&out)?;
+    v["stages"] = spin;
+    if let Ok(t) = std::fs::read_to_string(out.join("sender.json")) {
+        v["sender_late"] = serde_json::from_str(&t)?;
+    }
+    v["load"] = loadavg().into();
     v["cpu_mean_pct"] = mean.into();
     v["cpu_max_pct"] = max.into();
     v["cpu_src_pct"] = src.into();
@@ -416,16 +538,31 @@ fn main() -> anyhow::Result<()> {
     }) = cli.child
     {
         railnav::transport::shm::quiet_iceoryx2_log();
+        if let Ok(t) = std::env::var(TUNING_ENV) {
+            railnav::transport::spin::set_tuning(tuning_named(&t)?);
+        }
         let fifo = apply_fifo();
         let p = Pipeline::load(&pipeline, false).map_err(anyhow::Error::new)?;
         let out = out.unwrap_or_else(|| PathBuf::from("."));
         railnav::transport::shm::install_stop_signals()?;
         railnav::transport::shm::run_stage_with(&p, &name, &out, restarts, &mut build)?;
+        let spin = railnav::transport::driver::final_spin_stats().map(|st| {
+            serde_json::json!({
+                "windows": st.windows, "caught": st.caught, "missed": st.missed,
+                "contended": st.contended, "slow_yields": st.slow_yields,
+                "pauses": st.pauses, "spin_s": st.spin_s,
+                "residual_hist_50us": st.hist.to_vec(),
+                "paths": st.path_counts().into_iter()
+                    .map(|(k, v)| (k.to_string(), serde_json::Value::from(v)))
+                    .collect::<serde_json::Map<_, _>>(),
+            })
+        });
         let cpu = serde_json::json!({
             "stage": name,
             "cpu_s": cpu_s(),
             "wall_s": t_start.elapsed().as_secs_f64(),
             "fifo": fifo,
+            "spin": spin,
         });
         std::fs::write(out.join(format!("cpu-{name}.json")), cpu.to_string())?;
         return Ok(());
@@ -463,14 +600,33 @@ fn main() -> anyhow::Result<()> {
             4.0,
         ),
     ];
+    let tunings: Vec<&str> = cli.tuning.split(',').map(str::trim).collect();
+    for t in &tunings {
+        tuning_named(t)?;
+    }
+    anyhow::ensure!(
+        cli.sender == "abs" || cli.sender == "sleep",
+        "--sender: expected `abs` or `sleep`, got `{}`",
+        cli.sender
+    );
+    std::env::set_var(SENDER_ENV, &cli.sender);
     println!(
-        "bench-transport: {} rep(s) per scenario, medians over reps; latency one way, µs; spin_lead_us {}; fifo {:?}",
-        cli.reps, cli.spin_lead_us, cli.fifo
+        "bench-transport: {} rep(s) per scenario (tunings interleaved rep by rep), medians over reps; latency one way, µs; spin_lead_us {}; fifo {:?}; sender {}",
+        cli.reps, cli.spin_lead_us, cli.fifo, cli.sender
     );
     println!(
-        "{:<38} {:>5} {:>8} {:>8} {:>8} {:>8} {:>10} {:>8} {:>9} {:>8} {:>6} {:>5}",
+        "per rep: the sink's samples by the wake path of the loop turn that received them (n p50/p99/max µs, and how many took > 100 µs):\n\
+         \x20 event = spin off, plain wait; backlog = no wait (data already there); spin_hit = caught by the busy poll in its window;\n\
+         \x20 early = came in the sleep before its window; after_miss = came after a window ended without it; paused = spin paused\n\
+         \x20 (contention pause); contended = its window given up on slow sched_yields; no_prediction = no input predictable yet.\n\
+         \x20 stages: per receiving stage, spin windows entered/caught/missed, windows given up (contended), slow yields, pauses;\n\
+         \x20 sender late = the source's stamp minus its due time (its own pacing jitter; not part of the latency)."
+    );
+    println!(
+        "{:<38} {:>5} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10} {:>8} {:>9} {:>8} {:>6} {:>5}",
         "scenario",
         "spin",
+        "tuning",
         "p50",
         "p99",
         "p99.9",
@@ -489,47 +645,127 @@ fn main() -> anyhow::Result<()> {
             }
         }
         for &spin in &spins {
-            let mut res: Vec<serde_json::Value> = Vec::new();
+            // the tuning only matters with the spin on
+            let ts: &[&str] = if spin == 0 { &tunings[..1] } else { &tunings };
+            let mut res: Vec<Vec<serde_json::Value>> = vec![Vec::new(); ts.len()];
             for r in 0..cli.reps {
-                res.push(run_once(
-                    &dir,
-                    &format!("{key}-s{spin}-{r}"),
-                    chain,
-                    count,
-                    rate,
-                    spin,
-                    cli.spin_lead_us,
-                )?);
+                for (ti, t) in ts.iter().enumerate() {
+                    std::env::set_var(TUNING_ENV, t);
+                    res[ti].push(run_once(
+                        &dir,
+                        &format!("{key}-s{spin}-{t}-{r}"),
+                        chain,
+                        count,
+                        rate,
+                        spin,
+                        cli.spin_lead_us,
+                    )?);
+                }
             }
-            let m = |k: &str| {
-                median(
-                    res.iter()
-                        .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
-                        .collect(),
-                )
-            };
-            println!(
-            "{:<38} {:>5} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>10.0} {:>8.1} {:>9.2} {:>8.2} {:>6.2} {:>5}",
-            label,
-            spin,
-            m("p50_us"),
-            m("p99_us"),
-            m("p999_us"),
-            m("max_us"),
-            m("throughput_msgs_per_s"),
-            m("p99_us") / hops,
-            m("cpu_mean_pct"),
-            m("cpu_max_pct"),
-            m("cpu_src_pct"),
-            loadavg(),
-        );
-            if cli.fifo.is_some() {
-                println!("    SCHED_FIFO in the stage processes: {}", res[0]["fifo"]);
+            for (ti, t) in ts.iter().enumerate() {
+                let res = &res[ti];
+                let m = |k: &str| {
+                    median(
+                        res.iter()
+                            .map(|v| v[k].as_f64().unwrap_or(f64::NAN))
+                            .collect(),
+                    )
+                };
+                println!(
+                    "{:<38} {:>5} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>10.0} {:>8.1} {:>9.2} {:>8.2} {:>6.2} {:>5}",
+                    label,
+                    spin,
+                    if spin == 0 { "-" } else { t },
+                    m("p50_us"),
+                    m("p99_us"),
+                    m("p999_us"),
+                    m("max_us"),
+                    m("throughput_msgs_per_s"),
+                    m("p99_us") / hops,
+                    m("cpu_mean_pct"),
+                    m("cpu_max_pct"),
+                    m("cpu_src_pct"),
+                    loadavg(),
+                );
+                if cli.fifo.is_some() {
+                    println!("    SCHED_FIFO in the stage processes: {}", res[0]["fifo"]);
+                }
+                if rate > 0.0 {
+                    for (r, v) in res.iter().enumerate() {
+                        print_rep_detail(r, v);
+                    }
+                }
             }
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// The per-rep lines under a paced row: the sink's samples by wake path,
+/// every receiving stage's spin counters, the sender's own jitter.
+fn print_rep_detail(r: usize, v: &serde_json::Value) {
+    let f = |x: &serde_json::Value| x.as_f64().unwrap_or(f64::NAN);
+    let mut line = format!(
+        "    rep {r} (load {}): p99 {:.1} p99.9 {:.1}, > 100 µs: {} of {}; sink by path:",
+        v["load"].as_str().unwrap_or("?"),
+        f(&v["p99_us"]),
+        f(&v["p999_us"]),
+        v["over_100us"],
+        v["n"]
+    );
+    if let Some(m) = v["by_path"].as_object() {
+        for (k, p) in m {
+            line += &format!(
+                " {k} {} {:.0}/{:.0}/{:.0} >100:{};",
+                p["n"],
+                f(&p["p50_us"]),
+                f(&p["p99_us"]),
+                f(&p["max_us"]),
+                p["over_100us"]
+            );
+        }
+    }
+    println!("{line}");
+    let mut line = "      stages:".to_string();
+    if let Some(m) = v["stages"].as_object() {
+        for (k, st) in m {
+            if st.is_null() {
+                continue;
+            }
+            line += &format!(
+                " {k} win {} caught {} missed {} contended {} slow_yields {} pauses {} paths {};",
+                st["windows"],
+                st["caught"],
+                st["missed"],
+                st["contended"],
+                st["slow_yields"],
+                st["pauses"],
+                st["paths"]
+            );
+        }
+    }
+    let sl = &v["sender_late"];
+    line += &format!(
+        " sender late p50/p99/max {:.0}/{:.0}/{:.0} µs",
+        f(&sl["p50_us"]),
+        f(&sl["p99_us"]),
+        f(&sl["max_us"])
+    );
+    println!("{line}");
+    if let Some(m) = v["stages"].as_object() {
+        for (k, st) in m {
+            if let Some(h) = st["residual_hist_50us"].as_array() {
+                if h.iter().any(|x| x.as_u64().unwrap_or(0) > 0) {
+                    let h: Vec<String> = h.iter().map(|x| x.to_string()).collect();
+                    println!(
+                        "      {k} arrival - predicted, 50 µs bins from -500 (first/last: beyond): [{}]",
+                        h.join(" ")
+                    );
+                }
+            }
+        }
+    }
 }
 
 fn tempfile_dir() -> anyhow::Result<PathBuf> {
