@@ -678,18 +678,23 @@ fn wait_or_spin(
             std::thread::yield_now();
             t = Instant::now();
             if t.duration_since(y0) > tuning.slow_yield {
+                // Another task ran on the core, or the host preempted the
+                // vCPU. A contended core: a yielding spinner comes back only
+                // after the others' time slices (ms), later than a sleeper
+                // woken by the event would. A rare hiccup (idle machine) is
+                // not worth a pause; the first slow yield of a window marks
+                // it disturbed, and a second disturbed window within 1 s
+                // pauses the spin; a second slow yield in one window gives
+                // that window up (sleep instead).
                 stats.slow_yields += 1;
                 slow += 1;
-                if slow >= tuning.slow_per_window.max(1) {
-                    // The core is contended: a yielding spinner comes back
-                    // only after the others' time slices (ms), later than a
-                    // sleeper woken by the event would. Sleep instead (and,
-                    // if this keeps happening, do not spin for a while).
+                let pausing = slow == 1 && pause.window_disturbed(t, tuning.windows_to_pause);
+                if pausing {
+                    stats.pauses += 1;
+                }
+                if pausing || slow >= tuning.slow_per_window.max(1) {
                     stats.contended += 1;
                     stats.spin_s += t.duration_since(now).as_secs_f64();
-                    if pause.window_given_up(t, tuning.windows_to_pause) {
-                        stats.pauses += 1;
-                    }
                     if any_waiting(inputs, accepting)? {
                         wait(Duration::ZERO, false, accepting)?;
                     } else {

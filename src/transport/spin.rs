@@ -77,10 +77,12 @@ pub struct SpinTuning {
     /// slow (another task ran on the core, or the host preempted the vCPU).
     pub slow_yield: Duration,
     /// Slow yields in one window that give that window up (fall back to the
-    /// sleeping wait for this arrival).
+    /// sleeping wait for this arrival; a window that starts a pause is given
+    /// up at its first).
     pub slow_per_window: u32,
-    /// Given-up windows within [`SpinPause`]'s memory (1 s) that pause the
-    /// spin (50 ms, doubling): 1 = every given-up window pauses.
+    /// Disturbed windows (with at least one slow yield) within
+    /// [`SpinPause`]'s memory (1 s) of each other that pause the spin (50 ms,
+    /// doubling): 1 = the first slow yield pauses.
     pub windows_to_pause: u32,
     /// The predictor's phase-locking gain ([`PHASE_GAIN`]; 1 = anchor every
     /// prediction at the last detected arrival).
@@ -98,8 +100,9 @@ impl SpinTuning {
     };
     /// A single slow yield (a host hiccup on an idle machine) is ignored; the
     /// second in one window gives the window up; the spin pauses only when
-    /// a second window is given up within 1 s (a really loaded core); the
-    /// predictor phase-locks on the sender's grid.
+    /// a second window is disturbed (has a slow yield) within 1 s of the last
+    /// (a really loaded core); the predictor phase-locks on the sender's
+    /// grid.
     pub const DEFAULT: SpinTuning = SpinTuning {
         slow_yield: Duration::from_micros(50),
         slow_per_window: 2,
@@ -254,16 +257,16 @@ impl ArrivalPredictor {
 }
 
 /// How long the spin stays off once the core looks contended
-/// ([`SpinTuning::windows_to_pause`] windows given up within 1 s): 50 ms,
+/// ([`SpinTuning::windows_to_pause`] disturbed windows within 1 s): 50 ms,
 /// doubled (up to 2^6) for each pause that starts within 1 s of the end of
 /// the last one, back to 50 ms otherwise. A rare long yield (the host
 /// preempting the VM) costs little; a loaded machine keeps the spin off.
 pub struct SpinPause {
     until: Option<Instant>,
     level: u32,
-    /// Windows given up since the last pause, and when the last one was.
-    given_up: u32,
-    last_given_up: Option<Instant>,
+    /// Disturbed windows since the last pause, and when the last one was.
+    disturbed: u32,
+    last_disturbed: Option<Instant>,
 }
 
 impl SpinPause {
@@ -275,8 +278,8 @@ impl SpinPause {
         Self {
             until: None,
             level: 0,
-            given_up: 0,
-            last_given_up: None,
+            disturbed: 0,
+            last_disturbed: None,
         }
     }
 
@@ -285,19 +288,19 @@ impl SpinPause {
         self.until.is_some_and(|u| now < u)
     }
 
-    /// A window was given up at `now` (slow yields): returns true if that
-    /// starts a pause (`windows_to_pause` given up within [`Self::MEMORY`]
-    /// of each other).
-    pub fn window_given_up(&mut self, now: Instant, windows_to_pause: u32) -> bool {
+    /// A window was disturbed at `now` (its first slow yield): returns true
+    /// if that starts a pause (`windows_to_pause` disturbed windows within
+    /// [`Self::MEMORY`] of each other).
+    pub fn window_disturbed(&mut self, now: Instant, windows_to_pause: u32) -> bool {
         let recent = self
-            .last_given_up
+            .last_disturbed
             .is_some_and(|t| now.saturating_duration_since(t) <= Self::MEMORY);
-        self.given_up = if recent { self.given_up + 1 } else { 1 };
-        self.last_given_up = Some(now);
-        if self.given_up < windows_to_pause.max(1) {
+        self.disturbed = if recent { self.disturbed + 1 } else { 1 };
+        self.last_disturbed = Some(now);
+        if self.disturbed < windows_to_pause.max(1) {
             return false;
         }
-        self.given_up = 0;
+        self.disturbed = 0;
         self.level = if self.until.is_some_and(|u| now < u + Self::MEMORY) {
             (self.level + 1).min(Self::MAX_LEVEL)
         } else {
@@ -520,39 +523,39 @@ mod tests {
     }
 
     #[test]
-    fn one_given_up_window_does_not_pause_two_within_a_second_do() {
+    fn one_disturbed_window_does_not_pause_two_within_a_second_do() {
         let mut pause = SpinPause::new();
         let t0 = Instant::now();
         let ms = Duration::from_millis;
         // default: windows_to_pause 2
-        assert!(!pause.window_given_up(t0, 2));
+        assert!(!pause.window_disturbed(t0, 2));
         assert!(!pause.paused(t0));
         // the next one 1.5 s later: isolated again, no pause
-        assert!(!pause.window_given_up(t0 + ms(1500), 2));
+        assert!(!pause.window_disturbed(t0 + ms(1500), 2));
         assert!(!pause.paused(t0 + ms(1501)));
         // a second within 1 s: a 50 ms pause
-        assert!(pause.window_given_up(t0 + ms(1600), 2));
+        assert!(pause.window_disturbed(t0 + ms(1600), 2));
         assert!(pause.paused(t0 + ms(1649)));
         assert!(!pause.paused(t0 + ms(1651)));
         // two more within 1 s of that pause's end: 100 ms
-        assert!(!pause.window_given_up(t0 + ms(1700), 2));
-        assert!(pause.window_given_up(t0 + ms(1710), 2));
+        assert!(!pause.window_disturbed(t0 + ms(1700), 2));
+        assert!(pause.window_disturbed(t0 + ms(1710), 2));
         assert!(pause.paused(t0 + ms(1809)));
         assert!(!pause.paused(t0 + ms(1811)));
     }
 
     #[test]
-    fn session3_pauses_on_every_given_up_window_doubling_up_to_3_2_s() {
+    fn session3_pauses_on_every_disturbed_window_doubling_up_to_3_2_s() {
         let mut pause = SpinPause::new();
         let t0 = Instant::now();
         let ms = Duration::from_millis;
         let n = SpinTuning::SESSION3.windows_to_pause;
-        assert!(pause.window_given_up(t0, n));
+        assert!(pause.window_disturbed(t0, n));
         assert!(pause.paused(t0 + ms(49)) && !pause.paused(t0 + ms(51)));
         // contended again right after each pause: 100, 200, ... 3200 ms
         let mut t = t0 + ms(50);
         for level in 1..=7u32 {
-            assert!(pause.window_given_up(t, n));
+            assert!(pause.window_disturbed(t, n));
             let len = ms(50 * (1 << level.min(6)));
             assert!(pause.paused(t + len - ms(1)), "level {level}");
             assert!(!pause.paused(t + len + ms(1)), "level {level}");
@@ -560,7 +563,7 @@ mod tests {
         }
         // quiet for more than 1 s after the end of a pause: back to 50 ms
         t += ms(1100);
-        assert!(pause.window_given_up(t, n));
+        assert!(pause.window_disturbed(t, n));
         assert!(!pause.paused(t + ms(51)));
     }
 }
