@@ -11,7 +11,7 @@
 //!
 //! Silence is never taken as the end of a stream; a watchdog logs it.
 
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use super::counters::{Counters, Received};
@@ -129,16 +129,19 @@ impl WakePath {
     }
 }
 
-static WAKE_PATH: AtomicU8 = AtomicU8::new(WakePath::Event as u8);
+thread_local! {
+    static WAKE_PATH: std::cell::Cell<u8> = const { std::cell::Cell::new(WakePath::Event as u8) };
+}
 static FINAL_SPIN_STATS: std::sync::Mutex<Option<SpinStats>> = std::sync::Mutex::new(None);
 
-/// The [`WakePath`] of the current (or last) loop turn of this process's
-/// stage loop (one stage per process under `shm`).
+/// The [`WakePath`] of the current (or last) loop turn of the stage loop
+/// running on this thread (a stage calls it from its callbacks).
 pub fn wake_path() -> WakePath {
-    WakePath::from_u8(WAKE_PATH.load(Ordering::Relaxed))
+    WakePath::from_u8(WAKE_PATH.with(|w| w.get()))
 }
 
-/// The [`SpinStats`] of the last stage loop of this process that ended.
+/// The [`SpinStats`] of the last stage loop of this process that ended (one
+/// stage per process under `shm`; under `inproc`, whichever ended last).
 pub fn final_spin_stats() -> Option<SpinStats> {
     FINAL_SPIN_STATS.lock().ok().and_then(|g| *g)
 }
@@ -411,7 +414,7 @@ pub fn run_loop<'p>(
             wait(cfg.tick, false, &accepting)?;
             WakePath::Event
         };
-        WAKE_PATH.store(path as u8, Ordering::Relaxed);
+        WAKE_PATH.with(|w| w.set(path as u8));
         let woke_s = t0.elapsed().as_secs_f64();
         busy = false;
         outs.sent_this_wake = 0;
