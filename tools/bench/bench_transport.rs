@@ -63,7 +63,8 @@ struct Cli {
     /// Spin tunings to compare (comma separated): `default` (this build's
     /// `SpinTuning::DEFAULT`) and/or `session3` (main 1d606ae's behaviour:
     /// one slow yield gives the window up and pauses the spin, predictions
-    /// anchored at the last detected arrival).
+    /// anchored at the last detected arrival), or a custom
+    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN.
     #[arg(long, default_value = "default")]
     tuning: String,
     /// How the paced source waits for each sample's due time: `abs`
@@ -325,7 +326,32 @@ fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuni
     match name {
         "default" => Ok(SpinTuning::DEFAULT),
         "session3" => Ok(SpinTuning::SESSION3),
-        x => anyhow::bail!("--tuning: expected `default` or `session3`, got `{x}`"),
+        x => {
+            // custom: slow_yield_us:slow_per_window:windows_to_pause:phase_gain
+            let f: Vec<&str> = x.split(':').collect();
+            let bad = || {
+                anyhow::anyhow!(
+                    "--tuning: expected `default`, `session3` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN (e.g. 50:2:2:1.0), got `{x}`"
+                )
+            };
+            if f.len() != 4 {
+                return Err(bad());
+            }
+            let t = SpinTuning {
+                slow_yield: std::time::Duration::from_micros(f[0].parse().map_err(|_| bad())?),
+                slow_per_window: f[1].parse().map_err(|_| bad())?,
+                windows_to_pause: f[2].parse().map_err(|_| bad())?,
+                phase_gain: f[3].parse().map_err(|_| bad())?,
+            };
+            anyhow::ensure!(
+                t.slow_per_window >= 1
+                    && t.windows_to_pause >= 1
+                    && t.phase_gain > 0.0
+                    && t.phase_gain <= 1.0,
+                "--tuning `{x}`: counts must be >= 1 and the gain in (0, 1]"
+            );
+            Ok(t)
+        }
     }
 }
 
