@@ -679,7 +679,7 @@ fn main() -> anyhow::Result<()> {
                     std::env::set_var(TUNING_ENV, t);
                     res[ti].push(run_once(
                         &dir,
-                        &format!("{key}-s{spin}-{t}-{r}"),
+                        &format!("{key}-s{spin}-t{ti}-{r}"),
                         chain,
                         count,
                         rate,
