@@ -99,14 +99,15 @@ impl SpinTuning {
         phase_gain: 1.0,
     };
     /// A single slow yield (a host hiccup on an idle machine) is ignored; the
-    /// second in one window gives the window up; the spin pauses only when
-    /// a second window is disturbed (has a slow yield) within 1 s of the last
-    /// (a really loaded core); the predictor phase-locks on the sender's
-    /// grid.
+    /// second in one window gives the window up; the spin pauses only when a
+    /// third window is disturbed (has a slow yield) within 1 s of the last
+    /// (a loaded core disturbs nearly every window; idle-machine hiccups, a
+    /// few per second at most, rarely come three within a second); the
+    /// predictor phase-locks on the sender's grid.
     pub const DEFAULT: SpinTuning = SpinTuning {
         slow_yield: Duration::from_micros(50),
         slow_per_window: 2,
-        windows_to_pause: 2,
+        windows_to_pause: 3,
         phase_gain: PHASE_GAIN,
     };
 }
@@ -527,7 +528,7 @@ mod tests {
         let mut pause = SpinPause::new();
         let t0 = Instant::now();
         let ms = Duration::from_millis;
-        // default: windows_to_pause 2
+        // windows_to_pause 2
         assert!(!pause.window_disturbed(t0, 2));
         assert!(!pause.paused(t0));
         // the next one 1.5 s later: isolated again, no pause
@@ -565,5 +566,29 @@ mod tests {
         t += ms(1100);
         assert!(pause.window_disturbed(t, n));
         assert!(!pause.paused(t + ms(51)));
+    }
+
+    #[test]
+    fn the_default_pauses_on_the_third_disturbed_window_within_a_second() {
+        let n = SpinTuning::DEFAULT.windows_to_pause;
+        assert_eq!(n, 3);
+        let mut pause = SpinPause::new();
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        // hiccups 0.6 s apart: each within 1 s of the last, the third pauses
+        assert!(!pause.window_disturbed(t0, n));
+        assert!(!pause.window_disturbed(t0 + ms(600), n));
+        assert!(pause.window_disturbed(t0 + ms(1200), n));
+        assert!(pause.paused(t0 + ms(1249)) && !pause.paused(t0 + ms(1251)));
+        // hiccups 1.1 s apart never pause
+        let mut pause = SpinPause::new();
+        for i in 0..10u64 {
+            assert!(!pause.window_disturbed(t0 + ms(1100 * i), n));
+        }
+        // a loaded core (every 5 ms window disturbed): paused at the third
+        let mut pause = SpinPause::new();
+        assert!(!pause.window_disturbed(t0, n));
+        assert!(!pause.window_disturbed(t0 + ms(5), n));
+        assert!(pause.window_disturbed(t0 + ms(10), n));
     }
 }
