@@ -87,7 +87,8 @@ pub enum WakePath {
     AfterMiss = 4,
     /// Spin on but paused (contention pause): the plain wait.
     Paused = 5,
-    /// Spin on: its window was given up on slow yields: the plain wait.
+    /// Spin on: its window was given up on slow yields (the plain wait), or
+    /// ended during a slow yield and the data was there after it.
     Contended = 6,
     /// Spin on: no input predictable (yet): the plain wait.
     NoPrediction = 7,
@@ -716,7 +717,13 @@ fn wait_or_spin(
         // nothing in this window: the next one is a period on (or none)
         stats.missed += 1;
         stats.missed_since_data = true;
-        slept = WakePath::AfterMiss;
+        // data found right after a window whose (one) slow yield ran past
+        // its end came late because of that yield
+        slept = if slow > 0 {
+            WakePath::Contended
+        } else {
+            WakePath::AfterMiss
+        };
     }
 }
 
