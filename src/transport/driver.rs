@@ -366,7 +366,7 @@ pub fn run_loop<'p>(
     }
     let mut accepting = vec![true; n_in];
     let tuning = super::spin::tuning();
-    let mut preds = vec![ArrivalPredictor::with_gain(tuning.phase_gain); n_in];
+    let mut preds = vec![ArrivalPredictor::with_tuning(&tuning); n_in];
     let mut spin_stats = SpinStats::default();
     let mut spin_pause = SpinPause::new();
     if cfg.spin.enabled() && n_in > 0 {

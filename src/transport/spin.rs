@@ -48,8 +48,12 @@ pub const MAX_DUTY: f64 = 0.25;
 /// residual (arrival − predicted) of each arrival. Small, because a sample
 /// that came on the event path is detected tens of µs after it arrived.
 pub const PHASE_GAIN: f64 = 0.25;
-/// A residual beyond this fraction of the period re-anchors the phase.
+/// A residual beyond this fraction of the period re-anchors the phase (with
+/// [`SpinTuning::hold_grid`]: the second such arrival in a row).
 pub const PHASE_RESET: f64 = 0.2;
+/// With [`SpinTuning::hold_grid`], outlier deltas in a row that still leave
+/// the input predicted (a late arrival and the early one after it).
+pub const HOLD_OUTLIERS: u32 = 2;
 
 impl SpinConfig {
     pub const OFF: SpinConfig = SpinConfig {
@@ -87,6 +91,10 @@ pub struct SpinTuning {
     /// The predictor's phase-locking gain ([`PHASE_GAIN`]; 1 = anchor every
     /// prediction at the last detected arrival).
     pub phase_gain: f64,
+    /// Hold the grid through a single off-grid arrival (a sender that woke
+    /// late and then catches up): neither re-anchor the phase nor stop
+    /// predicting for up to [`HOLD_OUTLIERS`] outlier deltas in a row.
+    pub hold_grid: bool,
 }
 
 impl SpinTuning {
@@ -97,6 +105,7 @@ impl SpinTuning {
         slow_per_window: 1,
         windows_to_pause: 1,
         phase_gain: 1.0,
+        hold_grid: false,
     };
     /// A single slow yield (a host hiccup on an idle machine) is ignored; the
     /// second in one window gives the window up; the spin pauses only when a
@@ -109,6 +118,7 @@ impl SpinTuning {
         slow_per_window: 2,
         windows_to_pause: 3,
         phase_gain: PHASE_GAIN,
+        hold_grid: true,
     };
 }
 
@@ -143,6 +153,10 @@ pub struct ArrivalPredictor {
     pub phase_s: f64,
     /// Phase-locking gain (1 = anchor at the last detected arrival).
     pub gain: f64,
+    /// [`SpinTuning::hold_grid`].
+    pub hold: bool,
+    /// Off-grid arrivals in a row (held, not re-anchored).
+    pub off_grid: u32,
 }
 
 impl Default for ArrivalPredictor {
@@ -160,6 +174,8 @@ impl ArrivalPredictor {
             outliers: 0,
             phase_s: f64::NAN,
             gain: PHASE_GAIN,
+            hold: true,
+            off_grid: 0,
         }
     }
 
@@ -167,6 +183,13 @@ impl ArrivalPredictor {
     pub const fn with_gain(gain: f64) -> Self {
         let mut p = Self::new();
         p.gain = gain;
+        p
+    }
+
+    /// A predictor as `t` says (gain, grid hold).
+    pub const fn with_tuning(t: &SpinTuning) -> Self {
+        let mut p = Self::with_gain(t.phase_gain);
+        p.hold = t.hold_grid;
         p
     }
 
@@ -214,16 +237,22 @@ impl ArrivalPredictor {
             return;
         }
         let k = ((t_s - self.phase_s) / p).round();
-        if k < 1.0 || k > (1 + MAX_MISSED) as f64 {
-            self.phase_s = t_s;
+        if k > (1 + MAX_MISSED) as f64 {
+            self.phase_s = t_s; // silent for long: the old grid is stale
+            self.off_grid = 0;
             return;
         }
         let pred = self.phase_s + k * p;
         let r = t_s - pred;
-        if r.abs() > PHASE_RESET * p {
-            self.phase_s = t_s;
+        if k < 1.0 || r.abs() > PHASE_RESET * p {
+            self.off_grid += 1;
+            if !self.hold || self.off_grid >= 2 {
+                self.phase_s = t_s;
+                self.off_grid = 0;
+            }
         } else {
             self.phase_s = pred + self.gain * r;
+            self.off_grid = 0;
         }
     }
 
@@ -237,7 +266,8 @@ impl ArrivalPredictor {
     /// predictable (too few agreeing deltas, too fast, too slow, or silent for
     /// more than [`MAX_MISSED`] predicted arrivals).
     pub fn window(&self, now_s: f64, cfg: &SpinConfig) -> Option<(f64, f64)> {
-        if !cfg.enabled() || self.agreeing < MIN_AGREEING || self.outliers > 0 {
+        let max_outliers = if self.hold { HOLD_OUTLIERS } else { 0 };
+        if !cfg.enabled() || self.agreeing < MIN_AGREEING || self.outliers > max_outliers {
             return None;
         }
         let p = self.period_s;
@@ -391,11 +421,20 @@ mod tests {
     fn outliers_do_not_move_the_estimate_until_the_rate_really_changed() {
         let mut p = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
         assert!(close(p.period_s, 0.005));
-        // a pause of 50 ms: an outlier, not learnt, and no prediction meanwhile
+        // a pause of 50 ms: an outlier, not learnt; the phase re-anchors at
+        // it (silent for more than 1 + MAX_MISSED periods), and with the
+        // grid hold the next arrival is still predicted (session 3: not)
+        let mut q = ArrivalPredictor::with_tuning(&SpinTuning::SESSION3);
+        for t in [0.0, 0.005, 0.010, 0.015, 0.020, 0.025, 0.075] {
+            q.on_arrival(t);
+        }
+        assert_eq!(q.window(0.076, &CFG), None);
         p.on_arrival(0.075);
         assert!(close(p.period_s, 0.005));
         assert_eq!(p.outliers, 1);
-        assert_eq!(p.window(0.076, &CFG), None);
+        assert!(close(p.phase_s, 0.075));
+        let (s, _) = p.window(0.076, &CFG).unwrap();
+        assert!(close(s, 0.0799), "{s}");
         // back to 5 ms: learnt again at once
         p.on_arrival(0.080);
         assert_eq!(p.outliers, 0);
@@ -510,9 +549,20 @@ mod tests {
     #[test]
     fn a_jump_of_the_grid_re_anchors_the_phase() {
         let mut p = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
-        // 1.5 ms off the grid (> PHASE_RESET of 5 ms = 1 ms): re-anchor
+        // 1.5 ms off the grid (> PHASE_RESET of 5 ms = 1 ms): held once,
+        // re-anchored at the second in a row
         p.on_arrival(0.0315);
-        assert!(close(p.phase_s, 0.0315));
+        assert!(close(p.phase_s, 0.025));
+        assert_eq!(p.off_grid, 1);
+        p.on_arrival(0.0365);
+        assert!(close(p.phase_s, 0.0365));
+        assert_eq!(p.off_grid, 0);
+        // without the hold (session 3): re-anchored at once
+        let mut q = ArrivalPredictor::with_tuning(&SpinTuning::SESSION3);
+        for t in [0.0, 0.005, 0.010, 0.015, 0.020, 0.025, 0.0315] {
+            q.on_arrival(t);
+        }
+        assert!(close(q.phase_s, 0.0315));
         // 0.9 ms off: still locked (moves by the gain)
         let mut q = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
         q.on_arrival(0.0309);
@@ -590,5 +640,40 @@ mod tests {
         assert!(!pause.window_disturbed(t0, n));
         assert!(!pause.window_disturbed(t0 + ms(5), n));
         assert!(pause.window_disturbed(t0 + ms(10), n));
+    }
+
+    #[test]
+    fn a_late_sender_and_its_catch_up_keep_the_grid_and_the_prediction() {
+        // 200 Hz grid; sample 6 comes 3.5 ms late (the sender woke late), 7 on
+        // the grid again (it catches up)
+        let mut p = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
+        p.on_arrival(0.0335);
+        assert_eq!((p.outliers, p.off_grid), (1, 1)); // 8.5 ms delta: outlier
+        assert!(close(p.phase_s, 0.025)); // held
+                                          // still predicted: the window of the on-grid 35 ms arrival
+        let (s, _) = p.window(0.0336, &CFG).unwrap();
+        assert!(close(s, 0.0349), "{s}");
+        p.on_arrival(0.035); // 2 ms delta: outlier again, on the grid
+        assert_eq!((p.outliers, p.off_grid), (2, 0));
+        assert!(close(p.phase_s, 0.035));
+        let (s, _) = p.window(0.0351, &CFG).unwrap();
+        assert!(close(s, 0.0399), "{s}");
+        p.on_arrival(0.040);
+        assert_eq!(p.outliers, 0);
+        assert!(close(p.period_s, 0.005)); // never learnt the outliers
+                                           // session 3: no prediction after the late one, re-anchored on it
+        let mut q = ArrivalPredictor::with_tuning(&SpinTuning::SESSION3);
+        for t in [0.0, 0.005, 0.010, 0.015, 0.020, 0.025, 0.0335] {
+            q.on_arrival(t);
+        }
+        assert_eq!(q.window(0.0336, &CFG), None);
+        assert!(close(q.phase_s, 0.0335));
+        // a third outlier in a row (the rate changed) stops the prediction
+        let mut r = fed(&[0.0, 0.005, 0.010, 0.015, 0.020, 0.025]);
+        for t in [0.035, 0.045, 0.055] {
+            r.on_arrival(t);
+        }
+        assert_eq!(r.outliers, 3);
+        assert_eq!(r.window(0.0551, &CFG), None);
     }
 }

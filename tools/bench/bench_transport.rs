@@ -64,7 +64,7 @@ struct Cli {
     /// `SpinTuning::DEFAULT`) and/or `session3` (main 1d606ae's behaviour:
     /// one slow yield gives the window up and pauses the spin, predictions
     /// anchored at the last detected arrival), or a custom
-    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN.
+    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold].
     #[arg(long, default_value = "default")]
     tuning: String,
     /// How the paced source waits for each sample's due time: `abs`
@@ -331,10 +331,10 @@ fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuni
             let f: Vec<&str> = x.split(':').collect();
             let bad = || {
                 anyhow::anyhow!(
-                    "--tuning: expected `default`, `session3` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN (e.g. 50:2:2:1.0), got `{x}`"
+                    "--tuning: expected `default`, `session3` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold] (e.g. 50:2:2:1.0:nohold), got `{x}`"
                 )
             };
-            if f.len() != 4 {
+            if f.len() != 4 && f.len() != 5 {
                 return Err(bad());
             }
             let t = SpinTuning {
@@ -342,6 +342,11 @@ fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuni
                 slow_per_window: f[1].parse().map_err(|_| bad())?,
                 windows_to_pause: f[2].parse().map_err(|_| bad())?,
                 phase_gain: f[3].parse().map_err(|_| bad())?,
+                hold_grid: match f.get(4) {
+                    None | Some(&"hold") => true,
+                    Some(&"nohold") => false,
+                    Some(_) => return Err(bad()),
+                },
             };
             anyhow::ensure!(
                 t.slow_per_window >= 1
