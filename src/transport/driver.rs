@@ -687,9 +687,10 @@ fn wait_or_spin(
                 // after the others' time slices (ms), later than a sleeper
                 // woken by the event would. A rare hiccup (idle machine) is
                 // not worth a pause; the first slow yield of a window marks
-                // it disturbed, and a second disturbed window within 1 s
-                // pauses the spin; a second slow yield in one window gives
-                // that window up (sleep instead).
+                // it disturbed, and `windows_to_pause` disturbed windows
+                // within 1 s of each other (default 3) pause the spin; a
+                // second slow yield in one window gives that window up
+                // (sleep instead).
                 stats.slow_yields += 1;
                 slow += 1;
                 let pausing = slow == 1 && pause.window_disturbed(t, tuning.windows_to_pause);
