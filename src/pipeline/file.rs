@@ -11,9 +11,9 @@
 //! ready_timeout_ms = 10000 # a publisher waits this long for every consumer's ready handshake
 //! stall_timeout_ms = 10000 # a stage whose upstream all finished and that makes no progress
 //!                          # (and gets no END_OF_STREAM) this long fails the run
-//! spin_us = 0              # busy-poll at most this long per predicted arrival of a periodic
+//! spin_us = 500            # busy-poll at most this long per predicted arrival of a periodic
 //!                          # input (0 = off, else 10..=2000; docs/runtime.md)
-//! spin_lead_us = 150       # start that spin this long before the predicted arrival (< spin_us)
+//! spin_lead_us = 250       # start that spin this long before the predicted arrival (< spin_us)
 //!
 //! [channels.imu]           # optional: per-channel settings (defaults below)
 //! type = "imu"             # optional; required only when no fixed-kind port implies it
@@ -45,9 +45,9 @@ use crate::stages::api::{PortInfo, PortSpec, Role, SettingError, StageContext, S
 /// Name of the channel every stage publishes its `Health` on.
 pub const HEALTH_CHANNEL: &str = "health";
 /// Default `[pipeline] spin_us` (docs/runtime.md, "Latency at low rates").
-pub const DEFAULT_SPIN_US: u64 = 0;
+pub const DEFAULT_SPIN_US: u64 = 500;
 /// Default `[pipeline] spin_lead_us`.
-pub const DEFAULT_SPIN_LEAD_US: u64 = 150;
+pub const DEFAULT_SPIN_LEAD_US: u64 = 250;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TransportKind {
