@@ -150,12 +150,7 @@ fn pct_json(v: &mut [u64]) -> serde_json::Value {
 }
 
 impl Stage for BenchSource {
-    fn on_message(&mut self, _: usize, _: MsgRef<'_>, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
-    fn on_end_of_stream(&mut self, _: usize, _: &mut dyn Output) -> anyhow::Result<()> {
-        Ok(())
-    }
+    // a source: the trait's default on_message / on_end_of_stream
     fn on_tick(&mut self, _now: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         let mut s = ImuSample {
             dt_s: 0.005,
