@@ -467,6 +467,25 @@ fn relative_paths_fall_back_to_config_dir() {
     // output does not exist yet: follows the inputs' base
     assert_eq!(c.output_path, d.path().join("out_unique_cfgtest"));
     assert_eq!(c.source, p);
+
+    // a folder of the same name in the current directory (`src` exists in the
+    // package root, where cargo runs the tests) does not capture the output
+    assert!(std::path::Path::new("src").is_dir());
+    let text2 = text.replace("outputpath: \"out_unique_cfgtest\"", "outputpath: \"src\"");
+    assert_ne!(text2, text);
+    let p2 = d.path().join("c2.yaml");
+    std::fs::write(&p2, &text2).unwrap();
+    let c2 = Config::load(&p2).unwrap();
+    assert_eq!(c2.output_path, d.path().join("src"));
+    // inputs found in the current directory: the output stays relative to it
+    let text3 = text2
+        .replace("imu_unique_cfgtest.txt", "Cargo.toml")
+        .replace("gnss_unique_cfgtest.txt", "Cargo.toml");
+    let p3 = d.path().join("c3.yaml");
+    std::fs::write(&p3, &text3).unwrap();
+    let c3 = Config::load(&p3).unwrap();
+    assert_eq!(c3.imu_path, std::path::PathBuf::from("Cargo.toml"));
+    assert_eq!(c3.output_path, std::path::PathBuf::from("src"));
 }
 
 #[test]

@@ -54,8 +54,10 @@
 //! | `alignspeed` | m/s (minimum speed for the GNSS-track alignment) | 0.5 |
 //! | `gpsweek` | GPS week written in the .nav files | the week of `truthpath`'s first row if given, else 0 (as KF-GINS) |
 //!
-//! Relative paths are resolved as KF-GINS does (against the current directory)
-//! when that file exists, otherwise against the config file's directory.
+//! Relative input paths are resolved as KF-GINS does (against the current
+//! directory) when that file exists, otherwise against the config file's
+//! directory; `outputpath` follows the inputs (the config file's directory
+//! when an input was found there).
 //!
 //! # TOML form
 //! The same settings, in sections, with the unit in each name; see
@@ -796,11 +798,15 @@ impl<'a> Doc<'a> {
         }
     }
 
-    /// Resolves the output directory like the inputs; when it exists in
-    /// neither place, it follows the inputs' base.
+    /// Resolves the output directory against the inputs' base: the config
+    /// file's directory when an input was found there, else the current
+    /// directory (KF-GINS). A folder of the same name that happens to exist in
+    /// the current directory does not capture the output of a survey whose
+    /// inputs sit next to its config (`railnav process /data/s1/config.yaml`
+    /// run from a directory holding its own `out/` writes to /data/s1/out).
     fn resolve_output(&self, p: &str, inputs_in_config_dir: bool) -> PathBuf {
-        let (pb, via_cfg) = self.resolve_input(p);
-        if via_cfg || pb.is_absolute() || pb.exists() || !inputs_in_config_dir {
+        let pb = PathBuf::from(p);
+        if pb.is_absolute() || !inputs_in_config_dir {
             pb
         } else {
             self.path.parent().unwrap_or(Path::new(".")).join(pb)
