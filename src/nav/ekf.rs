@@ -240,10 +240,16 @@ pub fn transition(acc: &PropAccum, cfg: &FilterConfig) -> (ErrMat, ErrMat) {
 /// A·x without forming A (per-sample output between epochs): the slow
 /// blocks live in the top-left 9×9 of `fslow`.
 pub fn a_mul(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat, x: &ErrState) -> ErrState {
-    let t = acc.dt_s;
-    let mut y = ErrState::zeros();
-    // y_n = (F_slow,nn x_n) t by column axpys (same summation order per row
-    // as the row dot product: j = 0..9)
+    a_mul_with_slow(acc, cfg, &slow_nav_product(fslow, x), x)
+}
+
+/// F_slow,nn x_n (9 numbers, per second): the part of [`a_mul`] that only
+/// depends on `fslow` and `x`, which stay fixed between covariance epochs
+/// (the per-sample output computes it once per epoch).
+#[inline]
+pub fn slow_nav_product(fslow: &ErrMat, x: &ErrState) -> [f64; NAV] {
+    // by column axpys (same summation order per row as the row dot
+    // product: j = 0..9)
     let f = fslow.as_slice();
     let mut yn = [0.0f64; NAV];
     for j in 0..NAV {
@@ -252,6 +258,15 @@ pub fn a_mul(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat, x: &ErrState) 
             *yi += fv * xj;
         }
     }
+    yn
+}
+
+/// The navigation rows (δr, δv, φ) of [`a_mul`] from `yn` =
+/// [`slow_nav_product`]`(fslow, x)` (the same operations, the same bits).
+#[inline]
+pub fn a_mul_nav_rows(acc: &PropAccum, yn: &[f64; NAV], x: &ErrState) -> [f64; NAV] {
+    let t = acc.dt_s;
+    let mut y = [0.0f64; NAV];
     for i in 0..NAV {
         y[i] = yn[i] * t;
     }
@@ -265,12 +280,51 @@ pub fn a_mul(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat, x: &ErrState) 
     for i in 0..3 {
         y[V_ID + i] += yv[i];
         y[PHI_ID + i] += yp[i];
-        y[BG_ID + i] = -t / cfg.gyro_bias_corr_time_s * bg[i];
-        y[BA_ID + i] = -t / cfg.acc_bias_corr_time_s * ba[i];
-        y[SG_ID + i] = -t / cfg.gyro_scale_corr_time_s * sg[i];
-        y[SA_ID + i] = -t / cfg.acc_scale_corr_time_s * sa[i];
     }
     y
+}
+
+/// [`a_mul`] with `yn` = [`slow_nav_product`]`(fslow, x)` precomputed.
+#[inline]
+pub fn a_mul_with_slow(
+    acc: &PropAccum,
+    cfg: &FilterConfig,
+    yn: &[f64; NAV],
+    x: &ErrState,
+) -> ErrState {
+    let t = acc.dt_s;
+    let mut y = ErrState::zeros();
+    let nav = a_mul_nav_rows(acc, yn, x);
+    y.as_mut_slice()[..NAV].copy_from_slice(&nav);
+    for i in 0..3 {
+        y[BG_ID + i] = -t / cfg.gyro_bias_corr_time_s * x[BG_ID + i];
+        y[BA_ID + i] = -t / cfg.acc_bias_corr_time_s * x[BA_ID + i];
+        y[SG_ID + i] = -t / cfg.gyro_scale_corr_time_s * x[SG_ID + i];
+        y[SA_ID + i] = -t / cfg.acc_scale_corr_time_s * x[SA_ID + i];
+    }
+    y
+}
+
+/// The navigation rows of x(t) = x + A x + A(A x)/2 (the per-sample
+/// filter output between epochs; only these rows enter the corrected PVA),
+/// with `yn` = [`slow_nav_product`]`(fslow, x)`: the same operations as
+/// `x + a_mul(x) + a_mul(a_mul(x)) * 0.5` on these rows, without the sensor
+/// rows of A(A x).
+#[inline]
+pub fn propagate_nav_rows(
+    acc: &PropAccum,
+    cfg: &FilterConfig,
+    fslow: &ErrMat,
+    yn: &[f64; NAV],
+    x: &ErrState,
+) -> [f64; NAV] {
+    let ax = a_mul_with_slow(acc, cfg, yn, x);
+    let aax = a_mul_nav_rows(acc, &slow_nav_product(fslow, &ax), &ax);
+    let mut out = [0.0f64; NAV];
+    for i in 0..NAV {
+        out[i] = x[i] + ax[i] + aax[i] * 0.5;
+    }
+    out
 }
 
 /// [`transition`] with a precomputed `f_slow(&acc.start)`.
@@ -844,6 +898,45 @@ mod tests {
             "{}",
             (dense - fast).amax()
         );
+    }
+
+    /// The navigation rows of x + Ax + A(Ax)/2 from the per-epoch cached
+    /// F_slow,nn x_n: bit for bit the composition of `a_mul`, and against
+    /// the dense A to rounding.
+    #[test]
+    fn propagate_nav_rows_equals_composed_a_mul() {
+        let dt = 0.005;
+        let cfg = FilterConfig::default();
+        for samples in [1, 3, 17] {
+            let acc = accumulated(&cfg, dt, samples);
+            let fs = f_slow(&acc.start);
+            let mut x = ErrState::zeros();
+            for i in 0..N {
+                x[i] = EPS[i] * (1.0 + i as f64 * 0.7).cos();
+            }
+            let ax = a_mul(&acc, &cfg, &fs, &x);
+            let full = x + ax + a_mul(&acc, &cfg, &fs, &ax) * 0.5;
+            let yn = slow_nav_product(&fs, &x);
+            assert_eq!(
+                a_mul_with_slow(&acc, &cfg, &yn, &x).map(f64::to_bits),
+                ax.map(f64::to_bits)
+            );
+            let rows = propagate_nav_rows(&acc, &cfg, &fs, &yn, &x);
+            for i in 0..NAV {
+                assert_eq!(rows[i].to_bits(), full[i].to_bits(), "row {i}");
+            }
+            let a = f_dt(&acc, &cfg);
+            let dense = x + a * x + a * (a * x) * 0.5;
+            for i in 0..NAV {
+                let tol = 1e-14 * dense.amax().max(EPS[i]);
+                assert!(
+                    (rows[i] - dense[i]).abs() <= tol,
+                    "row {i}: {} vs {}",
+                    rows[i],
+                    dense[i]
+                );
+            }
+        }
     }
 
     #[test]

@@ -43,8 +43,8 @@ use crate::nav::feedback::SlotTracker;
 use crate::nav::mech::{compensate, mechanize, split, ImuInc};
 use crate::nav::rotation;
 use crate::nav::state::{
-    apply_error_state, pva_from_nav_msg, to_nav_msg, ErrMat, ErrState, ImuErrors, Nominal, Pva,
-    BA_ID, BG_ID, N, PHI_ID, P_ID, SA_ID, SG_ID, V_ID,
+    apply_error_state, apply_error_state_pva, pva_from_nav_msg, to_nav_msg, ErrMat, ErrState,
+    ImuErrors, Nominal, Pva, BA_ID, BG_ID, N, PHI_ID, P_ID, SA_ID, SG_ID, V_ID,
 };
 use crate::nav::updates::gate::{kind, Gate, GateStats};
 use crate::nav::updates::zupt::StandstillDetector;
@@ -326,6 +326,37 @@ pub struct FilterStats {
     pub queue_overflow: u64,
 }
 
+/// Per-sample output quantities that only change with x, P or F_slow, i.e.
+/// at covariance epochs ([`FilterCore::emit_nav`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct OutCache {
+    valid: bool,
+    /// x == 0 (no correction of the nominal).
+    x_zero: bool,
+    /// [`ekf::slow_nav_product`] of x.
+    yn: [f64; ekf::NAV],
+    /// √diag(P) of δr, δv, φ (negative diagonals as 0).
+    std: [[f64; 3]; 3],
+}
+
+impl OutCache {
+    fn of(x: &ErrState, p: &ErrMat, fslow: &ErrMat) -> Self {
+        let mut std = [[0.0; 3]; 3];
+        for (s, blk) in std.iter_mut().zip([P_ID, V_ID, PHI_ID]) {
+            for i in 0..3 {
+                let k = blk + i;
+                s[i] = p[(k, k)].max(0.0).sqrt();
+            }
+        }
+        Self {
+            valid: true,
+            x_zero: x.iter().all(|v| *v == 0.0),
+            yn: ekf::slow_nav_product(fslow, x),
+            std,
+        }
+    }
+}
+
 /// The error-state filter driven by nav.ins messages and measurements.
 pub struct FilterCore {
     cfg: FilterConfig,
@@ -367,6 +398,8 @@ pub struct FilterCore {
     last_epoch_t: f64,
     pub stats: FilterStats,
     dist_m: f64,
+    /// Invalidated wherever x, P or F_slow change.
+    out_cache: OutCache,
 }
 
 /// What the owner of the mainline nominal must apply at the current sample:
@@ -438,6 +471,7 @@ impl FilterCore {
             last_epoch_t: 0.0,
             stats: FilterStats::default(),
             dist_m: 0.0,
+            out_cache: OutCache::default(),
         })
     }
 
@@ -509,6 +543,7 @@ impl FilterCore {
             self.prev_inc = dt_rates(0.0);
             self.acc = PropAccum::new(pva_k);
             self.fslow = ekf::f_slow(&pva_k);
+            self.out_cache.valid = false;
             self.last_epoch_t = t_k;
             self.last_aux_t = t_k;
             self.last_epoch_k = 0;
@@ -677,6 +712,7 @@ impl FilterCore {
                 if self.ekf.x.iter().any(|v| *v != 0.0) {
                     fed = self.ekf.x;
                     self.ekf.x = ErrState::zeros();
+                    self.out_cache.valid = false;
                     self.nominal = apply_error_state(&self.nominal, &fed);
                     result.push(&fed);
                 }
@@ -692,6 +728,7 @@ impl FilterCore {
                     self.sent.copy_within(pos + 1..self.n_sent, pos);
                     self.n_sent -= 1;
                     self.ekf.x -= dx;
+                    self.out_cache.valid = false;
                     fed += dx;
                     self.nominal = apply_error_state(&self.nominal, &dx);
                     result.push(&dx);
@@ -739,6 +776,7 @@ impl FilterCore {
     fn start_interval(&mut self, pva: &Pva) {
         self.acc = PropAccum::new(*pva);
         self.fslow = ekf::f_slow(pva);
+        self.out_cache.valid = false;
         self.last_epoch_t = pva.t_s;
         self.last_epoch_k = self.sample_idx;
     }
@@ -748,6 +786,7 @@ impl FilterCore {
     fn predict(&mut self) {
         let (phi, qd) = ekf::transition_with_fslow(&self.acc, &self.cfg, &self.fslow);
         self.ekf.predict(&phi, &qd);
+        self.out_cache.valid = false;
         let e = &mut *self.ep;
         e.x_minus.copy_from_slice(self.ekf.x.as_slice());
         e.p_minus.copy_from_slice(self.ekf.p.as_slice());
@@ -778,6 +817,7 @@ impl FilterCore {
         force: bool,
     ) -> bool {
         let gate = self.gate.threshold(M);
+        self.out_cache.valid = false;
         let mut o = self.ekf.update(&lin.z, &lin.h, &lin.r, gate, force);
         if !o.accepted && kind_id == kind::NHC && self.cfg.nhc_deweight {
             // The NHC is a model, not a sensor: where the wheel play makes the
@@ -960,25 +1000,33 @@ impl FilterCore {
     }
 
     /// nav.filter for the current sample: nominal corrected by x(t).
+    ///
+    /// What depends only on x, P and F_slow (fixed between covariance
+    /// epochs) is computed once per epoch ([`OutCache`]): whether x is zero,
+    /// F_slow,nn x_n of the first A·x, and the std of P's diagonal (the same
+    /// operations as per sample, the same bits). Only the PVA part of x(t)
+    /// enters the corrected state, so the sensor rows of A(A x) are skipped.
     fn emit_nav(&mut self, nav_in: &NavState, sink: &mut dyn FilterSink) {
-        let x = &self.ekf.x;
-        let corrected = if x.iter().all(|v| *v == 0.0) {
-            self.nominal
-        } else if self.acc.dt_s > 0.0 {
-            let ax = ekf::a_mul(&self.acc, &self.cfg, &self.fslow, x);
-            let aax = ekf::a_mul(&self.acc, &self.cfg, &self.fslow, &ax);
-            apply_error_state(&self.nominal, &(x + ax + aax * 0.5))
-        } else {
-            apply_error_state(&self.nominal, x)
-        };
-        let mut m = to_nav_msg(&corrected.pva, nav_in.header.sync);
-        m.header.flags = nav_in.header.flags;
-        let p = &self.ekf.p;
-        for i in 0..3 {
-            m.pos_std_ned_m[i] = p[(i, i)].max(0.0).sqrt();
-            m.vel_std_ned_mps[i] = p[(V_ID + i, V_ID + i)].max(0.0).sqrt();
-            m.att_std_rad[i] = p[(PHI_ID + i, PHI_ID + i)].max(0.0).sqrt();
+        if !self.out_cache.valid {
+            self.out_cache = OutCache::of(&self.ekf.x, &self.ekf.p, &self.fslow);
         }
+        let oc = &self.out_cache;
+        let x = &self.ekf.x;
+        let pva = if oc.x_zero {
+            self.nominal.pva
+        } else if self.acc.dt_s > 0.0 {
+            let nav = ekf::propagate_nav_rows(&self.acc, &self.cfg, &self.fslow, &oc.yn, x);
+            let mut dx = ErrState::zeros();
+            dx.as_mut_slice()[..ekf::NAV].copy_from_slice(&nav);
+            apply_error_state_pva(&self.nominal.pva, &dx)
+        } else {
+            apply_error_state_pva(&self.nominal.pva, x)
+        };
+        let mut m = to_nav_msg(&pva, nav_in.header.sync);
+        m.header.flags = nav_in.header.flags;
+        m.pos_std_ned_m = oc.std[0];
+        m.vel_std_ned_mps = oc.std[1];
+        m.att_std_rad = oc.std[2];
         // bias-compensated rates with the corrected sensor errors (first order)
         for i in 0..3 {
             m.omega_ib_b_radps[i] = nav_in.omega_ib_b_radps[i]
@@ -1125,3 +1173,121 @@ const _ASSERT_INDICES: () = {
     assert!(SA_ID + 3 == N);
     assert!(N == N_STATES);
 };
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nav::state::{apply_error_state, to_nav_msg};
+
+    /// Records every nav.filter state of a step.
+    #[derive(Default)]
+    struct Navs(Vec<NavState>);
+    impl FilterSink for Navs {
+        fn nav(&mut self, n: &NavState) {
+            self.0.push(*n);
+        }
+    }
+
+    /// The per-sample output with the per-epoch cache ([`OutCache`]) against
+    /// its plain form (x(t) = x + Ax + A(Ax)/2 of `a_mul` applied to the whole
+    /// nominal, √diag P per sample), bit for bit, on a manoeuvring run with
+    /// GNSS (split intervals) and NHC epochs and slotted feedback.
+    #[test]
+    fn cached_per_sample_output_is_the_plain_one() {
+        let mut cfg = FilterConfig::default();
+        cfg.mode = NavMode::Nhc;
+        cfg.init.t_s = 100.0;
+        cfg.init.blh = [0.52, 1.99, 30.0];
+        cfg.init.vel_ned_mps = [3.0, 0.1, 0.0];
+        cfg.zupt_enabled = false;
+        let mut mech = MechCore::new(initial_nominal(&cfg), cfg.init.t_s);
+        let mut filter = FilterCore::new(&cfg).unwrap();
+        let dt = 0.005;
+        let mut step = StepResult::none();
+        let (mut checked, mut nonzero) = (0, 0);
+        for k in 0..2400 {
+            let t = 100.0 + k as f64 * dt;
+            // a GNSS fix off the IMU grid every second, 2 cm off the nominal
+            if k % 200 == 37 && k > 0 {
+                let p = mech.nominal().pva;
+                filter.add_gnss(&GnssFix {
+                    header: msg::Header {
+                        t_s: t - 0.4 * dt,
+                        ..Default::default()
+                    },
+                    lat_rad: p.blh[0] + 3e-9,
+                    lon_rad: p.blh[1] - 2e-9,
+                    h_m: p.blh[2] + 0.02,
+                    pos_std_ned_m: [0.01, 0.01, 0.02],
+                    quality: msg::gnss_quality::RTK_FIXED,
+                    ..Default::default()
+                });
+            }
+            let w = [1e-4 * (0.3 * t).sin(), -2e-4, 5e-3 * (0.2 * t).cos()];
+            let f = [0.2 * (0.5 * t).sin(), 0.05, -9.79];
+            let imu = ImuSample {
+                header: msg::Header {
+                    t_s: t,
+                    ..Default::default()
+                },
+                dtheta_rad: w.map(|v| v * dt),
+                dvel_mps: f.map(|v| v * dt),
+                dt_s: if k == 0 { 0.0 } else { dt },
+                ..Default::default()
+            };
+            let nav = mech.step_with(&imu, false).unwrap();
+            let mut sink = Navs::default();
+            filter.step_nav_into(&nav, &mut sink, &mut step).unwrap();
+            for dx in step.corrections() {
+                mech.apply(dx);
+            }
+            // the state emit_nav used is the state after the step
+            let x = filter.ekf.x;
+            let c = if x.iter().all(|v| *v == 0.0) {
+                filter.nominal
+            } else if filter.acc.dt_s > 0.0 {
+                let ax = ekf::a_mul(&filter.acc, &filter.cfg, &filter.fslow, &x);
+                let aax = ekf::a_mul(&filter.acc, &filter.cfg, &filter.fslow, &ax);
+                nonzero += 1;
+                apply_error_state(&filter.nominal, &(x + ax + aax * 0.5))
+            } else {
+                apply_error_state(&filter.nominal, &x)
+            };
+            let want = to_nav_msg(&c.pva, nav.header.sync);
+            let got = sink.0.last().unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&[got.lat_rad, got.lon_rad, got.h_m]),
+                bits(&[want.lat_rad, want.lon_rad, want.h_m]),
+                "sample {k}"
+            );
+            assert_eq!(
+                bits(&got.vel_ned_mps),
+                bits(&want.vel_ned_mps),
+                "sample {k}"
+            );
+            assert_eq!(bits(&got.q_nb), bits(&want.q_nb), "sample {k}");
+            assert_eq!(
+                bits(&got.att_rpy_rad),
+                bits(&want.att_rpy_rad),
+                "sample {k}"
+            );
+            let p = &filter.ekf.p;
+            for i in 0..3 {
+                assert_eq!(
+                    got.pos_std_ned_m[i].to_bits(),
+                    p[(i, i)].max(0.0).sqrt().to_bits()
+                );
+                let v = p[(V_ID + i, V_ID + i)].max(0.0).sqrt();
+                assert_eq!(got.vel_std_ned_mps[i].to_bits(), v.to_bits());
+                let a = p[(PHI_ID + i, PHI_ID + i)].max(0.0).sqrt();
+                assert_eq!(got.att_std_rad[i].to_bits(), a.to_bits());
+            }
+            checked += 1;
+        }
+        assert_eq!(checked, 2400);
+        // the correction path was exercised (slotted feedback leaves x ≠ 0)
+        assert!(nonzero > 1000, "{nonzero}");
+        assert!(filter.stats.gate.accepted[kind::GNSS_POS] > 5);
+    }
+}
