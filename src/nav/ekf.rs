@@ -32,6 +32,7 @@ use crate::nav::config::FilterConfig;
 use crate::nav::earth;
 use crate::nav::mech::ImuInc;
 use crate::nav::rotation::skew;
+use crate::nav::simd;
 pub use crate::nav::state::apply_error_state;
 use crate::nav::state::{ErrMat, ErrState, Pva, BA_ID, BG_ID, N, PHI_ID, P_ID, SA_ID, SG_ID, V_ID};
 
@@ -333,6 +334,17 @@ pub fn transition_with_fslow(
     cfg: &FilterConfig,
     fslow: &ErrMat,
 ) -> (ErrMat, ErrMat) {
+    simd::dispatch!(transition_avx2, transition_body, acc, cfg, fslow)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn transition_avx2(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat) -> (ErrMat, ErrMat) {
+    transition_body(acc, cfg, fslow)
+}
+
+#[inline(always)]
+fn transition_body(acc: &PropAccum, cfg: &FilterConfig, fslow: &ErrMat) -> (ErrMat, ErrMat) {
     let t = acc.dt_s;
     // A = Σ F Δt by blocks (the same values as `f_dt_with_fslow`): A_nn
     // (9×9), A_ns (9×12), diagonal A_ss; Φ = I + A + A²/2 with
@@ -394,7 +406,7 @@ pub fn transition_with_fslow(
         q_sens[SA_ID - NAV + i] =
             2.0 * cfg.acc_scale_std[i].powi(2) / cfg.acc_scale_corr_time_s * t;
     }
-    let mut qd = phi_q_phit(&phi, &acc.q_v, &acc.q_phi, &q_sens);
+    let mut qd = phi_q_phit_body(&phi, &acc.q_v, &acc.q_phi, &q_sens);
     add3(&mut qd, V_ID, V_ID, &acc.q_v);
     add3(&mut qd, PHI_ID, PHI_ID, &acc.q_phi);
     for j in 0..SENS {
@@ -459,6 +471,17 @@ fn nav_block_times_phit(rs: &mut [f64], t: &[f64; NAV * N], f: &[f64], l0: usize
 /// kernels without temporaries: T = Φ_n· P (9×21, ~4k multiply-adds), then
 /// R_nn = T Φ_n·ᵀ (~1.7k), R_ns = T_ns Φ_ss, R_ss = Φ_ss P_ss Φ_ss.
 pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
+    simd::dispatch!(phi_p_phit_avx2, phi_p_phit_body, phi, p)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn phi_p_phit_avx2(phi: &ErrMat, p: &ErrMat) -> ErrMat {
+    phi_p_phit_body(phi, p)
+}
+
+#[inline(always)]
+fn phi_p_phit_body(phi: &ErrMat, p: &ErrMat) -> ErrMat {
     let f = phi.as_slice();
     let ps = p.as_slice();
     // T = Φ[0..NAV, ..] P, column-major NAV×N
@@ -494,6 +517,16 @@ pub fn phi_p_phit(phi: &ErrMat, p: &ErrMat) -> ErrMat {
 /// with the transition structure (~1.7k multiply-adds; column-major kernels
 /// without temporaries; the navigation block is made exactly symmetric).
 pub fn phi_q_phit(
+    phi: &ErrMat,
+    q_v: &Matrix3<f64>,
+    q_phi: &Matrix3<f64>,
+    q_sens: &[f64; SENS],
+) -> ErrMat {
+    phi_q_phit_body(phi, q_v, q_phi, q_sens)
+}
+
+#[inline(always)]
+fn phi_q_phit_body(
     phi: &ErrMat,
     q_v: &Matrix3<f64>,
     q_phi: &Matrix3<f64>,
@@ -621,80 +654,106 @@ impl Ekf {
         gate: f64,
         force: bool,
     ) -> UpdateOutcome {
-        // nonzero columns of H
-        let mut cols = [0usize; N];
-        let mut n_cols = 0;
-        for c in 0..N {
-            if (0..M).any(|i| h[(i, c)] != 0.0) {
-                cols[n_cols] = c;
-                n_cols += 1;
+        simd::dispatch!(update_avx2, update_body, self, z, h, r, gate, force)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn update_avx2<const M: usize>(
+    ekf: &mut Ekf,
+    z: &SVector<f64, M>,
+    h: &SMatrix<f64, M, N>,
+    r: &SMatrix<f64, M, M>,
+    gate: f64,
+    force: bool,
+) -> UpdateOutcome {
+    update_body(ekf, z, h, r, gate, force)
+}
+
+/// The body of [`Ekf::update`].
+#[inline(always)]
+fn update_body<const M: usize>(
+    ekf: &mut Ekf,
+    z: &SVector<f64, M>,
+    h: &SMatrix<f64, M, N>,
+    r: &SMatrix<f64, M, M>,
+    gate: f64,
+    force: bool,
+) -> UpdateOutcome {
+    // nonzero columns of H
+    let mut cols = [0usize; N];
+    let mut n_cols = 0;
+    for c in 0..N {
+        if (0..M).any(|i| h[(i, c)] != 0.0) {
+            cols[n_cols] = c;
+            n_cols += 1;
+        }
+    }
+    let cols = &cols[..n_cols];
+    let ps = ekf.p.as_slice();
+    // PHᵀ (N×M)
+    let mut pht = SMatrix::<f64, N, M>::zeros();
+    for m in 0..M {
+        let col = &mut pht.as_mut_slice()[m * N..(m + 1) * N];
+        for &c in cols {
+            let hmc = h[(m, c)];
+            for (x, pv) in col.iter_mut().zip(&ps[c * N..(c + 1) * N]) {
+                *x += pv * hmc;
             }
         }
-        let cols = &cols[..n_cols];
-        let ps = self.p.as_slice();
-        // PHᵀ (N×M)
-        let mut pht = SMatrix::<f64, N, M>::zeros();
-        for m in 0..M {
-            let col = &mut pht.as_mut_slice()[m * N..(m + 1) * N];
+    }
+    // S = H PHᵀ + R, ν = z − Hx
+    let mut s = *r;
+    let mut nu = *z;
+    for a in 0..M {
+        for b in 0..M {
+            let mut acc = 0.0;
             for &c in cols {
-                let hmc = h[(m, c)];
-                for (x, pv) in col.iter_mut().zip(&ps[c * N..(c + 1) * N]) {
-                    *x += pv * hmc;
-                }
+                acc += h[(a, c)] * pht[(c, b)];
             }
+            s[(a, b)] += acc;
         }
-        // S = H PHᵀ + R, ν = z − Hx
-        let mut s = *r;
-        let mut nu = *z;
-        for a in 0..M {
-            for b in 0..M {
-                let mut acc = 0.0;
-                for &c in cols {
-                    acc += h[(a, c)] * pht[(c, b)];
-                }
-                s[(a, b)] += acc;
-            }
-            let mut hx = 0.0;
-            for &c in cols {
-                hx += h[(a, c)] * self.x[c];
-            }
-            nu[a] -= hx;
+        let mut hx = 0.0;
+        for &c in cols {
+            hx += h[(a, c)] * ekf.x[c];
         }
-        let Some(s_inv) = s.try_inverse() else {
-            return UpdateOutcome {
-                nis: f64::INFINITY,
-                accepted: false,
-            };
+        nu[a] -= hx;
+    }
+    let Some(s_inv) = s.try_inverse() else {
+        return UpdateOutcome {
+            nis: f64::INFINITY,
+            accepted: false,
         };
-        let nis = (nu.transpose() * s_inv * nu)[(0, 0)];
-        if !(nis.is_finite()) || (nis > gate && !force) {
-            return UpdateOutcome {
-                nis,
-                accepted: false,
-            };
-        }
-        let k = pht * s_inv;
-        self.x += k * nu;
-        // Joseph form, expanded: P⁺ = P − K(PHᵀ)ᵀ − (PHᵀ)Kᵀ + (KS)Kᵀ
-        let ks = k * s;
-        let (kk, pp, kss) = (k.as_slice(), pht.as_slice(), ks.as_slice());
-        let p = self.p.as_mut_slice();
-        for j in 0..N {
-            for i in 0..=j {
-                let mut d = 0.0;
-                for m in 0..M {
-                    let (ki, kj) = (kk[m * N + i], kk[m * N + j]);
-                    d += kss[m * N + i] * kj - ki * pp[m * N + j] - pp[m * N + i] * kj;
-                }
-                let v = p[j * N + i] + d;
-                p[j * N + i] = v;
-                p[i * N + j] = v;
-            }
-        }
-        UpdateOutcome {
+    };
+    let nis = (nu.transpose() * s_inv * nu)[(0, 0)];
+    if !(nis.is_finite()) || (nis > gate && !force) {
+        return UpdateOutcome {
             nis,
-            accepted: true,
+            accepted: false,
+        };
+    }
+    let k = pht * s_inv;
+    ekf.x += k * nu;
+    // Joseph form, expanded: P⁺ = P − K(PHᵀ)ᵀ − (PHᵀ)Kᵀ + (KS)Kᵀ
+    let ks = k * s;
+    let (kk, pp, kss) = (k.as_slice(), pht.as_slice(), ks.as_slice());
+    let p = ekf.p.as_mut_slice();
+    for j in 0..N {
+        for i in 0..=j {
+            let mut d = 0.0;
+            for m in 0..M {
+                let (ki, kj) = (kk[m * N + i], kk[m * N + j]);
+                d += kss[m * N + i] * kj - ki * pp[m * N + j] - pp[m * N + i] * kj;
+            }
+            let v = p[j * N + i] + d;
+            p[j * N + i] = v;
+            p[i * N + j] = v;
         }
+    }
+    UpdateOutcome {
+        nis,
+        accepted: true,
     }
 }
 
@@ -1033,6 +1092,54 @@ mod tests {
             }
         }
         assert_eq!(qd, qd.transpose());
+    }
+
+    /// The AVX2 builds of the per-epoch kernels give the baseline build's
+    /// bits (same operations, wider vectors, no FMA): Φ/Q_d, ΦPΦᵀ and the
+    /// update on a manoeuvring interval. (Skipped where the CPU has no AVX2.)
+    #[test]
+    fn avx2_kernels_are_bit_identical_to_the_baseline_build() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::arch::is_x86_feature_detected!("avx2") {
+                eprintln!("no AVX2 on this CPU: nothing to compare");
+                return;
+            }
+            let bits = |m: &ErrMat| m.map(f64::to_bits);
+            let cfg = FilterConfig::default();
+            for samples in [1, 4, 20] {
+                let acc = accumulated(&cfg, 0.005, samples);
+                let fs = f_slow(&acc.start);
+                let (phi0, q0) = transition_body(&acc, &cfg, &fs);
+                // SAFETY: AVX2 checked above
+                let (phi1, q1) = unsafe { transition_avx2(&acc, &cfg, &fs) };
+                assert_eq!(bits(&phi0), bits(&phi1));
+                assert_eq!(bits(&q0), bits(&q1));
+                let p = spd_test_matrix(|i, j| ((i * 13 + j * 7 + samples) as f64 * 0.31).sin());
+                let a = phi_p_phit_body(&phi0, &p);
+                // SAFETY: AVX2 checked above
+                let b = unsafe { phi_p_phit_avx2(&phi0, &p) };
+                assert_eq!(bits(&a), bits(&b));
+                let mut h = SMatrix::<f64, 3, N>::zeros();
+                for i in 0..3 {
+                    h[(i, V_ID + i)] = 1.0;
+                    h[(i, PHI_ID + (i + 1) % 3)] = 2.5 + i as f64;
+                    h[(i, BG_ID + i)] = -0.3;
+                }
+                let r = SMatrix::<f64, 3, 3>::from_diagonal(&Vector3::new(1e-4, 2e-4, 3e-4));
+                let z = Vector3::new(1e-3, -2e-3, 5e-4);
+                let mut e0 = Ekf::new(a);
+                e0.x = ErrState::from_fn(|i, _| EPS[i] * (i as f64).cos());
+                let mut e1 = e0;
+                let o0 = update_body(&mut e0, &z, &h, &r, f64::INFINITY, false);
+                // SAFETY: AVX2 checked above
+                let o1 = unsafe { update_avx2(&mut e1, &z, &h, &r, f64::INFINITY, false) };
+                assert!(o0.accepted && o1.accepted);
+                assert_eq!(o0.nis.to_bits(), o1.nis.to_bits());
+                assert_eq!(bits(&e0.p), bits(&e1.p));
+                assert_eq!(e0.x.map(f64::to_bits), e1.x.map(f64::to_bits));
+            }
+        }
     }
 
     /// A well-conditioned symmetric positive definite covariance A·Aᵀ·1e-4 + 1e-4·I

@@ -7,6 +7,7 @@ pub mod engine;
 pub mod feedback;
 pub mod mech;
 pub mod rotation;
+pub mod simd;
 pub mod smoother;
 pub mod state;
 pub mod updates;

@@ -125,8 +125,28 @@ pub struct StoredEpoch<const N: usize, const M: usize = N> {
 impl<const N: usize, const M: usize> StoredEpoch<N, M> {
     /// A_k v = P⁺_k Φᵀ D L⁻ᵀ L⁻¹ D v (two triangular solves, Φᵀ·, P⁺·).
     pub fn gain_mul(&self, v: &SVector<f64, N>) -> SVector<f64, N> {
-        let s = self.chol_p_plus.as_slice();
-        let d = &self.d_next;
+        crate::nav::simd::dispatch!(gain_mul_avx2, gain_mul_body, self, v)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gain_mul_avx2<const N: usize, const M: usize>(
+    e: &StoredEpoch<N, M>,
+    v: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    gain_mul_body(e, v)
+}
+
+/// The body of [`StoredEpoch::gain_mul`].
+#[inline(always)]
+fn gain_mul_body<const N: usize, const M: usize>(
+    e: &StoredEpoch<N, M>,
+    v: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    {
+        let s = e.chol_p_plus.as_slice();
+        let d = &e.d_next;
         let mut w = v.component_mul(d);
         // L z = w (by columns)
         for j in 0..N {
@@ -148,7 +168,7 @@ impl<const N: usize, const M: usize> StoredEpoch<N, M> {
         // g = Φᵀ λ: the leading rows, then the diagonal of the others (the
         // same sum in the same order as over the whole column: the terms
         // left out are exact zeros)
-        let f = self.phi_next_rows.as_slice();
+        let f = e.phi_next_rows.as_slice();
         let mut g = SVector::<f64, N>::zeros();
         for j in 0..N {
             let mut acc = 0.0;
@@ -156,12 +176,12 @@ impl<const N: usize, const M: usize> StoredEpoch<N, M> {
                 acc += f[j * M + i] * lam[i];
             }
             if j >= M {
-                acc += self.phi_next_diag[j] * lam[j];
+                acc += e.phi_next_diag[j] * lam[j];
             }
             g[j] = acc;
         }
         // y = P⁺ g (strict upper triangle of column j: P⁺[i, j], i < j)
-        let mut y = self.p_plus_diag.component_mul(&g);
+        let mut y = e.p_plus_diag.component_mul(&g);
         for j in 0..N {
             let mut acc = 0.0;
             for i in 0..j {
@@ -173,7 +193,9 @@ impl<const N: usize, const M: usize> StoredEpoch<N, M> {
         }
         y
     }
+}
 
+impl<const N: usize, const M: usize> StoredEpoch<N, M> {
     /// The gain A_k as a matrix (column c = A_k e_c); for the covariance
     /// recursion.
     pub fn gain_matrix(&self) -> SMatrix<f64, N, N> {
@@ -406,6 +428,27 @@ fn factor_p_minus<const N: usize>(
     d: &mut [f64],
     l: &mut [f64],
 ) -> Result<(), SmootherError> {
+    crate::nav::simd::dispatch!(factor_avx2::<N>, factor_body::<N>, p_minus, t_next_s, d, l)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn factor_avx2<const N: usize>(
+    p_minus: &[f64],
+    t_next_s: f64,
+    d: &mut [f64],
+    l: &mut [f64],
+) -> Result<(), SmootherError> {
+    factor_body::<N>(p_minus, t_next_s, d, l)
+}
+
+#[inline(always)]
+fn factor_body<const N: usize>(
+    p_minus: &[f64],
+    t_next_s: f64,
+    d: &mut [f64],
+    l: &mut [f64],
+) -> Result<(), SmootherError> {
     for i in 0..N {
         let v = p_minus[i * N + i];
         if !(v > 0.0 && v.is_finite()) {
@@ -523,6 +566,7 @@ impl<'a> EpochRef<'a> {
 /// otherwise, so the sum of the x·0 is 0 exactly when all are finite.
 /// Branch-free, in four independent sums so that it vectorizes (the
 /// matrices are checked once per epoch).
+#[inline(always)]
 fn all_finite(s: &[f64]) -> bool {
     let mut acc = [0.0f64; 4];
     let mut chunks = s.chunks_exact(4);
@@ -538,6 +582,17 @@ fn all_finite(s: &[f64]) -> bool {
 }
 
 fn check_input(e: &EpochRef<'_>) -> Result<(), SmootherError> {
+    crate::nav::simd::dispatch!(check_input_avx2, check_input_body, e)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn check_input_avx2(e: &EpochRef<'_>) -> Result<(), SmootherError> {
+    check_input_body(e)
+}
+
+#[inline(always)]
+fn check_input_body(e: &EpochRef<'_>) -> Result<(), SmootherError> {
     let finite = e.t_s.is_finite()
         && all_finite(e.x_minus)
         && all_finite(e.x_plus)
@@ -1625,6 +1680,56 @@ mod tests {
         assert!(pf.done <= v.as_ptr() as usize + v.capacity() * sz);
         assert_eq!(v[n], [-1.0; 64]);
         assert_eq!(v[n - 1], [(n - 1) as f64; 64]);
+    }
+
+    /// The AVX2 builds of the factor of P⁻, the backward gain and the input
+    /// check give the baseline build's bits (same operations, wider vectors,
+    /// no FMA). (Skipped where the CPU has no AVX2.)
+    #[test]
+    fn avx2_kernels_are_bit_identical_to_the_baseline_build() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::arch::is_x86_feature_detected!("avx2") {
+                eprintln!("no AVX2 on this CPU: nothing to compare");
+                return;
+            }
+            for seed in [0.1, 0.9, 2.3] {
+                let pm = spd(seed);
+                let (mut d0, mut d1) = ([0.0; 21], [0.0; 21]);
+                let (mut l0, mut l1) = ([0.0; 441], [0.0; 441]);
+                factor_body::<21>(pm.as_slice(), 1.0, &mut d0, &mut l0).unwrap();
+                // SAFETY: AVX2 checked above
+                unsafe { factor_avx2::<21>(pm.as_slice(), 1.0, &mut d1, &mut l1) }.unwrap();
+                assert_eq!(d0.map(f64::to_bits), d1.map(f64::to_bits));
+                assert_eq!(l0.map(f64::to_bits), l1.map(f64::to_bits));
+                let mut r = RtsSmoother::<21, 9>::new(false, 2);
+                r.push(&input(
+                    0.0,
+                    spd(seed + 1.0),
+                    spd(seed + 2.0),
+                    M21::identity(),
+                    0.0,
+                ))
+                .unwrap();
+                r.push(&input(1.0, pm, spd(seed + 3.0), phi(true), 1.0))
+                    .unwrap();
+                let v = V21::from_fn(|i, _| ((i * 5) as f64 + seed).sin() * 1e-3);
+                let e = &r.epochs[0];
+                let g0 = gain_mul_body(e, &v);
+                // SAFETY: AVX2 checked above
+                let g1 = unsafe { gain_mul_avx2(e, &v) };
+                assert_eq!(g0.map(f64::to_bits), g1.map(f64::to_bits));
+                let m = input(2.0, pm, pm, phi(true), seed);
+                let mut bad = m;
+                bad.p_plus[(3, 17)] = f64::NAN;
+                for inp in [&m, &bad] {
+                    let er = EpochRef::of_input(inp);
+                    // SAFETY: AVX2 checked above
+                    assert_eq!(check_input_body(&er), unsafe { check_input_avx2(&er) });
+                }
+                assert!(check_input_body(&EpochRef::of_input(&bad)).is_err());
+            }
+        }
     }
 
     /// The factored gain (Cholesky of the equilibrated P⁻, P⁺, Φ) equals
