@@ -71,6 +71,17 @@ fn lat_from_qne(q: &UnitQuaternion<f64>) -> f64 {
 /// with the (compensated) increments of the previous and current samples.
 /// `cur.dt_s` is the interval used (should equal `cur.t_s − prev.t_s`).
 pub fn mechanize(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
+    crate::nav::simd::dispatch!(mechanize_avx2, mechanize_body, prev, prev_imu, cur_imu)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn mechanize_avx2(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
+    mechanize_body(prev, prev_imu, cur_imu)
+}
+
+#[inline(always)]
+fn mechanize_body(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     let dt = cur_imu.dt_s;
     let mut cur = *prev;
     cur.t_s = cur_imu.t_s;
@@ -210,6 +221,45 @@ mod tests {
             dt_s: dt,
             dtheta: w * dt,
             dvel: f * dt,
+        }
+    }
+
+    /// The AVX2 build of the mechanization gives the baseline build's bits
+    /// (same operations, no FMA). (Skipped where the CPU has no AVX2.)
+    #[test]
+    fn avx2_build_is_bit_identical_to_the_baseline_build() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !std::arch::is_x86_feature_detected!("avx2") {
+                eprintln!("no AVX2 on this CPU: nothing to compare");
+                return;
+            }
+            let mut p0 = Pva {
+                t_s: 0.0,
+                blh: Vector3::new(0.53, 1.99, 30.0),
+                vel_n: Vector3::new(3.0, -0.4, 0.02),
+                q_bn: euler_to_quat(&Vector3::new(0.01, -0.02, 0.7)),
+            };
+            let mut p1 = p0;
+            let dt = 0.005;
+            let mut prev = ImuInc::default();
+            for k in 1..500 {
+                let t = k as f64 * dt;
+                let cur = ImuInc {
+                    t_s: t,
+                    dt_s: dt,
+                    dtheta: Vector3::new(1e-3 * t.sin(), -2e-4, 3e-3 * (0.5 * t).cos()) * dt,
+                    dvel: Vector3::new(0.3 * t.cos(), 0.1, -9.8) * dt,
+                };
+                p0 = mechanize_body(&p0, &prev, &cur);
+                // SAFETY: AVX2 checked above
+                p1 = unsafe { mechanize_avx2(&p1, &prev, &cur) };
+                prev = cur;
+                assert_eq!(p0.blh.map(f64::to_bits), p1.blh.map(f64::to_bits), "{k}");
+                assert_eq!(p0.vel_n.map(f64::to_bits), p1.vel_n.map(f64::to_bits));
+                let (q0, q1) = (p0.q_bn.into_inner(), p1.q_bn.into_inner());
+                assert_eq!(q0.coords.map(f64::to_bits), q1.coords.map(f64::to_bits));
+            }
         }
     }
 
