@@ -80,8 +80,185 @@ fn mechanize_avx2(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     mechanize_body(prev, prev_imu, cur_imu)
 }
 
+/// sin, cos and tan of a latitude: the trigonometry of one evaluation of the
+/// Earth quantities in [`mechanize`].
+#[derive(Debug, Clone, Copy)]
+struct LatTrig {
+    s: f64,
+    c: f64,
+    t: f64,
+}
+
+impl LatTrig {
+    /// Largest |δ| (rad, ~6 m) for [`LatTrig::near`]'s series.
+    const MAX_SHIFT_RAD: f64 = 1e-6;
+
+    /// libm's sin and cos; tan = sin / cos.
+    #[inline]
+    fn of(lat_rad: f64) -> Self {
+        let (s, c) = lat_rad.sin_cos();
+        Self { s, c, t: s / c }
+    }
+
+    /// At `lat_rad` = `base_lat_rad` + δ, from the trigonometry of the base
+    /// by the Taylor series in δ to third order (the first omitted term,
+    /// δ⁴/24 < 5e-26 for |δ| ≤ 1e-6, is below half an ulp; the latitudes
+    /// of one mechanization step are ~1e-9 rad apart at trolley speeds, 4e-7
+    /// at 250 m/s and 100 Hz). Farther: [`LatTrig::of`].
+    #[inline]
+    fn near(base: &Self, base_lat_rad: f64, lat_rad: f64) -> Self {
+        let d = lat_rad - base_lat_rad;
+        if !(d.abs() <= Self::MAX_SHIFT_RAD) {
+            return Self::of(lat_rad);
+        }
+        let (s0, c0) = (base.s, base.c);
+        let s = s0 + d * (c0 - d * (0.5 * s0 + d * (c0 / 6.0)));
+        let c = c0 - d * (s0 + d * (0.5 * c0 - d * (s0 / 6.0)));
+        Self { s, c, t: s / c }
+    }
+
+    /// [`earth::radii_m`] (the same expression on sin φ).
+    #[inline]
+    fn radii_m(&self) -> (f64, f64) {
+        let s = self.s;
+        let tmp = 1.0 - earth::WGS84_E2 * s * s;
+        let sqrt_tmp = tmp.sqrt();
+        let rm = earth::WGS84_A_M * (1.0 - earth::WGS84_E2) / (sqrt_tmp * tmp);
+        let rn = earth::WGS84_A_M / sqrt_tmp;
+        (rm, rn)
+    }
+
+    /// [`earth::wie_n`].
+    #[inline]
+    fn wie_n(&self) -> Vector3<f64> {
+        Vector3::new(
+            earth::WGS84_WIE_RADPS * self.c,
+            0.0,
+            -earth::WGS84_WIE_RADPS * self.s,
+        )
+    }
+
+    /// [`earth::wen_n`] (tan φ = sin φ / cos φ).
+    #[inline]
+    fn wen_n(&self, h_m: f64, vel_ned_mps: &Vector3<f64>, rm: f64, rn: f64) -> Vector3<f64> {
+        Vector3::new(
+            vel_ned_mps[1] / (rn + h_m),
+            -vel_ned_mps[0] / (rm + h_m),
+            -vel_ned_mps[1] * self.t / (rn + h_m),
+        )
+    }
+
+    /// [`earth::gravity_mps2`].
+    #[inline]
+    fn gravity_mps2(&self, h_m: f64) -> f64 {
+        let sin2 = self.s.powi(2);
+        let g0 = 9.780_326_771_5 * (1.0 + 0.005_279_041_4 * sin2 + 0.000_023_271_8 * sin2 * sin2);
+        g0 - (3.087_691_089e-6 - 4.397_731e-9 * sin2) * h_m + 0.721e-12 * h_m * h_m
+    }
+
+    /// [`earth::dr_inv_matrix`] at height `h_m`.
+    #[inline]
+    fn dr_inv_matrix(&self, h_m: f64) -> Matrix3<f64> {
+        let (rm, rn) = self.radii_m();
+        Matrix3::from_diagonal(&Vector3::new(
+            1.0 / (rm + h_m),
+            1.0 / ((rn + h_m) * self.c),
+            -1.0,
+        ))
+    }
+}
+
+/// The body of [`mechanize`]. The Earth quantities are evaluated at four
+/// latitudes per step (start, extrapolated mid-point, mid-point of the
+/// position update, mean of the end latitudes), all within ~1e-9 rad of
+/// each other: libm's sin and cos at the start latitude, the other three
+/// by [`LatTrig::near`], tan as sin / cos (1 sincos instead of 4 sincos and
+/// 4 tan per step; the same values to an ulp or two).
 #[inline(always)]
 fn mechanize_body(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
+    let dt = cur_imu.dt_s;
+    let mut cur = *prev;
+    cur.t_s = cur_imu.t_s;
+    let lat0 = prev.blh[0];
+    let tr0 = LatTrig::of(lat0);
+
+    // ---------------- velocity ----------------
+    let (rm, rn) = tr0.radii_m();
+    let wie_n = tr0.wie_n();
+    let wen_n = tr0.wen_n(prev.blh[2], &prev.vel_n, rm, rn);
+    let g_pre = tr0.gravity_mps2(prev.blh[2]);
+    let c_bn_pre = prev.c_bn();
+
+    // rotational and sculling motion
+    let d_vfb = cur_imu.dvel
+        + cur_imu.dtheta.cross(&cur_imu.dvel) / 2.0
+        + prev_imu.dtheta.cross(&cur_imu.dvel) / 12.0
+        + prev_imu.dvel.cross(&cur_imu.dtheta) / 12.0;
+
+    // specific-force velocity increment in n (first guess, at prev)
+    let half_wn = (wie_n + wen_n) * (dt / 2.0);
+    let cnn = Matrix3::identity() - skew(&half_wn);
+    let d_vfn = cnn * c_bn_pre * d_vfb;
+    let gl = Vector3::new(0.0, 0.0, g_pre);
+    let d_vgn = (gl - (2.0 * wie_n + wen_n).cross(&prev.vel_n)) * dt;
+    // extrapolated mid-point velocity and position
+    let midvel = prev.vel_n + (d_vfn + d_vgn) / 2.0;
+    let qnn = rotvec_to_quat(&half_wn);
+    let qee = rotvec_to_quat(&Vector3::new(0.0, 0.0, -earth::WGS84_WIE_RADPS * dt / 2.0));
+    let qne_pre = earth::qne(prev.blh[0], prev.blh[1]);
+    let qne = qee * qne_pre * qnn;
+    let mid_h = prev.blh[2] - midvel[2] * dt / 2.0;
+    let mid_lat = lat_from_qne(&qne);
+
+    // recompute at the mid-point
+    let tr = LatTrig::near(&tr0, lat0, mid_lat);
+    let (rm, rn) = tr.radii_m();
+    let wie_n = tr.wie_n();
+    let wen_n = tr.wen_n(mid_h, &midvel, rm, rn);
+    let half_wn = (wie_n + wen_n) * (dt / 2.0);
+    let cnn = Matrix3::identity() - skew(&half_wn);
+    let d_vfn = cnn * c_bn_pre * d_vfb;
+    let gl = Vector3::new(0.0, 0.0, tr.gravity_mps2(mid_h));
+    let d_vgn = (gl - (2.0 * wie_n + wen_n).cross(&midvel)) * dt;
+    cur.vel_n = prev.vel_n + d_vfn + d_vgn;
+
+    // ---------------- position ----------------
+    let midvel = (cur.vel_n + prev.vel_n) / 2.0;
+    let dri = tr0.dr_inv_matrix(prev.blh[2]);
+    let midpos = prev.blh + dri * midvel * (dt / 2.0);
+    let tr = LatTrig::near(&tr0, lat0, midpos[0]);
+    let (rm, rn) = tr.radii_m();
+    let wie_n = tr.wie_n();
+    let wen_n = tr.wen_n(midpos[2], &midvel, rm, rn);
+    let qnn = rotvec_to_quat(&((wie_n + wen_n) * dt));
+    let qee = rotvec_to_quat(&Vector3::new(0.0, 0.0, -earth::WGS84_WIE_RADPS * dt));
+    let qne_cur = UnitQuaternion::new_normalize((qee * qne_pre * qnn).into_inner());
+    let (lat, lon) = earth::latlon_from_qne(&qne_cur);
+    cur.blh = Vector3::new(lat, lon, prev.blh[2] - midvel[2] * dt);
+
+    // ---------------- attitude ----------------
+    // mid-point latitude: the mean of the end latitudes (the rhumb-line
+    // mid-point). The latitude of the q_ne half rotation (KF-GINS) differs by
+    // the great-circle term Δλ² sin φ cos φ / 8: below the rounding of φ at
+    // trolley speeds (test `mid_latitude_is_the_half_rotation_latitude`).
+    // Saves a rotation vector, a quaternion and two atan2 per sample.
+    let mlat = (prev.blh[0] + cur.blh[0]) / 2.0;
+    let mh = (cur.blh[2] + prev.blh[2]) / 2.0;
+    let tr = LatTrig::near(&tr0, lat0, mlat);
+    let (rm, rn) = tr.radii_m();
+    let wie_n = tr.wie_n();
+    let wen_n = tr.wen_n(mh, &midvel, rm, rn);
+    let qnn = rotvec_to_quat(&(-(wie_n + wen_n) * dt));
+    let rotvec = cur_imu.dtheta + prev_imu.dtheta.cross(&cur_imu.dtheta) / 12.0;
+    let qbb = rotvec_to_quat(&rotvec);
+    cur.q_bn = UnitQuaternion::new_normalize((qnn * prev.q_bn * qbb).into_inner());
+    cur
+}
+
+/// The mechanization with the Earth quantities of [`earth`] (libm sin,
+/// cos, tan at each of the four latitudes): the reference of the tests.
+#[cfg(test)]
+fn mechanize_reference(prev: &Pva, prev_imu: &ImuInc, cur_imu: &ImuInc) -> Pva {
     let dt = cur_imu.dt_s;
     let mut cur = *prev;
     cur.t_s = cur_imu.t_s;
@@ -221,6 +398,88 @@ mod tests {
             dt_s: dt,
             dtheta: w * dt,
             dvel: f * dt,
+        }
+    }
+
+    /// The Earth quantities of [`LatTrig`] are [`earth`]'s expressions: bit
+    /// for bit with libm's sin, cos (and tan for ω_en); tan as sin / cos and
+    /// the shifted series agree with libm to 2 ulp; shifts beyond the series'
+    /// range use libm.
+    #[test]
+    fn lat_trig_is_earth_and_libm() {
+        let ulp = |a: f64, b: f64| (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs();
+        for lat in [-1.4, -0.7, -1e-3, 0.0, 0.3, 0.5277, 1.0, 1.45] {
+            let tr = LatTrig::of(lat);
+            let (h, v) = (123.4, Vector3::new(3.0, -2.0, 0.1));
+            assert_eq!(tr.radii_m(), earth::radii_m(lat));
+            assert_eq!(tr.wie_n(), earth::wie_n(lat));
+            assert_eq!(
+                tr.gravity_mps2(h).to_bits(),
+                earth::gravity_mps2(lat, h).to_bits()
+            );
+            let blh = Vector3::new(lat, 2.0, h);
+            assert_eq!(tr.dr_inv_matrix(h), earth::dr_inv_matrix(&blh));
+            let (rm, rn) = earth::radii_m(lat);
+            let libm_tan = LatTrig { t: lat.tan(), ..tr };
+            assert_eq!(
+                libm_tan.wen_n(h, &v, rm, rn),
+                earth::wen_n(lat, h, &v, rm, rn)
+            );
+            assert!(ulp(tr.t, lat.tan()) <= 2 || (tr.t - lat.tan()).abs() < 1e-300);
+            for d in [-1e-6, -3e-7, -2.3e-9, -1e-12, 0.0, 5e-10, 4e-7, 1e-6] {
+                let n = LatTrig::near(&tr, lat, lat + d);
+                let (s, c) = (lat + d).sin_cos();
+                assert!(
+                    ulp(n.s, s) <= 2 || (n.s - s).abs() <= 2.0 * f64::EPSILON * 1e-3,
+                    "{lat} {d}"
+                );
+                assert!(ulp(n.c, c) <= 2, "{lat} {d}: {} {c}", n.c);
+            }
+            // beyond the series: libm
+            let far = LatTrig::near(&tr, lat, lat + 2e-6);
+            assert_eq!(far.s.to_bits(), (lat + 2e-6).sin().to_bits());
+            assert_eq!(far.c.to_bits(), (lat + 2e-6).cos().to_bits());
+        }
+    }
+
+    /// One mechanization step with the shifted trigonometry against the
+    /// reference (libm at every latitude) from the same state: the same
+    /// values to the rounding of the state, at trolley and at aircraft
+    /// speeds, over a manoeuvring run.
+    #[test]
+    fn mechanize_matches_the_libm_reference() {
+        for (v, dt) in [(3.0, 0.005), (250.0, 0.01)] {
+            let mut p = Pva {
+                t_s: 0.0,
+                blh: Vector3::new(0.53, 1.99, 30.0),
+                vel_n: Vector3::new(v, -0.3 * v, 0.02),
+                q_bn: euler_to_quat(&Vector3::new(0.01, -0.02, 0.7)),
+            };
+            let mut prev = ImuInc::default();
+            let (mut worst_lat, mut worst_v, mut worst_q) = (0.0f64, 0.0f64, 0.0f64);
+            for k in 1..2000 {
+                let t = k as f64 * dt;
+                let cur = ImuInc {
+                    t_s: t,
+                    dt_s: dt,
+                    dtheta: Vector3::new(1e-3 * t.sin(), -2e-4, 3e-3 * (0.5 * t).cos()) * dt,
+                    dvel: Vector3::new(0.3 * t.cos(), 0.1, -9.8) * dt,
+                };
+                let a = mechanize(&p, &prev, &cur);
+                let b = mechanize_reference(&p, &prev, &cur);
+                worst_lat =
+                    worst_lat.max((a.blh[0] - b.blh[0]).abs().max((a.blh[1] - b.blh[1]).abs()));
+                worst_v = worst_v.max((a.vel_n - b.vel_n).amax());
+                worst_q = worst_q.max((a.q_bn.coords - b.q_bn.coords).amax());
+                assert!((a.blh[2] - b.blh[2]).abs() <= 1e-12, "{k}");
+                p = a;
+                prev = cur;
+            }
+            // rounding: a few ulp of the latitude (1.1e-16 at 0.5 rad), of
+            // the velocity and of the quaternion
+            assert!(worst_lat <= 1e-15, "{v}: {worst_lat:e}");
+            assert!(worst_v <= 1e-13 * v.max(1.0), "{v}: {worst_v:e}");
+            assert!(worst_q <= 1e-15, "{v}: {worst_q:e}");
         }
     }
 
