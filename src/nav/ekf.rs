@@ -59,6 +59,14 @@ fn add3(m: &mut ErrMat, r: usize, c: usize, b: &Matrix3<f64>) {
 /// `insPropagation`, element by element).
 pub fn f_slow(pva: &Pva) -> ErrMat {
     let mut f = ErrMat::zeros();
+    f_slow_into(pva, &mut f);
+    f
+}
+
+/// [`f_slow`] written into `f` (every element: zeros where F_slow has none;
+/// no 3.5 kB return copy per covariance epoch).
+pub fn f_slow_into(pva: &Pva, f: &mut ErrMat) {
+    f.fill(0.0);
     let lat = pva.blh[0];
     let h = pva.blh[2];
     let v = &pva.vel_n;
@@ -77,8 +85,8 @@ pub fn f_slow(pva: &Pva) -> ErrMat {
     t[(1, 0)] = v[1] * tlat / rnh;
     t[(1, 1)] = -(v[2] + v[0] * tlat) / rnh;
     t[(1, 2)] = v[1] / rnh;
-    set3(&mut f, P_ID, P_ID, &t);
-    set3(&mut f, P_ID, V_ID, &Matrix3::identity());
+    set3(f, P_ID, P_ID, &t);
+    set3(f, P_ID, V_ID, &Matrix3::identity());
 
     // δv rows
     let mut t = Matrix3::zeros();
@@ -90,7 +98,7 @@ pub fn f_slow(pva: &Pva) -> ErrMat {
     t[(2, 0)] = 2.0 * w * v[1] * slat / rmh;
     t[(2, 2)] =
         -v[1] * v[1] / (rnh * rnh) - v[0] * v[0] / (rmh * rmh) + 2.0 * g / ((rm * rn).sqrt() + h);
-    set3(&mut f, V_ID, P_ID, &t);
+    set3(f, V_ID, P_ID, &t);
     let mut t = Matrix3::zeros();
     t[(0, 0)] = v[2] / rmh;
     t[(0, 1)] = -2.0 * (w * slat + v[1] * tlat / rnh);
@@ -100,7 +108,7 @@ pub fn f_slow(pva: &Pva) -> ErrMat {
     t[(1, 2)] = 2.0 * w * clat + v[1] / rnh;
     t[(2, 0)] = -2.0 * v[0] / rmh;
     t[(2, 1)] = -2.0 * (w * clat + v[1] / rnh);
-    set3(&mut f, V_ID, V_ID, &t);
+    set3(f, V_ID, V_ID, &t);
 
     // φ rows
     let mut t = Matrix3::zeros();
@@ -109,15 +117,14 @@ pub fn f_slow(pva: &Pva) -> ErrMat {
     t[(1, 2)] = -v[0] / (rmh * rmh);
     t[(2, 0)] = -w * clat / rmh - v[1] / (rmh * rnh * clat * clat);
     t[(2, 2)] = -v[1] * tlat / (rnh * rnh);
-    set3(&mut f, PHI_ID, P_ID, &t);
+    set3(f, PHI_ID, P_ID, &t);
     let mut t = Matrix3::zeros();
     t[(0, 1)] = 1.0 / rnh;
     t[(1, 0)] = -1.0 / rmh;
     t[(2, 1)] = -tlat / rnh;
-    set3(&mut f, PHI_ID, V_ID, &t);
+    set3(f, PHI_ID, V_ID, &t);
     let win = earth::wie_n(lat) + earth::wen_n(lat, h, v, rm, rn);
-    set3(&mut f, PHI_ID, PHI_ID, &(-skew(&win)));
-    f
+    set3(f, PHI_ID, PHI_ID, &(-skew(&win)));
 }
 
 /// Per-interval accumulator of the IMU-rate terms of F·Δt and of G Q_c Gᵀ Δt.
@@ -957,6 +964,16 @@ mod tests {
             "{}",
             (dense - fast).amax()
         );
+    }
+
+    /// `f_slow_into` overwrites every element (a used matrix gives f_slow's bits).
+    #[test]
+    fn f_slow_into_overwrites_every_element() {
+        let pva = truth0().pva;
+        let mut f = ErrMat::from_element(f64::NAN);
+        f_slow_into(&pva, &mut f);
+        assert_eq!(f.map(f64::to_bits), f_slow(&pva).map(f64::to_bits));
+        assert_eq!(f[(BG_ID, BG_ID)], 0.0);
     }
 
     /// The navigation rows of x + Ax + A(Ax)/2 from the per-epoch cached

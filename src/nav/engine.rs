@@ -164,12 +164,20 @@ impl MechCore {
     /// [`MechCore::step`]; `euler = false` leaves `att_rpy_rad` at 0 (the
     /// filter reads `q_nb` only: [`Engine`] uses it, the mech stage does not).
     pub fn step_with(&mut self, raw: &ImuSample, euler: bool) -> Option<NavState> {
+        let mut m = NavState::default();
+        self.step_into(raw, euler, &mut m).then_some(m)
+    }
+
+    /// [`MechCore::step_with`] into a caller-held state (no copy of the
+    /// 272-byte message per sample); false (and `out` untouched) when the
+    /// sample is skipped.
+    pub fn step_into(&mut self, raw: &ImuSample, euler: bool, out: &mut NavState) -> bool {
         let t = raw.header.t_s;
         let mut flags = 0;
         let cur = if !self.started {
             if t < self.start_t_s - 1e-9 || !t.is_finite() {
                 self.skipped_before_start += 1;
-                return None;
+                return false;
             }
             if let Some((dur, mut acc)) = self.static_align.take() {
                 let raw_inc = ImuInc {
@@ -183,7 +191,7 @@ impl MechCore {
                 if acc.t_s + 1e-9 < dur {
                     self.static_align = Some((dur, acc));
                     self.skipped_before_start += 1;
-                    return None;
+                    return false;
                 }
                 let (w, f) = acc.mean().unwrap_or((Vector3::zeros(), Vector3::zeros()));
                 let att = crate::nav::align::static_alignment(&f, &w);
@@ -212,7 +220,7 @@ impl MechCore {
             let dt = t - self.nominal.pva.t_s;
             if !(dt > 0.0) || !dt.is_finite() {
                 self.dropped_nonincreasing += 1;
-                return None;
+                return false;
             }
             if raw.dt_s > 0.0 && dt > 1.5 * raw.dt_s {
                 self.gaps += 1;
@@ -231,11 +239,12 @@ impl MechCore {
             self.prev_inc = c;
             c
         };
-        let mut m = if euler {
+        *out = if euler {
             to_nav_msg(&self.nominal.pva, raw.header.sync)
         } else {
             crate::nav::state::to_nav_msg_without_euler(&self.nominal.pva, raw.header.sync)
         };
+        let m = out;
         m.header.flags = flags;
         if cur.dt_s > 0.0 {
             for i in 0..3 {
@@ -245,7 +254,7 @@ impl MechCore {
         }
         m.dist_m = self.dist_m;
         m.status = msg::nav_status::ALIGNED;
-        Some(m)
+        true
     }
 
     /// Feedback into the state at the last sample.
@@ -542,7 +551,7 @@ impl FilterCore {
             self.c_prev = pva_k.c_bn();
             self.prev_inc = dt_rates(0.0);
             self.acc = PropAccum::new(pva_k);
-            self.fslow = ekf::f_slow(&pva_k);
+            ekf::f_slow_into(&pva_k, &mut self.fslow);
             self.out_cache.valid = false;
             self.last_epoch_t = t_k;
             self.last_aux_t = t_k;
@@ -775,7 +784,7 @@ impl FilterCore {
 
     fn start_interval(&mut self, pva: &Pva) {
         self.acc = PropAccum::new(*pva);
-        self.fslow = ekf::f_slow(pva);
+        ekf::f_slow_into(pva, &mut self.fslow);
         self.out_cache.valid = false;
         self.last_epoch_t = pva.t_s;
         self.last_epoch_k = self.sample_idx;
@@ -1066,6 +1075,8 @@ pub struct Engine {
     track: Option<crate::nav::align::TrackAligner>,
     /// The filter's result of the current sample (reused, not returned).
     step: StepResult,
+    /// nav.ins of the current sample (reused).
+    nav: NavState,
 }
 
 impl Engine {
@@ -1093,6 +1104,7 @@ impl Engine {
             filter: FilterCore::new(cfg)?,
             track,
             step: StepResult::none(),
+            nav: NavState::default(),
         })
     }
 
@@ -1125,10 +1137,10 @@ impl Engine {
             tr.add_imu(imu);
             return Ok(());
         }
-        let Some(nav) = self.mech.step_with(imu, false) else {
+        if !self.mech.step_into(imu, false, &mut self.nav) {
             return Ok(());
-        };
-        self.filter.step_nav_into(&nav, sink, &mut self.step)?;
+        }
+        self.filter.step_nav_into(&self.nav, sink, &mut self.step)?;
         for dx in self.step.corrections() {
             self.mech.apply(dx);
         }
