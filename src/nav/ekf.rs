@@ -66,7 +66,7 @@ pub fn f_slow(pva: &Pva) -> ErrMat {
 /// [`f_slow`] written into `f` (every element: zeros where F_slow has none;
 /// no 3.5 kB return copy per covariance epoch).
 pub fn f_slow_into(pva: &Pva, f: &mut ErrMat) {
-    f.fill(0.0);
+    f.as_mut_slice().fill(0.0);
     let lat = pva.blh[0];
     let h = pva.blh[2];
     let v = &pva.vel_n;
