@@ -24,7 +24,7 @@
 //!
 //! usage: nav_eval CONFIG.yaml [CONFIG.yaml ...] [--mode gnss_ins|nhc] [--truth truth.nav]
 //!                 [--out FILE.nav] [--cov-every N] [--feedback slotted|immediate] [--no-odo]
-//!                 [--skip-s 60] [--nhcstd MPS|LAT,VERT] [--nhcrate HZ] [--gnsscorrtime S]
+//!                 [--skip-s 60] [--nhcstd MPS|LAT,VERT] [--nhcrate HZ] [--nhcwindow M] [--nhcplay LAT,VERT] [--gnsscorrtime S]
 //!                 [--gnsscorrmodel cross_track|adaptive] [--gnsscorrfrac C]
 //!                 [--odoscalestd PPM] [--smooth] [--nees]
 //!
@@ -387,6 +387,21 @@ fn run_one(
             [a, b] => [a, b],
             _ => anyhow::bail!("--nhcstd: m/s, or LAT,VERT m/s"),
         };
+    }
+    if let Some(v) = arg(&args, "--nhcplay") {
+        let x: Vec<f64> = v
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .context("--nhcplay: m, or LAT,VERT m")?;
+        cfg.nhc_play_m = match x.as_slice() {
+            [a] => [*a, *a],
+            [a, b] => [*a, *b],
+            _ => anyhow::bail!("--nhcplay: m, or LAT,VERT m"),
+        };
+    }
+    if let Some(v) = arg(&args, "--nhcwindow") {
+        cfg.nhc_window_m = v.parse().context("--nhcwindow: m")?;
     }
     if let Some(v) = arg(&args, "--nhcrate") {
         cfg.nhc_rate_hz = v.parse().context("--nhcrate: Hz")?;

@@ -367,6 +367,10 @@ pub struct FilterCore {
     last_epoch_t: f64,
     pub stats: FilterStats,
     dist_m: f64,
+    /// Open NHC averaging window (`nhc_window_m` > 0).
+    nhc_win: nhc::NhcWindow,
+    /// G of the wheel play's leak (nhc::play_leak_factor), last NHC update.
+    play_g: SMatrix<f64, N, 2>,
 }
 
 /// What the owner of the mainline nominal must apply at the current sample:
@@ -438,6 +442,8 @@ impl FilterCore {
             last_epoch_t: 0.0,
             stats: FilterStats::default(),
             dist_m: 0.0,
+            nhc_win: nhc::NhcWindow::default(),
+            play_g: SMatrix::zeros(),
         })
     }
 
@@ -676,6 +682,7 @@ impl FilterCore {
             FeedbackMode::Immediate => {
                 if self.ekf.x.iter().any(|v| *v != 0.0) {
                     fed = self.ekf.x;
+                    self.nhc_win.correct(&fed);
                     self.ekf.x = ErrState::zeros();
                     self.nominal = apply_error_state(&self.nominal, &fed);
                     result.push(&fed);
@@ -694,6 +701,7 @@ impl FilterCore {
                     self.ekf.x -= dx;
                     fed += dx;
                     self.nominal = apply_error_state(&self.nominal, &dx);
+                    self.nhc_win.correct(&dx);
                     result.push(&dx);
                     st.pop();
                 }
@@ -748,9 +756,16 @@ impl FilterCore {
     fn predict(&mut self) {
         let (phi, qd) = ekf::transition_with_fslow(&self.acc, &self.cfg, &self.fslow);
         self.ekf.predict(&phi, &qd);
+        self.nhc_win.transport(&phi);
         let e = &mut *self.ep;
         e.x_minus.copy_from_slice(self.ekf.x.as_slice());
         e.p_minus.copy_from_slice(self.ekf.p.as_slice());
+        if self.cfg.nhc_play_m != [0.0; 2] {
+            // the consider term propagates with the error: P⁻ + (ΦG)(ΦG)ᵀ, so
+            // that the published P⁻ = Φ P⁺ Φᵀ + Q holds (the smoother needs it)
+            self.play_g = phi * self.play_g;
+            nhc::add_play_leak(&mut e.p_minus, &self.play_g);
+        }
         e.phi.copy_from_slice(phi.as_slice());
     }
 
@@ -759,6 +774,9 @@ impl FilterCore {
         let e = &mut *self.ep;
         e.x_plus.copy_from_slice(self.ekf.x.as_slice());
         e.p_plus.copy_from_slice(self.ekf.p.as_slice());
+        if self.cfg.nhc_play_m != [0.0; 2] {
+            nhc::add_play_leak(&mut e.p_plus, &self.play_g);
+        }
     }
 
     /// Φ_pred(D)·x with F̄ = A/T of the interval just closed (slotted feedback).
@@ -887,6 +905,8 @@ impl FilterCore {
         // the nominal at this epoch carries the error x⁻; the linearisation is at the nominal
         let speed = nom.pva.vel_n.norm();
         if self.cfg.zupt_enabled && still && speed < self.cfg.zupt_speed_max_mps {
+            // a standstill closes an open NHC window (what it holds is used)
+            self.apply_nhc_window();
             let lin = zupt::zupt(&nom.pva, self.cfg.zupt_std_mps);
             if self.apply_update(&lin, kind::ZUPT, false) {
                 self.epoch_status |= msg::nav_status::ZUPT_UPDATED;
@@ -903,8 +923,28 @@ impl FilterCore {
                 &self.wheel_lever,
                 &self.cfg.nhc_std_mps,
             );
-            if self.apply_update(&lin, kind::NHC, false) {
-                self.epoch_status |= msg::nav_status::NHC_UPDATED;
+            if self.cfg.nhc_window_m > 0.0 {
+                // averaged over the window (nhc::NhcWindow), applied at its end
+                let t = nom.pva.t_s;
+                self.nhc_win.add(&lin, t, self.dist_m);
+                if (self.dist_m - self.nhc_win.d0_m).abs() >= self.cfg.nhc_window_m
+                    || t - self.nhc_win.t0_s >= crate::nav::config::NHC_WINDOW_MAX_S
+                {
+                    self.apply_nhc_window();
+                }
+            } else {
+                if self.cfg.nhc_play_m != [0.0; 2] {
+                    self.play_g = nhc::play_leak_factor(
+                        &self.ekf.p,
+                        &lin.h,
+                        &lin.r,
+                        self.cfg.nhc_rate_hz,
+                        &self.cfg.nhc_play_m,
+                    );
+                }
+                if self.apply_update(&lin, kind::NHC, false) {
+                    self.epoch_status |= msg::nav_status::NHC_UPDATED;
+                }
             }
         }
         if self.cfg.odo_enabled && self.odo_dt_s > 0.0 {
@@ -933,6 +973,18 @@ impl FilterCore {
         }
         self.odo_dist_m = 0.0;
         self.odo_dt_s = 0.0;
+    }
+
+    /// Apply the open NHC window as one averaged measurement (nothing if closed).
+    fn apply_nhc_window(&mut self) {
+        if !self.nhc_win.is_open() {
+            return;
+        }
+        let q = Vector3::from(self.cfg.vrw_mps_sqrt_s).map(|x| x * x);
+        let lin = self.nhc_win.take(&q);
+        if self.apply_update(&lin, kind::NHC, false) {
+            self.epoch_status |= msg::nav_status::NHC_UPDATED;
+        }
     }
 
     /// The rest of the epoch message ([`Self::predict`] wrote x⁻, P⁻, Φ and
