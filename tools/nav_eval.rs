@@ -24,9 +24,14 @@
 //!
 //! usage: nav_eval CONFIG.yaml [CONFIG.yaml ...] [--mode gnss_ins|nhc] [--truth truth.nav]
 //!                 [--out FILE.nav] [--cov-every N] [--feedback slotted|immediate] [--no-odo]
-//!                 [--skip-s 60] [--nhcstd MPS|LAT,VERT] [--nhcrate HZ] [--nhcwindow M] [--nhcplay LAT,VERT] [--gnsscorrtime S]
+//!                 [--skip-s 60] [--nhcstd MPS|LAT,VERT] [--nhcrate HZ] [--gnsscorrtime S]
 //!                 [--gnsscorrmodel cross_track|adaptive] [--gnsscorrfrac C]
-//!                 [--odoscalestd PPM] [--smooth] [--nees]
+//!                 [--odoscalestd PPM] [--smooth] [--nees] [--nhcplay LAT,VERT]
+//!
+//! `--nhcplay LAT,VERT` (m, NHC mode) sets the filter's `nhcplay` (the rms
+//! displacement of the wheel point relative to the rail behind the NHC's
+//! violation): the filter then publishes P⁺ with the play's leak
+//! K_c Σ_D K_cᵀ (`nav::updates::nhc::PlayConsider`).
 //!
 //! `--nees` also prints the NEES per body axis (forward, right, down; 1 dof
 //! each, e_i²/P_ii in the body frame) of position and velocity, which shows
@@ -44,6 +49,7 @@ use railnav::nav::earth;
 use railnav::nav::engine::{Engine, FilterSink};
 use railnav::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
 use railnav::nav::updates::gate::chi2_quantile;
+use railnav::nav::updates::nhc;
 
 struct Writer {
     w: NavWriter,
@@ -388,21 +394,6 @@ fn run_one(
             _ => anyhow::bail!("--nhcstd: m/s, or LAT,VERT m/s"),
         };
     }
-    if let Some(v) = arg(&args, "--nhcplay") {
-        let x: Vec<f64> = v
-            .split(',')
-            .map(|s| s.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .context("--nhcplay: m, or LAT,VERT m")?;
-        cfg.nhc_play_m = match x.as_slice() {
-            [a] => [*a, *a],
-            [a, b] => [*a, *b],
-            _ => anyhow::bail!("--nhcplay: m, or LAT,VERT m"),
-        };
-    }
-    if let Some(v) = arg(&args, "--nhcwindow") {
-        cfg.nhc_window_m = v.parse().context("--nhcwindow: m")?;
-    }
     if let Some(v) = arg(&args, "--nhcrate") {
         cfg.nhc_rate_hz = v.parse().context("--nhcrate: Hz")?;
     }
@@ -451,6 +442,18 @@ fn run_one(
         .map(PathBuf::from)
         .unwrap_or_else(|| base.join(format!("railnav_filter_{mode_name}.nav")));
 
+    if let Some(v) = arg(&args, "--nhcplay") {
+        let x: Vec<f64> = v
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .context("--nhcplay: m, or LAT,VERT m")?;
+        cfg.nhc_play_m = match x.as_slice() {
+            [a] => [*a, *a],
+            [a, b] => [*a, *b],
+            _ => anyhow::bail!("--nhcplay: m, or LAT,VERT m"),
+        };
+    }
     let mut engine = Engine::new(&cfg)?;
     let smooth = args.iter().any(|a| a == "--smooth");
     let sm_path = out_path.with_extension("smoothed.nav");
@@ -468,6 +471,7 @@ fn run_one(
                 4000.0,
                 false,
             )
+            .with_play_consider(nhc::PlayConsider::from_config(&cfg))
         }),
         smoothed: Vec::new(),
         nees: args.iter().any(|a| a == "--nees").then(Vec::new),

@@ -38,7 +38,7 @@
 //! | `installangle` | [roll, pitch, yaw] deg, IMU to trolley frame | [0, 0, 0] |
 //! | `nhcstd` | [lateral, vertical] m/s (one number: both) | [0.001, 0.0005] (see docs/nav.md, "NHC noise") |
 //! | `nhcrate` | Hz (NHC update rate) | 20 |
-//! | `nhcwindow` | m of track: NHC samples averaged over this distance and applied once (0 = each sample on its own; docs/nav.md, "NHC noise") | 0 |
+//! | `nhcplay` | [lateral, vertical] m (one number: both): rms displacement of the wheel point relative to the rail behind the NHC's violation (play, rocking); NHC mode adds its leak to the published P⁺ (a consider term the smoother takes off; docs/nav.md, "Consistency") | [0, 0] (not modelled) |
 //! | `nhcdeweight` | true \| false: an NHC innovation beyond the χ² gate is applied with R inflated to the gate (true) or rejected (false) | true |
 //! | `odopath` | path of an odometer file `t, ddist m, speed m/s` (empty = none) | none |
 //! | `odostd` | m/s (checked > 0 only with an `odopath`) | 0.05 |
@@ -186,8 +186,8 @@ pub struct Config {
     pub nhc_std_mps: [f64; 2],
     /// NHC update rate, Hz.
     pub nhc_rate_hz: f64,
-    /// NHC averaging window, m (0 = off).
-    pub nhc_window_m: f64,
+    /// Wheel play displacement rms [lateral, vertical], m (0 = not modelled).
+    pub nhc_play_m: [f64; 2],
     /// NHC beyond the gate: de-weight (true) or reject (false).
     pub nhc_deweight: bool,
     /// Odometer speed noise std, m/s.
@@ -283,7 +283,7 @@ pub const TOML_KEYS: &[(&str, &str)] = &[
     ("mode", "aiding.mode"),
     ("nhcstd", "aiding.nhc_std_mps"),
     ("nhcrate", "aiding.nhc_rate_hz"),
-    ("nhcwindow", "aiding.nhc_window_m"),
+    ("nhcplay", "aiding.nhc_play_m"),
     ("nhcdeweight", "aiding.nhc_deweight"),
     ("odostd", "aiding.odo_std_mps"),
     ("gnssvel", "aiding.gnss_vel"),
@@ -673,7 +673,7 @@ impl Config {
         );
         let _ = writeln!(
             s,
-            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_window_m = {:?}\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}\ngnss_corr_time_s = {:?}\ngnss_corr_model = \"{}\"\ngnss_corr_frac = {:?}\nodo_scale_std_ppm = {:?}",
+            "\n[aiding]\nmode = \"{}\"\ninstall_angle_deg = {}\nnhc_std_mps = [{:?}, {:?}]\nnhc_rate_hz = {:?}\nnhc_play_m = [{:?}, {:?}]\nnhc_deweight = {}\nodo_std_mps = {:?}\ngnss_vel = {}\ngnss_corr_time_s = {:?}\ngnss_corr_model = \"{}\"\ngnss_corr_frac = {:?}\nodo_scale_std_ppm = {:?}",
             match self.mode {
                 Mode::GnssIns => "gnss_ins",
                 Mode::Nhc => "nhc",
@@ -682,7 +682,8 @@ impl Config {
             self.nhc_std_mps[0],
             self.nhc_std_mps[1],
             self.nhc_rate_hz,
-            self.nhc_window_m,
+            self.nhc_play_m[0],
+            self.nhc_play_m[1],
             self.nhc_deweight,
             self.odo_std_mps,
             self.gnss_vel,
@@ -1045,13 +1046,19 @@ impl<'a> Doc<'a> {
         }
         let gnss_vel = self.boolean("gnssvel")?.unwrap_or(false);
         let nhc_deweight = self.boolean("nhcdeweight")?.unwrap_or(true);
-        let nhc_window_m = self
-            .num("nhcwindow", "m")?
-            .unwrap_or(crate::nav::config::DEFAULT_NHC_WINDOW_M);
-        if !(nhc_window_m >= 0.0 && nhc_window_m.is_finite()) {
+        let nhc_play_m = match self.get("nhcplay") {
+            Some(v) if v.is_number() => {
+                let x = self.f64_of("nhcplay", v)?;
+                [x, x]
+            }
+            _ => self
+                .vec::<2>("nhcplay", "[lateral, vertical] m (or one number for both)")?
+                .unwrap_or([0.0; 2]),
+        };
+        if !nhc_play_m.iter().all(|v| v.is_finite() && *v >= 0.0) {
             return Err(self.err(
-                "nhcwindow",
-                format!("must be >= 0 m (0 = off), got {nhc_window_m}"),
+                "nhcplay",
+                format!("must be >= 0 m (0 = not modelled), got {nhc_play_m:?}"),
             ));
         }
         let gnss_corr_time_s = self
@@ -1156,7 +1163,7 @@ impl<'a> Doc<'a> {
             install_angle_rad,
             nhc_std_mps,
             nhc_rate_hz,
-            nhc_window_m,
+            nhc_play_m,
             nhc_deweight,
             odo_std_mps,
             gnss_vel,
@@ -1218,7 +1225,7 @@ impl Config {
             install_angle_rad: self.install_angle_rad,
             nhc_std_mps: self.nhc_std_mps,
             nhc_rate_hz: self.nhc_rate_hz,
-            nhc_window_m: self.nhc_window_m,
+            nhc_play_m: self.nhc_play_m,
             nhc_deweight: self.nhc_deweight,
             odo_enabled: self.odo_path.is_some(),
             odo_std_mps: if self.odo_path.is_some() {

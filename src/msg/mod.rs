@@ -151,6 +151,9 @@ pub mod nav_status {
     pub const ZUPT_UPDATED: u32 = 1 << 4;
     pub const CORRECTED: u32 = 1 << 5;
     pub const SMOOTHED: u32 = 1 << 6;
+    /// P⁺ carries the wheel play's consider term (`nhcplay`,
+    /// `nav::updates::nhc::PlayConsider`); the smoother takes it off.
+    pub const PLAY_CONSIDER: u32 = 1 << 7;
 }
 
 /// Navigation state of the IMU centre (nav.ins, nav.filter).

@@ -151,11 +151,6 @@ pub const DEFAULT_GNSS_CORR_FRAC: f64 = 0.5;
 pub const DEFAULT_ODO_SCALE_STD: f64 = 1.0e-3;
 /// Default NHC update rate, Hz (`nhcrate`).
 pub const DEFAULT_NHC_RATE_HZ: f64 = 20.0;
-/// Default NHC averaging window, m of track (`nhcwindow`; 0 = every sample
-/// on its own). See `nav::updates::nhc::NhcWindow`.
-pub const DEFAULT_NHC_WINDOW_M: f64 = 0.0;
-/// Longest NHC window in time, s (slow running: the window closes after this).
-pub const NHC_WINDOW_MAX_S: f64 = 10.0;
 
 /// All filter settings (SI).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -190,12 +185,10 @@ pub struct FilterConfig {
     pub nhc_std_mps: [f64; 2],
     /// NHC update rate, Hz (applied at covariance epochs).
     pub nhc_rate_hz: f64,
-    /// NHC samples averaged over this much track, m (0 = off).
-    pub nhc_window_m: f64,
-    /// RMS displacement of the wheel point relative to the rail that makes
-    /// the NHC's violation [lateral, vertical], m (`nhcplay`; 0 = none): its
-    /// leak into the error is added to the published covariance
-    /// (`nav::updates::nhc::play_leak_factor`).
+    /// RMS displacement of the wheel point relative to the rail behind the
+    /// NHC's violation [lateral, vertical], m (`nhcplay`; 0 = not modelled):
+    /// its leak into the error is added to the published P⁺ as a consider
+    /// term (`nav::updates::nhc::PlayConsider`).
     pub nhc_play_m: [f64; 2],
     /// NHC innovations beyond the χ² gate are applied with R inflated until
     /// their NIS equals the gate (Huber-style), instead of being rejected.
@@ -267,7 +260,6 @@ impl Default for FilterConfig {
             install_angle_rad: [0.0; 3],
             nhc_std_mps: DEFAULT_NHC_STD_MPS,
             nhc_rate_hz: DEFAULT_NHC_RATE_HZ,
-            nhc_window_m: DEFAULT_NHC_WINDOW_M,
             nhc_play_m: [0.0; 2],
             nhc_deweight: true,
             odo_enabled: true,
@@ -331,7 +323,6 @@ impl FilterConfig {
         pos("nhc_std_mps[0]", self.nhc_std_mps[0])?;
         pos("nhc_std_mps[1]", self.nhc_std_mps[1])?;
         pos("nhc_rate_hz", self.nhc_rate_hz)?;
-        nonneg("nhc_window_m", &[self.nhc_window_m])?;
         nonneg("nhc_play_m", &self.nhc_play_m)?;
         pos("odo_std_mps", self.odo_std_mps)?;
         nonneg("gnss_corr_time_s", &[self.gnss_corr_time_s])?;

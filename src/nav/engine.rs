@@ -367,10 +367,8 @@ pub struct FilterCore {
     last_epoch_t: f64,
     pub stats: FilterStats,
     dist_m: f64,
-    /// Open NHC averaging window (`nhc_window_m` > 0).
-    nhc_win: nhc::NhcWindow,
-    /// G of the wheel play's leak (nhc::play_leak_factor), last NHC update.
-    play_g: SMatrix<f64, N, 2>,
+    /// The play-leak consider term of the published P⁺ (`nhc_play_m`).
+    play: Option<nhc::PlayConsider>,
 }
 
 /// What the owner of the mainline nominal must apply at the current sample:
@@ -442,8 +440,7 @@ impl FilterCore {
             last_epoch_t: 0.0,
             stats: FilterStats::default(),
             dist_m: 0.0,
-            nhc_win: nhc::NhcWindow::default(),
-            play_g: SMatrix::zeros(),
+            play: nhc::PlayConsider::from_config(cfg),
         })
     }
 
@@ -682,7 +679,6 @@ impl FilterCore {
             FeedbackMode::Immediate => {
                 if self.ekf.x.iter().any(|v| *v != 0.0) {
                     fed = self.ekf.x;
-                    self.nhc_win.correct(&fed);
                     self.ekf.x = ErrState::zeros();
                     self.nominal = apply_error_state(&self.nominal, &fed);
                     result.push(&fed);
@@ -701,7 +697,6 @@ impl FilterCore {
                     self.ekf.x -= dx;
                     fed += dx;
                     self.nominal = apply_error_state(&self.nominal, &dx);
-                    self.nhc_win.correct(&dx);
                     result.push(&dx);
                     st.pop();
                 }
@@ -756,16 +751,9 @@ impl FilterCore {
     fn predict(&mut self) {
         let (phi, qd) = ekf::transition_with_fslow(&self.acc, &self.cfg, &self.fslow);
         self.ekf.predict(&phi, &qd);
-        self.nhc_win.transport(&phi);
         let e = &mut *self.ep;
         e.x_minus.copy_from_slice(self.ekf.x.as_slice());
         e.p_minus.copy_from_slice(self.ekf.p.as_slice());
-        if self.cfg.nhc_play_m != [0.0; 2] {
-            // the consider term propagates with the error: P⁻ + (ΦG)(ΦG)ᵀ, so
-            // that the published P⁻ = Φ P⁺ Φᵀ + Q holds (the smoother needs it)
-            self.play_g = phi * self.play_g;
-            nhc::add_play_leak(&mut e.p_minus, &self.play_g);
-        }
         e.phi.copy_from_slice(phi.as_slice());
     }
 
@@ -774,9 +762,6 @@ impl FilterCore {
         let e = &mut *self.ep;
         e.x_plus.copy_from_slice(self.ekf.x.as_slice());
         e.p_plus.copy_from_slice(self.ekf.p.as_slice());
-        if self.cfg.nhc_play_m != [0.0; 2] {
-            nhc::add_play_leak(&mut e.p_plus, &self.play_g);
-        }
     }
 
     /// Φ_pred(D)·x with F̄ = A/T of the interval just closed (slotted feedback).
@@ -905,8 +890,6 @@ impl FilterCore {
         // the nominal at this epoch carries the error x⁻; the linearisation is at the nominal
         let speed = nom.pva.vel_n.norm();
         if self.cfg.zupt_enabled && still && speed < self.cfg.zupt_speed_max_mps {
-            // a standstill closes an open NHC window (what it holds is used)
-            self.apply_nhc_window();
             let lin = zupt::zupt(&nom.pva, self.cfg.zupt_std_mps);
             if self.apply_update(&lin, kind::ZUPT, false) {
                 self.epoch_status |= msg::nav_status::ZUPT_UPDATED;
@@ -923,28 +906,8 @@ impl FilterCore {
                 &self.wheel_lever,
                 &self.cfg.nhc_std_mps,
             );
-            if self.cfg.nhc_window_m > 0.0 {
-                // averaged over the window (nhc::NhcWindow), applied at its end
-                let t = nom.pva.t_s;
-                self.nhc_win.add(&lin, t, self.dist_m);
-                if (self.dist_m - self.nhc_win.d0_m).abs() >= self.cfg.nhc_window_m
-                    || t - self.nhc_win.t0_s >= crate::nav::config::NHC_WINDOW_MAX_S
-                {
-                    self.apply_nhc_window();
-                }
-            } else {
-                if self.cfg.nhc_play_m != [0.0; 2] {
-                    self.play_g = nhc::play_leak_factor(
-                        &self.ekf.p,
-                        &lin.h,
-                        &lin.r,
-                        self.cfg.nhc_rate_hz,
-                        &self.cfg.nhc_play_m,
-                    );
-                }
-                if self.apply_update(&lin, kind::NHC, false) {
-                    self.epoch_status |= msg::nav_status::NHC_UPDATED;
-                }
+            if self.apply_update(&lin, kind::NHC, false) {
+                self.epoch_status |= msg::nav_status::NHC_UPDATED;
             }
         }
         if self.cfg.odo_enabled && self.odo_dt_s > 0.0 {
@@ -975,18 +938,6 @@ impl FilterCore {
         self.odo_dt_s = 0.0;
     }
 
-    /// Apply the open NHC window as one averaged measurement (nothing if closed).
-    fn apply_nhc_window(&mut self) {
-        if !self.nhc_win.is_open() {
-            return;
-        }
-        let q = Vector3::from(self.cfg.vrw_mps_sqrt_s).map(|x| x * x);
-        let lin = self.nhc_win.take(&q);
-        if self.apply_update(&lin, kind::NHC, false) {
-            self.epoch_status |= msg::nav_status::NHC_UPDATED;
-        }
-    }
-
     /// The rest of the epoch message ([`Self::predict`] wrote x⁻, P⁻, Φ and
     /// [`Self::store_updated`] x⁺, P⁺).
     fn fill_epoch(&mut self, t: f64, dt: f64, nom: &Nominal, fed: &ErrState) {
@@ -1009,6 +960,12 @@ impl FilterCore {
         e.dx_fed_back.copy_from_slice(fed.as_slice());
         e.dist_m = self.dist_m;
         e.status = self.epoch_status | msg::nav_status::ALIGNED;
+        if let Some(pc) = &self.play {
+            // P⁺ + the wheel play's leak (nhc::PlayConsider; from P⁻ and this nominal)
+            let g = pc.factor(e);
+            nhc::add_play_leak(&mut e.p_plus, &g, 1.0);
+            e.status |= msg::nav_status::PLAY_CONSIDER;
+        }
     }
 
     /// nav.filter for the current sample: nominal corrected by x(t).

@@ -64,6 +64,10 @@ pub enum SmootherError {
     #[error("smoother: non-finite value in the epoch at t = {t_s} s")]
     NonFinite { t_s: f64 },
     #[error(
+        "smoother: the epoch at t = {t_s} s carries the wheel play's consider term (filter `nhcplay`) but the smoother was not given it (NavSmoother::with_play_consider)"
+    )]
+    PlayConsiderUnknown { t_s: f64 },
+    #[error(
         "smoother: Φ at t = {t_s} s has off-diagonal entries in {rows} leading rows, the storage holds {max_rows}"
     )]
     PhiStructure {
@@ -1166,6 +1170,8 @@ pub struct NavSmoother {
     last_nav_t_s: f64,
     finished: bool,
     stats: NavSmootherStats,
+    /// The filter's play-leak consider term, taken off P⁺ (`nhcplay`).
+    play: Option<crate::nav::updates::nhc::PlayConsider>,
 }
 
 impl std::fmt::Debug for NavSmoother {
@@ -1280,7 +1286,20 @@ impl NavSmoother {
             last_nav_t_s: f64::NEG_INFINITY,
             finished: false,
             stats: NavSmootherStats::default(),
+            play: None,
         }
+    }
+
+    /// The filter's play-leak consider term (`nhcplay`,
+    /// `nav::updates::nhc::PlayConsider::from_config` of the filter's
+    /// config): taken off each epoch's P⁺ that carries it. Epochs with the
+    /// term and no consider given here are an error.
+    pub fn with_play_consider(
+        mut self,
+        pc: Option<crate::nav::updates::nhc::PlayConsider>,
+    ) -> Self {
+        self.play = pc;
+        self
     }
 
     pub fn kind(&self) -> NavSmootherKind {
@@ -1302,7 +1321,17 @@ impl NavSmoother {
         m: &FilterEpoch,
         out: &mut dyn FnMut(&SmoothedState),
     ) -> Result<(), SmootherError> {
-        let input = EpochRef::of_msg(m);
+        let mut p_model = [0.0f64; N_STATES * N_STATES];
+        let mut input = EpochRef::of_msg(m);
+        if m.status & crate::msg::nav_status::PLAY_CONSIDER != 0 {
+            // the gains need the model's P⁺: take the consider term off
+            let Some(pc) = &self.play else {
+                return Err(SmootherError::PlayConsiderUnknown { t_s: m.header.t_s });
+            };
+            p_model.copy_from_slice(&m.p_plus);
+            crate::nav::updates::nhc::add_play_leak(&mut p_model, &pc.factor(m), -1.0);
+            input.p_plus = &p_model;
+        }
         let aux = EpochAux {
             index: self.stats.epochs_in,
             gyro_bias_radps: m.gyro_bias_radps,

@@ -158,6 +158,28 @@ impl BodyMotion {
             v * (slope_ms(&self.dz) + angle_ms(&self.dpitch)).sqrt(),
         ]
     }
+
+    /// RMS of the displacement D behind that violation, [lateral,
+    /// vertical], m: v^v_y = ṡ D_y' with D_y(s) = d_y(s) − ∫ψ ds, v^v_z =
+    /// ṡ D_z' with D_z(s) = d_z(s) + ∫θ_p ds (the terms of
+    /// [`Self::nhc_violation_rms_mps`]); a sine a sin(ks + φ) integrates to
+    /// −(a/k) cos(ks + φ), so over a long run D² averages to
+    /// Σ_d a²/2 + Σ_angle (a/k)²/2. Independent of the speed: the
+    /// violation's integral over time is this displacement (what
+    /// `nav_eval --nhcplay` takes; `nav::updates::nhc::play_leak_factor`).
+    pub fn nhc_play_rms_m(&self) -> [f64; 2] {
+        let disp_ms = |x: &SineSum| x.comps.iter().map(|&(_, a, _)| 0.5 * a * a).sum::<f64>();
+        let int_ms = |x: &SineSum| {
+            x.comps
+                .iter()
+                .map(|&(k, a, _)| 0.5 * (a / k).powi(2))
+                .sum::<f64>()
+        };
+        [
+            (disp_ms(&self.dy) + int_ms(&self.dyaw)).sqrt(),
+            (disp_ms(&self.dz) + int_ms(&self.dpitch)).sqrt(),
+        ]
+    }
 }
 
 /// Geometry of the trolley and IMU at one chainage: series in h = s − s0.
@@ -444,6 +466,57 @@ mod tests {
         let cf2 = tr.body.nhc_violation_rms_mps(-1.5);
         assert!((cf2[0] - 0.5 * cf[0]).abs() < 1e-15 && (cf2[1] - 0.5 * cf[1]).abs() < 1e-15);
         assert_eq!(BodyMotion::default().nhc_violation_rms_mps(3.0), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn nhc_play_rms_closed_form_matches_integrated_violation() {
+        // the exact wheel-point velocity in v (lever arm and mounting
+        // included) integrated over time along 2 km of straight: its
+        // detrended RMS is the displacement's
+        let straight = flat_circle(1.0e12, false);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let body = BodyMotion::new(&BodyMotionSpec::default(), &mut rng);
+        let tr = Trolley::new(straight.track, body, MountSpec::default());
+        let (v, ds) = (3.0, 0.013);
+        let (mut d, mut s) = ([0.0f64; 2], 0.0);
+        let mut rows: Vec<(f64, [f64; 2])> = Vec::new();
+        while s < 1999.0 {
+            let k = tr.kinematics(s, v, 0.0);
+            let v_w_b = k.c_be.transpose() * k.v_e + k.omega_eb_b.cross(&tr.l_wheel_b);
+            let v_w_v = tr.c_bv * v_w_b;
+            rows.push((s, d));
+            // dt = ds / v
+            d[0] += v_w_v[1] * ds / v;
+            d[1] += v_w_v[2] * ds / v;
+            s += ds;
+        }
+        let n = rows.len() as f64;
+        let mut num = [0.0; 2];
+        for i in 0..2 {
+            // least-squares line (a constant of integration and any mean rate)
+            let (ms, md) = (
+                rows.iter().map(|r| r.0).sum::<f64>() / n,
+                rows.iter().map(|r| r.1[i]).sum::<f64>() / n,
+            );
+            let sxy: f64 = rows.iter().map(|r| (r.0 - ms) * (r.1[i] - md)).sum();
+            let sxx: f64 = rows.iter().map(|r| (r.0 - ms).powi(2)).sum();
+            let b = sxy / sxx;
+            let ss: f64 = rows
+                .iter()
+                .map(|r| (r.1[i] - md - b * (r.0 - ms)).powi(2))
+                .sum();
+            num[i] = (ss / n).sqrt();
+        }
+        let cf = tr.body.nhc_play_rms_m();
+        println!("NHC play RMS: numerical {num:?}, closed form {cf:?} m");
+        for i in 0..2 {
+            assert!(
+                (num[i] / cf[i] - 1.0).abs() < 0.03,
+                "axis {i}: numerical {num:?} vs closed form {cf:?}"
+            );
+        }
+        assert!(cf[0] > 0.5e-3 && cf[1] > 0.03e-3, "{cf:?}");
+        assert_eq!(BodyMotion::default().nhc_play_rms_m(), [0.0, 0.0]);
     }
 
     #[test]

@@ -417,6 +417,7 @@ fn write_config(
         .trolley
         .body
         .nhc_violation_rms_mps(sc.motion.cruise_speed_mps);
+    let play = sim.trolley.body.nhc_play_rms_m();
     let text = format!(
         "# railnav sim: scenario '{name}', seed {seed}{perfect}\n\
          # KF-GINS-style configuration; railnav extension keys follow the imunoise block.\n\
@@ -458,6 +459,9 @@ fn write_config(
          # the simulated body motion's RMS NHC violation at the contact point at {cruise} m/s:\n\
          # [ {viol_lat:.6}, {viol_vert:.6} ] m/s (lateral, vertical); nhcstd below is tighter on purpose\n\
          # (the filter default; the consistent alternative and its cost: docs/nav.md, Consistency)\n\
+         # the wheel-point displacement behind it (RMS), whose leak through the tight NHC the\n\
+         # filter adds to its published covariance (consider term; docs/nav.md, Consistency):\n\
+         nhcplay: [ {play_lat:.6e}, {play_vert:.6e} ]  # m, lateral and vertical\n\
          nhcstd: [ {nhc_lat}, {nhc_vert} ]  # m/s, lateral and vertical\n\
          nhcrate: {nhc_rate}  # Hz\n\
          gpsweek: {week}\n\
@@ -497,6 +501,8 @@ fn write_config(
         cruise = sc.motion.cruise_speed_mps,
         viol_lat = viol[0],
         viol_vert = viol[1],
+        play_lat = play[0],
+        play_vert = play[1],
         nhc_rate = crate::nav::config::DEFAULT_NHC_RATE_HZ,
         week = sc.gps_week,
         odo_line = odo_line,

@@ -86,7 +86,8 @@ pub fn nhc(
 /// displacement D of the wheel point relative to the rail (the play and the
 /// rocking): w = Ḋ, at the play's wavelengths (0.2–1 Hz at survey speed).
 /// A filter that takes it as white noise of PSD R_c = R/rate responds to it
-/// through its continuous gain K_c = P Hᵀ R_c⁻¹ (N×2): the error obeys
+/// through its continuous gain K_c = P Hᵀ R_c⁻¹ (N×2; P the covariance
+/// after the update, so that K_c/rate is the discrete gain P⁺HᵀR⁻¹): the error obeys
 /// ė = (F − K_c H) e − K_c w, and for play frequencies ω above the loop's
 /// bandwidth (|F − K_c H| ≪ ω) the response is that of the integrator,
 /// e ≈ −K_c D. Its covariance, which the white model leaves out, is
@@ -94,12 +95,13 @@ pub fn nhc(
 /// exact first-order value has each line scaled by ω²/(ω² + K²) ≤ 1, so this
 /// is its bound). Returns G = K_c diag(σ_D) (N×2): the term is G Gᵀ.
 pub fn play_leak_factor(
-    p: &SMatrix<f64, N, N>,
+    p: &[f64],
     h: &SMatrix<f64, 2, N>,
     r: &SMatrix<f64, 2, 2>,
     rate_hz: f64,
     play_m: &[f64; 2],
 ) -> SMatrix<f64, N, 2> {
+    debug_assert_eq!(p.len(), N * N);
     let mut g = SMatrix::<f64, N, 2>::zeros();
     for i in 0..2 {
         if play_m[i] <= 0.0 || r[(i, i)] <= 0.0 {
@@ -108,30 +110,34 @@ pub fn play_leak_factor(
         // K_c column i = P hᵢᵀ · rate / Rᵢᵢ (R diagonal), times σ_D
         let f = rate_hz / r[(i, i)] * play_m[i];
         let hi = h.row(i);
+        let gi = g.column_mut(i);
+        let mut acc = [0.0f64; N];
         for c in 0..N {
-            if hi[c] == 0.0 {
+            let hc = hi[c];
+            if hc == 0.0 {
                 continue;
             }
-            for rr in 0..N {
-                g[(rr, i)] += p[(rr, c)] * hi[c];
+            // P symmetric: row c of P = column c (column-major slice)
+            for (x, pv) in acc.iter_mut().zip(&p[c * N..(c + 1) * N]) {
+                *x += pv * hc;
             }
         }
-        for rr in 0..N {
-            g[(rr, i)] *= f;
+        for (o, x) in gi.into_iter().zip(acc) {
+            *o = x * f;
         }
     }
     g
 }
 
-/// `p` (column-major N×N slice) += G Gᵀ.
-pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>) {
+/// `p` (column-major N×N slice) += sign · G Gᵀ.
+pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>, sign: f64) {
     for i in 0..2 {
         let col = g.column(i);
         if col.iter().all(|v| *v == 0.0) {
             continue;
         }
         for c in 0..N {
-            let gc = col[c];
+            let gc = sign * col[c];
             for (r, x) in p[c * N..(c + 1) * N].iter_mut().enumerate() {
                 *x += col[r] * gc;
             }
@@ -139,126 +145,59 @@ pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>) {
     }
 }
 
-/// Variance factor of the velocity random walk inside an averaging window:
-/// the mean of N samples δv_j (spacing `dt_s`, the last one at the window's
-/// end) taken as the end value δv_{N−1} errs by the mean of the noise added
-/// after each sample, −(1/N) Σ_j W(t_j, t_end), whose variance per axis is
-/// q·(Δ/N²) Σ_{a,b=0}^{N−1} min(a, b) = q·Δ (N − 1)(2N − 1)/(6N)
-/// (q the random walk's PSD, m²/s³); → qT/3 for a long window of length T.
-/// Returns that factor without q (seconds).
-pub fn window_rw_factor_s(n: u32, dt_s: f64) -> f64 {
-    if n < 2 {
-        return 0.0;
-    }
-    let n = f64::from(n);
-    dt_s * (n - 1.0) * (2.0 * n - 1.0) / (6.0 * n)
-}
-
-/// Window-averaged NHC ("nhcwindow"): the constraint averaged over a stretch
-/// of track instead of applied sample by sample.
+/// The play-leak consider term of an NHC-mode filter (`nhcplay`): what the
+/// filter adds to the P⁺ it publishes and the smoother takes off again
+/// (the smoother's gains need the model's P⁺; the consider term is the
+/// part of the error the white NHC model leaves out).
 ///
-/// The wheel point's violation of the NHC is the rate of a bounded
-/// displacement (the wheel play and the rocking, a few metres of
-/// wavelength), so its mean over a window of the play's wavelength or longer
-/// is small, while the error states (0.01–0.1 Hz) are nearly constant over
-/// it. Each sample j of the window gives z_j = H_j δx_j + w_j; the window
-/// keeps Σ z_j and S = Σ H_j Φ(t_j → now)⁻¹, so that Σ z_j = S δx_now + Σ w_j
-/// at any time (transport: S ← S Φ⁻¹ at each propagation; feedback dx of the
-/// nominal: Σ z −= S dx, since δx_new = δx − dx). At the window's end one
-/// measurement z̄ = Σz/N, H̄ = S/N, R̄ = ΣR/N² + H̄_v Q_v H̄_vᵀ with Q_v the
-/// velocity random walk inside the window ([`window_rw_factor_s`]) is
-/// applied. The low-frequency information equals that of the N white
-/// samples; the response to the play's frequencies drops by the window's
-/// sinc. The process noise inside the window is taken as independent of the
-/// state at the end (it is not: that correlation makes the update slightly
-/// conservative).
-#[derive(Debug, Clone, Copy)]
-pub struct NhcWindow {
-    /// Σ H_j Φ(t_j → now)⁻¹.
-    pub s: SMatrix<f64, 2, N>,
-    /// Σ z_j (corrected for the feedback since).
-    pub z: Vector2<f64>,
-    /// Σ R_j.
-    pub r: SMatrix<f64, 2, 2>,
-    pub n: u32,
-    pub d0_m: f64,
-    pub t0_s: f64,
-    pub t_last_s: f64,
+/// Computed from what the epoch message carries, so that both ends get the
+/// same bits: K_c from the published P⁻ (the model's prior: K_c = P⁻HᵀR_c⁻¹,
+/// larger than the exact P⁺HᵀR_c⁻¹ by one NHC update's worth, ≈ 1/(1 − k_d)
+/// with k_d ≈ 0.02 here) and the NHC's H at the epoch's nominal (after
+/// feedback; without the gyro-scale column, which needs ω and is ~1e-4 of
+/// the others).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlayConsider {
+    pub play_m: [f64; 2],
+    pub std_mps: [f64; 2],
+    pub rate_hz: f64,
+    pub c_bv: Matrix3<f64>,
+    pub lever_b: Vector3<f64>,
 }
 
-impl Default for NhcWindow {
-    fn default() -> Self {
-        Self {
-            s: SMatrix::zeros(),
-            z: Vector2::zeros(),
-            r: SMatrix::zeros(),
-            n: 0,
-            d0_m: 0.0,
-            t0_s: 0.0,
-            t_last_s: 0.0,
+impl PlayConsider {
+    /// `Some` in NHC mode with a nonzero `nhc_play_m`.
+    pub fn from_config(cfg: &crate::nav::config::FilterConfig) -> Option<Self> {
+        if cfg.mode != crate::nav::config::NavMode::Nhc || cfg.nhc_play_m == [0.0; 2] {
+            return None;
         }
-    }
-}
-
-impl NhcWindow {
-    pub fn is_open(&self) -> bool {
-        self.n > 0
+        Some(Self {
+            play_m: cfg.nhc_play_m,
+            std_mps: cfg.nhc_std_mps,
+            rate_hz: cfg.nhc_rate_hz,
+            c_bv: c_bv(&Vector3::from(cfg.install_angle_rad)),
+            lever_b: Vector3::from(cfg.wheel_lever_m),
+        })
     }
 
-    /// S ← S Φ⁻¹ with Φ⁻¹ = I − B + B² + O(B³), B = Φ − I (Φ over one
-    /// covariance interval, ≤ 50 ms here).
-    pub fn transport(&mut self, phi: &SMatrix<f64, N, N>) {
-        if self.n == 0 {
-            return;
-        }
-        let mut b = *phi;
-        for i in 0..N {
-            b[(i, i)] -= 1.0;
-        }
-        let x = self.s * b;
-        self.s += x * b - x;
-    }
-
-    /// The nominal was corrected by dx (nominal ⊖ dx): Σ z −= S dx.
-    pub fn correct(&mut self, dx: &crate::nav::state::ErrState) {
-        if self.n > 0 {
-            self.z -= self.s * dx;
-        }
-    }
-
-    /// Add one NHC sample at time `t_s`, distance `dist_m`.
-    pub fn add(&mut self, lin: &Linearized<2>, t_s: f64, dist_m: f64) {
-        if self.n == 0 {
-            self.d0_m = dist_m;
-            self.t0_s = t_s;
-        }
-        self.s += lin.h;
-        self.z += lin.z;
-        self.r += lin.r;
-        self.n += 1;
-        self.t_last_s = t_s;
-    }
-
-    /// The averaged measurement; `vrw_psd` the velocity random walk PSD per
-    /// n axis, m²/s³. Resets the window.
-    pub fn take(&mut self, vrw_psd: &Vector3<f64>) -> Linearized<2> {
-        let n = f64::from(self.n.max(1));
-        let h = self.s / n;
-        let dt = if self.n > 1 {
-            (self.t_last_s - self.t0_s) / (n - 1.0)
-        } else {
-            0.0
+    /// G of the epoch (the term is G Gᵀ).
+    pub fn factor(&self, e: &crate::msg::FilterEpoch) -> SMatrix<f64, N, 2> {
+        let pva = Pva {
+            t_s: e.header.t_s,
+            blh: Vector3::new(e.lat_rad, e.lon_rad, e.h_m),
+            vel_n: Vector3::from(e.vel_ned_mps),
+            q_bn: nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                e.q_nb[0], e.q_nb[1], e.q_nb[2], e.q_nb[3],
+            )),
         };
-        let f = window_rw_factor_s(self.n, dt);
-        let hv = h.fixed_view::<2, 3>(0, V_ID).into_owned();
-        let r = self.r / (n * n) + hv * Matrix3::from_diagonal(&(vrw_psd * f)) * hv.transpose();
-        let out = Linearized {
-            z: self.z / n,
-            h,
-            r,
-        };
-        *self = Self::default();
-        out
+        let lin = nhc(
+            &pva,
+            &Vector3::zeros(),
+            &self.c_bv,
+            &self.lever_b,
+            &self.std_mps,
+        );
+        play_leak_factor(&e.p_minus, &lin.h, &lin.r, self.rate_hz, &self.play_m)
     }
 }
 
@@ -313,98 +252,6 @@ mod tests {
     }
 
     #[test]
-    fn window_rw_factor_matches_double_sum_and_limit() {
-        for &(n, dt) in &[(1u32, 0.05), (2, 0.05), (7, 0.1), (80, 0.05)] {
-            let mut sum = 0.0;
-            for a in 0..n {
-                for b in 0..n {
-                    sum += f64::from(a.min(b));
-                }
-            }
-            let brute = dt * sum / f64::from(n * n);
-            let f = window_rw_factor_s(n, dt);
-            assert!(
-                (f - brute).abs() <= 1e-12 * brute.max(1.0),
-                "{n}: {f} vs {brute}"
-            );
-        }
-        // long window: qT/3, T = (N − 1)Δ
-        let (n, dt) = (20001u32, 1e-4);
-        let t = f64::from(n - 1) * dt;
-        assert!((window_rw_factor_s(n, dt) / (t / 3.0) - 1.0).abs() < 1e-3);
-    }
-
-    #[test]
-    fn window_rw_factor_matches_simulated_random_walk() {
-        // independent check: simulate the random walk backwards from the end
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
-        let (n, dt, q) = (40u32, 0.05, 2.0);
-        let runs = 20000;
-        let mut acc = 0.0;
-        for _ in 0..runs {
-            // w[j] = noise added after sample j up to the end
-            let mut w = 0.0;
-            let mut mean = 0.0;
-            for _ in 0..n {
-                mean += w;
-                let u1: f64 = rng.random::<f64>().max(1e-300);
-                let u2: f64 = rng.random();
-                let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-                w += g * (q * dt).sqrt();
-            }
-            mean /= f64::from(n);
-            acc += mean * mean;
-        }
-        let var = acc / f64::from(runs);
-        let f = q * window_rw_factor_s(n, dt);
-        assert!((var / f - 1.0).abs() < 0.05, "{var} vs {f}");
-    }
-
-    #[test]
-    fn window_transport_and_feedback_keep_sum_consistent() {
-        // linear error dynamics δx_{k+1} = Φ δx_k, z_k = H δx_k: after the
-        // window Σ z = S δx_now exactly (up to the O(B³) inverse), also
-        // across a feedback of the nominal.
-        let mut phi = SMatrix::<f64, N, N>::identity();
-        for i in 0..N {
-            for j in 0..N {
-                phi[(i, j)] += 1e-4 * (((3 * i + 7 * j) % 11) as f64 - 5.0);
-            }
-        }
-        let mut h = SMatrix::<f64, 2, N>::zeros();
-        for j in 0..N {
-            h[(0, j)] = ((j % 5) as f64) - 2.0;
-            h[(1, j)] = 0.5 * ((j % 3) as f64);
-        }
-        let mut x = crate::nav::state::ErrState::from_fn(|i, _| 0.01 * (i as f64 + 1.0));
-        let mut w = NhcWindow::default();
-        for k in 0..30 {
-            if k > 0 {
-                x = phi * x;
-                w.transport(&phi);
-            }
-            let lin = Linearized {
-                z: h * x,
-                h,
-                r: SMatrix::<f64, 2, 2>::identity(),
-            };
-            w.add(&lin, k as f64 * 0.05, 0.0);
-            if k == 12 {
-                let dx = x * 0.3;
-                x -= dx;
-                w.correct(&dx);
-            }
-        }
-        let pred = w.s * x;
-        assert!((pred - w.z).norm() < 1e-5 * w.z.norm(), "{pred} vs {}", w.z);
-        let lin = w.take(&Vector3::zeros());
-        assert!((lin.h * x - lin.z).norm() < 1e-5 * lin.z.norm());
-        assert!((lin.r - SMatrix::<f64, 2, 2>::identity() / 30.0).norm() < 1e-15);
-        assert!(!w.is_open());
-    }
-
-    #[test]
     fn play_leak_matches_first_order_loop_simulation() {
         // Independent check: a scalar random-walk velocity observed directly
         // at `rate` with white R, steady-state Kalman gain; the violation
@@ -434,16 +281,18 @@ mod tests {
             }
         }
         let sim = acc / n as f64;
-        // the function's K_c: P Hᵀ R_c⁻¹ with P = P⁻ (one state, H = 1)
+        // the function's K_c: P⁺ Hᵀ R_c⁻¹ (one state, H = 1)
+        let pp = pm * r / (pm + r);
         let mut p = SMatrix::<f64, N, N>::zeros();
-        p[(V_ID, V_ID)] = pm;
+        p[(V_ID, V_ID)] = pp;
         let mut h = SMatrix::<f64, 2, N>::zeros();
         h[(0, V_ID)] = 1.0;
         let rr = SMatrix::<f64, 2, 2>::from_diagonal(&Vector2::new(r, r));
         let sd = amp / 2f64.sqrt();
-        let g = play_leak_factor(&p, &h, &rr, rate, &[sd, 0.0]);
+        let g = play_leak_factor(p.as_slice(), &h, &rr, rate, &[sd, 0.0]);
         let bound = g[(V_ID, 0)].powi(2);
-        let kc = pm * rate / r;
+        let kc = kd * rate;
+        assert!((pp * rate / r / kc - 1.0).abs() < 1e-12);
         let first_order = bound * omega * omega / (omega * omega + kc * kc);
         assert!(g.column(1).iter().all(|v| *v == 0.0));
         assert!(
@@ -453,7 +302,7 @@ mod tests {
         assert!(sim <= bound * 1.02, "{sim} vs bound {bound}");
         // G Gᵀ added on the slice
         let mut m = SMatrix::<f64, N, N>::zeros();
-        add_play_leak(m.as_mut_slice(), &g);
+        add_play_leak(m.as_mut_slice(), &g, 1.0);
         assert!((m[(V_ID, V_ID)] - bound).abs() < 1e-30 && m.sum() == m[(V_ID, V_ID)]);
     }
 }
