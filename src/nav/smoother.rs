@@ -1298,8 +1298,13 @@ impl NavSmoother {
         mut self,
         pc: Option<crate::nav::updates::nhc::PlayConsider>,
     ) -> Self {
-        self.play = pc;
+        self.set_play_consider(pc);
         self
+    }
+
+    /// [`Self::with_play_consider`] in place.
+    pub fn set_play_consider(&mut self, pc: Option<crate::nav::updates::nhc::PlayConsider>) {
+        self.play = pc;
     }
 
     pub fn kind(&self) -> NavSmootherKind {

@@ -39,6 +39,9 @@ const IN_NAV: usize = 1;
 const OUT_SMOOTHED: usize = 0;
 
 const KEYS: &[&str] = &[
+    // the filter's config file (as the filter stage's `config`): only its
+    // `nhcplay` consider term is used here (taken off each epoch's P⁺)
+    "config",
     "smoother",
     "lag_s",
     "block_s",
@@ -171,7 +174,16 @@ impl std::fmt::Debug for SmootherStage {
 impl SmootherStage {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
         let s = SmootherSettings::from_table(settings)?;
-        Ok(Self::with_settings(&s, ctx))
+        let mut st = Self::with_settings(&s, ctx);
+        if let Some(v) = settings.get("config") {
+            // the filter's wheel-play consider term (nhcplay), if it has one
+            let mut t = toml::Table::new();
+            t.insert("config".into(), v.clone());
+            let cfg = super::nav_config(&t, ctx)?;
+            st.smoother
+                .set_play_consider(crate::nav::updates::nhc::PlayConsider::from_config(&cfg));
+        }
+        Ok(st)
     }
 
     pub fn with_settings(s: &SmootherSettings, ctx: &StageContext) -> Self {

@@ -1,6 +1,6 @@
 //! Throughput of filter + RTS smoothing, single-threaded.
 //!
-//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc] [--cov-every N] [--no-filter-alone]`
+//! `cargo run --release --example bench_filter_rts -- [--hours H] [--reps N] [--mode gnss_ins|nhc] [--cov-every N] [--no-filter-alone] [--nhcplay M]`
 //!
 //! (`--no-filter-alone` skips the filter-alone runs, e.g. for instruction
 //! counts under `valgrind --tool=callgrind`.)
@@ -61,6 +61,7 @@ struct Args {
     mode: NavMode,
     cov_every: Option<u32>,
     filter_alone: bool,
+    nhc_play_m: f64,
 }
 
 fn parse_args() -> anyhow::Result<Args> {
@@ -70,6 +71,7 @@ fn parse_args() -> anyhow::Result<Args> {
         mode: NavMode::Nhc,
         cov_every: None,
         filter_alone: true,
+        nhc_play_m: 0.0,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -82,6 +84,8 @@ fn parse_args() -> anyhow::Result<Args> {
             "--reps" => a.reps = val()?.parse()?,
             "--cov-every" => a.cov_every = Some(val()?.parse()?),
             "--no-filter-alone" => a.filter_alone = false,
+            // NHC mode: the wheel play's consider term (filter adds, smoother strips), m
+            "--nhcplay" => a.nhc_play_m = val()?.parse()?,
             "--mode" => {
                 a.mode = match val()?.as_str() {
                     "nhc" => NavMode::Nhc,
@@ -243,6 +247,7 @@ fn main() -> anyhow::Result<()> {
     if let Some(n) = args.cov_every {
         cfg.cov_every_n = n;
     }
+    cfg.nhc_play_m = [args.nhc_play_m; 2];
     let data_s = imu.last().unwrap().header.t_s - imu[0].header.t_s;
     println!(
         "bench_filter_rts: {:.2} h of data ({data_s:.0} s), {rate} Hz IMU ({} samples) + 1 Hz GNSS ({} fixes), mode {:?}, cov_every_n {}, nhc_rate_hz {}, feedback {:?}",
@@ -292,7 +297,8 @@ fn main() -> anyhow::Result<()> {
                 rate,
                 data_s + 10.0,
                 false,
-            ),
+            )
+            .with_play_consider(railnav::nav::updates::nhc::PlayConsider::from_config(&cfg)),
             out: 0,
             checksum: 0.0,
         };

@@ -305,4 +305,74 @@ mod tests {
         add_play_leak(m.as_mut_slice(), &g, 1.0);
         assert!((m[(V_ID, V_ID)] - bound).abs() < 1e-30 && m.sum() == m[(V_ID, V_ID)]);
     }
+
+    #[test]
+    fn play_consider_round_trip_and_smoother_refuses_it_unconfigured() {
+        use crate::msg::{nav_status, FilterEpoch};
+        use crate::nav::config::{FilterConfig, NavMode};
+        use crate::nav::smoother::{
+            apply_to_nav, NavOutput, NavSmoother, NavSmootherKind, SmootherError,
+        };
+        let mut cfg = FilterConfig {
+            mode: NavMode::Nhc,
+            nhc_play_m: [7.3e-4, 7.8e-5],
+            wheel_lever_m: [0.08, -0.35, 0.42],
+            install_angle_rad: [0.002, -0.004, 0.006],
+            ..FilterConfig::default()
+        };
+        let pc = PlayConsider::from_config(&cfg).expect("NHC mode with play");
+        cfg.mode = NavMode::GnssIns;
+        assert!(PlayConsider::from_config(&cfg).is_none());
+        cfg.mode = NavMode::Nhc;
+        cfg.nhc_play_m = [0.0; 2];
+        assert!(PlayConsider::from_config(&cfg).is_none());
+
+        let mut e = Box::<FilterEpoch>::default();
+        e.header.t_s = 100.0;
+        e.lat_rad = 0.53;
+        e.lon_rad = 1.99;
+        e.vel_ned_mps = [0.2, 2.99, 0.01];
+        let q = nalgebra::UnitQuaternion::from_euler_angles(0.001, -0.002, 1.5);
+        e.q_nb = [q.w, q.i, q.j, q.k];
+        // an SPD P⁻ = A Aᵀ + εI and P⁺ = 0.9 P⁻
+        let a =
+            SMatrix::<f64, N, N>::from_fn(|i, j| 1e-4 * ((((i * 7 + j * 3) % 13) as f64) - 6.0));
+        let pm = a * a.transpose() + SMatrix::<f64, N, N>::identity() * 1e-8;
+        e.p_minus.copy_from_slice(pm.as_slice());
+        e.p_plus.copy_from_slice((pm * 0.9).as_slice());
+        let orig = e.p_plus;
+        let g = pc.factor(&e);
+        // the engine's step: P⁺ + G Gᵀ; only P⁻ and the nominal enter G
+        add_play_leak(&mut e.p_plus, &g, 1.0);
+        assert_eq!(pc.factor(&e), g);
+        let added = SMatrix::<f64, N, N>::from_column_slice(&e.p_plus)
+            - SMatrix::<f64, N, N>::from_column_slice(&orig);
+        assert!((added - g * g.transpose()).norm() < 1e-12 * (g * g.transpose()).norm());
+        assert!(added[(V_ID + 1, V_ID + 1)] > 0.0);
+        // the smoother's step: back to the model's P⁺
+        let mut back = e.p_plus;
+        add_play_leak(&mut back, &pc.factor(&e), -1.0);
+        let scale = orig.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        for (x, y) in back.iter().zip(&orig) {
+            assert!((x - y).abs() <= 1e-12 * scale, "{x} vs {y}");
+        }
+        // an epoch with the term and a smoother that does not know it: an error
+        e.status = nav_status::ALIGNED | nav_status::PLAY_CONSIDER;
+        let mut sm = NavSmoother::new(
+            NavSmootherKind::Rts,
+            NavOutput::PerEpoch,
+            apply_to_nav,
+            20.0,
+            200.0,
+            10.0,
+            false,
+        );
+        let r = sm.on_epoch(&e, &mut |_| {});
+        assert!(
+            matches!(r, Err(SmootherError::PlayConsiderUnknown { .. })),
+            "{r:?}"
+        );
+        let mut sm = sm.with_play_consider(Some(pc));
+        assert!(sm.on_epoch(&e, &mut |_| {}).is_ok());
+    }
 }
