@@ -324,3 +324,101 @@ fn apply_to_nav_uses_the_filter_feedback_convention() {
     assert_eq!(o.dist_m, 7.0);
     assert_eq!(o.lat_rad, 0.5);
 }
+
+#[test]
+fn play_consider_in_p_plus_is_taken_off_again() {
+    // The filter's `nhcplay` adds the wheel play's consider term to the P⁺
+    // it publishes; a smoother given the same consider must smooth as if it
+    // were not there (its gains need the model's P⁺), and one without it
+    // must refuse those epochs.
+    use railnav::msg::nav_status;
+    use railnav::nav::config::{FilterConfig, NavMode};
+    use railnav::nav::updates::nhc::{add_play_leak, PlayConsider};
+    let (mut epochs, navs) = make_run(300, 3);
+    for e in epochs.iter_mut() {
+        let q = nalgebra::UnitQuaternion::from_euler_angles(0.001, -0.002, 0.4);
+        e.q_nb = [q.w, q.i, q.j, q.k];
+        e.vel_ned_mps = [2.8, 1.1, 0.0];
+        e.lat_rad = 0.5;
+    }
+    let cfg = FilterConfig {
+        mode: NavMode::Nhc,
+        nhc_play_m: [7.3e-4, 7.8e-5],
+        wheel_lever_m: [0.08, -0.35, 0.42],
+        ..FilterConfig::default()
+    };
+    let pc = PlayConsider::from_config(&cfg).unwrap();
+    let mut with = epochs.clone();
+    let mut grew = 0;
+    for e in with.iter_mut() {
+        let before = e.p_plus[4 * N_STATES + 4];
+        let g = pc.factor(e);
+        add_play_leak(&mut e.p_plus, &g, 1.0);
+        e.status |= nav_status::PLAY_CONSIDER;
+        grew += usize::from(e.p_plus[4 * N_STATES + 4] > before);
+    }
+    assert!(grew > 250, "{grew} of {} epochs", with.len());
+    for kind in [
+        NavSmootherKind::Rts,
+        NavSmootherKind::FixedLag {
+            lag_s: 3.0,
+            block_s: 1.0,
+        },
+    ] {
+        let (plain, _) = run(kind, &epochs, &navs, 5);
+        let mut sm = NavSmoother::new(
+            kind,
+            NavOutput::PerNav,
+            apply_linear,
+            10.0,
+            50.0,
+            100.0,
+            true,
+        )
+        .with_play_consider(Some(pc));
+        let mut out = Vec::new();
+        let mut ni = 0;
+        for e in &with {
+            sm.on_epoch(e, &mut |s| out.push(*s)).unwrap();
+            for _ in 0..5 {
+                if ni < navs.len() {
+                    sm.on_nav(&navs[ni], &mut |s| out.push(*s));
+                    ni += 1;
+                }
+            }
+        }
+        while ni < navs.len() {
+            sm.on_nav(&navs[ni], &mut |s| out.push(*s));
+            ni += 1;
+        }
+        sm.finish(&mut |s| out.push(*s));
+        assert_eq!(out.len(), plain.len());
+        for (a, b) in out.iter().zip(&plain) {
+            let (na, nb) = (&a.nav, &b.nav);
+            let xa = [na.lat_rad * 1e7, na.lon_rad * 1e7, na.h_m];
+            let xb = [nb.lat_rad * 1e7, nb.lon_rad * 1e7, nb.h_m];
+            let pairs = xa
+                .iter()
+                .zip(&xb)
+                .chain(na.vel_ned_mps.iter().zip(&nb.vel_ned_mps))
+                .chain(na.pos_std_ned_m.iter().zip(&nb.pos_std_ned_m));
+            for (x, y) in pairs {
+                assert!((x - y).abs() <= 1e-9 * y.abs().max(1.0), "{x} vs {y}");
+            }
+        }
+        // without the consider: an error, not a wrong smoothing
+        let mut bare = NavSmoother::new(
+            kind,
+            NavOutput::PerNav,
+            apply_linear,
+            10.0,
+            50.0,
+            100.0,
+            true,
+        );
+        assert!(matches!(
+            bare.on_epoch(&with[0], &mut |_| {}),
+            Err(SmootherError::PlayConsiderUnknown { .. })
+        ));
+    }
+}
