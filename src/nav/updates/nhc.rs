@@ -129,18 +129,17 @@ pub fn play_leak_factor(
     g
 }
 
-/// `p` (column-major N×N slice) += sign · G Gᵀ.
+/// `p` (column-major N×N slice) += sign · G Gᵀ (both columns of G in one
+/// pass over P).
 pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>, sign: f64) {
-    for i in 0..2 {
-        let col = g.column(i);
-        if col.iter().all(|v| *v == 0.0) {
+    let (g0, g1) = g.as_slice().split_at(N);
+    for (c, col) in p.chunks_exact_mut(N).enumerate() {
+        let (a, b) = (sign * g0[c], sign * g1[c]);
+        if a == 0.0 && b == 0.0 {
             continue;
         }
-        for c in 0..N {
-            let gc = sign * col[c];
-            for (r, x) in p[c * N..(c + 1) * N].iter_mut().enumerate() {
-                *x += col[r] * gc;
-            }
+        for ((x, &u), &w) in col.iter_mut().zip(g0).zip(g1) {
+            *x += u * a + w * b;
         }
     }
 }
@@ -154,15 +153,17 @@ pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>, sign: f64) {
 /// same bits: K_c from the published P⁻ (the model's prior: K_c = P⁻HᵀR_c⁻¹,
 /// larger than the exact P⁺HᵀR_c⁻¹ by one NHC update's worth, ≈ 1/(1 − k_d)
 /// with k_d ≈ 0.02 here) and the NHC's H at the epoch's nominal (after
-/// feedback; without the gyro-scale column, which needs ω and is ~1e-4 of
-/// the others).
+/// feedback) in its leading terms ([`Self::h`]: without the gyro-scale
+/// column and the lever-arm × ω_in attitude term, which need ω or are
+/// ~1e-5 of the others).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlayConsider {
     pub play_m: [f64; 2],
     pub std_mps: [f64; 2],
     pub rate_hz: f64,
     pub c_bv: Matrix3<f64>,
-    pub lever_b: Vector3<f64>,
+    /// −C_bᵛ(l×): the NHC's gyro-bias block.
+    pub h_bg: Matrix3<f64>,
 }
 
 impl PlayConsider {
@@ -176,28 +177,42 @@ impl PlayConsider {
             std_mps: cfg.nhc_std_mps,
             rate_hz: cfg.nhc_rate_hz,
             c_bv: c_bv(&Vector3::from(cfg.install_angle_rad)),
-            lever_b: Vector3::from(cfg.wheel_lever_m),
+            h_bg: -c_bv(&Vector3::from(cfg.install_angle_rad))
+                * skew(&Vector3::from(cfg.wheel_lever_m)),
         })
+    }
+
+    /// Rows y, z of the NHC's H ([`wheel_vel_jacobian`]) in their leading
+    /// terms: δv C_bᵛC_nᵇ, φ −C_bᵛC_nᵇ(vⁿ×), δb_g −C_bᵛ(l×).
+    pub fn h(
+        &self,
+        q_bn: &nalgebra::UnitQuaternion<f64>,
+        vel_n: &Vector3<f64>,
+    ) -> SMatrix<f64, 2, N> {
+        let hv = self.c_bv * q_bn.to_rotation_matrix().into_inner().transpose();
+        let hphi = -hv * skew(vel_n);
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        for i in 0..2 {
+            for j in 0..3 {
+                h[(i, V_ID + j)] = hv[(i + 1, j)];
+                h[(i, PHI_ID + j)] = hphi[(i + 1, j)];
+                h[(i, BG_ID + j)] = self.h_bg[(i + 1, j)];
+            }
+        }
+        h
     }
 
     /// G of the epoch (the term is G Gᵀ).
     pub fn factor(&self, e: &crate::msg::FilterEpoch) -> SMatrix<f64, N, 2> {
-        let pva = Pva {
-            t_s: e.header.t_s,
-            blh: Vector3::new(e.lat_rad, e.lon_rad, e.h_m),
-            vel_n: Vector3::from(e.vel_ned_mps),
-            q_bn: nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
-                e.q_nb[0], e.q_nb[1], e.q_nb[2], e.q_nb[3],
-            )),
-        };
-        let lin = nhc(
-            &pva,
-            &Vector3::zeros(),
-            &self.c_bv,
-            &self.lever_b,
-            &self.std_mps,
-        );
-        play_leak_factor(&e.p_minus, &lin.h, &lin.r, self.rate_hz, &self.play_m)
+        let q = nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+            e.q_nb[0], e.q_nb[1], e.q_nb[2], e.q_nb[3],
+        ));
+        let h = self.h(&q, &Vector3::from(e.vel_ned_mps));
+        let r = SMatrix::<f64, 2, 2>::from_diagonal(&Vector2::new(
+            self.std_mps[0].powi(2),
+            self.std_mps[1].powi(2),
+        ));
+        play_leak_factor(&e.p_minus, &h, &r, self.rate_hz, &self.play_m)
     }
 }
 
@@ -374,5 +389,39 @@ mod tests {
         );
         let mut sm = sm.with_play_consider(Some(pc));
         assert!(sm.on_epoch(&e, &mut |_| {}).is_ok());
+    }
+
+    #[test]
+    fn play_consider_h_is_the_nhc_jacobian_in_its_leading_terms() {
+        // at survey rates: the Earth and transport rate plus rocking-sized
+        // rates (the dropped terms scale with ω)
+        let (est, _, cbv, l) = setup();
+        let w = est.pva.c_bn().transpose() * w_in_n(&est.pva) + Vector3::new(1e-4, -2e-4, 1e-4);
+        let full = nhc(&est.pva, &w, &cbv, &l, &[0.001, 0.0005]).h;
+        let pc = PlayConsider {
+            play_m: [1e-3; 2],
+            std_mps: [0.001, 0.0005],
+            rate_hz: 20.0,
+            c_bv: cbv,
+            h_bg: -cbv * skew(&l),
+        };
+        let h = pc.h(&est.pva.q_bn, &est.pva.vel_n);
+        let scale = full.abs().max();
+        for i in 0..2 {
+            for c in 0..N {
+                let d = (h[(i, c)] - full[(i, c)]).abs();
+                if (SG_ID..SG_ID + 3).contains(&c) {
+                    assert_eq!(h[(i, c)], 0.0);
+                    assert!(d < 1e-4 * scale, "sg column {c}: {d}");
+                } else {
+                    assert!(
+                        d < 1e-4 * scale,
+                        "row {i} col {c}: {} vs {}",
+                        h[(i, c)],
+                        full[(i, c)]
+                    );
+                }
+            }
+        }
     }
 }
