@@ -183,7 +183,7 @@ fn optional_init_std_and_extension_keys() {
 #[test]
 fn toml_form_round_trips_to_the_same_settings() {
     let text =
-        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nnhcdeweight: false\ngnsscorrtime: 150\ngnsscorrmodel: cross_track\ngnsscorrfrac: 0.25\nodoscalestd: 300\nfixedlag: 20\nendtime: 457000\n")
+        format!("{KFGINS_YAML}\nmode: nhc\nnhcstd: [0.02, 0.03]\nnhcplay: [0.0007, 0.00008]\nnhcdeweight: false\ngnsscorrtime: 150\ngnsscorrmodel: cross_track\ngnsscorrfrac: 0.25\nodoscalestd: 300\nfixedlag: 20\nendtime: 457000\n")
             .replace("endtime: -1\n", "");
     let c = load_yaml(&text).unwrap();
     let toml_text = c.to_toml();
@@ -195,6 +195,8 @@ fn toml_form_round_trips_to_the_same_settings() {
     assert_eq!(t2.end_time_s, Some(457000.0));
     assert_eq!(t2.mode, Mode::Nhc);
     assert_eq!(t2.nhc_std_mps, [0.02, 0.03]);
+    assert_eq!(t2.nhc_play_m, [0.0007, 0.00008]);
+    assert_eq!(t2.to_filter_config().nhc_play_m, [0.0007, 0.00008]);
     assert!(!t2.nhc_deweight);
     assert_eq!(t2.gnss_corr_time_s, 150.0);
     assert_eq!(
@@ -394,6 +396,7 @@ fn extension_key_errors() {
         ("gnssvel: yes please\n", "gnssvel", "expected true or false"),
         ("nhcstd: [0.01]\n", "nhcstd", "expected a list of 2 numbers"),
         ("nhcstd: [0.01, 0]\n", "nhcstd", "must be > 0"),
+        ("nhcplay: [0.001, -1]\n", "nhcplay", "must be >= 0 m"),
         ("fixedlag: -3\n", "fixedlag", "must be > 0 s"),
         (
             "gpsweek: 12.5\n",

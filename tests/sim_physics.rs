@@ -102,6 +102,7 @@ fn files_are_consistent() {
         "wheellever:",
         "installangle:",
         "nhcstd:",
+        "nhcplay:",
         "odopath:",
         "odostd:",
         "gnssvel:",
