@@ -1326,15 +1326,17 @@ impl NavSmoother {
         m: &FilterEpoch,
         out: &mut dyn FnMut(&SmoothedState),
     ) -> Result<(), SmootherError> {
-        let mut p_model = [0.0f64; N_STATES * N_STATES];
+        // (initialised only on the consider path: the default path pays nothing)
+        let p_model: [f64; N_STATES * N_STATES];
         let mut input = EpochRef::of_msg(m);
         if m.status & crate::msg::nav_status::PLAY_CONSIDER != 0 {
             // the gains need the model's P⁺: take the consider term off
             let Some(pc) = &self.play else {
                 return Err(SmootherError::PlayConsiderUnknown { t_s: m.header.t_s });
             };
-            p_model.copy_from_slice(&m.p_plus);
-            crate::nav::updates::nhc::add_play_leak(&mut p_model, &pc.factor(m), -1.0);
+            let mut b = m.p_plus;
+            crate::nav::updates::nhc::add_play_leak(&mut b, &pc.factor(m), -1.0);
+            p_model = b;
             input.p_plus = &p_model;
         }
         let aux = EpochAux {
