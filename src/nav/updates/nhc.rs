@@ -93,7 +93,14 @@ pub fn nhc(
 /// e ≈ −K_c D. Its covariance, which the white model leaves out, is
 /// K_c Σ_D K_cᵀ, Σ_D = diag(σ_D²) the play displacement's variance (the
 /// exact first-order value has each line scaled by ω²/(ω² + K²) ≤ 1, so this
-/// is its bound). Returns G = K_c diag(σ_D) (N×2): the term is G Gᵀ.
+/// is its bound). Returns G = K_c diag(σ_D) (N×2; its rows for the
+/// navigation states δr, δv, φ, [`PLAY_ROWS`], the others zero): the term is
+/// G Gᵀ. On the sensor-error states the term is small against their own
+/// variance (railnav seed 1: ≤ 3 % on average, the x gyro bias up to 22 %
+/// at moments) and is left out for the cost.
+/// Rows of [`play_leak_factor`]'s G that are carried: δr, δv, φ.
+pub const PLAY_ROWS: usize = PHI_ID + 3;
+
 pub fn play_leak_factor(
     p: &[f64],
     h: &SMatrix<f64, 2, N>,
@@ -118,7 +125,10 @@ pub fn play_leak_factor(
                 continue;
             }
             // P symmetric: row c of P = column c (column-major slice)
-            for (x, pv) in acc.iter_mut().zip(&p[c * N..(c + 1) * N]) {
+            for (x, pv) in acc[..PLAY_ROWS]
+                .iter_mut()
+                .zip(&p[c * N..c * N + PLAY_ROWS])
+            {
                 *x += pv * hc;
             }
         }
@@ -129,16 +139,18 @@ pub fn play_leak_factor(
     g
 }
 
-/// `p` (column-major N×N slice) += sign · G Gᵀ (both columns of G in one
-/// pass over P).
+/// `p` (column-major N×N slice) += sign · G Gᵀ on its leading
+/// [`PLAY_ROWS`] × [`PLAY_ROWS`] block (G's other rows are zero), both columns
+/// of G in one pass.
 pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>, sign: f64) {
     let (g0, g1) = g.as_slice().split_at(N);
-    for (c, col) in p.chunks_exact_mut(N).enumerate() {
+    let (g0, g1) = (&g0[..PLAY_ROWS], &g1[..PLAY_ROWS]);
+    for (c, col) in p.chunks_exact_mut(N).take(PLAY_ROWS).enumerate() {
         let (a, b) = (sign * g0[c], sign * g1[c]);
         if a == 0.0 && b == 0.0 {
             continue;
         }
-        for ((x, &u), &w) in col.iter_mut().zip(g0).zip(g1) {
+        for ((x, &u), &w) in col[..PLAY_ROWS].iter_mut().zip(g0).zip(g1) {
             *x += u * a + w * b;
         }
     }
