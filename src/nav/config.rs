@@ -185,6 +185,11 @@ pub struct FilterConfig {
     pub nhc_std_mps: [f64; 2],
     /// NHC update rate, Hz (applied at covariance epochs).
     pub nhc_rate_hz: f64,
+    /// RMS displacement of the wheel point relative to the rail behind the
+    /// NHC's violation [lateral, vertical], m (`nhcplay`; 0 = not modelled):
+    /// its leak into the error is added to the published P⁺ as a consider
+    /// term (`nav::updates::nhc::PlayConsider`).
+    pub nhc_play_m: [f64; 2],
     /// NHC innovations beyond the χ² gate are applied with R inflated until
     /// their NIS equals the gate (Huber-style), instead of being rejected.
     pub nhc_deweight: bool,
@@ -255,6 +260,7 @@ impl Default for FilterConfig {
             install_angle_rad: [0.0; 3],
             nhc_std_mps: DEFAULT_NHC_STD_MPS,
             nhc_rate_hz: DEFAULT_NHC_RATE_HZ,
+            nhc_play_m: [0.0; 2],
             nhc_deweight: true,
             odo_enabled: true,
             odo_std_mps: 0.05,
@@ -317,6 +323,7 @@ impl FilterConfig {
         pos("nhc_std_mps[0]", self.nhc_std_mps[0])?;
         pos("nhc_std_mps[1]", self.nhc_std_mps[1])?;
         pos("nhc_rate_hz", self.nhc_rate_hz)?;
+        nonneg("nhc_play_m", &self.nhc_play_m)?;
         pos("odo_std_mps", self.odo_std_mps)?;
         nonneg("gnss_corr_time_s", &[self.gnss_corr_time_s])?;
         nonneg("odo_scale_std", &[self.odo_scale_std])?;

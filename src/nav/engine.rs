@@ -409,6 +409,8 @@ pub struct FilterCore {
     dist_m: f64,
     /// Invalidated wherever x, P or F_slow change.
     out_cache: OutCache,
+    /// The play-leak consider term of the published P⁺ (`nhc_play_m`).
+    play: Option<nhc::PlayConsider>,
 }
 
 /// What the owner of the mainline nominal must apply at the current sample:
@@ -481,6 +483,7 @@ impl FilterCore {
             stats: FilterStats::default(),
             dist_m: 0.0,
             out_cache: OutCache::default(),
+            play: nhc::PlayConsider::from_config(cfg),
         })
     }
 
@@ -1006,6 +1009,12 @@ impl FilterCore {
         e.dx_fed_back.copy_from_slice(fed.as_slice());
         e.dist_m = self.dist_m;
         e.status = self.epoch_status | msg::nav_status::ALIGNED;
+        if let Some(pc) = &self.play {
+            // P⁺ + the wheel play's leak (nhc::PlayConsider; from P⁻ and this nominal)
+            let g = pc.factor(e);
+            nhc::add_play_leak(&mut e.p_plus, &g, 1.0);
+            e.status |= msg::nav_status::PLAY_CONSIDER;
+        }
     }
 
     /// nav.filter for the current sample: nominal corrected by x(t).

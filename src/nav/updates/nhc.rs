@@ -80,6 +80,154 @@ pub fn nhc(
     }
 }
 
+/// The wheel play's leak into the filter's error (a consider term).
+///
+/// The NHC's violation on a real trolley is the rate of a bounded
+/// displacement D of the wheel point relative to the rail (the play and the
+/// rocking): w = Ḋ, at the play's wavelengths (0.2–1 Hz at survey speed).
+/// A filter that takes it as white noise of PSD R_c = R/rate responds to it
+/// through its continuous gain K_c = P Hᵀ R_c⁻¹ (N×2; P the covariance
+/// after the update, so that K_c/rate is the discrete gain P⁺HᵀR⁻¹): the error obeys
+/// ė = (F − K_c H) e − K_c w, and for play frequencies ω above the loop's
+/// bandwidth (|F − K_c H| ≪ ω) the response is that of the integrator,
+/// e ≈ −K_c D. Its covariance, which the white model leaves out, is
+/// K_c Σ_D K_cᵀ, Σ_D = diag(σ_D²) the play displacement's variance (the
+/// exact first-order value has each line scaled by ω²/(ω² + K²) ≤ 1, so this
+/// is its bound). Returns G = K_c diag(σ_D) (N×2; its rows for the
+/// navigation states δr, δv, φ, [`PLAY_ROWS`], the others zero): the term is
+/// G Gᵀ. On the sensor-error states the term is small against their own
+/// variance (railnav seed 1: ≤ 3 % on average, the x gyro bias up to 22 %
+/// at moments) and is left out for the cost.
+/// Rows of [`play_leak_factor`]'s G that are carried: δr, δv, φ.
+pub const PLAY_ROWS: usize = PHI_ID + 3;
+
+pub fn play_leak_factor(
+    p: &[f64],
+    h: &SMatrix<f64, 2, N>,
+    r: &SMatrix<f64, 2, 2>,
+    rate_hz: f64,
+    play_m: &[f64; 2],
+) -> SMatrix<f64, N, 2> {
+    debug_assert_eq!(p.len(), N * N);
+    let mut g = SMatrix::<f64, N, 2>::zeros();
+    for i in 0..2 {
+        if play_m[i] <= 0.0 || r[(i, i)] <= 0.0 {
+            continue;
+        }
+        // K_c column i = P hᵢᵀ · rate / Rᵢᵢ (R diagonal), times σ_D
+        let f = rate_hz / r[(i, i)] * play_m[i];
+        let hi = h.row(i);
+        let gi = g.column_mut(i);
+        let mut acc = [0.0f64; N];
+        for c in 0..N {
+            let hc = hi[c];
+            if hc == 0.0 {
+                continue;
+            }
+            // P symmetric: row c of P = column c (column-major slice)
+            for (x, pv) in acc[..PLAY_ROWS]
+                .iter_mut()
+                .zip(&p[c * N..c * N + PLAY_ROWS])
+            {
+                *x += pv * hc;
+            }
+        }
+        for (o, x) in gi.into_iter().zip(acc) {
+            *o = x * f;
+        }
+    }
+    g
+}
+
+/// `p` (column-major N×N slice) += sign · G Gᵀ on its leading
+/// [`PLAY_ROWS`] × [`PLAY_ROWS`] block (G's other rows are zero), both columns
+/// of G in one pass.
+pub fn add_play_leak(p: &mut [f64], g: &SMatrix<f64, N, 2>, sign: f64) {
+    let (g0, g1) = g.as_slice().split_at(N);
+    let (g0, g1) = (&g0[..PLAY_ROWS], &g1[..PLAY_ROWS]);
+    for (c, col) in p.chunks_exact_mut(N).take(PLAY_ROWS).enumerate() {
+        let (a, b) = (sign * g0[c], sign * g1[c]);
+        if a == 0.0 && b == 0.0 {
+            continue;
+        }
+        for ((x, &u), &w) in col[..PLAY_ROWS].iter_mut().zip(g0).zip(g1) {
+            *x += u * a + w * b;
+        }
+    }
+}
+
+/// The play-leak consider term of an NHC-mode filter (`nhcplay`): what the
+/// filter adds to the P⁺ it publishes and the smoother takes off again
+/// (the smoother's gains need the model's P⁺; the consider term is the
+/// part of the error the white NHC model leaves out).
+///
+/// Computed from what the epoch message carries, so that both ends get the
+/// same bits: K_c from the published P⁻ (the model's prior: K_c = P⁻HᵀR_c⁻¹,
+/// larger than the exact P⁺HᵀR_c⁻¹ by one NHC update's worth, ≈ 1/(1 − k_d)
+/// with k_d ≈ 0.02 here) and the NHC's H at the epoch's nominal (after
+/// feedback) in its leading terms ([`Self::h`]: without the gyro-scale
+/// column and the lever-arm × ω_in attitude term, which need ω or are
+/// ~1e-5 of the others).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlayConsider {
+    pub play_m: [f64; 2],
+    pub std_mps: [f64; 2],
+    pub rate_hz: f64,
+    pub c_bv: Matrix3<f64>,
+    /// −C_bᵛ(l×): the NHC's gyro-bias block.
+    pub h_bg: Matrix3<f64>,
+}
+
+impl PlayConsider {
+    /// `Some` in NHC mode with a nonzero `nhc_play_m`.
+    pub fn from_config(cfg: &crate::nav::config::FilterConfig) -> Option<Self> {
+        if cfg.mode != crate::nav::config::NavMode::Nhc || cfg.nhc_play_m == [0.0; 2] {
+            return None;
+        }
+        Some(Self {
+            play_m: cfg.nhc_play_m,
+            std_mps: cfg.nhc_std_mps,
+            rate_hz: cfg.nhc_rate_hz,
+            c_bv: c_bv(&Vector3::from(cfg.install_angle_rad)),
+            h_bg: -c_bv(&Vector3::from(cfg.install_angle_rad))
+                * skew(&Vector3::from(cfg.wheel_lever_m)),
+        })
+    }
+
+    /// Rows y, z of the NHC's H ([`wheel_vel_jacobian`]) in their leading
+    /// terms: δv C_bᵛC_nᵇ, φ −C_bᵛC_nᵇ(vⁿ×), δb_g −C_bᵛ(l×).
+    pub fn h(
+        &self,
+        q_bn: &nalgebra::UnitQuaternion<f64>,
+        vel_n: &Vector3<f64>,
+    ) -> SMatrix<f64, 2, N> {
+        let hv = self.c_bv * q_bn.to_rotation_matrix().into_inner().transpose();
+        let hphi = -hv * skew(vel_n);
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        for i in 0..2 {
+            for j in 0..3 {
+                h[(i, V_ID + j)] = hv[(i + 1, j)];
+                h[(i, PHI_ID + j)] = hphi[(i + 1, j)];
+                h[(i, BG_ID + j)] = self.h_bg[(i + 1, j)];
+            }
+        }
+        h
+    }
+
+    /// G of the epoch (the term is G Gᵀ).
+    pub fn factor(&self, e: &crate::msg::FilterEpoch) -> SMatrix<f64, N, 2> {
+        let q = nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+            e.q_nb[0], e.q_nb[1], e.q_nb[2], e.q_nb[3],
+        ));
+        let h = self.h(&q, &Vector3::from(e.vel_ned_mps));
+        let r = SMatrix::<f64, 2, 2>::from_diagonal(&Vector2::new(
+            self.std_mps[0].powi(2),
+            self.std_mps[1].powi(2),
+        ));
+        play_leak_factor(&e.p_minus, &h, &r, self.rate_hz, &self.play_m)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,5 +276,164 @@ mod tests {
             (v[0] + 3.0).abs() < 1e-12 && v[1].abs() < 1e-12 && v[2].abs() < 1e-12,
             "{v}"
         );
+    }
+
+    #[test]
+    fn play_leak_matches_first_order_loop_simulation() {
+        // Independent check: a scalar random-walk velocity observed directly
+        // at `rate` with white R, steady-state Kalman gain; the violation
+        // w = Ḋ, D = A sin(ωt). With no process noise and a zero start the
+        // filter's error is the leak alone; its mean square must equal the
+        // first-order response K²ω²/(K² + ω²) · A²/2, bounded by
+        // play_leak_factor's K² σ_D² (σ_D² = A²/2).
+        let (rate, r, q) = (20.0, 1e-6, 6.9e-9);
+        let dt = 1.0 / rate;
+        // steady-state discrete prior variance of x_{k+1} = x_k + n, z = x + v
+        let mut pm = 1e-6;
+        for _ in 0..10000 {
+            let pp = pm * r / (pm + r);
+            pm = pp + q * dt;
+        }
+        let kd = pm / (pm + r);
+        let (amp, omega) = (0.7e-3, std::f64::consts::TAU * 0.45);
+        let (mut e, mut acc, mut n) = (0.0f64, 0.0, 0usize);
+        for k in 0..200_000 {
+            let t = k as f64 * dt;
+            let w = amp * omega * (omega * t).cos();
+            // measurement error z − Hx̂ = (x − x̂) + w: error e = x̂ − x
+            e -= kd * (e + w);
+            if t > 100.0 {
+                acc += e * e;
+                n += 1;
+            }
+        }
+        let sim = acc / n as f64;
+        // the function's K_c: P⁺ Hᵀ R_c⁻¹ (one state, H = 1)
+        let pp = pm * r / (pm + r);
+        let mut p = SMatrix::<f64, N, N>::zeros();
+        p[(V_ID, V_ID)] = pp;
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        h[(0, V_ID)] = 1.0;
+        let rr = SMatrix::<f64, 2, 2>::from_diagonal(&Vector2::new(r, r));
+        let sd = amp / 2f64.sqrt();
+        let g = play_leak_factor(p.as_slice(), &h, &rr, rate, &[sd, 0.0]);
+        let bound = g[(V_ID, 0)].powi(2);
+        let kc = kd * rate;
+        assert!((pp * rate / r / kc - 1.0).abs() < 1e-12);
+        let first_order = bound * omega * omega / (omega * omega + kc * kc);
+        assert!(g.column(1).iter().all(|v| *v == 0.0));
+        assert!(
+            (sim / first_order - 1.0).abs() < 0.1,
+            "{sim} vs {first_order} (K_c {kc})"
+        );
+        assert!(sim <= bound * 1.02, "{sim} vs bound {bound}");
+        // G Gᵀ added on the slice
+        let mut m = SMatrix::<f64, N, N>::zeros();
+        add_play_leak(m.as_mut_slice(), &g, 1.0);
+        assert!((m[(V_ID, V_ID)] - bound).abs() < 1e-30 && m.sum() == m[(V_ID, V_ID)]);
+    }
+
+    #[test]
+    fn play_consider_round_trip_and_smoother_refuses_it_unconfigured() {
+        use crate::msg::{nav_status, FilterEpoch};
+        use crate::nav::config::{FilterConfig, NavMode};
+        use crate::nav::smoother::{
+            apply_to_nav, NavOutput, NavSmoother, NavSmootherKind, SmootherError,
+        };
+        let mut cfg = FilterConfig {
+            mode: NavMode::Nhc,
+            nhc_play_m: [7.3e-4, 7.8e-5],
+            wheel_lever_m: [0.08, -0.35, 0.42],
+            install_angle_rad: [0.002, -0.004, 0.006],
+            ..FilterConfig::default()
+        };
+        let pc = PlayConsider::from_config(&cfg).expect("NHC mode with play");
+        cfg.mode = NavMode::GnssIns;
+        assert!(PlayConsider::from_config(&cfg).is_none());
+        cfg.mode = NavMode::Nhc;
+        cfg.nhc_play_m = [0.0; 2];
+        assert!(PlayConsider::from_config(&cfg).is_none());
+
+        let mut e = Box::<FilterEpoch>::default();
+        e.header.t_s = 100.0;
+        e.lat_rad = 0.53;
+        e.lon_rad = 1.99;
+        e.vel_ned_mps = [0.2, 2.99, 0.01];
+        let q = nalgebra::UnitQuaternion::from_euler_angles(0.001, -0.002, 1.5);
+        e.q_nb = [q.w, q.i, q.j, q.k];
+        // an SPD P⁻ = A Aᵀ + εI and P⁺ = 0.9 P⁻
+        let a =
+            SMatrix::<f64, N, N>::from_fn(|i, j| 1e-4 * ((((i * 7 + j * 3) % 13) as f64) - 6.0));
+        let pm = a * a.transpose() + SMatrix::<f64, N, N>::identity() * 1e-8;
+        e.p_minus.copy_from_slice(pm.as_slice());
+        e.p_plus.copy_from_slice((pm * 0.9).as_slice());
+        let orig = e.p_plus;
+        let g = pc.factor(&e);
+        // the engine's step: P⁺ + G Gᵀ; only P⁻ and the nominal enter G
+        add_play_leak(&mut e.p_plus, &g, 1.0);
+        assert_eq!(pc.factor(&e), g);
+        let added = SMatrix::<f64, N, N>::from_column_slice(&e.p_plus)
+            - SMatrix::<f64, N, N>::from_column_slice(&orig);
+        assert!((added - g * g.transpose()).norm() < 1e-12 * (g * g.transpose()).norm());
+        assert!(added[(V_ID + 1, V_ID + 1)] > 0.0);
+        // the smoother's step: back to the model's P⁺
+        let mut back = e.p_plus;
+        add_play_leak(&mut back, &pc.factor(&e), -1.0);
+        let scale = orig.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        for (x, y) in back.iter().zip(&orig) {
+            assert!((x - y).abs() <= 1e-12 * scale, "{x} vs {y}");
+        }
+        // an epoch with the term and a smoother that does not know it: an error
+        e.status = nav_status::ALIGNED | nav_status::PLAY_CONSIDER;
+        let mut sm = NavSmoother::new(
+            NavSmootherKind::Rts,
+            NavOutput::PerEpoch,
+            apply_to_nav,
+            20.0,
+            200.0,
+            10.0,
+            false,
+        );
+        let r = sm.on_epoch(&e, &mut |_| {});
+        assert!(
+            matches!(r, Err(SmootherError::PlayConsiderUnknown { .. })),
+            "{r:?}"
+        );
+        let mut sm = sm.with_play_consider(Some(pc));
+        assert!(sm.on_epoch(&e, &mut |_| {}).is_ok());
+    }
+
+    #[test]
+    fn play_consider_h_is_the_nhc_jacobian_in_its_leading_terms() {
+        // at survey rates: the Earth and transport rate plus rocking-sized
+        // rates (the dropped terms scale with ω)
+        let (est, _, cbv, l) = setup();
+        let w = est.pva.c_bn().transpose() * w_in_n(&est.pva) + Vector3::new(1e-4, -2e-4, 1e-4);
+        let full = nhc(&est.pva, &w, &cbv, &l, &[0.001, 0.0005]).h;
+        let pc = PlayConsider {
+            play_m: [1e-3; 2],
+            std_mps: [0.001, 0.0005],
+            rate_hz: 20.0,
+            c_bv: cbv,
+            h_bg: -cbv * skew(&l),
+        };
+        let h = pc.h(&est.pva.q_bn, &est.pva.vel_n);
+        let scale = full.abs().max();
+        for i in 0..2 {
+            for c in 0..N {
+                let d = (h[(i, c)] - full[(i, c)]).abs();
+                if (SG_ID..SG_ID + 3).contains(&c) {
+                    assert_eq!(h[(i, c)], 0.0);
+                    assert!(d < 1e-4 * scale, "sg column {c}: {d}");
+                } else {
+                    assert!(
+                        d < 1e-4 * scale,
+                        "row {i} col {c}: {} vs {}",
+                        h[(i, c)],
+                        full[(i, c)]
+                    );
+                }
+            }
+        }
     }
 }
