@@ -91,6 +91,8 @@ extern "C" {
 #define RAILNAV_NAV_ZUPT_UPDATED (1u << 4)
 #define RAILNAV_NAV_CORRECTED (1u << 5)
 #define RAILNAV_NAV_SMOOTHED (1u << 6)
+/* filter.epoch only: p_plus carries the wheel play's consider term (nhcplay) */
+#define RAILNAV_NAV_PLAY_CONSIDER (1u << 7)
 
 /* Axis index of railnav_accuracy_report_t sigma1_m / adev_m / rms_m. */
 #define RAILNAV_AXIS_ALONG 0

@@ -135,6 +135,10 @@ fn constants() -> Vec<(&'static str, u64)> {
         ("RAILNAV_NAV_ZUPT_UPDATED", nav_status::ZUPT_UPDATED as u64),
         ("RAILNAV_NAV_CORRECTED", nav_status::CORRECTED as u64),
         ("RAILNAV_NAV_SMOOTHED", nav_status::SMOOTHED as u64),
+        (
+            "RAILNAV_NAV_PLAY_CONSIDER",
+            nav_status::PLAY_CONSIDER as u64,
+        ),
         ("RAILNAV_AXIS_ALONG", axis::ALONG as u64),
         ("RAILNAV_AXIS_LATERAL", axis::LATERAL as u64),
         ("RAILNAV_AXIS_VERTICAL", axis::VERTICAL as u64),

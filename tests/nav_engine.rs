@@ -338,3 +338,79 @@ fn gnss_corr_time_deweights_across_the_track_in_nhc_mode_only() {
         assert!(r.iter().all(|x| *x > 4.0), "{mode:?}: {r:?}");
     }
 }
+
+/// With `nhcplay` the filter publishes P⁺ plus the wheel play's consider
+/// term; the std of its nav.filter states must say the same (√ of the
+/// published diagonal, bit for bit, at the sample of each epoch), its
+/// position/velocity/attitude estimate must not change, and the velocity std
+/// across the track must grow.
+#[test]
+fn play_consider_reaches_the_nav_filter_std() {
+    use railnav::msg::{FilterEpoch, NavState};
+    use railnav::nav::engine::FilterSink;
+    #[derive(Default)]
+    struct Sink {
+        nav: Vec<NavState>,
+        /// (t, √diag of P⁺ over δr, δv, φ)
+        ep: Vec<(f64, [f64; 9])>,
+    }
+    impl FilterSink for Sink {
+        fn nav(&mut self, n: &NavState) {
+            self.nav.push(*n);
+        }
+        fn epoch(&mut self, e: &FilterEpoch) {
+            let mut s = [0.0; 9];
+            for (k, v) in s.iter_mut().enumerate() {
+                *v = e.p_plus[k * 21 + k].max(0.0).sqrt();
+            }
+            self.ep.push((e.header.t_s, s));
+        }
+    }
+    let tr = Traj::default();
+    let g = GnssModel::default();
+    let d = generate(&tr, &ImuModel::default(), &g, 200.0, 1.0, 5);
+    let run = |play: [f64; 2]| {
+        let mut cfg = config_for(&tr, &g, 1.0, NavMode::Nhc);
+        cfg.nhc_play_m = play;
+        let mut sink = Sink::default();
+        run_engine_into(&cfg, &d, false, &mut sink);
+        sink
+    };
+    let plain = run([0.0; 2]);
+    let with = run([7.3e-4, 7.8e-5]);
+    assert_eq!(plain.nav.len(), with.nav.len());
+    for (a, b) in plain.nav.iter().zip(&with.nav) {
+        assert!(a.lat_rad == b.lat_rad && a.lon_rad == b.lon_rad && a.h_m == b.h_m);
+        assert_eq!(a.vel_ned_mps, b.vel_ned_mps);
+        assert_eq!(a.att_rpy_rad, b.att_rpy_rad);
+    }
+    // at each epoch's sample, the nav std is the published one
+    let std_of = |n: &NavState| {
+        let mut s = [0.0; 9];
+        s[..3].copy_from_slice(&n.pos_std_ned_m);
+        s[3..6].copy_from_slice(&n.vel_std_ned_mps);
+        s[6..].copy_from_slice(&n.att_std_rad);
+        s
+    };
+    let mut checked = 0;
+    let mut grew = 0;
+    for sink in [&plain, &with] {
+        let mut j = 0;
+        for (t, s) in &sink.ep {
+            while j < sink.nav.len() && sink.nav[j].header.t_s < *t {
+                j += 1;
+            }
+            if j < sink.nav.len() && sink.nav[j].header.t_s == *t {
+                assert_eq!(&std_of(&sink.nav[j]), s, "t {t}");
+                checked += 1;
+            }
+        }
+    }
+    for (a, b) in plain.nav.iter().zip(&with.nav) {
+        let h = tr.heading_rad;
+        let across = |v: &[f64; 3]| (v[0] * h.sin()).hypot(v[1] * h.cos());
+        grew += usize::from(across(&b.vel_std_ned_mps) > across(&a.vel_std_ned_mps) * 1.01);
+    }
+    assert!(checked > 200, "{checked} epochs matched a nav sample");
+    assert!(grew * 2 > with.nav.len(), "{grew} of {}", with.nav.len());
+}

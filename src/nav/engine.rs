@@ -344,17 +344,23 @@ struct OutCache {
     x_zero: bool,
     /// [`ekf::slow_nav_product`] of x.
     yn: [f64; ekf::NAV],
-    /// √diag(P) of δr, δv, φ (negative diagonals as 0).
+    /// √diag(P) of δr, δv, φ (negative diagonals as 0), with the play-leak
+    /// consider variance of the published P⁺ added when `nhcplay` is on.
     std: [[f64; 3]; 3],
 }
 
 impl OutCache {
-    fn of(x: &ErrState, p: &ErrMat, fslow: &ErrMat) -> Self {
+    fn of(x: &ErrState, p: &ErrMat, fslow: &ErrMat, play_var: Option<&[f64; 9]>) -> Self {
         let mut std = [[0.0; 3]; 3];
         for (s, blk) in std.iter_mut().zip([P_ID, V_ID, PHI_ID]) {
             for i in 0..3 {
                 let k = blk + i;
-                s[i] = p[(k, k)].max(0.0).sqrt();
+                let v = match play_var {
+                    // the same sum as the published P⁺ diagonal (nhc::add_play_leak)
+                    Some(pv) => p[(k, k)] + pv[k],
+                    None => p[(k, k)],
+                };
+                s[i] = v.max(0.0).sqrt();
             }
         }
         Self {
@@ -411,6 +417,9 @@ pub struct FilterCore {
     out_cache: OutCache,
     /// The play-leak consider term of the published P⁺ (`nhc_play_m`).
     play: Option<nhc::PlayConsider>,
+    /// diag(G Gᵀ) of the δr, δv, φ rows at the last epoch (the consider
+    /// variance the nav.filter std carries, as the published P⁺ does).
+    play_var: [f64; 9],
 }
 
 /// What the owner of the mainline nominal must apply at the current sample:
@@ -484,6 +493,7 @@ impl FilterCore {
             dist_m: 0.0,
             out_cache: OutCache::default(),
             play: nhc::PlayConsider::from_config(cfg),
+            play_var: [0.0; 9],
         })
     }
 
@@ -1014,6 +1024,11 @@ impl FilterCore {
             let g = pc.factor(e);
             nhc::add_play_leak(&mut e.p_plus, &g, 1.0);
             e.status |= msg::nav_status::PLAY_CONSIDER;
+            for (k, v) in self.play_var.iter_mut().enumerate() {
+                // the diagonal term of add_play_leak: g₀ₖ·g₀ₖ + g₁ₖ·g₁ₖ
+                *v = g[(k, 0)] * g[(k, 0)] + g[(k, 1)] * g[(k, 1)];
+            }
+            self.out_cache.valid = false;
         }
     }
 
@@ -1026,7 +1041,8 @@ impl FilterCore {
     /// enters the corrected state, so the sensor rows of A(A x) are skipped.
     fn emit_nav(&mut self, nav_in: &NavState, sink: &mut dyn FilterSink) {
         if !self.out_cache.valid {
-            self.out_cache = OutCache::of(&self.ekf.x, &self.ekf.p, &self.fslow);
+            let pv = self.play.as_ref().map(|_| &self.play_var);
+            self.out_cache = OutCache::of(&self.ekf.x, &self.ekf.p, &self.fslow, pv);
         }
         let oc = &self.out_cache;
         let x = &self.ekf.x;

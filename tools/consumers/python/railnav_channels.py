@@ -52,6 +52,7 @@ NAV_ODO_UPDATED = 1 << 3
 NAV_ZUPT_UPDATED = 1 << 4
 NAV_CORRECTED = 1 << 5
 NAV_SMOOTHED = 1 << 6
+NAV_PLAY_CONSIDER = 1 << 7  # filter.epoch: p_plus carries the nhcplay consider term
 
 # AccuracyReport axes
 AXIS_ALONG = 0
