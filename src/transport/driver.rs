@@ -15,7 +15,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use super::counters::{Counters, Received};
-use super::spin::{earliest_window, ArrivalPredictor, SpinConfig, SpinPause, SpinTuning};
+use super::spin::{
+    earliest_window, ArrivalPredictor, SpinConfig, SpinPause, SpinTuning, WakeLateness,
+};
 use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
 use crate::stages::api::{Output, Role, Stage};
 
@@ -369,6 +371,7 @@ pub fn run_loop<'p>(
     let mut preds = vec![ArrivalPredictor::with_tuning(&tuning); n_in];
     let mut spin_stats = SpinStats::default();
     let mut spin_pause = SpinPause::new();
+    let mut wake_late = WakeLateness::new();
     if cfg.spin.enabled() && n_in > 0 {
         precise_timer_slack();
     }
@@ -410,6 +413,7 @@ pub fn run_loop<'p>(
                 wait,
                 &mut spin_stats,
                 &mut spin_pause,
+                &mut wake_late,
             )?
         } else {
             wait(cfg.tick, false, &accepting)?;
@@ -534,6 +538,9 @@ pub fn run_loop<'p>(
         spin_missed = spin_stats.missed,
         spin_pauses = spin_stats.pauses,
         spin_slow_yields = spin_stats.slow_yields,
+        spin_host_stalls = spin_stats.host_stalls,
+        spin_wake_margin_us_max = spin_stats.wake_margin_max_s * 1e6,
+        spin_wake_late_p98_us = wake_late.quantile_s(0.98) * 1e6,
         spin_s = spin_stats.spin_s,
         spin_residual_hist_50us = ?spin_stats.hist,
         wake_paths = ?spin_stats.path_counts(),
@@ -562,8 +569,16 @@ pub struct SpinStats {
     pub spin_s: f64,
     /// Windows given up on slow yields ([`SpinTuning::slow_per_window`]).
     pub contended: u64,
-    /// Yields slower than [`SpinTuning::slow_yield`].
+    /// Polls (a yield, or with [`SpinTuning::yield_every`] any poll) slower
+    /// than [`SpinTuning::slow_yield`] during which another guest task ran
+    /// (all slow polls without [`SpinTuning::guest_only`]).
     pub slow_yields: u64,
+    /// With [`SpinTuning::guest_only`]: slow polls without a switch to
+    /// another guest task (the host stole the vCPU); not contention.
+    pub host_stalls: u64,
+    /// Largest wake-up margin used before a window (s,
+    /// [`SpinTuning::wake_margin`]).
+    pub wake_margin_max_s: f64,
     /// Contention pauses started ([`SpinPause`]).
     pub pauses: u64,
     /// Arrival minus predicted arrival, 50 µs bins from -500 µs (first and
@@ -625,6 +640,7 @@ fn wait_or_spin(
     wait: &mut dyn FnMut(Duration, bool, &[bool]) -> anyhow::Result<()>,
     stats: &mut SpinStats,
     pause: &mut SpinPause,
+    wake_late: &mut WakeLateness,
 ) -> anyhow::Result<WakePath> {
     let tick_end = Instant::now() + cfg.tick;
     if pause.paused(Instant::now()) {
@@ -657,17 +673,41 @@ fn wait_or_spin(
                 WakePath::NoPrediction
             });
         };
-        if now_s < start_s {
-            let d = Duration::from_secs_f64(start_s - now_s).min(tick_end - now);
-            wait(d, true, accepting)?;
+        // End the sleep early by this thread's recent timer lateness, so
+        // that the poll runs when the window opens (the time in between is
+        // polled as part of the window).
+        let margin_s = if tuning.wake_margin {
+            wake_late.margin_s(0.5 * cfg.spin.budget.as_secs_f64())
+        } else {
+            0.0
+        };
+        let target_s = start_s - margin_s;
+        if now_s < target_s {
+            let to_target = Duration::from_secs_f64(target_s - now_s);
+            let timed = to_target < tick_end - now;
+            wait(to_target.min(tick_end - now), true, accepting)?;
+            if tuning.wake_margin && timed {
+                // a sleep that ended by its timeout (not an event): how late
+                let late_s = t0.elapsed().as_secs_f64() - target_s;
+                if late_s >= 0.0 {
+                    wake_late.record(late_s);
+                }
+            }
             slept = sleeping;
             continue;
         }
         stats.windows += 1;
+        stats.wake_margin_max_s = stats.wake_margin_max_s.max(margin_s);
         let end = t0 + Duration::from_secs_f64(end_s);
         let mut caught = false;
         let mut slow = 0u32;
         let mut t = now;
+        let mut last_yield = now;
+        let mut switches = if tuning.guest_only {
+            involuntary_switches()
+        } else {
+            -1
+        };
         while t < end && !cfg.stop.load(Ordering::Relaxed) {
             if any_waiting(inputs, accepting)? {
                 caught = true;
@@ -676,12 +716,29 @@ fn wait_or_spin(
             // Give the core away if anything else is runnable on it (on a
             // saturated machine that is often the producer we wait for: a
             // pure spin delays its wake-up until the window ends); on an
-            // idle core sched_yield returns at once and this stays a busy poll.
+            // idle core sched_yield returns at once and this stays a busy
+            // poll. With `yield_every` only that often: the polls between
+            // are syscall-free (a syscall is expensive on this nested VM).
             core::hint::spin_loop();
             let y0 = Instant::now();
-            std::thread::yield_now();
+            if y0.duration_since(last_yield) >= tuning.yield_every {
+                std::thread::yield_now();
+                last_yield = y0;
+            }
+            let prev = if tuning.yield_every.is_zero() { y0 } else { t };
             t = Instant::now();
-            if t.duration_since(y0) > tuning.slow_yield {
+            if t.duration_since(prev) > tuning.slow_yield {
+                if tuning.guest_only {
+                    let now_switches = involuntary_switches();
+                    let guest = super::spin::guest_contention(switches, now_switches);
+                    switches = now_switches;
+                    if !guest {
+                        // the host stole the vCPU (no other guest task ran):
+                        // sleeping would not have helped; keep polling
+                        stats.host_stalls += 1;
+                        continue;
+                    }
+                }
                 // Another task ran on the core, or the host preempted the
                 // vCPU. A contended core: a yielding spinner comes back only
                 // after the others' time slices (ms), later than a sleeper
@@ -726,6 +783,21 @@ fn wait_or_spin(
             WakePath::AfterMiss
         };
     }
+}
+
+/// This thread's involuntary context switches so far (another task was run
+/// on its CPU while it was runnable; a `sched_yield` that switched counts
+/// too), or -1 where unknown.
+fn involuntary_switches() -> i64 {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: getrusage(RUSAGE_THREAD) into a zeroed local.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        if unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) } == 0 {
+            return ru.ru_nivcsw as i64;
+        }
+    }
+    -1
 }
 
 /// With the spin on, the timed sleep before a window should end on time:

@@ -54,6 +54,38 @@ pub const PHASE_RESET: f64 = 0.2;
 /// With [`SpinTuning::hold_grid`], outlier deltas in a row that still leave
 /// the input predicted (a late arrival and the early one after it).
 pub const HOLD_OUTLIERS: u32 = 2;
+/// With [`SpinTuning::envelope`]: gain of an arrival *earlier* than predicted
+/// (its detection time is an upper bound of when the data came, so it is
+/// strong evidence that the grid is earlier).
+pub const ENVELOPE_GAIN_EARLY: f64 = 0.5;
+/// With [`SpinTuning::envelope`]: gain of an arrival later than predicted
+/// (a late sender, or a detection on the slow event path: weak evidence) ...
+pub const ENVELOPE_GAIN_LATE: f64 = 0.0625;
+/// ... of at most this residual (s): a burst of late arrivals moves the
+/// phase by at most `ENVELOPE_GAIN_LATE · ENVELOPE_LATE_CLIP_S` (3.1 µs)
+/// each.
+pub const ENVELOPE_LATE_CLIP_S: f64 = 50e-6;
+/// With [`SpinTuning::envelope`], the period of the predicted grid is an
+/// EWMA ([`ALPHA`]) of the deltas *clipped* to ± this (s) around it: the
+/// plain delta EWMA learns a late sender's long delta (5.6 ms for a sample
+/// 600 µs late: +75 µs), and with the late side of the phase lock clipped,
+/// that excess would add up in the phase over the next arrivals.
+pub const ENVELOPE_PERIOD_CLIP_S: f64 = 50e-6;
+/// Agreeing deltas after which the clipped period takes over from the
+/// delta EWMA (which converges faster from a rough first delta).
+pub const ENVELOPE_PERIOD_AFTER: u32 = 16;
+/// Bins of [`WakeLateness`] (10 µs each; the last one: beyond).
+pub const WAKE_BINS: usize = 64;
+/// Width of a [`WakeLateness`] bin (s).
+pub const WAKE_BIN_S: f64 = 10e-6;
+/// [`WakeLateness`] forgets with this weight per recorded wake (a memory of
+/// ~128 wakes: 0.6 s at 200 Hz).
+pub const WAKE_DECAY: f32 = 1.0 / 128.0;
+/// Quantile of the timer wake-up lateness that the sleep before a window
+/// allows for ([`SpinTuning::wake_margin`]).
+pub const WAKE_QUANTILE: f32 = 0.98;
+/// Wakes recorded before [`WakeLateness::margin_s`] is non-zero.
+pub const WAKE_MIN_SAMPLES: u32 = 8;
 
 impl SpinConfig {
     pub const OFF: SpinConfig = SpinConfig {
@@ -95,6 +127,26 @@ pub struct SpinTuning {
     /// late and then catches up): neither re-anchor the phase nor stop
     /// predicting for up to [`HOLD_OUTLIERS`] outlier deltas in a row.
     pub hold_grid: bool,
+    /// Lock the phase on the *early edge* of the arrivals instead of their
+    /// mean ([`ENVELOPE_GAIN_EARLY`], [`ENVELOPE_GAIN_LATE`],
+    /// [`ENVELOPE_LATE_CLIP_S`]; `phase_gain` is then unused): a paced sender
+    /// is never early, only late, so a run of late wake-ups no longer drags
+    /// the window late (after which the on-time samples came before it).
+    pub envelope: bool,
+    /// Sleep before a window ends early by the recent [`WAKE_QUANTILE`] of
+    /// this thread's own timer wake-up lateness ([`WakeLateness`], at most
+    /// half the budget), so that the poll has started when the window opens.
+    pub wake_margin: bool,
+    /// A slow gap in the poll counts as contention (a disturbed window) only
+    /// if this thread was switched out for another guest task during it (its
+    /// involuntary context switches grew, `getrusage(RUSAGE_THREAD)`); a gap
+    /// without one is the host stealing the vCPU (counted, otherwise
+    /// ignored: sleeping would not help against it).
+    pub guest_only: bool,
+    /// Call `sched_yield` at most this often inside a window (zero: at every
+    /// poll); the polls between are syscall-free (`receive()`, a vDSO clock
+    /// read, `spin_loop`).
+    pub yield_every: Duration,
 }
 
 impl SpinTuning {
@@ -106,19 +158,39 @@ impl SpinTuning {
         windows_to_pause: 1,
         phase_gain: 1.0,
         hold_grid: false,
+        envelope: false,
+        wake_margin: false,
+        guest_only: false,
+        yield_every: Duration::ZERO,
     };
     /// A single slow yield (a host hiccup on an idle machine) is ignored; the
     /// second in one window gives the window up; the spin pauses only when a
     /// third window is disturbed (has a slow yield) within 1 s of the last
     /// (a loaded core disturbs nearly every window; idle-machine hiccups, a
     /// few per second at most, rarely come three within a second); the
-    /// predictor phase-locks on the sender's grid.
-    pub const DEFAULT: SpinTuning = SpinTuning {
+    /// predictor phase-locks on the sender's grid (on the mean of the
+    /// arrivals). The default of session 4 (main ac03ba3).
+    pub const SESSION4: SpinTuning = SpinTuning {
         slow_yield: Duration::from_micros(50),
         slow_per_window: 2,
         windows_to_pause: 3,
         phase_gain: PHASE_GAIN,
         hold_grid: true,
+        envelope: false,
+        wake_margin: false,
+        guest_only: false,
+        yield_every: Duration::ZERO,
+    };
+    /// Session 5: [`Self::SESSION4`] plus the early-edge phase lock
+    /// ([`SpinTuning::envelope`]), the wake-up margin, contention only when
+    /// another guest task ran ([`SpinTuning::guest_only`]), and a
+    /// `sched_yield` every 20 µs instead of at every poll.
+    pub const DEFAULT: SpinTuning = SpinTuning {
+        envelope: true,
+        wake_margin: true,
+        guest_only: true,
+        yield_every: Duration::from_micros(20),
+        ..Self::SESSION4
     };
 }
 
@@ -157,6 +229,13 @@ pub struct ArrivalPredictor {
     pub hold: bool,
     /// Off-grid arrivals in a row (held, not re-anchored).
     pub off_grid: u32,
+    /// [`SpinTuning::envelope`]: lock on the early edge of the arrivals.
+    pub envelope: bool,
+    /// With `envelope`: the grid's period from clipped deltas (s,
+    /// [`ENVELOPE_PERIOD_CLIP_S`]; NaN until [`ENVELOPE_PERIOD_AFTER`]
+    /// agreeing deltas, and after a re-anchor or a restart: then `period_s`
+    /// is used).
+    pub grid_period_s: f64,
 }
 
 impl Default for ArrivalPredictor {
@@ -176,6 +255,8 @@ impl ArrivalPredictor {
             gain: PHASE_GAIN,
             hold: true,
             off_grid: 0,
+            envelope: false,
+            grid_period_s: f64::NAN,
         }
     }
 
@@ -190,6 +271,7 @@ impl ArrivalPredictor {
     pub const fn with_tuning(t: &SpinTuning) -> Self {
         let mut p = Self::with_gain(t.phase_gain);
         p.hold = t.hold_grid;
+        p.envelope = t.envelope;
         p
     }
 
@@ -210,7 +292,7 @@ impl ArrivalPredictor {
             self.phase_s = t_s;
             return;
         }
-        self.lock_phase(t_s);
+        self.lock_phase(t_s, d);
         if d <= self.period_s * OUTLIER && d >= self.period_s / OUTLIER {
             self.period_s += ALPHA * (d - self.period_s);
             self.agreeing = self.agreeing.saturating_add(1);
@@ -219,9 +301,21 @@ impl ArrivalPredictor {
             self.outliers += 1;
             if self.outliers >= RESTART_AFTER {
                 self.period_s = d;
+                self.grid_period_s = f64::NAN;
                 self.agreeing = 0;
                 self.outliers = 0;
             }
+        }
+    }
+
+    /// The period of the predicted grid: the clipped one
+    /// ([`ArrivalPredictor::grid_period_s`]) when there is one, else the
+    /// delta EWMA.
+    pub fn grid_period(&self) -> f64 {
+        if self.envelope && self.grid_period_s > 0.0 {
+            self.grid_period_s
+        } else {
+            self.period_s
         }
     }
 
@@ -230,8 +324,10 @@ impl ArrivalPredictor {
     /// `t_s` by `gain` ([`PHASE_GAIN`]) of the residual; a residual beyond
     /// [`PHASE_RESET`] of a period (a new grid: the sender restarted or
     /// skipped) or an arrival off the grid re-anchors at `t_s`.
-    fn lock_phase(&mut self, t_s: f64) {
-        let p = self.period_s;
+    /// With `envelope`, `d_s` (the delta to the previous arrival) updates
+    /// the grid's clipped period.
+    fn lock_phase(&mut self, t_s: f64, d_s: f64) {
+        let p = self.grid_period();
         if !(p > 0.0) || self.phase_s.is_nan() {
             self.phase_s = t_s;
             return;
@@ -239,6 +335,7 @@ impl ArrivalPredictor {
         let k = ((t_s - self.phase_s) / p).round();
         if k > (1 + MAX_MISSED) as f64 {
             self.phase_s = t_s; // silent for long: the old grid is stale
+            self.grid_period_s = f64::NAN;
             self.off_grid = 0;
             return;
         }
@@ -248,8 +345,26 @@ impl ArrivalPredictor {
             self.off_grid += 1;
             if !self.hold || self.off_grid >= 2 {
                 self.phase_s = t_s;
+                self.grid_period_s = f64::NAN;
                 self.off_grid = 0;
             }
+        } else if self.envelope {
+            // the early edge: an early arrival is strong evidence, a late
+            // one (late sender, slow detection) weak and clipped
+            let step = if r < 0.0 {
+                ENVELOPE_GAIN_EARLY * r
+            } else {
+                ENVELOPE_GAIN_LATE * r.min(ENVELOPE_LATE_CLIP_S)
+            };
+            self.phase_s = pred + step;
+            if self.agreeing >= ENVELOPE_PERIOD_AFTER {
+                // a delta over k slots, clipped around the grid's period
+                // (a late sample's long delta, and the short one after it,
+                // count for at most ± the clip, symmetrically)
+                let dev = (d_s / k - p).clamp(-ENVELOPE_PERIOD_CLIP_S, ENVELOPE_PERIOD_CLIP_S);
+                self.grid_period_s = p + ALPHA * dev;
+            }
+            self.off_grid = 0;
         } else {
             self.phase_s = pred + self.gain * r;
             self.off_grid = 0;
@@ -258,7 +373,7 @@ impl ArrivalPredictor {
 
     /// The predicted time of the next arrival after the last one (s).
     pub fn next_predicted_s(&self) -> f64 {
-        self.phase_s + self.period_s
+        self.phase_s + self.grid_period()
     }
 
     /// The spin window `(start_s, end_s)` of the next predicted arrival
@@ -270,10 +385,10 @@ impl ArrivalPredictor {
         if !cfg.enabled() || self.agreeing < MIN_AGREEING || self.outliers > max_outliers {
             return None;
         }
-        let p = self.period_s;
-        if !(p >= cfg.min_period_s() && p <= MAX_PERIOD_S) {
+        if !(self.period_s >= cfg.min_period_s() && self.period_s <= MAX_PERIOD_S) {
             return None;
         }
+        let p = self.grid_period();
         let lead = cfg.lead.as_secs_f64();
         let budget = cfg.budget.as_secs_f64();
         // window k (k >= 1): [phase + k p - lead, phase + k p - lead + budget]
@@ -284,6 +399,78 @@ impl ArrivalPredictor {
         }
         let start = self.phase_s + k * p - lead;
         Some((start, start + budget))
+    }
+}
+
+/// The recent distribution of how late this thread's timed sleeps end (its
+/// own timer wake-up: on an idle VM the vCPU first leaves HLT, 40-250 µs
+/// here): a histogram of [`WAKE_BINS`] bins of [`WAKE_BIN_S`] that forgets
+/// by [`WAKE_DECAY`] per wake. Fixed size, no allocation.
+#[derive(Debug, Clone, Copy)]
+pub struct WakeLateness {
+    bins: [f32; WAKE_BINS],
+    total: f32,
+    /// Wakes recorded (saturating).
+    pub n: u32,
+}
+
+impl Default for WakeLateness {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl WakeLateness {
+    pub const fn new() -> Self {
+        Self {
+            bins: [0.0; WAKE_BINS],
+            total: 0.0,
+            n: 0,
+        }
+    }
+
+    /// A timed sleep ended `late_s` after its deadline.
+    pub fn record(&mut self, late_s: f64) {
+        let keep = 1.0 - WAKE_DECAY;
+        for b in self.bins.iter_mut() {
+            *b *= keep;
+        }
+        let i = (late_s.max(0.0) / WAKE_BIN_S).floor();
+        let i = if i.is_finite() {
+            (i as usize).min(WAKE_BINS - 1)
+        } else {
+            WAKE_BINS - 1
+        };
+        self.bins[i] += 1.0;
+        self.total = self.total * keep + 1.0;
+        self.n = self.n.saturating_add(1);
+    }
+
+    /// The upper edge of the bin that holds quantile `q` (s); 0 before any
+    /// wake was recorded.
+    pub fn quantile_s(&self, q: f32) -> f64 {
+        if self.total <= 0.0 {
+            return 0.0;
+        }
+        let want = q * self.total;
+        let mut acc = 0.0f32;
+        for (i, b) in self.bins.iter().enumerate() {
+            acc += b;
+            if acc >= want {
+                return (i + 1) as f64 * WAKE_BIN_S;
+            }
+        }
+        WAKE_BINS as f64 * WAKE_BIN_S
+    }
+
+    /// How much earlier than a window's start to end the sleep before it:
+    /// the [`WAKE_QUANTILE`] of the recent wake-up lateness, at most `cap_s`;
+    /// 0 until [`WAKE_MIN_SAMPLES`] wakes were seen.
+    pub fn margin_s(&self, cap_s: f64) -> f64 {
+        if self.n < WAKE_MIN_SAMPLES {
+            return 0.0;
+        }
+        self.quantile_s(WAKE_QUANTILE).min(cap_s).max(0.0)
     }
 }
 
@@ -346,6 +533,15 @@ impl Default for SpinPause {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// Was a slow gap in the poll contention by another guest task? `before`
+/// and `after` are this thread's involuntary context switches around it
+/// (negative: unknown, taken as contention, the session-4 rule): only if
+/// they grew did the guest kernel run something else on this CPU; a gap
+/// without a switch is the host stealing the vCPU.
+pub fn guest_contention(before: i64, after: i64) -> bool {
+    before < 0 || after < 0 || after > before
 }
 
 /// The earliest spin window over the inputs for which `accepting` is true.
@@ -675,5 +871,233 @@ mod tests {
         }
         assert_eq!(r.outliers, 3);
         assert_eq!(r.window(0.0551, &CFG), None);
+    }
+
+    #[test]
+    fn the_default_is_session4_plus_the_session5_rules() {
+        let d = SpinTuning::DEFAULT;
+        let s4 = SpinTuning::SESSION4;
+        assert_eq!(
+            (
+                d.slow_yield,
+                d.slow_per_window,
+                d.windows_to_pause,
+                d.hold_grid
+            ),
+            (
+                s4.slow_yield,
+                s4.slow_per_window,
+                s4.windows_to_pause,
+                s4.hold_grid
+            )
+        );
+        assert!(d.envelope && d.wake_margin && d.guest_only);
+        assert_eq!(d.yield_every, Duration::from_micros(20));
+        assert!(!s4.envelope && !s4.wake_margin && !s4.guest_only);
+        assert!(s4.yield_every.is_zero());
+        // ArrivalPredictor::new() is the session-4 (mean) lock
+        assert!(!ArrivalPredictor::new().envelope);
+        assert!(ArrivalPredictor::with_tuning(&d).envelope);
+    }
+
+    fn fed_env(times: &[f64]) -> ArrivalPredictor {
+        let mut p = ArrivalPredictor::with_tuning(&SpinTuning::DEFAULT);
+        for &t in times {
+            p.on_arrival(t);
+        }
+        p
+    }
+
+    #[test]
+    fn the_envelope_moves_by_half_an_early_residual_and_a_sixteenth_of_a_clipped_late_one() {
+        let grid = [0.0, 0.005, 0.010, 0.015, 0.020, 0.025];
+        // on the grid: phase exact, period exact
+        let p = fed_env(&grid);
+        assert!(close(p.phase_s, 0.025) && close(p.period_s, 0.005));
+        // 80 µs early: the phase moves to 40 µs early
+        let mut q = p;
+        q.on_arrival(0.030 - 80e-6);
+        assert!(close(q.phase_s, 0.030 - 40e-6), "{}", q.phase_s);
+        // 40 µs late: by a sixteenth, 2.5 µs
+        let mut q = p;
+        q.on_arrival(0.030 + 40e-6);
+        assert!(close(q.phase_s, 0.030 + 2.5e-6), "{}", q.phase_s);
+        // 300 µs late (within PHASE_RESET): clipped at 50 µs, by 3.125 µs
+        let mut q = p;
+        q.on_arrival(0.030 + 300e-6);
+        assert!(close(q.phase_s, 0.030 + 3.125e-6), "{}", q.phase_s);
+        // the mean lock moves by PHASE_GAIN of 300 µs
+        let mut m = fed(&grid);
+        m.on_arrival(0.030 + 300e-6);
+        assert!(close(m.phase_s, 0.030 + PHASE_GAIN * 300e-6));
+    }
+
+    #[test]
+    fn a_burst_of_late_arrivals_does_not_drag_the_envelope_window_past_the_grid() {
+        // 200 Hz; after 30 on-grid arrivals (the edge's own period has taken
+        // over) the sender is 600 µs late ten times in a row, then on time
+        // again.
+        let wide = SpinConfig {
+            budget: Duration::from_micros(500),
+            lead: Duration::from_micros(250),
+        };
+        let short_lead = SpinConfig {
+            budget: Duration::from_micros(500),
+            lead: Duration::from_micros(100),
+        };
+        let mut t: Vec<f64> = (0..30).map(|i| i as f64 * 0.005).collect();
+        t.extend((30..40).map(|i| i as f64 * 0.005 + 600e-6));
+        let env = fed_env(&t);
+        let mean = fed(&t);
+        let next_grid = 40.0 * 0.005;
+        let now = 39.0 * 0.005 + 700e-6;
+        // envelope: each late arrival moved the phase by 3.125 µs; the
+        // first one's 5.6 ms delta moved the period by ALPHA · 50 µs (clip)
+        // = 6.25 µs, and the 5 ms deltas after it moved it back by 1/8 of
+        // its excess each: the phase gained 6.25·(7/8)^j (j = 0..8) more,
+        // and the prediction adds the excess 6.25·(7/8)^9:
+        // 31.25 + 50·(1 - (7/8)^10) = 68.1 µs late
+        let late_s = env.next_predicted_s() - next_grid;
+        let want = 31.25e-6 + 50e-6 * (1.0 - 0.875f64.powi(10));
+        assert!((late_s - want).abs() < 0.01e-6, "{late_s} {want}");
+        // the on-time sample is inside its window even with a 100 µs lead
+        for cfg in [wide, short_lead] {
+            let (s, e) = env.window(now, &cfg).unwrap();
+            assert!(s < next_grid && next_grid < e, "{s} {e}");
+        }
+        // the mean lock followed the late sender (1 - 0.75^10 of 600 µs,
+        // plus what the 5.6 ms delta added to the period estimate) and the
+        // on-time sample comes before its window opens (`early`)
+        let (s, _) = mean.window(now, &wide).unwrap();
+        assert!(s > next_grid, "{s}");
+    }
+
+    #[test]
+    fn the_envelope_follows_a_shifted_grid_and_learns_its_period() {
+        let base: Vec<f64> = (0..30).map(|i| i as f64 * 0.005).collect();
+        // the grid moves 300 µs earlier: followed within 11 µs after 10
+        // arrivals (the early step halves the error; the -300 µs delta
+        // moved the period by -6.25 µs, clipped, which the next deltas undo)
+        let mut p = fed_env(&base);
+        for i in 30..40 {
+            p.on_arrival(i as f64 * 0.005 - 300e-6);
+        }
+        let err = p.next_predicted_s() - (40.0 * 0.005 - 300e-6);
+        assert!(err < 0.0 && err > -11e-6, "{err}");
+        // 300 µs later: the phase climbs 3.125 µs per arrival (its period
+        // clipped at 50 µs: +6.25 µs once, then back): after 60 arrivals
+        // within 65 µs, after 120 within 2 µs
+        let mut p = fed_env(&base);
+        for i in 30..90 {
+            p.on_arrival(i as f64 * 0.005 + 300e-6);
+        }
+        let err = p.next_predicted_s() - (90.0 * 0.005 + 300e-6);
+        assert!(err < 0.0 && err > -65e-6, "{err}");
+        for i in 90..150 {
+            p.on_arrival(i as f64 * 0.005 + 300e-6);
+        }
+        let err = p.next_predicted_s() - (150.0 * 0.005 + 300e-6);
+        assert!(err.abs() < 2e-6, "{err}");
+        // a sender 10 µs per period slower than learnt (within the period
+        // clip): the grid's period converges on 5.010 ms and the prediction
+        // on the arrivals
+        let mut p = fed_env(&base);
+        let t_end = base[29];
+        for j in 1..=400 {
+            p.on_arrival(t_end + j as f64 * 0.005010);
+        }
+        assert!(
+            (p.grid_period() - 0.005010).abs() < 1e-9,
+            "{}",
+            p.grid_period()
+        );
+        let err = p.next_predicted_s() - (t_end + 401.0 * 0.005010);
+        assert!(err.abs() < 1e-6, "{err}");
+    }
+
+    #[test]
+    fn the_envelope_settles_near_the_early_edge_of_a_jittery_grid() {
+        // arrivals uniformly 0..60 µs late (a deterministic LCG): the mean
+        // lock sits near the mean lateness (30 µs), the envelope near the
+        // early edge (below 15 µs on average), and its period within the EWMA's noise (5 µs)
+        let mut seed = 12345u64;
+        let mut late = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 60e-6
+        };
+        let mut env = ArrivalPredictor::with_tuning(&SpinTuning::DEFAULT);
+        let mut mean = ArrivalPredictor::with_tuning(&SpinTuning::SESSION4);
+        let (mut e_env, mut e_mean) = (0.0, 0.0);
+        for i in 0..400 {
+            let t = i as f64 * 0.005 + late();
+            env.on_arrival(t);
+            mean.on_arrival(t);
+            if i >= 300 {
+                e_env += (env.phase_s - i as f64 * 0.005) / 100.0;
+                e_mean += (mean.phase_s - i as f64 * 0.005) / 100.0;
+            }
+        }
+        assert!(e_env > 0.0 && e_env < 15e-6, "{e_env}");
+        assert!(e_mean > 22e-6 && e_mean < 38e-6, "{e_mean}");
+        assert!(
+            (env.grid_period() - 0.005).abs() < 5e-6,
+            "{}",
+            env.grid_period()
+        );
+    }
+
+    #[test]
+    fn wake_lateness_gives_its_high_quantile_capped_and_forgets_a_burst() {
+        let mut w = WakeLateness::new();
+        assert_eq!(w.margin_s(1.0), 0.0);
+        for _ in 0..WAKE_MIN_SAMPLES - 1 {
+            w.record(35e-6);
+        }
+        assert_eq!(w.margin_s(1.0), 0.0); // too few yet
+        for _ in 0..200 {
+            w.record(35e-6);
+        }
+        // every wake in the 30..40 µs bin: the upper edge
+        assert!(close(w.quantile_s(WAKE_QUANTILE), 40e-6));
+        assert!(close(w.margin_s(1.0), 40e-6));
+        assert!(close(w.margin_s(20e-6), 20e-6));
+        // a burst of 10 wakes 200 µs late: ~9.4 % of the weight, above 2 %
+        for _ in 0..10 {
+            w.record(200e-6);
+        }
+        assert!(close(w.margin_s(1.0), 210e-6));
+        // forgotten once its weight is below 2 % of ~128: 9.65·(127/128)^k
+        // < 2.56 for k > 169
+        for _ in 0..150 {
+            w.record(35e-6);
+        }
+        assert!(close(w.margin_s(1.0), 210e-6));
+        for _ in 0..50 {
+            w.record(35e-6);
+        }
+        assert!(close(w.margin_s(1.0), 40e-6));
+        // beyond the last bin (and a non-finite value): the last bin
+        let mut w = WakeLateness::new();
+        for _ in 0..10 {
+            w.record(1.0);
+        }
+        w.record(f64::INFINITY);
+        assert!(close(w.quantile_s(0.5), WAKE_BINS as f64 * WAKE_BIN_S));
+        // negative (a clock step): the first bin
+        let mut w = WakeLateness::new();
+        for _ in 0..10 {
+            w.record(-1e-3);
+        }
+        assert!(close(w.quantile_s(0.98), WAKE_BIN_S));
+    }
+
+    #[test]
+    fn only_a_switch_to_another_guest_task_is_contention() {
+        assert!(guest_contention(5, 6));
+        assert!(!guest_contention(5, 5)); // the host stole the vCPU
+        assert!(guest_contention(-1, 5)); // unknown: as session 4
+        assert!(guest_contention(5, -1));
     }
 }

@@ -64,7 +64,10 @@ struct Cli {
     /// `SpinTuning::DEFAULT`) and/or `session3` (main 1d606ae's behaviour:
     /// one slow yield gives the window up and pauses the spin, predictions
     /// anchored at the last detected arrival), or a custom
-    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold].
+    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold];
+    /// `session4` is main ac03ba3's default. Each may carry +/- modifiers
+    /// (`envelope`, `margin`, `guest`, `yield20`: `default-envelope`) and
+    /// `@LEAD_US` (its own `spin_lead_us`: `session4@250,default@100`).
     #[arg(long, default_value = "default")]
     tuning: String,
     /// How the paced source waits for each sample's due time: `abs`
@@ -316,17 +319,49 @@ const FIFO_ENV: &str = "RAILNAV_BENCH_FIFO";
 const TUNING_ENV: &str = "RAILNAV_BENCH_TUNING";
 const SENDER_ENV: &str = "RAILNAV_BENCH_SENDER";
 
+/// A tuning name with optional `+FLAG` / `-FLAG` modifiers (FLAG one of
+/// `envelope`, `margin`, `guest`, `yield20`), e.g. `default-envelope` or
+/// `session4+margin`.
 fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuning> {
+    let cut = name.find(['+', '-']).unwrap_or(name.len());
+    let mut t = tuning_base(&name[..cut])?;
+    let mut rest = &name[cut..];
+    while !rest.is_empty() {
+        let on = rest.starts_with('+');
+        let body = &rest[1..];
+        let end = body.find(['+', '-']).unwrap_or(body.len());
+        match &body[..end] {
+            "envelope" => t.envelope = on,
+            "margin" => t.wake_margin = on,
+            "guest" => t.guest_only = on,
+            "yield20" => {
+                t.yield_every = if on {
+                    std::time::Duration::from_micros(20)
+                } else {
+                    std::time::Duration::ZERO
+                }
+            }
+            f => anyhow::bail!(
+                "--tuning `{name}`: unknown modifier `{f}` (expected envelope, margin, guest or yield20)"
+            ),
+        }
+        rest = &body[end..];
+    }
+    Ok(t)
+}
+
+fn tuning_base(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuning> {
     use railnav::transport::spin::SpinTuning;
     match name {
         "default" => Ok(SpinTuning::DEFAULT),
+        "session4" => Ok(SpinTuning::SESSION4),
         "session3" => Ok(SpinTuning::SESSION3),
         x => {
             // custom: slow_yield_us:slow_per_window:windows_to_pause:phase_gain
             let f: Vec<&str> = x.split(':').collect();
             let bad = || {
                 anyhow::anyhow!(
-                    "--tuning: expected `default`, `session3` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold] (e.g. 50:2:2:1.0:nohold), got `{x}`"
+                    "--tuning: expected `default`, `session4`, `session3` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold] (e.g. 50:2:2:1.0:nohold; session-4 rules otherwise), each optionally with +/-envelope, margin, guest, yield20, got `{x}`"
                 )
             };
             if f.len() != 4 && f.len() != 5 {
@@ -342,6 +377,7 @@ fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuni
                     Some(&"nohold") => false,
                     Some(_) => return Err(bad()),
                 },
+                ..SpinTuning::SESSION4
             };
             anyhow::ensure!(
                 t.slow_per_window >= 1
@@ -352,6 +388,21 @@ fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuni
             );
             Ok(t)
         }
+    }
+}
+
+/// The tuning of a `--tuning` entry (before its `@LEAD_US`).
+fn tuning_part(t: &str) -> &str {
+    t.split('@').next().unwrap_or(t)
+}
+
+/// The `spin_lead_us` of a `--tuning` entry: its `@LEAD_US`, else `default`.
+fn tuning_lead(t: &str, default: u64) -> anyhow::Result<u64> {
+    match t.split_once('@') {
+        None => Ok(default),
+        Some((_, l)) => l
+            .parse()
+            .map_err(|_| anyhow::anyhow!("--tuning `{t}`: expected @LEAD_US (integer µs)")),
     }
 }
 
@@ -576,6 +627,7 @@ fn main() -> anyhow::Result<()> {
             serde_json::json!({
                 "windows": st.windows, "caught": st.caught, "missed": st.missed,
                 "contended": st.contended, "slow_yields": st.slow_yields,
+                "host_stalls": st.host_stalls, "wake_margin_max_us": st.wake_margin_max_s * 1e6,
                 "pauses": st.pauses, "spin_s": st.spin_s,
                 "residual_hist_50us": st.hist.to_vec(),
                 "paths": st.path_counts().into_iter()
@@ -628,7 +680,8 @@ fn main() -> anyhow::Result<()> {
     ];
     let tunings: Vec<&str> = cli.tuning.split(',').map(str::trim).collect();
     for t in &tunings {
-        tuning_named(t)?;
+        tuning_named(tuning_part(t))?;
+        tuning_lead(t, cli.spin_lead_us)?;
     }
     anyhow::ensure!(
         cli.sender == "abs" || cli.sender == "sleep",
@@ -676,7 +729,7 @@ fn main() -> anyhow::Result<()> {
             let mut res: Vec<Vec<serde_json::Value>> = vec![Vec::new(); ts.len()];
             for r in 0..cli.reps {
                 for (ti, t) in ts.iter().enumerate() {
-                    std::env::set_var(TUNING_ENV, t);
+                    std::env::set_var(TUNING_ENV, tuning_part(t));
                     res[ti].push(run_once(
                         &dir,
                         &format!("{key}-s{spin}-t{ti}-{r}"),
@@ -684,7 +737,7 @@ fn main() -> anyhow::Result<()> {
                         count,
                         rate,
                         spin,
-                        cli.spin_lead_us,
+                        tuning_lead(t, cli.spin_lead_us)?,
                     )?);
                 }
             }
@@ -760,13 +813,16 @@ fn print_rep_detail(r: usize, v: &serde_json::Value) {
                 continue;
             }
             line += &format!(
-                " {k} win {} caught {} missed {} contended {} slow_yields {} pauses {} paths {};",
+                " {k} win {} caught {} missed {} contended {} slow_yields {} host_stalls {} pauses {} margin_max {:.0} µs spin {:.3} s paths {};",
                 st["windows"],
                 st["caught"],
                 st["missed"],
                 st["contended"],
                 st["slow_yields"],
+                st["host_stalls"],
                 st["pauses"],
+                st["wake_margin_max_us"].as_f64().unwrap_or(0.0),
+                st["spin_s"].as_f64().unwrap_or(f64::NAN),
                 st["paths"]
             );
         }
