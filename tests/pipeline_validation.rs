@@ -412,7 +412,7 @@ fn docs_list_every_stage_kind_as_the_registry_has_it() {
 fn spin_settings_are_validated_and_named() {
     // default (session 4, docs/runtime.md): 500 µs, lead 250 µs; 0 = off
     let p = Pipeline::parse(Path::new(FILE), GOOD, false, None).unwrap();
-    assert_eq!((p.spin_us, p.spin_lead_us), (500, 250));
+    assert_eq!((p.spin_us, p.spin_lead_us), (500, 100));
     assert!(p.spin_config().enabled());
     let t = GOOD.replace("name = \"ok\"", "name = \"ok\"\nspin_us = 0");
     let p = Pipeline::parse(Path::new(FILE), &t, false, None).unwrap();

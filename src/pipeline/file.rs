@@ -13,7 +13,7 @@
 //!                          # (and gets no END_OF_STREAM) this long fails the run
 //! spin_us = 500            # busy-poll at most this long per predicted arrival of a periodic
 //!                          # input (0 = off, else 10..=2000; docs/runtime.md)
-//! spin_lead_us = 250       # start that spin this long before the predicted arrival (< spin_us)
+//! spin_lead_us = 100       # start that spin this long before the predicted arrival (< spin_us)
 //!
 //! [channels.imu]           # optional: per-channel settings (defaults below)
 //! type = "imu"             # optional; required only when no fixed-kind port implies it
@@ -47,7 +47,7 @@ pub const HEALTH_CHANNEL: &str = "health";
 /// Default `[pipeline] spin_us` (docs/runtime.md, "Latency at low rates").
 pub const DEFAULT_SPIN_US: u64 = 500;
 /// Default `[pipeline] spin_lead_us`.
-pub const DEFAULT_SPIN_LEAD_US: u64 = 250;
+pub const DEFAULT_SPIN_LEAD_US: u64 = 100;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TransportKind {

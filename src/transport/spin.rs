@@ -183,9 +183,13 @@ impl SpinTuning {
     };
     /// Session 5: [`Self::SESSION4`] plus the early-edge phase lock
     /// ([`SpinTuning::envelope`]), the wake-up margin, contention only when
-    /// another guest task ran ([`SpinTuning::guest_only`]), and a
+    /// another guest task ran ([`SpinTuning::guest_only`]) for more than
+    /// 250 µs (a CPU hog's time slice, ~1.5 ms here, not a sibling stage's
+    /// short computation: in a 4-hop chain on 2 cores the stages' own work
+    /// made the 50 µs rule pause the spin most of the time), and a
     /// `sched_yield` every 20 µs instead of at every poll.
     pub const DEFAULT: SpinTuning = SpinTuning {
+        slow_yield: Duration::from_micros(250),
         envelope: true,
         wake_margin: true,
         guest_only: true,
@@ -878,19 +882,11 @@ mod tests {
         let d = SpinTuning::DEFAULT;
         let s4 = SpinTuning::SESSION4;
         assert_eq!(
-            (
-                d.slow_yield,
-                d.slow_per_window,
-                d.windows_to_pause,
-                d.hold_grid
-            ),
-            (
-                s4.slow_yield,
-                s4.slow_per_window,
-                s4.windows_to_pause,
-                s4.hold_grid
-            )
+            (d.slow_per_window, d.windows_to_pause, d.hold_grid),
+            (s4.slow_per_window, s4.windows_to_pause, s4.hold_grid)
         );
+        assert_eq!(s4.slow_yield, Duration::from_micros(50));
+        assert_eq!(d.slow_yield, Duration::from_micros(250));
         assert!(d.envelope && d.wake_margin && d.guest_only);
         assert_eq!(d.yield_every, Duration::from_micros(20));
         assert!(!s4.envelope && !s4.wake_margin && !s4.guest_only);

@@ -22,7 +22,7 @@
 //! SCHED_FIFO at PRIO in every stage process (sched_setscheduler) and prints
 //! whether it was granted.
 //!
-//! Usage: `cargo run --release --bin bench-transport -- [--seconds 10] [--reps 3] [--max-count 200000] [--spin-us 0,500] [--spin-lead-us 250] [--fifo 10]`
+//! Usage: `cargo run --release --bin bench-transport -- [--seconds 10] [--reps 3] [--max-count 200000] [--spin-us 0,500] [--spin-lead-us 100] [--fifo 10]`
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -55,7 +55,7 @@ struct Cli {
     #[arg(long, default_value = "0,500")]
     spin_us: String,
     /// `[pipeline] spin_lead_us` when the spin is on.
-    #[arg(long, default_value_t = 250)]
+    #[arg(long, default_value_t = railnav::pipeline::file::DEFAULT_SPIN_LEAD_US)]
     spin_lead_us: u64,
     /// Run every stage process under SCHED_FIFO with this priority (1..=99).
     #[arg(long)]
