@@ -183,13 +183,13 @@ impl SpinTuning {
     };
     /// Session 5: [`Self::SESSION4`] plus the early-edge phase lock
     /// ([`SpinTuning::envelope`]), the wake-up margin, contention only when
-    /// another guest task ran ([`SpinTuning::guest_only`]) for more than
-    /// 250 µs (a CPU hog's time slice, ~1.5 ms here, not a sibling stage's
-    /// short computation: in a 4-hop chain on 2 cores the stages' own work
-    /// made the 50 µs rule pause the spin most of the time), and a
-    /// `sched_yield` every 20 µs instead of at every poll.
+    /// another guest task ran ([`SpinTuning::guest_only`]), and a
+    /// `sched_yield` every 20 µs instead of at every poll. (A 250 µs
+    /// slow-poll threshold, tried in session 5 so that a sibling stage's
+    /// short computation would not pause the spin, kept the 4-hop chain's
+    /// spinners competing on 2 cores: chain p99 1.8-2.2 ms instead of
+    /// 0.16-0.40 ms in two of three runs; kept at 50 µs.)
     pub const DEFAULT: SpinTuning = SpinTuning {
-        slow_yield: Duration::from_micros(250),
         envelope: true,
         wake_margin: true,
         guest_only: true,
@@ -886,7 +886,7 @@ mod tests {
             (s4.slow_per_window, s4.windows_to_pause, s4.hold_grid)
         );
         assert_eq!(s4.slow_yield, Duration::from_micros(50));
-        assert_eq!(d.slow_yield, Duration::from_micros(250));
+        assert_eq!(d.slow_yield, s4.slow_yield);
         assert!(d.envelope && d.wake_margin && d.guest_only);
         assert_eq!(d.yield_every, Duration::from_micros(20));
         assert!(!s4.envelope && !s4.wake_margin && !s4.guest_only);
