@@ -182,18 +182,19 @@ impl SpinTuning {
         yield_every: Duration::ZERO,
     };
     /// Session 5: [`Self::SESSION4`] plus the early-edge phase lock
-    /// ([`SpinTuning::envelope`]), the wake-up margin, contention only when
-    /// another guest task ran ([`SpinTuning::guest_only`]), and a
-    /// `sched_yield` every 20 µs instead of at every poll. (A 250 µs
-    /// slow-poll threshold, tried in session 5 so that a sibling stage's
-    /// short computation would not pause the spin, kept the 4-hop chain's
-    /// spinners competing on 2 cores: chain p99 1.8-2.2 ms instead of
-    /// 0.16-0.40 ms in two of three runs; kept at 50 µs.)
+    /// ([`SpinTuning::envelope`]), the wake-up margin, and contention only
+    /// when another guest task ran ([`SpinTuning::guest_only`]). Tried in
+    /// session 5 and left out: a `sched_yield` only every 20 µs (a runnable
+    /// sibling stage then waited for it: chain@200 p50 116-119 µs and p99
+    /// 0.36/2.2 ms, against 86-103 µs and 0.16/0.67 ms yielding at every
+    /// poll, interleaved); a 250 µs slow-poll threshold (so that a sibling
+    /// stage's short computation would not pause the spin: the 4-hop
+    /// chain's spinners then kept competing on 2 cores, chain p99 1.8-2.2 ms
+    /// instead of 0.16-0.40 ms in two of three runs).
     pub const DEFAULT: SpinTuning = SpinTuning {
         envelope: true,
         wake_margin: true,
         guest_only: true,
-        yield_every: Duration::from_micros(20),
         ..Self::SESSION4
     };
 }
@@ -888,7 +889,7 @@ mod tests {
         assert_eq!(s4.slow_yield, Duration::from_micros(50));
         assert_eq!(d.slow_yield, s4.slow_yield);
         assert!(d.envelope && d.wake_margin && d.guest_only);
-        assert_eq!(d.yield_every, Duration::from_micros(20));
+        assert!(d.yield_every.is_zero());
         assert!(!s4.envelope && !s4.wake_margin && !s4.guest_only);
         assert!(s4.yield_every.is_zero());
         // ArrivalPredictor::new() is the session-4 (mean) lock
