@@ -602,7 +602,8 @@ pub fn pipeline_text(cfg: &Config, transport: Transport, name: &str) -> anyhow::
                 cfg.fixed_lag_s
             )?,
         }
-        writeln!(t, "epoch_rate_hz = {epoch_rate_hz:?}\nnav_rate_hz = {:?}\nexpected_duration_s = {span_s:?}\n", cfg.imu_rate_hz)?;
+        // the filter's config: its `nhcplay` consider term, which the smoother takes off the P⁺
+        writeln!(t, "epoch_rate_hz = {epoch_rate_hz:?}\nnav_rate_hz = {:?}\nexpected_duration_s = {span_s:?}\nconfig = {}\n", cfg.imu_rate_hz, toml_str(&config_abs))?;
     }
     writeln!(t, "[stages.writer]\nkind = \"kfgins_writer\"")?;
     if smoothed {
