@@ -131,6 +131,17 @@ fn run(
     navs: &[NavState],
     navs_per_epoch: usize,
 ) -> (Vec<SmoothedState>, NavSmootherStats) {
+    run_with(kind, epochs, navs, navs_per_epoch, None)
+}
+
+/// [`run`] with the filter's `nhcplay` consider term given to the smoother.
+fn run_with(
+    kind: NavSmootherKind,
+    epochs: &[FilterEpoch],
+    navs: &[NavState],
+    navs_per_epoch: usize,
+    play: Option<railnav::nav::updates::nhc::PlayConsider>,
+) -> (Vec<SmoothedState>, NavSmootherStats) {
     let mut sm = NavSmoother::new(
         kind,
         NavOutput::PerNav,
@@ -139,7 +150,8 @@ fn run(
         50.0,
         100.0,
         true,
-    );
+    )
+    .with_play_consider(play);
     let mut out = Vec::new();
     let mut ni = 0;
     if navs_per_epoch == usize::MAX {
@@ -366,32 +378,7 @@ fn play_consider_in_p_plus_is_taken_off_again() {
         },
     ] {
         let (plain, _) = run(kind, &epochs, &navs, 5);
-        let mut sm = NavSmoother::new(
-            kind,
-            NavOutput::PerNav,
-            apply_linear,
-            10.0,
-            50.0,
-            100.0,
-            true,
-        )
-        .with_play_consider(Some(pc));
-        let mut out = Vec::new();
-        let mut ni = 0;
-        for e in &with {
-            sm.on_epoch(e, &mut |s| out.push(*s)).unwrap();
-            for _ in 0..5 {
-                if ni < navs.len() {
-                    sm.on_nav(&navs[ni], &mut |s| out.push(*s));
-                    ni += 1;
-                }
-            }
-        }
-        while ni < navs.len() {
-            sm.on_nav(&navs[ni], &mut |s| out.push(*s));
-            ni += 1;
-        }
-        sm.finish(&mut |s| out.push(*s));
+        let (out, _) = run_with(kind, &with, &navs, 5, Some(pc));
         assert_eq!(out.len(), plain.len());
         for (a, b) in out.iter().zip(&plain) {
             let (na, nb) = (&a.nav, &b.nav);
