@@ -18,15 +18,17 @@ same() { # label, dir_a, dir_b
   if diff -rq "$2" "$3" >/dev/null; then echo "identical  $1 ($(find "$2" -type f | wc -l) files)";
   else echo "DIFFERENT  $1"; diff -rq "$2" "$3" | head -5; fail=1; fi
 }
-run_both() { # label, command args... (OUT replaced by the output dir)
+run_pair() { # label, command args... (OUT replaced by the output dir)
   local label=$1; shift
   for who in base new; do
     local bin=$base; [ $who = new ] && bin=$new
     local out="$work/$label/$who"; rm -rf "$out"; mkdir -p "$out"
     "$bin" "${@//OUT/$out}" >"$work/$label/$who.log" 2>&1 || { echo "FAILED     $label ($who): see $work/$label/$who.log"; fail=1; }
+    # the pipeline file `process` generates for a transport run is named after its pid
+    rm -f "$out/railnav_process_pipeline.toml"
   done
-  same "$label" "$work/$label/base" "$work/$label/new"
 }
+run_both() { run_pair "$@"; same "$1" "$work/$1/base" "$work/$1/new"; }
 survey="$work/sim_straight_1km_s1"
 [ -d "$survey" ] || "$base" sim --scenario straight_1km --seed 1 --out "$survey" >/dev/null 2>&1
 for t in direct inproc shm; do
@@ -34,15 +36,21 @@ for t in direct inproc shm; do
 done
 run_both "process-sim-s1" process "$survey/config.yaml" --out OUT
 # the demo, with every channel recorded
-sed -e "s#\.\./data/sample#$root/data/sample#g" "$root/pipelines/demo.toml" > "$work/demo_rec.toml"
-for ch in '"nav.ins"' '"nav.filter"' '"filter.epoch"' '"filter.correction"' '"nav.smoothed"' 'accuracy' 'irregularity'; do
+# (own pipeline name, so that concurrent comparisons do not collide; filter.correction is
+# not recorded: a recorder on the feedback channel never sees its END_OF_STREAM)
+sed -e "s#\.\./data/sample#$root/data/sample#g" -e "s#^name = \"demo\"#name = \"cmp$$\"#" \
+  "$root/pipelines/demo.toml" > "$work/demo_rec.toml"
+for ch in '"nav.ins"' '"nav.filter"' '"filter.epoch"' '"nav.smoothed"' 'accuracy' 'irregularity'; do
   sed -i "s#^\[channels\.$ch\]\$#&\nrecord = true#" "$work/demo_rec.toml"
 done
-run_both "run-demo" run "$work/demo_rec.toml" --out OUT
+run_pair "run-demo" run "$work/demo_rec.toml" --out OUT
 for who in base new; do
   bin=$base; [ $who = new ] && bin=$new
   f=$(find "$work/run-demo/$who" -name '*.mcap' | sort | head -1)
-  [ -n "$f" ] && "$bin" mcap dump "$f" > "$work/run-demo/$who.dump" 2>/dev/null
+  # every message, every column but publish_time_ns (wall clock), sorted: the recorder
+  # interleaves channels in arrival order, which the scheduling decides
+  [ -n "$f" ] && "$bin" mcap dump "$f" 2>/dev/null | grep -v '^#\|^channel\|^$' \
+    | awk -F, -v OFS=, '{$3=""; print}' | LC_ALL=C sort > "$work/run-demo/$who.dump"
   # summary/timing files hold wall-clock figures: compare data outputs only
   find "$work/run-demo/$who" \( -name '*.mcap' -o -name 'summary.json' -o -name '*.log' \) -delete
 done
