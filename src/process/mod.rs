@@ -373,7 +373,7 @@ pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<Pro
     if let Some(sm) = &mut out.smoother {
         let (w, e) = (&mut out.smoothed_nav, &mut out.first_err);
         sm.finish(&mut |s| write_smoothed(w, e, s));
-        rep.smoother_summary = format!("{:?} {:?}", sm.kind(), sm.stats());
+        rep.smoother_summary = format!("{}: {}", sm.kind(), sm.stats());
     }
     if let Some(e) = out.first_err.take() {
         return Err(e);

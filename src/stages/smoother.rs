@@ -250,20 +250,13 @@ impl Stage for SmootherStage {
     }
 
     fn summary(&self) -> String {
-        let s = self.smoother.stats();
         let mut line = format!(
-            "smoother {:?}: epochs {} navs {} out {} | before first epoch {} after last {} without epochs {} out-of-order {}",
+            "smoother, {}: {}",
             self.smoother.kind(),
-            s.epochs_in,
-            s.navs_in,
-            s.out,
-            s.navs_before_first_epoch,
-            s.navs_after_last_epoch,
-            s.navs_without_epochs,
-            s.navs_out_of_order
+            self.smoother.stats()
         );
         if let Some(f) = self.smoother.fixed_lag_stats() {
-            line += &format!(" | passes {} ring grown {}", f.passes, f.ring_grown);
+            line += &format!(" | fixed lag: {f}");
         }
         if let Some(e) = &self.error {
             line += &format!(" | error: {e}");

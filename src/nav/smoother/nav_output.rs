@@ -1,0 +1,549 @@
+//! Navigation-level smoother: FilterEpoch + per-IMU NavState in,
+//! SmoothedState out. Shared by the smoother stage and `railnav process`
+//! (same code, same bytes).
+
+use super::nav_queue::{NavQueue, NavRecord};
+use super::rts::Prefault;
+use super::{EpochRef, FixedLagSmoother, FixedLagStats, RtsSmoother, SmoothedEpoch, SmootherError};
+use nalgebra::{SMatrix, SVector};
+use std::collections::VecDeque;
+
+use crate::msg::{nav_status, FilterEpoch, NavState, SmoothedState, N_STATES};
+
+/// Leading rows of the navigation filter's Φ with off-diagonal entries (δr,
+/// δv, φ; the sensor-error rows are diagonal): what the smoothers store of Φ.
+pub const NAV_ROWS: usize = crate::nav::ekf::NAV;
+
+/// 21-state vector and matrix.
+pub type Vec21 = SVector<f64, N_STATES>;
+pub type Mat21 = SMatrix<f64, N_STATES, N_STATES>;
+
+/// Applies an error state to a navigation state (feedback: `nav ⊖ dx`); the
+/// filter's `apply_error_state` on the PVA part.
+pub type ApplyFn = fn(&NavState, &Vec21) -> NavState;
+/// Which smoother a [`NavSmoother`] runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NavSmootherKind {
+    /// Full-run RTS: everything is emitted at the end.
+    Rts,
+    /// Fixed-lag RTS with `lag_s`, a backward pass every `block_s`.
+    FixedLag { lag_s: f64, block_s: f64 },
+}
+
+/// Per-epoch data kept beside the smoother to build the outputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct EpochAux {
+    index: u64,
+    /// Nominal biases after feedback (rad/s, m/s²).
+    gyro_bias_radps: [f64; 3],
+    acc_bias_mps2: [f64; 3],
+}
+
+/// Counters of a [`NavSmoother`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NavSmootherStats {
+    pub epochs_in: u64,
+    pub navs_in: u64,
+    /// Smoothed states emitted.
+    pub out: u64,
+    /// Navigation states before the first filter epoch (corrected with the
+    /// first epoch's prediction correction).
+    pub navs_before_first_epoch: u64,
+    /// Navigation states after the last filter epoch (no smoothing
+    /// information beyond it: corrected with the last epoch's correction).
+    pub navs_after_last_epoch: u64,
+    /// Navigation states emitted unsmoothed because no filter epoch came at all.
+    pub navs_without_epochs: u64,
+    /// Navigation states whose time was not after the previous one's
+    /// (rejected, not emitted).
+    pub navs_out_of_order: u64,
+}
+
+impl std::fmt::Display for NavSmootherKind {
+    /// `full-run RTS` or `fixed-lag RTS (lag 45 s, block 5 s)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NavSmootherKind::Rts => write!(f, "full-run RTS"),
+            NavSmootherKind::FixedLag { lag_s, block_s } => {
+                write!(f, "fixed-lag RTS (lag {lag_s} s, block {block_s} s)")
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for NavSmootherStats {
+    /// One line: the counts in and out, then the states corrected without a
+    /// bracketing epoch and the rejected ones.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "epochs {} in, navigation states {} in, smoothed states {} out \
+             (before the first epoch {}, after the last {}, without epochs {}, out of order {})",
+            self.epochs_in,
+            self.navs_in,
+            self.out,
+            self.navs_before_first_epoch,
+            self.navs_after_last_epoch,
+            self.navs_without_epochs,
+            self.navs_out_of_order
+        )
+    }
+}
+
+/// Where the smoothed states are produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NavOutput {
+    /// One per navigation state (IMU epoch) received.
+    PerNav,
+    /// One per filter epoch (when no per-IMU navigation states are available).
+    PerEpoch,
+}
+
+/// Smooths a run: filter epochs drive the RTS / fixed-lag smoother; with
+/// [`NavOutput::PerNav`], each per-IMU navigation state is corrected by the
+/// smoothing correction interpolated between its bracketing epochs
+/// ([`SmoothedEpoch::correction_at`]). The result does not depend on how the
+/// two input streams interleave (only on the data).
+pub struct NavSmoother {
+    kind: NavSmootherKind,
+    output: NavOutput,
+    apply: ApplyFn,
+    rts: Option<RtsSmoother<N_STATES, NAV_ROWS>>,
+    fl: Option<FixedLagSmoother<N_STATES, NAV_ROWS>>,
+    /// Aux of the epochs not yet smoothed (index order).
+    aux: VecDeque<EpochAux>,
+    /// Nominal navigation state after feedback of the epochs not yet output
+    /// (with their index; [`NavOutput::PerEpoch`] only: kept apart so that
+    /// the per-nav aux stays 56 bytes per epoch instead of ~330).
+    nominals: VecDeque<(u64, NavState)>,
+    /// Smoothed epochs not yet passed by the navigation queue (with aux).
+    smoothed: VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    /// Navigation states waiting for their bracketing smoothed epochs.
+    navs: NavQueue,
+    /// Buffer of `navs` as reserved (address, capacity in states; made from
+    /// a `Vec`, so known exactly) and its prefault state (full-run RTS: the
+    /// queue holds the whole run, ~200 MB per hour at 200 Hz).
+    navs_buf: (usize, usize),
+    navs_prefault: Prefault,
+    last_nav_t_s: f64,
+    finished: bool,
+    stats: NavSmootherStats,
+    /// The filter's play-leak consider term, taken off P⁺ (`nhcplay`).
+    play: Option<crate::nav::updates::nhc::PlayConsider>,
+}
+
+impl std::fmt::Debug for NavSmoother {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NavSmoother")
+            .field("kind", &self.kind)
+            .field("output", &self.output)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+/// Moves the freshly smoothed epoch `s` with its aux into `sm_q`.
+fn take_smoothed(
+    aux_q: &mut VecDeque<EpochAux>,
+    sm_q: &mut VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    s: &SmoothedEpoch<N_STATES>,
+) {
+    // aux entries are in index order and every epoch is smoothed once, in order
+    while let Some(a) = aux_q.pop_front() {
+        if a.index == s.index {
+            sm_q.push_back((*s, a));
+            break;
+        }
+    }
+}
+
+/// The nominal navigation state of a filter epoch, as a NavState.
+pub fn nominal_nav_of_epoch(m: &FilterEpoch) -> NavState {
+    let q = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+        m.q_nb[0], m.q_nb[1], m.q_nb[2], m.q_nb[3],
+    ));
+    let rpy = crate::nav::rotation::quat_to_euler(&q);
+    let mut n = NavState {
+        header: m.header,
+        lat_rad: m.lat_rad,
+        lon_rad: m.lon_rad,
+        h_m: m.h_m,
+        vel_ned_mps: m.vel_ned_mps,
+        att_rpy_rad: [rpy[0], rpy[1], rpy[2]],
+        q_nb: m.q_nb,
+        dist_m: m.dist_m,
+        status: m.status,
+        ..Default::default()
+    };
+    for i in 0..3 {
+        n.pos_std_ned_m[i] = m.p_plus[i * N_STATES + i].max(0.0).sqrt();
+        n.vel_std_ned_mps[i] = m.p_plus[(3 + i) * N_STATES + 3 + i].max(0.0).sqrt();
+        n.att_std_rad[i] = m.p_plus[(6 + i) * N_STATES + 6 + i].max(0.0).sqrt();
+    }
+    n
+}
+
+impl NavSmoother {
+    /// `epoch_rate_hz` and `nav_rate_hz` reserve the buffers (the full-run
+    /// smoother reserves `expected_duration_s` of data). `with_cov` also
+    /// smooths the covariance (std of the outputs; otherwise they carry the
+    /// filter's std).
+    pub fn new(
+        kind: NavSmootherKind,
+        output: NavOutput,
+        apply: ApplyFn,
+        epoch_rate_hz: f64,
+        nav_rate_hz: f64,
+        expected_duration_s: f64,
+        with_cov: bool,
+    ) -> Self {
+        let span_s = match kind {
+            NavSmootherKind::Rts => expected_duration_s,
+            NavSmootherKind::FixedLag { lag_s, block_s } => lag_s + block_s + 1.0,
+        };
+        let n_ep = ((span_s * epoch_rate_hz).ceil() as usize).saturating_add(16);
+        let n_nav = match output {
+            NavOutput::PerNav => ((span_s * nav_rate_hz).ceil() as usize).saturating_add(64),
+            NavOutput::PerEpoch => 0,
+        };
+        // VecDeque::from(Vec) keeps the Vec's buffer (O(1), no reallocation)
+        let navs_vec: Vec<NavRecord> = Vec::with_capacity(n_nav);
+        let navs_buf = (navs_vec.as_ptr() as usize, navs_vec.capacity());
+        let navs = NavQueue::new(VecDeque::from(navs_vec), if n_nav > 0 { n_ep } else { 0 });
+        Self {
+            kind,
+            output,
+            apply,
+            rts: matches!(kind, NavSmootherKind::Rts).then(|| RtsSmoother::new(with_cov, n_ep)),
+            fl: match kind {
+                NavSmootherKind::FixedLag { lag_s, block_s } => Some(FixedLagSmoother::new(
+                    lag_s,
+                    block_s,
+                    epoch_rate_hz,
+                    with_cov,
+                )),
+                NavSmootherKind::Rts => None,
+            },
+            aux: VecDeque::with_capacity(n_ep),
+            nominals: VecDeque::with_capacity(match output {
+                NavOutput::PerEpoch => n_ep,
+                NavOutput::PerNav => 0,
+            }),
+            // full-run RTS per navigation state: the backward pass hands the
+            // epochs out while the queued states drain, so only the bracketing
+            // ones are held (a small ring that stays in cache; reserving the
+            // whole run made the ring sweep, and touch, ~80 MB per hour)
+            smoothed: VecDeque::with_capacity(match (kind, output) {
+                (NavSmootherKind::Rts, NavOutput::PerNav) => 64,
+                (NavSmootherKind::Rts, NavOutput::PerEpoch) => n_ep,
+                (NavSmootherKind::FixedLag { .. }, _) => n_ep,
+            }),
+            navs,
+            navs_buf,
+            navs_prefault: Prefault::default(),
+            last_nav_t_s: f64::NEG_INFINITY,
+            finished: false,
+            stats: NavSmootherStats::default(),
+            play: None,
+        }
+    }
+
+    /// The filter's play-leak consider term (`nhcplay`,
+    /// `nav::updates::nhc::PlayConsider::from_config` of the filter's
+    /// config): taken off each epoch's P⁺ that carries it. Epochs with the
+    /// term and no consider given here are an error.
+    pub fn with_play_consider(
+        mut self,
+        pc: Option<crate::nav::updates::nhc::PlayConsider>,
+    ) -> Self {
+        self.set_play_consider(pc);
+        self
+    }
+
+    /// [`Self::with_play_consider`] in place.
+    pub fn set_play_consider(&mut self, pc: Option<crate::nav::updates::nhc::PlayConsider>) {
+        self.play = pc;
+    }
+
+    pub fn kind(&self) -> NavSmootherKind {
+        self.kind
+    }
+
+    pub fn stats(&self) -> NavSmootherStats {
+        self.stats
+    }
+
+    /// Stats of the underlying fixed-lag smoother (None for full-run RTS).
+    pub fn fixed_lag_stats(&self) -> Option<FixedLagStats> {
+        self.fl.as_ref().map(|f| f.stats())
+    }
+
+    /// A filter epoch arrived.
+    pub fn on_epoch(
+        &mut self,
+        m: &FilterEpoch,
+        out: &mut dyn FnMut(&SmoothedState),
+    ) -> Result<(), SmootherError> {
+        // (initialised only on the consider path: the default path pays nothing)
+        let p_model: [f64; N_STATES * N_STATES];
+        let mut input = EpochRef::of_msg(m);
+        if m.status & crate::msg::nav_status::PLAY_CONSIDER != 0 {
+            // the gains need the model's P⁺: take the consider term off
+            let Some(pc) = &self.play else {
+                return Err(SmootherError::PlayConsiderUnknown { t_s: m.header.t_s });
+            };
+            let mut b = m.p_plus;
+            crate::nav::updates::nhc::add_play_leak(&mut b, &pc.factor(m), -1.0);
+            p_model = b;
+            input.p_plus = &p_model;
+        }
+        let aux = EpochAux {
+            index: self.stats.epochs_in,
+            gyro_bias_radps: m.gyro_bias_radps,
+            acc_bias_mps2: m.acc_bias_mps2,
+        };
+        let per_epoch = self.output == NavOutput::PerEpoch;
+        if let Some(r) = &mut self.rts {
+            r.push_ref(&input)?;
+            self.aux.push_back(aux);
+            if per_epoch {
+                self.nominals
+                    .push_back((aux.index, nominal_nav_of_epoch(m)));
+            }
+        } else if let Some(fl) = &mut self.fl {
+            self.aux.push_back(aux);
+            if per_epoch {
+                self.nominals
+                    .push_back((aux.index, nominal_nav_of_epoch(m)));
+            }
+            let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
+            if let Err(e) = fl.push_ref(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
+                self.aux.pop_back();
+                if per_epoch {
+                    self.nominals.pop_back();
+                }
+                return Err(e);
+            }
+            self.drain(false, out);
+        }
+        self.stats.epochs_in += 1;
+        Ok(())
+    }
+
+    /// A navigation state (one per IMU epoch) arrived. Ignored (counted as
+    /// received) with [`NavOutput::PerEpoch`].
+    pub fn on_nav(&mut self, n: &NavState, out: &mut dyn FnMut(&SmoothedState)) {
+        self.stats.navs_in += 1;
+        if self.output == NavOutput::PerEpoch {
+            return;
+        }
+        if n.header.t_s <= self.last_nav_t_s {
+            self.stats.navs_out_of_order += 1;
+            return;
+        }
+        self.last_nav_t_s = n.header.t_s;
+        if self.rts.is_some() && self.navs.capacity() == self.navs_buf.1 {
+            // the full-run queue fills its buffer from the start (nothing is
+            // popped before `finish`); any position is inside the buffer
+            let sz = std::mem::size_of::<NavRecord>();
+            self.navs_prefault.ahead_raw(
+                self.navs_buf.0,
+                self.navs.len() * sz,
+                sz,
+                self.navs_buf.1 * sz,
+            );
+        }
+        self.navs.push(n);
+        if self.fl.is_some() {
+            self.drain(false, out);
+        }
+    }
+
+    fn nav_drain(&mut self) -> NavDrain<'_> {
+        NavDrain {
+            navs: &mut self.navs,
+            smoothed: &mut self.smoothed,
+            stats: &mut self.stats,
+            apply: self.apply,
+        }
+    }
+
+    /// End of both inputs: smooth what is left and emit every state.
+    pub fn finish(&mut self, out: &mut dyn FnMut(&SmoothedState)) {
+        if self.finished {
+            return;
+        }
+        self.finished = true;
+        if let Some(r) = &self.rts {
+            // per navigation state: emit while the backward pass hands out
+            // the epochs (oldest first), so that only the epochs bracketing
+            // the queued navigation states are held (the same outputs as
+            // draining once at the end: each state depends on its bracket only)
+            let per_nav = self.output == NavOutput::PerNav;
+            let mut d = NavDrain {
+                navs: &mut self.navs,
+                smoothed: &mut self.smoothed,
+                stats: &mut self.stats,
+                apply: self.apply,
+            };
+            let aux_q = &mut self.aux;
+            r.smooth(&mut |s| {
+                take_smoothed(aux_q, d.smoothed, s);
+                if per_nav {
+                    Self::drain_navs(&mut d, false, out);
+                }
+            });
+        } else if let Some(fl) = &mut self.fl {
+            let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
+            fl.finish(&mut |s| take_smoothed(aux_q, sm_q, s));
+        }
+        self.drain(true, out);
+    }
+
+    fn drain(&mut self, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
+        match self.output {
+            NavOutput::PerEpoch => {
+                while let Some((ep, aux)) = self.smoothed.pop_front() {
+                    // nominals are in index order and every epoch is output
+                    // once, in order (as the aux entries in take_smoothed)
+                    let mut nominal = NavState::default();
+                    while let Some((i, n)) = self.nominals.pop_front() {
+                        if i == ep.index {
+                            nominal = n;
+                            break;
+                        }
+                    }
+                    let mut s = SmoothedState {
+                        nav: (self.apply)(&nominal, &ep.dx_smoothed),
+                        lag_s: ep.lag_s,
+                        gyro_bias_radps: aux.gyro_bias_radps,
+                        acc_bias_mps2: aux.acc_bias_mps2,
+                    };
+                    for i in 0..3 {
+                        s.gyro_bias_radps[i] += ep.dx_smoothed[9 + i];
+                        s.acc_bias_mps2[i] += ep.dx_smoothed[12 + i];
+                    }
+                    Self::finalize(&mut self.stats, &mut s, &nominal, &ep);
+                    out(&s);
+                }
+            }
+            NavOutput::PerNav => Self::drain_navs(&mut self.nav_drain(), at_end, out),
+        }
+    }
+
+    /// Header, status, distance and std of an output state.
+    fn finalize(
+        stats: &mut NavSmootherStats,
+        s: &mut SmoothedState,
+        src: &NavState,
+        ep: &SmoothedEpoch<N_STATES>,
+    ) {
+        s.nav.header = src.header;
+        s.nav.status = src.status | nav_status::SMOOTHED;
+        s.nav.dist_m = src.dist_m;
+        s.nav.omega_ib_b_radps = src.omega_ib_b_radps;
+        s.nav.f_b_mps2 = src.f_b_mps2;
+        if ep.has_cov {
+            let p = &ep.p_smoothed_diag;
+            for i in 0..3 {
+                s.nav.pos_std_ned_m[i] = p[i].max(0.0).sqrt();
+                s.nav.vel_std_ned_mps[i] = p[3 + i].max(0.0).sqrt();
+                s.nav.att_std_rad[i] = p[6 + i].max(0.0).sqrt();
+            }
+        } else {
+            s.nav.pos_std_ned_m = src.pos_std_ned_m;
+            s.nav.vel_std_ned_mps = src.vel_std_ned_mps;
+            s.nav.att_std_rad = src.att_std_rad;
+        }
+        stats.out += 1;
+    }
+
+    /// Emits the queued navigation states whose bracketing smoothed epochs
+    /// are known (all of them when `at_end`).
+    fn drain_navs(d: &mut NavDrain<'_>, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
+        // the bracketing epoch is borrowed, not copied; the queued state is
+        // rebuilt from its record when its output is made and popped once
+        // its output is out
+        while let Some(t) = d.navs.front_t() {
+            // epoch k is no longer needed once epoch k+1 is at or before t
+            while d.smoothed.len() >= 2 && d.smoothed[1].0.t_s <= t {
+                d.smoothed.pop_front();
+            }
+            // borrowed, not copied (~1 kB per IMU sample)
+            let Some((ep, aux)) = d.smoothed.front() else {
+                if !at_end {
+                    return;
+                }
+                // no filter epoch at all: emitted as filtered, counted
+                d.stats.navs_without_epochs += 1;
+                let mut s = SmoothedState {
+                    nav: d.navs.front().expect("queued"),
+                    ..Default::default()
+                };
+                s.nav.status |= nav_status::SMOOTHED;
+                d.stats.out += 1;
+                out(&s);
+                d.navs.pop_front();
+                continue;
+            };
+            let (corr, lag_s) = if t < ep.t_s {
+                d.stats.navs_before_first_epoch += 1;
+                (ep.corr_minus, ep.t_s + ep.lag_s - t)
+            } else if let Some((next, _)) = d.smoothed.get(1) {
+                (ep.correction_at(Some(next), t), next.t_s + next.lag_s - t)
+            } else if at_end {
+                if t > ep.t_s {
+                    d.stats.navs_after_last_epoch += 1;
+                }
+                (ep.corr_plus, ep.t_s + ep.lag_s - t)
+            } else {
+                return; // wait for epoch k+1
+            };
+            // smoothed sensor errors: nominal + filtered error + correction
+            let mut bg = aux.gyro_bias_radps;
+            let mut ba = aux.acc_bias_mps2;
+            for i in 0..3 {
+                bg[i] += ep.dx_smoothed[9 + i] - ep.corr_plus[9 + i] + corr[9 + i];
+                ba[i] += ep.dx_smoothed[12 + i] - ep.corr_plus[12 + i] + corr[12 + i];
+            }
+            let nav = &d.navs.front().expect("queued");
+            let mut s = SmoothedState {
+                nav: (d.apply)(nav, &corr),
+                lag_s: lag_s.max(0.0),
+                gyro_bias_radps: bg,
+                acc_bias_mps2: ba,
+            };
+            Self::finalize(d.stats, &mut s, nav, ep);
+            out(&s);
+            d.navs.pop_front();
+        }
+    }
+}
+
+/// The output queues of a [`NavSmoother`], borrowed apart from its smoothers
+/// (so that the full-run backward pass can drain while it emits).
+struct NavDrain<'a> {
+    navs: &'a mut NavQueue,
+    smoothed: &'a mut VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    stats: &'a mut NavSmootherStats,
+    apply: ApplyFn,
+}
+
+/// [`ApplyFn`] of the navigation filter: `apply_error_state` of
+/// [`crate::nav::state`] on the PVA of `n` (other fields kept).
+pub fn apply_to_nav(n: &NavState, dx: &Vec21) -> NavState {
+    use crate::nav::state::{apply_error_state_pva, pva_from_nav_msg};
+    // the PVA part of apply_error_state and the fields of to_nav_msg, without
+    // building the intermediate Nominal and NavState (same operations)
+    let c = apply_error_state_pva(&pva_from_nav_msg(n), dx);
+    let rpy = crate::nav::rotation::quat_to_euler(&c.q_bn);
+    let q = c.q_bn.into_inner();
+    let mut o = *n;
+    o.lat_rad = c.blh[0];
+    o.lon_rad = c.blh[1];
+    o.h_m = c.blh[2];
+    o.vel_ned_mps = [c.vel_n[0], c.vel_n[1], c.vel_n[2]];
+    o.att_rpy_rad = [rpy[0], rpy[1], rpy[2]];
+    o.q_nb = [q.w, q.i, q.j, q.k];
+    o
+}
