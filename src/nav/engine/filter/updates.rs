@@ -1,0 +1,178 @@
+//! The measurement updates of [`FilterCore`]: GNSS position and velocity,
+//! ZUPT, NHC and odometer speed, each through the gate.
+
+use super::FilterCore;
+use nalgebra::Vector3;
+
+use crate::msg::{self, GnssFix};
+use crate::nav::config::{GnssCorrModel, NavMode};
+use crate::nav::state::{Nominal, P_ID};
+use crate::nav::updates::gate::kind;
+use crate::nav::updates::{gnss, nhc, odo, zupt, Linearized};
+
+impl FilterCore {
+    fn apply_update<const M: usize>(
+        &mut self,
+        lin: &Linearized<M>,
+        kind_id: usize,
+        force: bool,
+    ) -> bool {
+        let gate = self.gate.threshold(M);
+        self.out_cache.valid = false;
+        let mut o = self.ekf.update(&lin.z, &lin.h, &lin.r, gate, force);
+        if !o.accepted && kind_id == kind::NHC && self.cfg.nhc_deweight {
+            // The NHC is a model, not a sensor: where the wheel play makes the
+            // violation exceed the gate, apply it with R inflated so that its
+            // NIS sits on the gate instead of dropping it. Rejecting selects
+            // the measurements by the state error and starves the filter of
+            // exactly the ones it needs (docs/nav.md, "NHC noise").
+            let (nu, s_full) = self.ekf.innovation(&lin.z, &lin.h, &lin.r);
+            let hph = s_full - lin.r;
+            if let Some(sc) = crate::nav::updates::gate::deweight_scale(&nu, &hph, &lin.r, gate) {
+                o = self
+                    .ekf
+                    .update(&lin.z, &lin.h, &(lin.r * sc), f64::INFINITY, true);
+                if o.accepted {
+                    self.stats.gate.deweighted[kind_id] += 1;
+                }
+            }
+        }
+        if o.accepted {
+            self.stats.gate.accepted[kind_id] += 1;
+        } else {
+            self.stats.gate.rejected[kind_id] += 1;
+        }
+        o.accepted
+    }
+
+    pub(super) fn update_gnss(&mut self, nom: &Nominal, w: &Vector3<f64>, g: &GnssFix) {
+        let mut std = Vector3::from(g.pos_std_ned_m);
+        for i in 0..3 {
+            std[i] = std[i].max(self.cfg.gnss_pos_std_floor_m);
+        }
+        if g.quality == msg::gnss_quality::NONE || !std.iter().all(|s| s.is_finite() && *s > 0.0) {
+            self.stats.gate.skipped[kind::GNSS_POS] += 1;
+            return;
+        }
+        // time-correlated GNSS error in the white model (gnss::corr_variance_factor)
+        let dt_fix = g.header.t_s - self.last_gnss_t;
+        self.last_gnss_t = g.header.t_s;
+        if self.first_gnss_t.is_nan() {
+            self.first_gnss_t = g.header.t_s;
+        }
+        let meas = Vector3::new(g.lat_rad, g.lon_rad, g.h_m);
+        let mut lin = gnss::position(&nom.pva, &self.ant_lever, &meas, &std);
+        let k = gnss::corr_variance_factor_ramped(
+            dt_fix,
+            self.cfg.gnss_corr_time_s,
+            g.header.t_s - self.first_gnss_t,
+        );
+        let along_n = nom.pva.c_bn() * (self.c_bv.transpose() * Vector3::x());
+        match self.cfg.gnss_corr_model {
+            GnssCorrModel::CrossTrack if self.cfg.mode == NavMode::Nhc => {
+                // across the track only (the NHC carries the velocity there)
+                lin.r = gnss::cross_track_corr_r(&std, &along_n, k);
+            }
+            GnssCorrModel::CrossTrack => {}
+            GnssCorrModel::Adaptive if k > 1.0 => {
+                // per track-frame axis, for the filter's own window
+                let rho = (-dt_fix / self.cfg.gnss_corr_time_s).exp();
+                let u = gnss::track_frame(&along_n);
+                let prr = self.ekf.p.fixed_view::<3, 3>(P_ID, P_ID).into_owned();
+                let r0 = lin.r;
+                let mut m = Vector3::repeat(1.0);
+                for i in 0..3 {
+                    let ui = u.column(i);
+                    let p = (ui.transpose() * prr * ui)[(0, 0)];
+                    let s2 = (ui.transpose() * r0 * ui)[(0, 0)];
+                    m[i] = gnss::adaptive_corr_multiplier(
+                        p,
+                        s2,
+                        rho,
+                        self.cfg.gnss_corr_frac,
+                        f64::INFINITY,
+                    );
+                }
+                lin.r = gnss::track_frame_corr_r(&std, &along_n, &m);
+            }
+            GnssCorrModel::Adaptive => {}
+        }
+        let force = self.cfg.gate_gnss_reset_after > 0
+            && self.gnss_consec_reject >= self.cfg.gate_gnss_reset_after;
+        if self.apply_update(&lin, kind::GNSS_POS, force) {
+            self.gnss_consec_reject = 0;
+            self.epoch_status |= msg::nav_status::GNSS_UPDATED;
+        } else {
+            self.gnss_consec_reject += 1;
+        }
+        if self.cfg.gnss_vel && g.has_vel != 0 {
+            let vs = Vector3::from(g.vel_std_ned_mps);
+            if vs.iter().all(|s| s.is_finite() && *s > 0.0) {
+                let lin = gnss::velocity(
+                    &nom.pva,
+                    &self.ant_lever,
+                    w,
+                    &Vector3::from(g.vel_ned_mps),
+                    &vs,
+                );
+                if self.apply_update(&lin, kind::GNSS_VEL, false) {
+                    self.epoch_status |= msg::nav_status::GNSS_UPDATED;
+                }
+            } else {
+                self.stats.gate.skipped[kind::GNSS_VEL] += 1;
+            }
+        }
+    }
+
+    pub(super) fn update_aux(&mut self, nom: &Nominal, w: &Vector3<f64>, still: bool) {
+        // the nominal at this epoch carries the error x⁻; the linearisation is at the nominal
+        let speed = nom.pva.vel_n.norm();
+        if self.cfg.zupt_enabled && still && speed < self.cfg.zupt_speed_max_mps {
+            let lin = zupt::zupt(&nom.pva, self.cfg.zupt_std_mps);
+            if self.apply_update(&lin, kind::ZUPT, false) {
+                self.epoch_status |= msg::nav_status::ZUPT_UPDATED;
+            }
+            self.odo_dist_m = 0.0;
+            self.odo_dt_s = 0.0;
+            return;
+        }
+        if self.cfg.mode == NavMode::Nhc {
+            let lin = nhc::nhc(
+                &nom.pva,
+                w,
+                &self.c_bv,
+                &self.wheel_lever,
+                &self.cfg.nhc_std_mps,
+            );
+            if self.apply_update(&lin, kind::NHC, false) {
+                self.epoch_status |= msg::nav_status::NHC_UPDATED;
+            }
+        }
+        if self.cfg.odo_enabled && self.odo_dt_s > 0.0 {
+            let v = self.odo_dist_m / self.odo_dt_s;
+            let lin = odo::forward_speed(
+                &nom.pva,
+                w,
+                &self.c_bv,
+                &self.wheel_lever,
+                v,
+                self.cfg.odo_std_mps,
+            );
+            let mut lin = lin;
+            self.n_odo += 1;
+            if self.cfg.odo_scale_std > 0.0 {
+                // the unmodelled scale error (odo::scale_error_multiplier)
+                let b = self.cfg.odo_scale_std * v.abs();
+                let s2 = lin.r[(0, 0)] + b * b;
+                let hph = (lin.h * self.ekf.p * lin.h.transpose())[(0, 0)];
+                let m = odo::scale_error_multiplier(hph, s2, b * b / s2, self.n_odo as f64);
+                lin.r[(0, 0)] = s2 * m;
+            }
+            if self.apply_update(&lin, kind::ODO, false) {
+                self.epoch_status |= msg::nav_status::ODO_UPDATED;
+            }
+        }
+        self.odo_dist_m = 0.0;
+        self.odo_dt_s = 0.0;
+    }
+}
