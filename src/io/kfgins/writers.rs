@@ -1,0 +1,267 @@
+//! The writers of the KF-GINS output files (.nav, std, IMU error), from
+//! records and from messages.
+
+use super::*;
+
+/// Buffered text writer with the path kept for error messages.
+#[derive(Debug)]
+struct TextOut {
+    path: PathBuf,
+    w: BufWriter<File>,
+    rows: u64,
+}
+
+impl TextOut {
+    fn create(path: &Path) -> Result<Self, KfginsError> {
+        let f = File::create(path).map_err(|e| KfginsError::Io {
+            path: path.to_path_buf(),
+            what: "cannot create",
+            source: e,
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            w: BufWriter::with_capacity(1 << 16, f),
+            rows: 0,
+        })
+    }
+    fn io(&self, e: std::io::Error) -> KfginsError {
+        KfginsError::Io {
+            path: self.path.clone(),
+            what: "write error",
+            source: e,
+        }
+    }
+    fn flush(&mut self) -> Result<(), KfginsError> {
+        self.w.flush().map_err(|e| self.io(e))
+    }
+}
+
+/// Writer of the KF-GINS 11-column .nav layout.
+///
+/// Format per row: `week sow lat lon h vN vE vD roll pitch yaw` separated by
+/// one space; week as an integer, sow with 6 decimals, lat/lon in degrees with
+/// 12 decimals (1e-12° ≈ 0.1 µm), h with 6 decimals (µm), velocities with 9,
+/// angles in degrees with 9. Deterministic: same input, same bytes.
+#[derive(Debug)]
+pub struct NavWriter {
+    out: TextOut,
+    week: u32,
+}
+
+impl NavWriter {
+    /// Creates (truncates) `path`; `week` is written in the first column.
+    pub fn create(path: impl AsRef<Path>, week: u32) -> Result<Self, KfginsError> {
+        Ok(Self {
+            out: TextOut::create(path.as_ref())?,
+            week,
+        })
+    }
+
+    /// Writes one row. `t_s` is seconds of week.
+    pub fn write(
+        &mut self,
+        t_s: f64,
+        lat_rad: f64,
+        lon_rad: f64,
+        h_m: f64,
+        vel_ned_mps: &[f64; 3],
+        att_rpy_rad: &[f64; 3],
+    ) -> Result<(), KfginsError> {
+        let r = writeln!(
+            self.out.w,
+            "{} {:.6} {:.12} {:.12} {:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            self.week,
+            t_s,
+            lat_rad * RAD_TO_DEG,
+            lon_rad * RAD_TO_DEG,
+            h_m,
+            vel_ned_mps[0],
+            vel_ned_mps[1],
+            vel_ned_mps[2],
+            att_rpy_rad[0] * RAD_TO_DEG,
+            att_rpy_rad[1] * RAD_TO_DEG,
+            att_rpy_rad[2] * RAD_TO_DEG,
+        );
+        r.map_err(|e| self.out.io(e))?;
+        self.out.rows += 1;
+        Ok(())
+    }
+
+    /// Writes a [`NavRecord`] (its `week` is ignored: the writer's week is used).
+    pub fn write_record(&mut self, r: &NavRecord) -> Result<(), KfginsError> {
+        self.write(
+            r.t_s,
+            r.lat_rad,
+            r.lon_rad,
+            r.h_m,
+            &r.vel_ned_mps,
+            &r.att_rpy_rad,
+        )
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.out.rows
+    }
+
+    pub fn flush(&mut self) -> Result<(), KfginsError> {
+        self.out.flush()
+    }
+}
+
+/// Writer of the KF-GINS 22-column std file from the 21 state std (SI:
+/// m, m/s, rad, rad/s, m/s², dimensionless), converted to KF-GINS units
+/// (m, m/s, deg, deg/h, mGal, ppm, ppm).
+#[derive(Debug)]
+pub struct StdWriter {
+    out: TextOut,
+}
+
+/// Factor converting each of the 21 SI std to KF-GINS output units.
+pub const STD_OUTPUT_FACTORS: [f64; 21] = {
+    let mut f = [1.0; 21];
+    let mut i = 6;
+    while i < 9 {
+        f[i] = RAD_TO_DEG;
+        i += 1;
+    }
+    while i < 12 {
+        f[i] = RAD_TO_DEG * 3600.0;
+        i += 1;
+    }
+    while i < 15 {
+        f[i] = 1e5;
+        i += 1;
+    }
+    while i < 21 {
+        f[i] = 1e6;
+        i += 1;
+    }
+    f
+};
+
+impl StdWriter {
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            out: TextOut::create(path.as_ref())?,
+        })
+    }
+
+    /// Writes `t_s` and the 21 std (SI). 12 significant decimals in
+    /// scientific notation, so sub-µm std survive.
+    pub fn write(&mut self, t_s: f64, std_si: &[f64; 21]) -> Result<(), KfginsError> {
+        let w = &mut self.out.w;
+        let mut r = write!(w, "{t_s:.6}");
+        for (s, f) in std_si.iter().zip(STD_OUTPUT_FACTORS.iter()) {
+            if r.is_err() {
+                break;
+            }
+            r = write!(w, " {:.9e}", s * f);
+        }
+        if r.is_ok() {
+            r = writeln!(w);
+        }
+        r.map_err(|e| self.out.io(e))?;
+        self.out.rows += 1;
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.out.rows
+    }
+
+    pub fn flush(&mut self) -> Result<(), KfginsError> {
+        self.out.flush()
+    }
+}
+
+/// Writer of the KF-GINS 13-column IMU error file (deg/h, mGal, ppm, ppm).
+#[derive(Debug)]
+pub struct ImuErrWriter {
+    out: TextOut,
+}
+
+impl ImuErrWriter {
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, KfginsError> {
+        Ok(Self {
+            out: TextOut::create(path.as_ref())?,
+        })
+    }
+
+    /// Writes one row from SI values (rad/s, m/s², dimensionless).
+    pub fn write(
+        &mut self,
+        t_s: f64,
+        gyro_bias_radps: &[f64; 3],
+        acc_bias_mps2: &[f64; 3],
+        gyro_scale: &[f64; 3],
+        acc_scale: &[f64; 3],
+    ) -> Result<(), KfginsError> {
+        let g = gyro_bias_radps.map(|x| x / DEG_H_TO_RADPS);
+        let a = acc_bias_mps2.map(|x| x / MGAL_TO_MPS2);
+        let sg = gyro_scale.map(|x| x / PPM);
+        let sa = acc_scale.map(|x| x / PPM);
+        let r = writeln!(
+            self.out.w,
+            "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            t_s, g[0], g[1], g[2], a[0], a[1], a[2], sg[0], sg[1], sg[2], sa[0], sa[1], sa[2]
+        );
+        r.map_err(|e| self.out.io(e))?;
+        self.out.rows += 1;
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.out.rows
+    }
+
+    pub fn flush(&mut self) -> Result<(), KfginsError> {
+        self.out.flush()
+    }
+}
+
+impl NavWriter {
+    /// One row of a navigation state (filter or smoothed file).
+    pub fn write_nav(&mut self, n: &crate::msg::NavState) -> Result<(), KfginsError> {
+        self.write(
+            n.header.t_s,
+            n.lat_rad,
+            n.lon_rad,
+            n.h_m,
+            &n.vel_ned_mps,
+            &n.att_rpy_rad,
+        )
+    }
+}
+
+impl StdWriter {
+    /// One row of a filter epoch: √diag(P⁺).
+    pub fn write_epoch(&mut self, ep: &crate::msg::FilterEpoch) -> Result<(), KfginsError> {
+        use crate::msg::N_STATES;
+        let mut std = [0.0; N_STATES];
+        for (i, s) in std.iter_mut().enumerate() {
+            *s = ep.p_plus[i * N_STATES + i].max(0.0).sqrt();
+        }
+        self.write(ep.header.t_s, &std)
+    }
+}
+
+impl ImuErrWriter {
+    /// One row of a filter epoch: the best estimate of the sensor errors,
+    /// nominal + filtered error (x⁺ − fed back), with the feedback convention
+    /// of `nav::state::apply_error_state` (b ← b + δb).
+    pub fn write_epoch(&mut self, ep: &crate::msg::FilterEpoch) -> Result<(), KfginsError> {
+        let x = |i: usize| ep.x_plus[i] - ep.dx_fed_back[i];
+        let mut bg = ep.gyro_bias_radps;
+        let mut ba = ep.acc_bias_mps2;
+        let mut sg = ep.gyro_scale;
+        let mut sa = ep.acc_scale;
+        for i in 0..3 {
+            bg[i] += x(9 + i);
+            ba[i] += x(12 + i);
+            sg[i] += x(15 + i);
+            sa[i] += x(18 + i);
+        }
+        self.write(ep.header.t_s, &bg, &ba, &sg, &sa)
+    }
+}
