@@ -14,7 +14,10 @@
 //! no along-track information).
 
 pub mod navfile;
+mod outputs;
 pub mod plot;
+
+use outputs::{print_summary, write_outputs};
 
 use crate::geometry::chainage::{contact_point_ned, Polyline};
 use crate::geometry::design::DesignFile;
@@ -237,7 +240,26 @@ fn accuracy_vs_track(
     })
 }
 
+/// `railnav report`: reads the inputs, analyses every `--est` (accuracy
+/// against the reference, irregularity per pass), writes the outputs.
 pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
+    let (acfg, icfg, lever) = configs(args)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let inputs = Inputs::read(args)?;
+    let geo = Geometry::of(&inputs, &acfg, &lever)?;
+    let modes = analyse_modes(&inputs, &geo, &acfg, &icfg, &lever)?;
+    write_outputs(args, &acfg, &icfg, &modes, inputs.design_file.is_some())?;
+    if !args.no_plots {
+        plot::write_all(&args.out, &acfg, &icfg, &modes)?;
+    }
+    print_summary(&acfg, &modes);
+    Ok(())
+}
+
+/// The accuracy and irregularity configuration and the lever arm from the
+/// arguments.
+fn configs(args: &ReportArgs) -> anyhow::Result<(AccuracyConfig, IrrConfig, [f64; 3])> {
     let lever_v = parse_list(&args.lever_arm, "lever-arm")?;
     anyhow::ensure!(
         lever_v.len() == 3,
@@ -259,71 +281,121 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         midchord_limit_m: args.midchord_limit_mm.map(|x| x * 1e-3),
         ..Default::default()
     };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    Ok((acfg, icfg, lever))
+}
 
-    let truth = args.truth.as_deref().map(navfile::read_nav).transpose()?;
-    let track = args
-        .track
-        .as_deref()
-        .map(navfile::read_track_csv)
-        .transpose()?;
-    let design_file = args.design.as_deref().map(DesignFile::read).transpose()?;
-    let mut ests = Vec::new();
-    for (k, p) in args.est.iter().enumerate() {
-        let name = args.label.get(k).cloned().unwrap_or_else(|| {
-            p.file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| format!("est{k}"))
-        });
-        ests.push((name, navfile::read_nav(p)?));
-    }
-    let origin = truth.as_ref().map(|t| t.blh[0]).unwrap_or(ests[0].1.blh[0]);
-    let to_ned = |blh: &[f64; 3]| {
-        let d = ned_offset_m(&Vector3::from(origin), &Vector3::from(*blh));
-        [d[0], d[1], d[2]]
-    };
-    // reference line for chainage and the design
-    let track_ned: Option<(Polyline, Vec<f64>)> = track.as_ref().map(|t| {
-        let ned: Vec<[f64; 3]> = t.blh.iter().map(to_ned).collect();
-        (
-            Polyline {
-                chainage_m: t.chainage_m.clone(),
-                ne_m: ned.iter().map(|p| [p[0], p[1]]).collect(),
-            },
-            ned.iter().map(|p| -p[2]).collect(),
-        )
-    });
-    let design = match &design_file {
-        None => DesignSource::Fitted,
-        Some(DesignFile::Coordinates { chainage_m, blh }) => DesignSource::Coordinates {
-            chainage_m: chainage_m.clone(),
-            ned_m: blh.iter().map(to_ned).collect(),
-        },
-        Some(DesignFile::Curvature {
-            chainage_m,
-            curv_1pm,
-        }) => DesignSource::Curvature {
-            chainage_m: chainage_m.clone(),
-            curv_1pm: curv_1pm.clone(),
-        },
-    };
-    let first_passes = passes_contact(&ests[0].1, &origin, &lever, &acfg).0;
-    let reference_line = if let Some((pl, _)) = &track_ned {
-        pl.clone()
-    } else if let DesignSource::Coordinates { chainage_m, ned_m } = &design {
-        Polyline {
-            chainage_m: chainage_m.clone(),
-            ne_m: ned_m.iter().map(|p| [p[0], p[1]]).collect(),
+/// The files the report reads.
+struct Inputs {
+    truth: Option<Trajectory>,
+    track: Option<navfile::TrackPoints>,
+    design_file: Option<DesignFile>,
+    /// The estimated trajectories with their mode names.
+    ests: Vec<(String, Trajectory)>,
+}
+
+impl Inputs {
+    fn read(args: &ReportArgs) -> anyhow::Result<Self> {
+        let truth = args.truth.as_deref().map(navfile::read_nav).transpose()?;
+        let track = args
+            .track
+            .as_deref()
+            .map(navfile::read_track_csv)
+            .transpose()?;
+        let design_file = args.design.as_deref().map(DesignFile::read).transpose()?;
+        let mut ests = Vec::new();
+        for (k, p) in args.est.iter().enumerate() {
+            let name = args.label.get(k).cloned().unwrap_or_else(|| {
+                p.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| format!("est{k}"))
+            });
+            ests.push((name, navfile::read_nav(p)?));
         }
-    } else {
-        let p0 = first_passes
-            .first()
-            .context("the first --est has no pass (never moving faster than --min-speed-mps)")?;
-        Polyline::from_points(p0.iter().map(|p| [p[0], p[1]]), 0.0, 0.05)
-    };
+        Ok(Self {
+            truth,
+            track,
+            design_file,
+            ests,
+        })
+    }
+}
 
-    let pb = indicatif::ProgressBar::new(ests.len() as u64);
+/// The local frame and the lines every mode is measured along.
+struct Geometry {
+    /// Origin of the NED frame (first truth or first estimated position).
+    origin: [f64; 3],
+    /// The surveyed track (polyline, heights up) when given.
+    track_ned: Option<(Polyline, Vec<f64>)>,
+    design: DesignSource,
+    /// The line the chainage is measured along.
+    reference_line: Polyline,
+}
+
+impl Geometry {
+    fn of(inputs: &Inputs, acfg: &AccuracyConfig, lever: &[f64; 3]) -> anyhow::Result<Self> {
+        let (truth, ests) = (&inputs.truth, &inputs.ests);
+        let origin = truth.as_ref().map(|t| t.blh[0]).unwrap_or(ests[0].1.blh[0]);
+        let to_ned = |blh: &[f64; 3]| {
+            let d = ned_offset_m(&Vector3::from(origin), &Vector3::from(*blh));
+            [d[0], d[1], d[2]]
+        };
+        // reference line for chainage and the design
+        let track_ned: Option<(Polyline, Vec<f64>)> = inputs.track.as_ref().map(|t| {
+            let ned: Vec<[f64; 3]> = t.blh.iter().map(to_ned).collect();
+            (
+                Polyline {
+                    chainage_m: t.chainage_m.clone(),
+                    ne_m: ned.iter().map(|p| [p[0], p[1]]).collect(),
+                },
+                ned.iter().map(|p| -p[2]).collect(),
+            )
+        });
+        let design = match &inputs.design_file {
+            None => DesignSource::Fitted,
+            Some(DesignFile::Coordinates { chainage_m, blh }) => DesignSource::Coordinates {
+                chainage_m: chainage_m.clone(),
+                ned_m: blh.iter().map(to_ned).collect(),
+            },
+            Some(DesignFile::Curvature {
+                chainage_m,
+                curv_1pm,
+            }) => DesignSource::Curvature {
+                chainage_m: chainage_m.clone(),
+                curv_1pm: curv_1pm.clone(),
+            },
+        };
+        let first_passes = passes_contact(&ests[0].1, &origin, lever, acfg).0;
+        let reference_line = if let Some((pl, _)) = &track_ned {
+            pl.clone()
+        } else if let DesignSource::Coordinates { chainage_m, ned_m } = &design {
+            Polyline {
+                chainage_m: chainage_m.clone(),
+                ne_m: ned_m.iter().map(|p| [p[0], p[1]]).collect(),
+            }
+        } else {
+            let p0 = first_passes.first().context(
+                "the first --est has no pass (never moving faster than --min-speed-mps)",
+            )?;
+            Polyline::from_points(p0.iter().map(|p| [p[0], p[1]]), 0.0, 0.05)
+        };
+        Ok(Self {
+            origin,
+            track_ned,
+            design,
+            reference_line,
+        })
+    }
+}
+
+/// Every mode's accuracy and irregularity (with a progress bar).
+fn analyse_modes(
+    inputs: &Inputs,
+    geo: &Geometry,
+    acfg: &AccuracyConfig,
+    icfg: &IrrConfig,
+    lever: &[f64; 3],
+) -> anyhow::Result<Vec<ModeResult>> {
+    let pb = indicatif::ProgressBar::new(inputs.ests.len() as u64);
     pb.set_style(
         indicatif::ProgressStyle::with_template(
             "{spinner} report [{bar:30}] {pos}/{len} modes {msg}",
@@ -331,60 +403,90 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let mut modes = Vec::new();
-    for (name, est) in &ests {
+    for (name, est) in &inputs.ests {
         pb.set_message(name.clone());
-        let (passes, (stopped, dropped)) = passes_contact(est, &origin, &lever, &acfg);
-        let (accuracy, reference) = if let Some(t) = &truth {
-            (Some(accuracy::compute(est, t, &acfg)?), "truth")
-        } else if let Some((pl, up)) = &track_ned {
-            let mut a = accuracy_vs_track(&passes, pl, up, &acfg)?;
-            a.stopped_epochs = stopped;
-            a.dropped_short_passes = dropped;
-            (Some(a), "track")
-        } else {
-            (None, "none")
-        };
-        let mut irr = Vec::new();
-        for p in &passes {
-            irr.push(
-                irregularity::analyse_pass(p, &reference_line, &design, &icfg)
-                    .with_context(|| format!("mode {name}"))?,
-            );
-        }
-        let mut tirr = Vec::new();
-        if let Some(t) = &truth {
-            for p in passes_contact(t, &origin, &lever, &acfg).0 {
-                tirr.push(irregularity::analyse_pass(
-                    &p,
-                    &reference_line,
-                    &design,
-                    &icfg,
-                )?);
-            }
-        }
+        modes.push(analyse_mode(name, est, inputs, geo, acfg, icfg, lever)?);
         pb.inc(1);
-        tracing::info!(mode = %name, passes = irr.len(), reference, "mode analysed");
-        modes.push(ModeResult {
-            name: name.clone(),
-            accuracy,
-            reference,
-            irregularity: irr,
-            truth_irregularity: tirr,
-            irr_origin: origin,
-        });
+        let m = modes.last().expect("just pushed");
+        tracing::info!(mode = %name, passes = m.irregularity.len(), reference = m.reference, "mode analysed");
     }
     pb.finish_and_clear();
-    write_outputs(args, &acfg, &icfg, &modes, design_file.is_some())?;
-    if !args.no_plots {
-        plot::write_all(&args.out, &acfg, &icfg, &modes)?;
+    Ok(modes)
+}
+
+/// One mode: accuracy against the truth or the track (when given), the
+/// irregularity of its passes and of the truth's.
+fn analyse_mode(
+    name: &str,
+    est: &Trajectory,
+    inputs: &Inputs,
+    geo: &Geometry,
+    acfg: &AccuracyConfig,
+    icfg: &IrrConfig,
+    lever: &[f64; 3],
+) -> anyhow::Result<ModeResult> {
+    let (truth, origin) = (&inputs.truth, &geo.origin);
+    let (passes, (stopped, dropped)) = passes_contact(est, origin, lever, acfg);
+    let (accuracy, reference) = if let Some(t) = truth {
+        (Some(accuracy::compute(est, t, acfg)?), "truth")
+    } else if let Some((pl, up)) = &geo.track_ned {
+        let mut a = accuracy_vs_track(&passes, pl, up, acfg)?;
+        a.stopped_epochs = stopped;
+        a.dropped_short_passes = dropped;
+        (Some(a), "track")
+    } else {
+        (None, "none")
+    };
+    let mut irr = Vec::new();
+    for p in &passes {
+        irr.push(
+            irregularity::analyse_pass(p, &geo.reference_line, &geo.design, icfg)
+                .with_context(|| format!("mode {name}"))?,
+        );
     }
-    print_summary(&acfg, &modes);
-    Ok(())
+    let mut tirr = Vec::new();
+    if let Some(t) = truth {
+        for p in passes_contact(t, origin, lever, acfg).0 {
+            tirr.push(irregularity::analyse_pass(
+                &p,
+                &geo.reference_line,
+                &geo.design,
+                icfg,
+            )?);
+        }
+    }
+    Ok(ModeResult {
+        name: name.to_string(),
+        accuracy,
+        reference,
+        irregularity: irr,
+        truth_irregularity: tirr,
+        irr_origin: *origin,
+    })
 }
 
 fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
+    let (events, counts) = events_json(m);
+    let max_mm = max_mm_json(m);
+    let sections = sections_json(m);
+    let dv_err = shortwave_error_vs_truth(m, icfg);
+    json!({
+        "n_passes": m.irregularity.len(),
+        "dropped": {
+            "non_increasing_chainage_points": m.irregularity.iter().map(|p| p.non_increasing_points).sum::<usize>(),
+            "grid_points_outside_design": m.irregularity.iter().map(|p| p.outside_design_points).sum::<usize>(),
+        },
+        "limits_mm": {"shortwave_30m": icfg.short_limit_m * 1e3, "longwave_300m": icfg.long_limit_m * 1e3,
+                      "midchord_10m": icfg.midchord_limit_m.map(|x| x * 1e3)},
+        "n_events": counts, "max_mm": max_mm, "events": events, "sections": sections,
+        "shortwave_error_vs_truth": if dv_err.is_empty() { Value::Null } else { Value::Object(dv_err) },
+    })
+}
+
+/// Every irregularity event of the mode (with its position) and the number
+/// of events per indicator and channel.
+fn events_json(m: &ModeResult) -> (Vec<Value>, Map<String, Value>) {
     let mut events = Vec::new();
-    let mut max_mm = Map::new();
     let mut counts = Map::new();
     for (pi, p) in m.irregularity.iter().enumerate() {
         for e in &p.events {
@@ -408,6 +510,14 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
             let c = counts.entry(k).or_insert(json!(0));
             *c = json!(c.as_u64().unwrap_or(0) + 1);
         }
+    }
+    (events, counts)
+}
+
+/// The largest |value| of each indicator and channel over all passes, mm.
+fn max_mm_json(m: &ModeResult) -> Map<String, Value> {
+    let mut max_mm = Map::new();
+    for p in &m.irregularity {
         for (c, ch) in p.channels.iter().enumerate() {
             for (ind, s) in [
                 ("shortwave_30m", &ch.dv_short_m),
@@ -421,8 +531,12 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
             }
         }
     }
-    let sections: Vec<Value> = m
-        .irregularity
+    max_mm
+}
+
+/// The per-section statistics of every pass.
+fn sections_json(m: &ModeResult) -> Vec<Value> {
+    m.irregularity
         .iter()
         .enumerate()
         .flat_map(|(pi, p)| {
@@ -431,53 +545,49 @@ fn irregularity_json(m: &ModeResult, icfg: &IrrConfig) -> Value {
                        "residual_std_mm": mm(s.residual_std_m), "midchord_10m_dev_std_mm": mm(s.v_mid_dev_std_m)})
             })
         })
-        .collect();
-    // comparison with the truth's own indicators (same design): ΔV error
+        .collect()
+}
+
+/// The shortwave ΔV against the truth's own (same design), per channel:
+/// RMS and largest difference at the grid points both have. Empty without
+/// a truth.
+fn shortwave_error_vs_truth(m: &ModeResult, icfg: &IrrConfig) -> Map<String, Value> {
     let mut dv_err = Map::new();
-    if !m.truth_irregularity.is_empty() {
-        for c in 0..2 {
-            let mut acc = crate::metrics::stats::SumSq::default();
-            let mut mx = 0.0f64;
-            for (p, t) in m.irregularity.iter().zip(&m.truth_irregularity) {
-                let Some(&t0) = t.grid.chainage_m.first() else {
+    if m.truth_irregularity.is_empty() {
+        return dv_err;
+    }
+    for c in 0..2 {
+        let mut acc = crate::metrics::stats::SumSq::default();
+        let mut mx = 0.0f64;
+        for (p, t) in m.irregularity.iter().zip(&m.truth_irregularity) {
+            let Some(&t0) = t.grid.chainage_m.first() else {
+                continue;
+            };
+            for (i, c_m) in p.grid.chainage_m.iter().enumerate() {
+                // both grids are multiples of the grid step: index arithmetic
+                let jf = ((c_m - t0) / icfg.grid_m).round();
+                if jf < 0.0 || jf as usize >= t.grid.len() {
                     continue;
-                };
-                for (i, c_m) in p.grid.chainage_m.iter().enumerate() {
-                    // both grids are multiples of the grid step: index arithmetic
-                    let jf = ((c_m - t0) / icfg.grid_m).round();
-                    if jf < 0.0 || jf as usize >= t.grid.len() {
-                        continue;
-                    }
-                    let j = jf as usize;
-                    if (t.grid.chainage_m[j] - c_m).abs() > 1e-6 {
-                        continue;
-                    }
-                    if let (Some(a), Some(b)) =
-                        (p.channels[c].dv_short_m[i], t.channels[c].dv_short_m[j])
-                    {
-                        acc.sum += (a - b).powi(2);
-                        acc.n += 1;
-                        mx = mx.max((a - b).abs());
-                    }
+                }
+                let j = jf as usize;
+                if (t.grid.chainage_m[j] - c_m).abs() > 1e-6 {
+                    continue;
+                }
+                if let (Some(a), Some(b)) =
+                    (p.channels[c].dv_short_m[i], t.channels[c].dv_short_m[j])
+                {
+                    acc.sum += (a - b).powi(2);
+                    acc.n += 1;
+                    mx = mx.max((a - b).abs());
                 }
             }
-            dv_err.insert(
-                channel_name(c as u8).into(),
-                json!({"rms_mm": mm(acc.sqrt_mean()), "max_abs_mm": mx * 1e3, "n": acc.n}),
-            );
         }
+        dv_err.insert(
+            channel_name(c as u8).into(),
+            json!({"rms_mm": mm(acc.sqrt_mean()), "max_abs_mm": mx * 1e3, "n": acc.n}),
+        );
     }
-    json!({
-        "n_passes": m.irregularity.len(),
-        "dropped": {
-            "non_increasing_chainage_points": m.irregularity.iter().map(|p| p.non_increasing_points).sum::<usize>(),
-            "grid_points_outside_design": m.irregularity.iter().map(|p| p.outside_design_points).sum::<usize>(),
-        },
-        "limits_mm": {"shortwave_30m": icfg.short_limit_m * 1e3, "longwave_300m": icfg.long_limit_m * 1e3,
-                      "midchord_10m": icfg.midchord_limit_m.map(|x| x * 1e3)},
-        "n_events": counts, "max_mm": max_mm, "events": events, "sections": sections,
-        "shortwave_error_vs_truth": if dv_err.is_empty() { Value::Null } else { Value::Object(dv_err) },
-    })
+    dv_err
 }
 
 fn mode_json(m: &ModeResult, acfg: &AccuracyConfig, icfg: &IrrConfig) -> Value {
@@ -587,229 +697,6 @@ pub fn table3_rows(acfg: &AccuracyConfig, modes: &[ModeResult]) -> Vec<[String; 
         }
     }
     rows
-}
-
-fn write_outputs(
-    args: &ReportArgs,
-    acfg: &AccuracyConfig,
-    icfg: &IrrConfig,
-    modes: &[ModeResult],
-    design_given: bool,
-) -> anyhow::Result<()> {
-    let out = &args.out;
-    let mut top = match mode_json(&modes[0], acfg, icfg) {
-        Value::Object(m) => m,
-        _ => unreachable!(),
-    };
-    let mut mm_ = Map::new();
-    for m in modes {
-        mm_.insert(m.name.clone(), mode_json(m, acfg, icfg));
-    }
-    top.insert("modes".into(), Value::Object(mm_));
-    top.insert("mode".into(), json!(modes[0].name));
-    top.insert(
-        "thresholds".into(),
-        json!({"sigma1_mm": acfg.sigma1_limit_m * 1e3, "adev_mm": acfg.adev_limit_m * 1e3, "scale_m": acfg.limit_scale_m,
-               "shortwave_30m_mm": icfg.short_limit_m * 1e3, "longwave_300m_mm": icfg.long_limit_m * 1e3}),
-    );
-    top.insert(
-        "config".into(),
-        json!({"grid_m": acfg.spacing_m, "scales_m": acfg.scales_m, "min_speed_mps": acfg.pass.min_speed_mps,
-               "min_pass_length_m": acfg.pass.min_length_m, "lever_arm_m": args.lever_arm,
-               "design": if design_given { "file" } else { "fitted_local_cubic" }, "fit_half_window_m": icfg.fit_half_window_m,
-               "track_frame": "along = direction of travel, lateral = horizontal, positive right of travel, vertical = positive up; error = estimated - reference"}),
-    );
-    top.insert(
-        "inputs".into(),
-        json!({"est": args.est, "truth": args.truth, "track": args.track, "design": args.design}),
-    );
-    top.insert(
-        "generator".into(),
-        json!(format!("railnav {} report", env!("CARGO_PKG_VERSION"))),
-    );
-    let p = out.join("report.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&Value::Object(top))?)
-        .with_context(|| format!("writing {}", p.display()))?;
-
-    let csv = |name: &str| -> anyhow::Result<std::io::BufWriter<std::fs::File>> {
-        let p = out.join(name);
-        Ok(std::io::BufWriter::new(
-            std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?,
-        ))
-    };
-    // errors.csv, relative_accuracy.csv
-    let mut f = csv("errors.csv")?;
-    writeln!(
-        f,
-        "mode,pass,direction,dist_m,along_mm,lateral_mm,vertical_mm"
-    )?;
-    let mut g = csv("relative_accuracy.csv")?;
-    writeln!(g, "mode,axis,scale_m,sigma1_mm,adev_mm,oadev_mm")?;
-    for m in modes {
-        if let Some(acc) = &m.accuracy {
-            for (pi, p) in acc.passes.iter().enumerate() {
-                for (d, e) in p.dist_m.iter().zip(&p.err_m) {
-                    let v = |x: f64| {
-                        if x.is_finite() {
-                            format!("{:.6}", x * 1e3)
-                        } else {
-                            String::new()
-                        }
-                    };
-                    writeln!(
-                        f,
-                        "{},{pi},{},{d:.3},{},{},{}",
-                        m.name,
-                        p.direction,
-                        v(e[0]),
-                        v(e[1]),
-                        v(e[2])
-                    )?;
-                }
-            }
-            for (a, name) in AXIS_NAMES.iter().enumerate() {
-                for (k, l) in acfg.scales_m.iter().enumerate() {
-                    let r = &acc.pooled[a];
-                    let at = |v: &Vec<Option<f64>>| fmt_opt_mm(v.get(k).copied().flatten());
-                    writeln!(
-                        g,
-                        "{},{name},{l},{},{},{}",
-                        m.name,
-                        at(&r.sigma1_m),
-                        at(&r.adev_m),
-                        at(&r.oadev_m)
-                    )?;
-                }
-            }
-        }
-    }
-    f.flush()?;
-    g.flush()?;
-    // irregularity.csv, events.csv, sections.csv
-    let mut f = csv("irregularity.csv")?;
-    writeln!(f, "mode,pass,chainage_m,dv30_vertical_mm,dv30_lateral_mm,dv300_vertical_mm,dv300_lateral_mm,v10_vertical_mm,v10_lateral_mm,v10dev_vertical_mm,v10dev_lateral_mm,residual_vertical_mm,residual_lateral_mm")?;
-    let mut e = csv("events.csv")?;
-    writeln!(
-        e,
-        "mode,pass,indicator,channel,chainage_m,lat_deg,lon_deg,h_m,value_mm,limit_mm,run_m"
-    )?;
-    let mut s = csv("sections.csv")?;
-    writeln!(
-        s,
-        "mode,pass,channel,start_m,end_m,n,residual_std_mm,midchord_10m_dev_std_mm"
-    )?;
-    for m in modes {
-        for (pi, p) in m.irregularity.iter().enumerate() {
-            let o = |v: Option<f64>| v.map(|x| format!("{:.5}", x * 1e3)).unwrap_or_default();
-            let (v, l) = (&p.channels[0], &p.channels[1]);
-            for i in 0..p.grid.len() {
-                writeln!(
-                    f,
-                    "{},{pi},{:.3},{},{},{},{},{},{},{},{},{},{}",
-                    m.name,
-                    p.grid.chainage_m[i],
-                    o(v.dv_short_m[i]),
-                    o(l.dv_short_m[i]),
-                    o(v.dv_long_m[i]),
-                    o(l.dv_long_m[i]),
-                    o(v.v_mid_m[i]),
-                    o(l.v_mid_m[i]),
-                    o(v.v_mid_dev_m[i]),
-                    o(l.v_mid_dev_m[i]),
-                    o(v.residual_m[i]),
-                    o(l.residual_m[i])
-                )?;
-            }
-            for ev in &p.events {
-                let i = ev.grid_index;
-                let blh = blh_from_ned_offset(
-                    &Vector3::from(m.irr_origin),
-                    &Vector3::new(p.grid.ne_m[i][0], p.grid.ne_m[i][1], -p.grid.up_m[i]),
-                );
-                writeln!(
-                    e,
-                    "{},{pi},{},{},{:.3},{:.11},{:.11},{:.4},{:.4},{:.3},{:.3}",
-                    m.name,
-                    indicator_name(ev.indicator),
-                    channel_name(ev.channel),
-                    ev.chainage_m,
-                    blh[0].to_degrees(),
-                    blh[1].to_degrees(),
-                    blh[2],
-                    ev.value_m * 1e3,
-                    ev.limit_m * 1e3,
-                    ev.run_m
-                )?;
-            }
-            for sec in &p.sections {
-                writeln!(
-                    s,
-                    "{},{pi},{},{},{},{},{},{}",
-                    m.name,
-                    channel_name(sec.channel),
-                    sec.start_m,
-                    sec.end_m,
-                    sec.n,
-                    o(sec.residual_std_m),
-                    o(sec.v_mid_dev_std_m)
-                )?;
-            }
-        }
-    }
-    f.flush()?;
-    e.flush()?;
-    s.flush()?;
-    // summary (Table 3 like)
-    let rows = table3_rows(acfg, modes);
-    let l = acfg.limit_scale_m;
-    let mut t = csv("summary.csv")?;
-    writeln!(t, "mode,axis,rms_mm,sigma1_{l}m_mm,adev_{l}m_mm")?;
-    let mut md = csv("summary.md")?;
-    writeln!(
-        md,
-        "| Mode | Axis | RMS (mm) | σ1({l} m) (mm) | ADEV({l} m) (mm) |"
-    )?;
-    writeln!(md, "|---|---|---:|---:|---:|")?;
-    for r in &rows {
-        writeln!(t, "{}", r.join(","))?;
-        writeln!(md, "| {} |", r.join(" | "))?;
-    }
-    writeln!(
-        md,
-        "\nThresholds: σ1({l} m) ≤ {:.2} mm, ADEV({l} m) ≤ {:.2} mm (paper eq. 10, 16).",
-        acfg.sigma1_limit_m * 1e3,
-        acfg.adev_limit_m * 1e3
-    )?;
-    t.flush()?;
-    md.flush()?;
-    Ok(())
-}
-
-fn print_summary(acfg: &AccuracyConfig, modes: &[ModeResult]) {
-    let l = acfg.limit_scale_m;
-    println!(
-        "{:<20} {:<9} {:>10} {:>13} {:>13}",
-        "mode",
-        "axis",
-        "rms_mm",
-        format!("sigma1({l})mm"),
-        format!("adev({l})mm")
-    );
-    for r in table3_rows(acfg, modes) {
-        println!(
-            "{:<20} {:<9} {:>10} {:>13} {:>13}",
-            r[0], r[1], r[2], r[3], r[4]
-        );
-    }
-    for m in modes {
-        let n: usize = m.irregularity.iter().map(|p| p.events.len()).sum();
-        println!(
-            "{}: {} passes, {} irregularity events",
-            m.name,
-            m.irregularity.len(),
-            n
-        );
-    }
 }
 
 /// Used by tests: read report.json.

@@ -258,13 +258,6 @@ fn accuracy_plot(path: &Path, acfg: &AccuracyConfig, m: &ModeResult) -> anyhow::
 }
 
 fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult, long: bool) -> anyhow::Result<()> {
-    let series = |c: &crate::geometry::irregularity::ChannelSeries| {
-        if long {
-            c.dv_long_m.clone()
-        } else {
-            c.dv_short_m.clone()
-        }
-    };
     let ind = if long {
         indicator::LONGWAVE_300M
     } else {
@@ -289,7 +282,7 @@ fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult, long: bool) -> an
         )
         .map_err(e)?;
     let areas = root.split_evenly((2, 1));
-    let (x0, x1) = range(
+    let x = range(
         m.irregularity
             .iter()
             .flat_map(|p| p.grid.chainage_m.iter().copied()),
@@ -300,75 +293,96 @@ fn delta_v_plot(path: &Path, icfg: &IrrConfig, m: &ModeResult, long: bool) -> an
         icfg.short_limit_m
     } * 1e3;
     for (c, area) in areas.iter().enumerate() {
-        let ymax = m
-            .irregularity
-            .iter()
-            .flat_map(|p| {
-                series(&p.channels[c])
-                    .into_iter()
-                    .flatten()
-                    .map(|v| v * 1e3)
-            })
-            .fold(lim, f64::max)
-            * 1.15;
-        let mut ch = ChartBuilder::on(area)
-            .margin(8)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, 0.0..ymax)
-            .map_err(e)?;
-        ch.configure_mesh()
-            .x_desc("chainage (m)")
-            .y_desc(format!(
-                "ΔV {} (mm)",
-                if c == 0 { "vertical" } else { "lateral" }
-            ))
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(e)?;
-        for (pi, p) in m.irregularity.iter().enumerate() {
-            let col = PASS_COLORS[pi % PASS_COLORS.len()];
-            let pts: Vec<(f64, f64)> = p
-                .grid
-                .chainage_m
-                .iter()
-                .zip(series(&p.channels[c]))
-                .filter_map(|(x, v)| v.map(|v| (*x, v * 1e3)))
-                .collect();
-            ch.draw_series(LineSeries::new(pts, col.stroke_width(1)))
-                .map_err(e)?
-                .label(format!("pass {pi}"))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
-                });
-            let ev: Vec<(f64, f64)> = p
-                .events
-                .iter()
-                .filter(|ev| ev.channel as usize == c && ev.indicator == ind)
-                .map(|ev| (ev.chainage_m, ev.value_m * 1e3))
-                .collect();
-            ch.draw_series(ev.iter().map(|p| Cross::new(*p, 7, RED.stroke_width(2))))
-                .map_err(e)?;
-        }
-        ch.draw_series(DashedLineSeries::new(
-            vec![(x0, lim), (x1, lim)],
-            8,
-            6,
-            RED.stroke_width(2),
-        ))
-        .map_err(e)?
-        .label(format!("limit {lim:.0} mm (x = exceedance)"))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(e)?;
+        delta_v_panel(area, m, c, long, ind, lim, x)?;
     }
     root.present().map_err(e)?;
+    Ok(())
+}
+
+/// One channel's panel of [`delta_v_plot`]: ΔV of every pass over the
+/// chainage range `x`, the exceedances of indicator `ind` and the limit
+/// `lim` (mm).
+fn delta_v_panel(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    m: &ModeResult,
+    c: usize,
+    long: bool,
+    ind: u8,
+    lim: f64,
+    (x0, x1): (f64, f64),
+) -> anyhow::Result<()> {
+    let series = |c: &crate::geometry::irregularity::ChannelSeries| {
+        if long {
+            c.dv_long_m.clone()
+        } else {
+            c.dv_short_m.clone()
+        }
+    };
+    let ymax = m
+        .irregularity
+        .iter()
+        .flat_map(|p| {
+            series(&p.channels[c])
+                .into_iter()
+                .flatten()
+                .map(|v| v * 1e3)
+        })
+        .fold(lim, f64::max)
+        * 1.15;
+    let mut ch = ChartBuilder::on(area)
+        .margin(8)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, 0.0..ymax)
+        .map_err(e)?;
+    ch.configure_mesh()
+        .x_desc("chainage (m)")
+        .y_desc(format!(
+            "ΔV {} (mm)",
+            if c == 0 { "vertical" } else { "lateral" }
+        ))
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .draw()
+        .map_err(e)?;
+    for (pi, p) in m.irregularity.iter().enumerate() {
+        let col = PASS_COLORS[pi % PASS_COLORS.len()];
+        let pts: Vec<(f64, f64)> = p
+            .grid
+            .chainage_m
+            .iter()
+            .zip(series(&p.channels[c]))
+            .filter_map(|(x, v)| v.map(|v| (*x, v * 1e3)))
+            .collect();
+        ch.draw_series(LineSeries::new(pts, col.stroke_width(1)))
+            .map_err(e)?
+            .label(format!("pass {pi}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
+        let ev: Vec<(f64, f64)> = p
+            .events
+            .iter()
+            .filter(|ev| ev.channel as usize == c && ev.indicator == ind)
+            .map(|ev| (ev.chainage_m, ev.value_m * 1e3))
+            .collect();
+        ch.draw_series(ev.iter().map(|p| Cross::new(*p, 7, RED.stroke_width(2))))
+            .map_err(e)?;
+    }
+    ch.draw_series(DashedLineSeries::new(
+        vec![(x0, lim), (x1, lim)],
+        8,
+        6,
+        RED.stroke_width(2),
+    ))
+    .map_err(e)?
+    .label(format!("limit {lim:.0} mm (x = exceedance)"))
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+    ch.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(e)?;
     Ok(())
 }
 
