@@ -259,24 +259,71 @@ pub fn analyse_pass(
     analyse_grid(grid, ni, design, cfg)
 }
 
-/// Track irregularity of a pass already on the chainage grid.
+/// Track irregularity of a pass already on the chainage grid: the design on
+/// the grid, then per channel (vertical, lateral) the ΔV and mid-chord
+/// series, their exceedance events and the per-section statistics.
 pub fn analyse_grid(
     grid: GeomGrid,
     non_increasing: usize,
     design: &DesignSource,
     cfg: &IrrConfig,
 ) -> anyhow::Result<PassIrregularity> {
-    let short =
-        ChordSpec::from_m(cfg.short_chord_m, cfg.short_spacing_m, cfg.grid_m).ok_or_else(|| {
-            anyhow::anyhow!("shortwave chord/spacing are not even multiples of the grid")
-        })?;
-    let long =
-        ChordSpec::from_m(cfg.long_chord_m, cfg.long_spacing_m, cfg.grid_m).ok_or_else(|| {
-            anyhow::anyhow!("longwave chord/spacing are not even multiples of the grid")
-        })?;
-    let h_mid = crate::metrics::stats::scale_steps(cfg.midchord_m / 2.0, cfg.grid_m)
-        .ok_or_else(|| anyhow::anyhow!("mid-chord half length is not a multiple of the grid"))?;
-    // Design on the grid (trim the grid to the design's span).
+    let chords = Chords::of(cfg)?;
+    let (grid, dg, outside_design) = design_on_grid(grid, design, cfg)?;
+    let mut out = PassIrregularity {
+        non_increasing_points: non_increasing,
+        outside_design_points: outside_design,
+        ..Default::default()
+    };
+    for c in 0..2usize {
+        let s = channel_series(&grid, &dg, c, &chords, cfg.grid_m);
+        let chn = if c == 0 {
+            irr_channel::VERTICAL
+        } else {
+            irr_channel::LATERAL
+        };
+        push_events(&mut out.events, &s, &grid, cfg, chn);
+        push_sections(&mut out.sections, &s, &grid, cfg, chn);
+        out.channels[c] = s;
+    }
+    out.events
+        .sort_by(|a, b| a.chainage_m.total_cmp(&b.chainage_m));
+    out.grid = grid;
+    Ok(out)
+}
+
+/// The chords of the indicators, in grid steps.
+struct Chords {
+    short: ChordSpec,
+    long: ChordSpec,
+    /// Half length of the mid-chord versine.
+    h_mid: usize,
+}
+
+impl Chords {
+    fn of(cfg: &IrrConfig) -> anyhow::Result<Self> {
+        let short = ChordSpec::from_m(cfg.short_chord_m, cfg.short_spacing_m, cfg.grid_m)
+            .ok_or_else(|| {
+                anyhow::anyhow!("shortwave chord/spacing are not even multiples of the grid")
+            })?;
+        let long = ChordSpec::from_m(cfg.long_chord_m, cfg.long_spacing_m, cfg.grid_m).ok_or_else(
+            || anyhow::anyhow!("longwave chord/spacing are not even multiples of the grid"),
+        )?;
+        let h_mid = crate::metrics::stats::scale_steps(cfg.midchord_m / 2.0, cfg.grid_m)
+            .ok_or_else(|| {
+                anyhow::anyhow!("mid-chord half length is not a multiple of the grid")
+            })?;
+        Ok(Self { short, long, h_mid })
+    }
+}
+
+/// The design on the grid; the grid is trimmed to the design's span (the
+/// number of points trimmed is returned).
+fn design_on_grid(
+    grid: GeomGrid,
+    design: &DesignSource,
+    cfg: &IrrConfig,
+) -> anyhow::Result<(GeomGrid, DesignGrid, usize)> {
     let mut outside_design = 0usize;
     let (grid, dg) = match design {
         DesignSource::Fitted => {
@@ -336,128 +383,158 @@ pub fn analyse_grid(
             (g, DesignGrid::Curv(k))
         }
     };
-    let n = grid.len();
-    let dx = cfg.grid_m;
-    let design_versine = |c: usize, i0: usize, i1: usize, i: usize| -> f64 {
-        match &dg {
-            DesignGrid::Geom(d) => {
-                if c == 0 {
-                    versine_vertical(&d.up_m, i0, i1, i)
-                } else {
-                    versine_horizontal(&d.ne_m, i0, i1, i)
-                }
-            }
-            DesignGrid::Curv(k) => {
-                let a = (i - i0) as f64 * dx;
-                let cl = (i1 - i0) as f64 * dx;
-                -k[i][if c == 0 { 1 } else { 0 }] * a * (cl - a) / 2.0
+    Ok((grid, dg, outside_design))
+}
+
+/// Versine of the design over the chord (i0, i1) at i, channel `c`
+/// (0 vertical, 1 lateral); `dx` is the grid spacing.
+fn design_versine(dg: &DesignGrid, dx: f64, c: usize, i0: usize, i1: usize, i: usize) -> f64 {
+    match dg {
+        DesignGrid::Geom(d) => {
+            if c == 0 {
+                versine_vertical(&d.up_m, i0, i1, i)
+            } else {
+                versine_horizontal(&d.ne_m, i0, i1, i)
             }
         }
-    };
-    let meas_versine = |c: usize, i0: usize, i1: usize, i: usize| -> f64 {
-        if c == 0 {
-            versine_vertical(&grid.up_m, i0, i1, i)
-        } else {
-            versine_horizontal(&grid.ne_m, i0, i1, i)
+        DesignGrid::Curv(k) => {
+            let a = (i - i0) as f64 * dx;
+            let cl = (i1 - i0) as f64 * dx;
+            -k[i][if c == 0 { 1 } else { 0 }] * a * (cl - a) / 2.0
         }
-    };
-    let mut out = PassIrregularity {
-        non_increasing_points: non_increasing,
-        outside_design_points: outside_design,
-        ..Default::default()
-    };
-    for c in 0..2usize {
-        let dev = |i0: usize, i1: usize, i: usize| {
-            meas_versine(c, i0, i1, i) - design_versine(c, i0, i1, i)
-        };
-        let residual: Vec<Option<f64>> = match &dg {
-            DesignGrid::Geom(d) => (0..n)
-                .map(|i| {
-                    Some(if c == 0 {
-                        grid.up_m[i] - d.up_m[i]
-                    } else {
-                        let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
-                        let t = [d.ne_m[b][0] - d.ne_m[a][0], d.ne_m[b][1] - d.ne_m[a][1]];
-                        let l = (t[0] * t[0] + t[1] * t[1]).sqrt();
-                        let q = [
-                            grid.ne_m[i][0] - d.ne_m[i][0],
-                            grid.ne_m[i][1] - d.ne_m[i][1],
-                        ];
-                        if l > 0.0 {
-                            (-t[1] * q[0] + t[0] * q[1]) / l
-                        } else {
-                            0.0
-                        }
-                    })
-                })
-                .collect(),
-            DesignGrid::Curv(_) => vec![None; n],
-        };
-        let s = ChannelSeries {
-            dv_short_m: delta_v_series(n, short, dev),
-            dv_long_m: delta_v_series(n, long, dev),
-            v_mid_m: midchord_series(n, h_mid, |a, b, i| meas_versine(c, a, b, i)),
-            v_mid_dev_m: midchord_series(n, h_mid, dev),
-            residual_m: residual,
-        };
-        let chn = if c == 0 {
-            irr_channel::VERTICAL
-        } else {
-            irr_channel::LATERAL
-        };
-        out.events.extend(exceedances(
-            &s.dv_short_m,
-            &grid.chainage_m,
-            dx,
-            cfg.short_limit_m,
-            indicator::SHORTWAVE_30M,
-            chn,
-        ));
-        out.events.extend(exceedances(
-            &s.dv_long_m,
-            &grid.chainage_m,
-            dx,
-            cfg.long_limit_m,
-            indicator::LONGWAVE_300M,
-            chn,
-        ));
-        if let Some(l) = cfg.midchord_limit_m {
-            out.events.extend(exceedances(
-                &s.v_mid_dev_m,
-                &grid.chainage_m,
-                dx,
-                l,
-                indicator::MIDCHORD_10M,
-                chn,
-            ));
-        }
-        // sections aligned on multiples of section_m
-        if n > 0 {
-            let sec = |i: usize| (grid.chainage_m[i] / cfg.section_m).floor() as i64;
-            let mut a = 0;
-            while a < n {
-                let k = sec(a);
-                let mut b = a;
-                while b < n && sec(b) == k {
-                    b += 1;
-                }
-                let (nn, rs) = std_of(s.residual_m[a..b].iter().flatten().copied());
-                let (_, vs) = std_of(s.v_mid_dev_m[a..b].iter().flatten().copied());
-                out.sections.push(SectionStd {
-                    start_m: k as f64 * cfg.section_m,
-                    end_m: (k + 1) as f64 * cfg.section_m,
-                    channel: chn,
-                    n: (b - a).max(nn),
-                    residual_std_m: rs,
-                    v_mid_dev_std_m: vs,
-                });
-                a = b;
-            }
-        }
-        out.channels[c] = s;
     }
-    out.events
-        .sort_by(|a, b| a.chainage_m.total_cmp(&b.chainage_m));
-    out.grid = grid;
-    Ok(out)
+}
+
+/// Versine of the measured points over the chord (i0, i1) at i, channel `c`.
+fn meas_versine(grid: &GeomGrid, c: usize, i0: usize, i1: usize, i: usize) -> f64 {
+    if c == 0 {
+        versine_vertical(&grid.up_m, i0, i1, i)
+    } else {
+        versine_horizontal(&grid.ne_m, i0, i1, i)
+    }
+}
+
+/// The series of channel `c`: ΔV over both chords and the mid-chord versine
+/// of the measured-minus-design versines, and the residual to the design.
+fn channel_series(
+    grid: &GeomGrid,
+    dg: &DesignGrid,
+    c: usize,
+    chords: &Chords,
+    dx: f64,
+) -> ChannelSeries {
+    let n = grid.len();
+    let dev = |i0: usize, i1: usize, i: usize| {
+        meas_versine(grid, c, i0, i1, i) - design_versine(dg, dx, c, i0, i1, i)
+    };
+    ChannelSeries {
+        dv_short_m: delta_v_series(n, chords.short, dev),
+        dv_long_m: delta_v_series(n, chords.long, dev),
+        v_mid_m: midchord_series(n, chords.h_mid, |a, b, i| meas_versine(grid, c, a, b, i)),
+        v_mid_dev_m: midchord_series(n, chords.h_mid, dev),
+        residual_m: design_residual(grid, dg, c),
+    }
+}
+
+/// Measured minus design per grid point: height (vertical), or the offset
+/// across the design's tangent, positive to the right (lateral). None
+/// against a curvature design.
+fn design_residual(grid: &GeomGrid, dg: &DesignGrid, c: usize) -> Vec<Option<f64>> {
+    let n = grid.len();
+    match dg {
+        DesignGrid::Geom(d) => (0..n)
+            .map(|i| {
+                Some(if c == 0 {
+                    grid.up_m[i] - d.up_m[i]
+                } else {
+                    let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+                    let t = [d.ne_m[b][0] - d.ne_m[a][0], d.ne_m[b][1] - d.ne_m[a][1]];
+                    let l = (t[0] * t[0] + t[1] * t[1]).sqrt();
+                    let q = [
+                        grid.ne_m[i][0] - d.ne_m[i][0],
+                        grid.ne_m[i][1] - d.ne_m[i][1],
+                    ];
+                    if l > 0.0 {
+                        (-t[1] * q[0] + t[0] * q[1]) / l
+                    } else {
+                        0.0
+                    }
+                })
+            })
+            .collect(),
+        DesignGrid::Curv(_) => vec![None; n],
+    }
+}
+
+/// The runs of channel `chn` over the shortwave, longwave and (when set)
+/// mid-chord limits.
+fn push_events(
+    events: &mut Vec<IrrEvent>,
+    s: &ChannelSeries,
+    grid: &GeomGrid,
+    cfg: &IrrConfig,
+    chn: u8,
+) {
+    let dx = cfg.grid_m;
+    events.extend(exceedances(
+        &s.dv_short_m,
+        &grid.chainage_m,
+        dx,
+        cfg.short_limit_m,
+        indicator::SHORTWAVE_30M,
+        chn,
+    ));
+    events.extend(exceedances(
+        &s.dv_long_m,
+        &grid.chainage_m,
+        dx,
+        cfg.long_limit_m,
+        indicator::LONGWAVE_300M,
+        chn,
+    ));
+    if let Some(l) = cfg.midchord_limit_m {
+        events.extend(exceedances(
+            &s.v_mid_dev_m,
+            &grid.chainage_m,
+            dx,
+            l,
+            indicator::MIDCHORD_10M,
+            chn,
+        ));
+    }
+}
+
+/// Per-section std of the residual and of the mid-chord deviation, sections
+/// aligned on multiples of `section_m`.
+fn push_sections(
+    sections: &mut Vec<SectionStd>,
+    s: &ChannelSeries,
+    grid: &GeomGrid,
+    cfg: &IrrConfig,
+    chn: u8,
+) {
+    let n = grid.len();
+    if n == 0 {
+        return;
+    }
+    let sec = |i: usize| (grid.chainage_m[i] / cfg.section_m).floor() as i64;
+    let mut a = 0;
+    while a < n {
+        let k = sec(a);
+        let mut b = a;
+        while b < n && sec(b) == k {
+            b += 1;
+        }
+        let (nn, rs) = std_of(s.residual_m[a..b].iter().flatten().copied());
+        let (_, vs) = std_of(s.v_mid_dev_m[a..b].iter().flatten().copied());
+        sections.push(SectionStd {
+            start_m: k as f64 * cfg.section_m,
+            end_m: (k + 1) as f64 * cfg.section_m,
+            channel: chn,
+            n: (b - a).max(nn),
+            residual_std_m: rs,
+            v_mid_dev_std_m: vs,
+        });
+        a = b;
+    }
 }

@@ -222,6 +222,14 @@ impl Simulator {
 
     /// Δθ, Δv and the signed rail distance over [ta, tb].
     pub fn increments(&mut self, ta: f64, tb: f64) -> (Vector3<f64>, Vector3<f64>, f64) {
+        let (cuts, n) = self.time_cuts(ta, tb);
+        let (pieces, np, dv_impulse) = self.chainage_pieces(&cuts[..n], tb);
+        self.integrate_pieces(&pieces[..np], dv_impulse)
+    }
+
+    /// [ta, tb] cut at the motion's phase breakpoints: the cut times, ta
+    /// and tb included.
+    fn time_cuts(&self, ta: f64, tb: f64) -> ([f64; 16], usize) {
         let mut cuts: [f64; 16] = [0.0; 16];
         let mut n = 0;
         cuts[n] = ta;
@@ -240,11 +248,17 @@ impl Simulator {
         }
         cuts[n] = tb;
         n += 1;
-        // within each time piece s is monotonic: split at chainage breakpoints
+        (cuts, n)
+    }
+
+    /// The time pieces (within each, s is monotonic) further cut where s
+    /// crosses a chainage breakpoint of the track, in time order, tb last;
+    /// and the sum of the velocity impulses at the crossings.
+    fn chainage_pieces(&self, cuts: &[f64], tb: f64) -> ([f64; 16], usize, Vector3<f64>) {
         let mut dv_impulse = Vector3::zeros();
         let mut pieces: [f64; 16] = [0.0; 16];
         let mut np = 0;
-        for w in 0..n - 1 {
+        for w in 0..cuts.len() - 1 {
             let (a, b) = (cuts[w], cuts[w + 1]);
             pieces[np] = a;
             np += 1;
@@ -259,31 +273,9 @@ impl Simulator {
                     if c > hi || np >= 14 {
                         break;
                     }
-                    // bisection for s(t) = c in [a, b]
-                    let (mut x0, mut x1) = (a, b);
                     let up = sb > sa;
-                    for _ in 0..60 {
-                        let xm = 0.5 * (x0 + x1);
-                        let sm = self.motion.at(xm).s;
-                        if (sm < c) == up {
-                            x0 = xm;
-                        } else {
-                            x1 = xm;
-                        }
-                    }
-                    let tc = 0.5 * (x0 + x1);
-                    // The attitude rate (cant ramp, vertical curve ends) jumps at c,
-                    // so the lever-arm velocity of the IMU jumps: f holds a Dirac
-                    // impulse Δv_e there, sensed along the (continuous) body axes.
-                    let m = self.motion.at(tc);
-                    let sg = if up { 1.0 } else { -1.0 };
-                    let kb = self
-                        .trolley
-                        .kinematics(c - sg * BREAK_EPS_M, m.sdot, m.sddot);
-                    let ka = self
-                        .trolley
-                        .kinematics(c + sg * BREAK_EPS_M, m.sdot, m.sddot);
-                    dv_impulse += ka.c_be.transpose() * (ka.v_e - kb.v_e);
+                    let tc = self.crossing_time(a, b, c, up);
+                    dv_impulse += self.break_impulse(c, tc, up);
                     // chainage breakpoints are sorted; in time they are ascending if up
                     pieces[np] = tc;
                     np += 1;
@@ -295,10 +287,51 @@ impl Simulator {
         }
         pieces[np] = tb;
         np += 1;
+        (pieces, np, dv_impulse)
+    }
+
+    /// The time in [a, b] where s(t) = c (bisection; `up`: s increases).
+    fn crossing_time(&self, a: f64, b: f64, c: f64, up: bool) -> f64 {
+        let (mut x0, mut x1) = (a, b);
+        for _ in 0..60 {
+            let xm = 0.5 * (x0 + x1);
+            let sm = self.motion.at(xm).s;
+            if (sm < c) == up {
+                x0 = xm;
+            } else {
+                x1 = xm;
+            }
+        }
+        0.5 * (x0 + x1)
+    }
+
+    /// The attitude rate (cant ramp, vertical curve ends) jumps at the
+    /// chainage breakpoint c, so the lever-arm velocity of the IMU jumps: f
+    /// holds a Dirac impulse Δv_e there (crossed at `tc`), sensed along the
+    /// (continuous) body axes.
+    fn break_impulse(&self, c: f64, tc: f64, up: bool) -> Vector3<f64> {
+        let m = self.motion.at(tc);
+        let sg = if up { 1.0 } else { -1.0 };
+        let kb = self
+            .trolley
+            .kinematics(c - sg * BREAK_EPS_M, m.sdot, m.sddot);
+        let ka = self
+            .trolley
+            .kinematics(c + sg * BREAK_EPS_M, m.sdot, m.sddot);
+        ka.c_be.transpose() * (ka.v_e - kb.v_e)
+    }
+
+    /// Δθ, Δv (plus the impulses) and the rail distance over the pieces:
+    /// 4-point Gauss–Legendre per piece, a constant integrand at rest.
+    fn integrate_pieces(
+        &mut self,
+        pieces: &[f64],
+        dv_impulse: Vector3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>, f64) {
         let mut dth = Vector3::zeros();
         let mut dv = dv_impulse;
         let mut dd = 0.0;
-        for w in 0..np - 1 {
+        for w in 0..pieces.len() - 1 {
             let (a, b) = (pieces[w], pieces[w + 1]);
             if b <= a {
                 continue;

@@ -17,7 +17,7 @@
 //! - gnss_truth.txt: t_sow, true antenna lat_deg, lon_deg, h_m, outlier flag (0/1).
 
 use super::engine::{Epoch, SimOptions, Simulator};
-use super::sensors::DEG_H_TO_RADPS;
+use super::sensors::{ImuErrors, DEG_H_TO_RADPS};
 use crate::nav::earth;
 use anyhow::Context;
 use nalgebra::Vector3;
@@ -105,95 +105,16 @@ pub fn write_survey(
     let started = std::time::Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut files = Vec::new();
-    let week = sim.scenario.gps_week;
-    let mut imu = create(out, "imu.txt", &mut files)?;
-    let mut gnss = create(out, "gnss.txt", &mut files)?;
-    let mut gtruth = create(out, "gnss_truth.txt", &mut files)?;
-    let mut nav = create(out, "truth.nav", &mut files)?;
-    let mut chain = create(out, "chainage.txt", &mut files)?;
-    let mut sens = create(out, "sensor_truth.txt", &mut files)?;
-    let mut odo = if sim.scenario.odo.enabled {
-        Some(create(out, "odo.txt", &mut files)?)
-    } else {
-        None
-    };
-    let pb = if show_progress {
-        let pb = indicatif::ProgressBar::new(sim.n_epochs);
-        pb.set_style(
-            indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} epochs ({eta})")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        pb.set_message(format!("sim {}", sim.scenario.name));
-        pb
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let mut ef = EpochFiles::create(out, sim.scenario.odo.enabled, &mut files)?;
+    let pb = epoch_progress(sim, show_progress);
     let mut first: Option<Epoch> = None;
     let mut last_t = 0.0;
     let every_1hz = (sim.scenario.imu_rate_hz.round() as u64).max(1);
     let mut dist = 0.0;
     while let Some(e) = sim.next_epoch() {
-        write_imu_row(&mut imu, e.t_sow_s, &e.dtheta_rad, &e.dvel_mps)?;
-        write_nav_row(&mut nav, week, &e)?;
-        writeln!(
-            chain,
-            "{:.4} {:.5} {:.5} {:.5}",
-            e.t_sow_s, e.motion.s, e.dist_m, e.kin.rail_speed_mps
-        )?;
-        if let Some(g) = &e.gnss {
-            writeln!(
-                gnss,
-                "{:.6} {:.12} {:.12} {:.6} {:.6} {:.6} {:.6}",
-                e.t_sow_s,
-                deg(g.blh[0]),
-                deg(g.blh[1]),
-                g.blh[2],
-                g.std_ned_m[0],
-                g.std_ned_m[1],
-                g.std_ned_m[2]
-            )?;
-            writeln!(
-                gtruth,
-                "{:.6} {:.12} {:.12} {:.6} {}",
-                e.t_sow_s,
-                deg(g.true_blh[0]),
-                deg(g.true_blh[1]),
-                g.true_blh[2],
-                g.outlier as u8
-            )?;
-        }
-        if let (Some(o), Some(w)) = (&e.odo, odo.as_mut()) {
-            writeln!(
-                w,
-                "{:.6} {:.6} {:.6}",
-                e.t_sow_s,
-                o.ddist_m,
-                o.ddist_m / o.dt_s
-            )?;
-        }
+        ef.write_epoch(sim.scenario.gps_week, &e)?;
         if e.k % every_1hz == 0 {
-            let ie = &sim.imu_errors;
-            let gb = ie.total_gyro_bias() / DEG_H_TO_RADPS;
-            let ab = ie.total_acc_bias() / MGAL;
-            let gs = ie.gyro_scale * 1e6;
-            let as_ = ie.acc_scale * 1e6;
-            writeln!(
-                sens,
-                "{:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3}",
-                e.t_sow_s,
-                gb[0],
-                gb[1],
-                gb[2],
-                ab[0],
-                ab[1],
-                ab[2],
-                gs[0],
-                gs[1],
-                gs[2],
-                as_[0],
-                as_[1],
-                as_[2]
-            )?;
+            ef.write_sensor_truth(e.t_sow_s, &sim.imu_errors)?;
             pb.set_position(e.k);
         }
         last_t = e.t_sow_s;
@@ -203,25 +124,13 @@ pub fn write_survey(
         }
     }
     pb.finish_and_clear();
-    for w in [
-        &mut imu,
-        &mut gnss,
-        &mut gtruth,
-        &mut nav,
-        &mut chain,
-        &mut sens,
-    ] {
-        w.flush()?;
-    }
-    if let Some(w) = odo.as_mut() {
-        w.flush()?;
-    }
+    ef.flush()?;
     let first = first.context("simulation produced no epochs")?;
     let sleepers = write_track(sim, out, &mut files)?;
     write_design(sim, out, &mut files)?;
     write_irregularities(sim, out, &mut files)?;
     write_config(sim, out, &first, last_t, &mut files)?;
-    let summary = SimSummary {
+    let mut summary = SimSummary {
         scenario: sim.scenario.name.clone(),
         seed: sim.options.seed,
         perfect: sim.options.perfect,
@@ -236,6 +145,143 @@ pub fn write_survey(
         generation_time_s: started.elapsed().as_secs_f64(),
         files: files.clone(),
     };
+    write_scenario_json(sim, out, &summary)?;
+    summary.files.push("scenario.json".into());
+    Ok(summary)
+}
+
+/// The progress bar of the epochs (hidden unless `show`).
+fn epoch_progress(sim: &Simulator, show: bool) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(sim.n_epochs);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} epochs ({eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    pb.set_message(format!("sim {}", sim.scenario.name));
+    pb
+}
+
+/// The files written per epoch.
+struct EpochFiles {
+    imu: BufWriter<File>,
+    gnss: BufWriter<File>,
+    gtruth: BufWriter<File>,
+    nav: BufWriter<File>,
+    chain: BufWriter<File>,
+    sens: BufWriter<File>,
+    odo: Option<BufWriter<File>>,
+}
+
+impl EpochFiles {
+    fn create(out: &Path, with_odo: bool, files: &mut Vec<String>) -> anyhow::Result<Self> {
+        Ok(Self {
+            imu: create(out, "imu.txt", files)?,
+            gnss: create(out, "gnss.txt", files)?,
+            gtruth: create(out, "gnss_truth.txt", files)?,
+            nav: create(out, "truth.nav", files)?,
+            chain: create(out, "chainage.txt", files)?,
+            sens: create(out, "sensor_truth.txt", files)?,
+            odo: if with_odo {
+                Some(create(out, "odo.txt", files)?)
+            } else {
+                None
+            },
+        })
+    }
+
+    /// The rows of epoch `e`: IMU, truth, chainage, and GNSS and odometer
+    /// when the epoch has them.
+    fn write_epoch(&mut self, week: u32, e: &Epoch) -> anyhow::Result<()> {
+        write_imu_row(&mut self.imu, e.t_sow_s, &e.dtheta_rad, &e.dvel_mps)?;
+        write_nav_row(&mut self.nav, week, e)?;
+        writeln!(
+            self.chain,
+            "{:.4} {:.5} {:.5} {:.5}",
+            e.t_sow_s, e.motion.s, e.dist_m, e.kin.rail_speed_mps
+        )?;
+        if let Some(g) = &e.gnss {
+            writeln!(
+                self.gnss,
+                "{:.6} {:.12} {:.12} {:.6} {:.6} {:.6} {:.6}",
+                e.t_sow_s,
+                deg(g.blh[0]),
+                deg(g.blh[1]),
+                g.blh[2],
+                g.std_ned_m[0],
+                g.std_ned_m[1],
+                g.std_ned_m[2]
+            )?;
+            writeln!(
+                self.gtruth,
+                "{:.6} {:.12} {:.12} {:.6} {}",
+                e.t_sow_s,
+                deg(g.true_blh[0]),
+                deg(g.true_blh[1]),
+                g.true_blh[2],
+                g.outlier as u8
+            )?;
+        }
+        if let (Some(o), Some(w)) = (&e.odo, self.odo.as_mut()) {
+            writeln!(
+                w,
+                "{:.6} {:.6} {:.6}",
+                e.t_sow_s,
+                o.ddist_m,
+                o.ddist_m / o.dt_s
+            )?;
+        }
+        Ok(())
+    }
+
+    /// One sensor_truth.txt row: the total IMU errors at `t_sow_s`.
+    fn write_sensor_truth(&mut self, t_sow_s: f64, ie: &ImuErrors) -> anyhow::Result<()> {
+        let gb = ie.total_gyro_bias() / DEG_H_TO_RADPS;
+        let ab = ie.total_acc_bias() / MGAL;
+        let gs = ie.gyro_scale * 1e6;
+        let as_ = ie.acc_scale * 1e6;
+        writeln!(
+            self.sens,
+            "{:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3}",
+            t_sow_s,
+            gb[0],
+            gb[1],
+            gb[2],
+            ab[0],
+            ab[1],
+            ab[2],
+            gs[0],
+            gs[1],
+            gs[2],
+            as_[0],
+            as_[1],
+            as_[2]
+        )?;
+        Ok(())
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        for w in [
+            &mut self.imu,
+            &mut self.gnss,
+            &mut self.gtruth,
+            &mut self.nav,
+            &mut self.chain,
+            &mut self.sens,
+        ] {
+            w.flush()?;
+        }
+        if let Some(w) = self.odo.as_mut() {
+            w.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// scenario.json: the generator, the seed, the scenario and the summary.
+fn write_scenario_json(sim: &Simulator, out: &Path, summary: &SimSummary) -> anyhow::Result<()> {
     let meta = serde_json::json!({
         "generator": format!("railnav {} sim", env!("CARGO_PKG_VERSION")),
         "seed": sim.options.seed,
@@ -256,9 +302,7 @@ pub fn write_survey(
     let p = out.join("scenario.json");
     std::fs::write(&p, serde_json::to_string_pretty(&meta)? + "\n")
         .with_context(|| format!("cannot write {}", p.display()))?;
-    let mut summary = summary;
-    summary.files.push("scenario.json".into());
-    Ok(summary)
+    Ok(())
 }
 
 /// Sleeper chainages covering the travelled range.

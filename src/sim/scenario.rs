@@ -161,89 +161,104 @@ fn curve_track(straight: f64, trans: f64, radius: f64, arc: f64, cant: f64) -> V
 /// Build a named scenario.
 pub fn scenario(name: &str) -> anyhow::Result<Scenario> {
     let sc = match name {
-        "smoke" => {
-            let h = vec![
-                HElement::straight(60.0),
-                clothoid(40.0, 0.0, 1.0 / 1200.0, 0.0, 0.03),
-                clothoid(150.0, 1.0 / 1200.0, 1.0 / 1200.0, 0.03, 0.03),
-            ];
-            let v = vec![
-                grade(60.0, 0.002, 0.002),
-                grade(100.0, 0.002, -0.001),
-                grade(100.0, -0.001, -0.001),
-            ];
-            base(
-                "smoke",
-                track(65.0, h, v),
-                motion(20.0, &[(5.0, 120.0), (3.0, 80.0)], 2.0),
-            )
-        }
-        "sample" => {
-            let h = curve_track(50.0, 60.0, 800.0, 80.0, 0.05);
-            let v = vec![
-                grade(100.0, 0.003, 0.003),
-                grade(100.0, 0.003, -0.002),
-                grade(100.0, -0.002, -0.002),
-            ];
-            base(
-                "sample",
-                track(118.0, h, v),
-                motion(20.0, &[(8.0, 190.0), (5.0, 50.0)], 3.0),
-            )
-        }
-        "straight_1km" => {
-            let h = vec![HElement::straight(1100.0)];
-            let v = vec![grade(1100.0, 0.001, 0.001)];
-            let legs: Vec<(f64, f64)> = (0..6)
-                .map(|i| {
-                    (
-                        if i == 0 { 60.0 } else { 20.0 },
-                        if i % 2 == 0 { 1040.0 } else { 40.0 },
-                    )
-                })
-                .collect();
-            base("straight_1km", track(92.0, h, v), motion(40.0, &legs, 30.0))
-        }
-        "curve" => {
-            let h = curve_track(150.0, 100.0, 600.0, 250.0, 0.07);
-            let v = vec![
-                grade(200.0, 0.004, 0.004),
-                grade(200.0, 0.004, -0.003),
-                grade(350.0, -0.003, -0.003),
-            ];
-            base(
-                "curve",
-                track(40.0, h, v),
-                motion(50.0, &[(30.0, 700.0), (20.0, 50.0), (20.0, 700.0)], 10.0),
-            )
-        }
-        "outage" => {
-            let h = vec![HElement::straight(600.0)];
-            let v = vec![grade(600.0, -0.002, -0.002)];
-            let mut sc = base(
-                "outage",
-                track(95.0, h, v),
-                motion(30.0, &[(30.0, 530.0), (20.0, 30.0)], 10.0),
-            );
-            sc.gnss.outages = vec![
-                Outage {
-                    start_s: 100.0,
-                    duration_s: 30.0,
-                },
-                Outage {
-                    start_s: 250.0,
-                    duration_s: 60.0,
-                },
-            ];
-            sc.gnss.outlier_probability = 0.01;
-            sc
-        }
+        "smoke" => scenario_smoke(),
+        "sample" => scenario_sample(),
+        "straight_1km" => scenario_straight_1km(),
+        "curve" => scenario_curve(),
+        "outage" => scenario_outage(),
         other => anyhow::bail!(
             "unknown scenario '{other}'; known: {}",
             SCENARIOS.iter().map(|s| s.0).collect::<Vec<_>>().join(", ")
         ),
     };
     Ok(sc)
+}
+
+/// The `smoke` scenario.
+fn scenario_smoke() -> Scenario {
+    let h = vec![
+        HElement::straight(60.0),
+        clothoid(40.0, 0.0, 1.0 / 1200.0, 0.0, 0.03),
+        clothoid(150.0, 1.0 / 1200.0, 1.0 / 1200.0, 0.03, 0.03),
+    ];
+    let v = vec![
+        grade(60.0, 0.002, 0.002),
+        grade(100.0, 0.002, -0.001),
+        grade(100.0, -0.001, -0.001),
+    ];
+    base(
+        "smoke",
+        track(65.0, h, v),
+        motion(20.0, &[(5.0, 120.0), (3.0, 80.0)], 2.0),
+    )
+}
+
+/// The `sample` scenario.
+fn scenario_sample() -> Scenario {
+    let h = curve_track(50.0, 60.0, 800.0, 80.0, 0.05);
+    let v = vec![
+        grade(100.0, 0.003, 0.003),
+        grade(100.0, 0.003, -0.002),
+        grade(100.0, -0.002, -0.002),
+    ];
+    base(
+        "sample",
+        track(118.0, h, v),
+        motion(20.0, &[(8.0, 190.0), (5.0, 50.0)], 3.0),
+    )
+}
+
+/// The `straight_1km` scenario.
+fn scenario_straight_1km() -> Scenario {
+    let h = vec![HElement::straight(1100.0)];
+    let v = vec![grade(1100.0, 0.001, 0.001)];
+    let legs: Vec<(f64, f64)> = (0..6)
+        .map(|i| {
+            (
+                if i == 0 { 60.0 } else { 20.0 },
+                if i % 2 == 0 { 1040.0 } else { 40.0 },
+            )
+        })
+        .collect();
+    base("straight_1km", track(92.0, h, v), motion(40.0, &legs, 30.0))
+}
+
+/// The `curve` scenario.
+fn scenario_curve() -> Scenario {
+    let h = curve_track(150.0, 100.0, 600.0, 250.0, 0.07);
+    let v = vec![
+        grade(200.0, 0.004, 0.004),
+        grade(200.0, 0.004, -0.003),
+        grade(350.0, -0.003, -0.003),
+    ];
+    base(
+        "curve",
+        track(40.0, h, v),
+        motion(50.0, &[(30.0, 700.0), (20.0, 50.0), (20.0, 700.0)], 10.0),
+    )
+}
+
+/// The `outage` scenario.
+fn scenario_outage() -> Scenario {
+    let h = vec![HElement::straight(600.0)];
+    let v = vec![grade(600.0, -0.002, -0.002)];
+    let mut sc = base(
+        "outage",
+        track(95.0, h, v),
+        motion(30.0, &[(30.0, 530.0), (20.0, 30.0)], 10.0),
+    );
+    sc.gnss.outages = vec![
+        Outage {
+            start_s: 100.0,
+            duration_s: 30.0,
+        },
+        Outage {
+            start_s: 250.0,
+            duration_s: 60.0,
+        },
+    ];
+    sc.gnss.outlier_probability = 0.01;
+    sc
 }
 
 /// A built-in scenario by name, or a scenario file: `.json` (a [`Scenario`],

@@ -266,120 +266,138 @@ pub struct Track {
     pub s_end_m: f64,
 }
 
-impl Track {
-    pub fn new(spec: &TrackSpec, rng: &mut impl Rng) -> anyhow::Result<Self> {
-        anyhow::ensure!(!spec.horizontal.is_empty(), "track: no horizontal elements");
-        anyhow::ensure!(!spec.vertical.is_empty(), "track: no vertical elements");
-        // Elements of at least 1 m keep breakpoints sparse (≤ 1 per IMU interval
-        // at trolley speeds); curvature, cant and grade must be continuous
-        // (the position and the attitude of the rail are then continuous).
-        for (i, e) in spec.horizontal.iter().enumerate() {
-            anyhow::ensure!(
-                e.length_m >= 1.0 && e.length_m.is_finite(),
-                "track: horizontal element {i}: length_m must be >= 1 m, got {}",
-                e.length_m
-            );
-        }
-        for (i, w) in spec.horizontal.windows(2).enumerate() {
-            anyhow::ensure!(
-                (w[0].curvature_end_1pm - w[1].curvature_start_1pm).abs() < 1e-12
-                    && (w[0].cant_end_rad - w[1].cant_start_rad).abs() < 1e-12,
-                "track: horizontal elements {i} and {}: curvature and cant must be continuous \
-                 (end {} 1/m, {} rad; start {} 1/m, {} rad): insert a transition",
-                i + 1,
-                w[0].curvature_end_1pm,
-                w[0].cant_end_rad,
-                w[1].curvature_start_1pm,
-                w[1].cant_start_rad
-            );
-        }
-        for (i, e) in spec.vertical.iter().enumerate() {
-            anyhow::ensure!(
-                e.length_m >= 1.0 && e.length_m.is_finite(),
-                "track: vertical element {i}: length_m must be >= 1 m, got {}",
-                e.length_m
-            );
-        }
-        for (i, w) in spec.vertical.windows(2).enumerate() {
-            anyhow::ensure!(
-                (w[0].grade_end - w[1].grade_start).abs() < 1e-12,
-                "track: vertical elements {i} and {}: grade must be continuous (end {}, start {})",
-                i + 1,
-                w[0].grade_end,
-                w[1].grade_start
-            );
-        }
-        // horizontal: run-in, elements, run-out
-        let first = &spec.horizontal[0];
-        let last = spec.horizontal.last().expect("non-empty");
-        let mut h = Vec::new();
-        let psi_start = spec.start_heading_deg.to_radians();
-        let s_begin = spec.chainage_start_m;
-        // run-in: constant curvature/cant of the first element's start, ending at s_begin with psi_start
-        h.push(HBuilt {
-            s0: s_begin - RUN_M,
-            psi0: psi_start - first.curvature_start_1pm * RUN_M,
-            k0: first.curvature_start_1pm,
-            dk: 0.0,
-            c0: first.cant_start_rad,
-            dc: 0.0,
-        });
-        let mut s = s_begin;
-        let mut psi = psi_start;
-        let mut breaks = vec![s_begin];
-        for e in &spec.horizontal {
-            let dk = (e.curvature_end_1pm - e.curvature_start_1pm) / e.length_m;
-            h.push(HBuilt {
-                s0: s,
-                psi0: psi,
-                k0: e.curvature_start_1pm,
-                dk,
-                c0: e.cant_start_rad,
-                dc: (e.cant_end_rad - e.cant_start_rad) / e.length_m,
-            });
-            psi += e.curvature_start_1pm * e.length_m + 0.5 * dk * e.length_m * e.length_m;
-            s += e.length_m;
-            breaks.push(s);
-        }
-        let s_end_h = s;
+/// Elements of at least 1 m keep breakpoints sparse (≤ 1 per IMU interval
+/// at trolley speeds); curvature, cant and grade must be continuous (the
+/// position and the attitude of the rail are then continuous).
+fn validate_spec(spec: &TrackSpec) -> anyhow::Result<()> {
+    anyhow::ensure!(!spec.horizontal.is_empty(), "track: no horizontal elements");
+    anyhow::ensure!(!spec.vertical.is_empty(), "track: no vertical elements");
+    for (i, e) in spec.horizontal.iter().enumerate() {
+        anyhow::ensure!(
+            e.length_m >= 1.0 && e.length_m.is_finite(),
+            "track: horizontal element {i}: length_m must be >= 1 m, got {}",
+            e.length_m
+        );
+    }
+    for (i, w) in spec.horizontal.windows(2).enumerate() {
+        anyhow::ensure!(
+            (w[0].curvature_end_1pm - w[1].curvature_start_1pm).abs() < 1e-12
+                && (w[0].cant_end_rad - w[1].cant_start_rad).abs() < 1e-12,
+            "track: horizontal elements {i} and {}: curvature and cant must be continuous \
+             (end {} 1/m, {} rad; start {} 1/m, {} rad): insert a transition",
+            i + 1,
+            w[0].curvature_end_1pm,
+            w[0].cant_end_rad,
+            w[1].curvature_start_1pm,
+            w[1].cant_start_rad
+        );
+    }
+    for (i, e) in spec.vertical.iter().enumerate() {
+        anyhow::ensure!(
+            e.length_m >= 1.0 && e.length_m.is_finite(),
+            "track: vertical element {i}: length_m must be >= 1 m, got {}",
+            e.length_m
+        );
+    }
+    for (i, w) in spec.vertical.windows(2).enumerate() {
+        anyhow::ensure!(
+            (w[0].grade_end - w[1].grade_start).abs() < 1e-12,
+            "track: vertical elements {i} and {}: grade must be continuous (end {}, start {})",
+            i + 1,
+            w[0].grade_end,
+            w[1].grade_start
+        );
+    }
+    Ok(())
+}
+
+/// The horizontal alignment: run-in, the elements, run-out; the element
+/// ends go into `breaks`. Returns the elements and the chainage of the end
+/// of the last designed one.
+fn build_horizontal(spec: &TrackSpec, breaks: &mut Vec<f64>) -> (Vec<HBuilt>, f64) {
+    let first = &spec.horizontal[0];
+    let last = spec.horizontal.last().expect("non-empty");
+    let mut h = Vec::new();
+    let psi_start = spec.start_heading_deg.to_radians();
+    let s_begin = spec.chainage_start_m;
+    // run-in: constant curvature/cant of the first element's start, ending at s_begin with psi_start
+    h.push(HBuilt {
+        s0: s_begin - RUN_M,
+        psi0: psi_start - first.curvature_start_1pm * RUN_M,
+        k0: first.curvature_start_1pm,
+        dk: 0.0,
+        c0: first.cant_start_rad,
+        dc: 0.0,
+    });
+    let mut s = s_begin;
+    let mut psi = psi_start;
+    for e in &spec.horizontal {
+        let dk = (e.curvature_end_1pm - e.curvature_start_1pm) / e.length_m;
         h.push(HBuilt {
             s0: s,
             psi0: psi,
-            k0: last.curvature_end_1pm,
-            dk: 0.0,
-            c0: last.cant_end_rad,
-            dc: 0.0,
+            k0: e.curvature_start_1pm,
+            dk,
+            c0: e.cant_start_rad,
+            dc: (e.cant_end_rad - e.cant_start_rad) / e.length_m,
         });
-        // vertical
-        let vf = &spec.vertical[0];
-        let vl = spec.vertical.last().expect("non-empty");
-        let mut v = vec![VBuilt {
-            s0: s_begin - RUN_M,
-            h0: spec.origin_h_m - vf.grade_start * RUN_M,
-            g0: vf.grade_start,
-            dg: 0.0,
-        }];
-        let mut s = s_begin;
-        let mut hh = spec.origin_h_m;
-        for e in &spec.vertical {
-            let dg = (e.grade_end - e.grade_start) / e.length_m;
-            v.push(VBuilt {
-                s0: s,
-                h0: hh,
-                g0: e.grade_start,
-                dg,
-            });
-            hh += e.grade_start * e.length_m + 0.5 * dg * e.length_m * e.length_m;
-            s += e.length_m;
-            breaks.push(s);
-        }
-        let s_end_v = s;
+        psi += e.curvature_start_1pm * e.length_m + 0.5 * dk * e.length_m * e.length_m;
+        s += e.length_m;
+        breaks.push(s);
+    }
+    h.push(HBuilt {
+        s0: s,
+        psi0: psi,
+        k0: last.curvature_end_1pm,
+        dk: 0.0,
+        c0: last.cant_end_rad,
+        dc: 0.0,
+    });
+    (h, s)
+}
+
+/// The vertical profile: run-in, the elements, run-out (as
+/// [`build_horizontal`]).
+fn build_vertical(spec: &TrackSpec, breaks: &mut Vec<f64>) -> (Vec<VBuilt>, f64) {
+    let s_begin = spec.chainage_start_m;
+    let vf = &spec.vertical[0];
+    let vl = spec.vertical.last().expect("non-empty");
+    let mut v = vec![VBuilt {
+        s0: s_begin - RUN_M,
+        h0: spec.origin_h_m - vf.grade_start * RUN_M,
+        g0: vf.grade_start,
+        dg: 0.0,
+    }];
+    let mut s = s_begin;
+    let mut hh = spec.origin_h_m;
+    for e in &spec.vertical {
+        let dg = (e.grade_end - e.grade_start) / e.length_m;
         v.push(VBuilt {
             s0: s,
             h0: hh,
-            g0: vl.grade_end,
-            dg: 0.0,
+            g0: e.grade_start,
+            dg,
         });
+        hh += e.grade_start * e.length_m + 0.5 * dg * e.length_m * e.length_m;
+        s += e.length_m;
+        breaks.push(s);
+    }
+    v.push(VBuilt {
+        s0: s,
+        h0: hh,
+        g0: vl.grade_end,
+        dg: 0.0,
+    });
+    (v, s)
+}
+
+impl Track {
+    pub fn new(spec: &TrackSpec, rng: &mut impl Rng) -> anyhow::Result<Self> {
+        validate_spec(spec)?;
+        let s_begin = spec.chainage_start_m;
+        let mut breaks = vec![s_begin];
+        let (h, s_end_h) = build_horizontal(spec, &mut breaks);
+        let (v, s_end_v) = build_vertical(spec, &mut breaks);
         breaks.sort_by(|a, b| a.total_cmp(b));
         breaks.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
 
@@ -415,22 +433,27 @@ impl Track {
             s_begin_m: s_begin,
             s_end_m: s_end,
         };
-        // knot table of the design alignment X_d (N, E) every KNOT_STEP_M
-        let n_knots = ((s_end + 500.0 - track.knots_s0) / KNOT_STEP_M).ceil() as usize + 1;
+        track.knots = track.design_knots();
+        Ok(track)
+    }
+
+    /// Knot table of the design alignment X_d (N, E) every KNOT_STEP_M from
+    /// `knots_s0` to 500 m past the end, with X_d(s_begin) = 0.
+    fn design_knots(&self) -> Vec<[f64; 2]> {
+        let n_knots = ((self.s_end_m + 500.0 - self.knots_s0) / KNOT_STEP_M).ceil() as usize + 1;
         let mut knots = Vec::with_capacity(n_knots);
         // X_d(s_begin) = 0: integrate backwards to the first knot
-        let x_first = track.integrate_xy(s_begin, track.knots_s0);
+        let x_first = self.integrate_xy(self.s_begin_m, self.knots_s0);
         let mut x = x_first;
         knots.push(x);
         for j in 1..n_knots {
-            let a = track.knots_s0 + (j - 1) as f64 * KNOT_STEP_M;
+            let a = self.knots_s0 + (j - 1) as f64 * KNOT_STEP_M;
             let b = a + KNOT_STEP_M;
-            let d = track.integrate_xy(a, b);
+            let d = self.integrate_xy(a, b);
             x = [x[0] + d[0], x[1] + d[1]];
             knots.push(x);
         }
-        track.knots = knots;
-        Ok(track)
+        knots
     }
 
     #[inline]
