@@ -146,7 +146,7 @@ fn covariance_rate_does_not_change_accuracy() {
     assert!((sb.0 - sa.0).abs() < 0.05 * sa.0 + 1e-5 && (sb.1 - sa.1).abs() < 0.05 * sa.1 + 1e-5);
 }
 
-/// Slotted (design.md) feedback gives the same accuracy as the immediate one.
+/// Slotted feedback (the slot protocol of docs/architecture.md) gives the same accuracy as the immediate one.
 #[test]
 fn slotted_feedback_matches_immediate() {
     let tr = Traj::default();

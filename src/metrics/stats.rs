@@ -169,7 +169,7 @@ mod tests {
         // eq. 1: Σ y² = 1+4+16+9+25+81+36+4 = 176, N − 1 = 7.
         assert!((sigma_eq1(&Y).unwrap() - (176.0f64 / 7.0).sqrt()).abs() < 1e-14);
         // eq. 2, L = 1: differences 1, 2, −1, 2, 4, −3, −4; squares sum 51;
-        // N1 = 8 points, N1 − 1 = 7 differences → sqrt(51/7) (issue value agrees).
+        // N1 = 8 points, N1 − 1 = 7 differences → sqrt(51/7).
         let s = (51.0f64 / 7.0).sqrt();
         assert!((sigma1(&Y, 1).unwrap() - s).abs() < 1e-14);
         assert!((sigma1_subsampled(&Y, 1).unwrap() - s).abs() < 1e-14);
@@ -178,8 +178,7 @@ mod tests {
         // L = 2 literal eq. 2: 1, 4, 5, 6 → 3, 1, 1 → 11 / 3.
         assert!((sigma1_subsampled(&Y, 2).unwrap() - (11.0f64 / 3.0).sqrt()).abs() < 1e-14);
         // eq. 5, m = 2: cluster means 1.5, 3.5, 7, 4 (N_L = 4); differences
-        // 2, 3.5, −3 → 4 + 12.25 + 9 = 25.25; 2 (N_L − 1) = 6 → sqrt(25.25/6)
-        // (issue value agrees with the definition).
+        // 2, 3.5, −3 → 4 + 12.25 + 9 = 25.25; 2 (N_L − 1) = 6 → sqrt(25.25/6).
         assert!((adev(&Y, 2).unwrap() - (25.25f64 / 6.0).sqrt()).abs() < 1e-14);
         // overlapping, m = 2: window means 1.5, 3, 3.5, 4, 7, 7.5, 4; pairs i, i+2:
         // 2, 1, 3.5, 3.5, −3 → 38.5; 2·5 = 10 → sqrt(3.85).

@@ -1,5 +1,6 @@
-//! Deterministic mech ↔ filter feedback slots (design.md), shared by the
-//! mech and filter sides so both make bit-identical decisions.
+//! Deterministic mech ↔ filter feedback slots (the slot protocol of
+//! docs/architecture.md), shared by the mech and filter sides so both make
+//! bit-identical decisions.
 //!
 //! * Slot s has time t_s = s·Δ. Its **trigger** is the first IMU sample with
 //!   t ≥ t_s − TOL (index k_s). If several slots trigger at the same sample

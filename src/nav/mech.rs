@@ -409,6 +409,81 @@ mod tests {
         assert!(rpy.norm() < 1e-8, "attitude {rpy}");
     }
 
+    /// The truth of [`circle_closes`]: a horizontal circle at constant
+    /// speed, heading turning at the same rate.
+    struct Circle {
+        v: f64,
+        radius: f64,
+        omega: f64,
+        h: f64,
+        lat0: f64,
+        lon0: f64,
+        rm0: f64,
+        rn0: f64,
+    }
+
+    impl Circle {
+        /// Position, n-frame velocity and yaw at t.
+        fn truth(&self, t: f64) -> (Vector3<f64>, Vector3<f64>, f64) {
+            let (v, radius, omega, h) = (self.v, self.radius, self.omega, self.h);
+            let (lat0, lon0, rm0, rn0) = (self.lat0, self.lon0, self.rm0, self.rn0);
+            let (s, c) = (omega * t).sin_cos();
+            let (nn, ee) = (radius * s, radius * (1.0 - c));
+            let (dn, de) = (v * c, v * s);
+            let lat = lat0 + nn / (rm0 + h);
+            let lon = lon0 + ee / ((rn0 + h) * lat0.cos());
+            let (rm, rn) = earth::radii_m(lat);
+            let vn = (rm + h) * dn / (rm0 + h);
+            let ve = (rn + h) * lat.cos() * de / ((rn0 + h) * lat0.cos());
+            (
+                Vector3::new(lat, lon, h),
+                Vector3::new(vn, ve, 0.0),
+                omega * t,
+            )
+        }
+
+        /// ω_ib and f at t from the navigation equation.
+        fn rate_at(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+            let (blh, vel, yaw) = self.truth(t);
+            let e = 1e-4;
+            let acc = (self.truth(t + e).1 - self.truth(t - e).1) / (2.0 * e);
+            let (rm, rn) = earth::radii_m(blh[0]);
+            let wie = earth::wie_n(blh[0]);
+            let wen = earth::wen_n(blh[0], blh[2], &vel, rm, rn);
+            let cnb = euler_to_quat(&Vector3::new(0.0, 0.0, yaw))
+                .to_rotation_matrix()
+                .into_inner()
+                .transpose();
+            let w = cnb * (wie + wen) + Vector3::new(0.0, 0.0, self.omega);
+            let f = cnb
+                * (acc - Vector3::new(0.0, 0.0, earth::gravity_mps2(blh[0], blh[2]))
+                    + (2.0 * wie + wen).cross(&vel));
+            (w, f)
+        }
+
+        /// The increments over (t0, t1], Simpson on 4 sub-steps.
+        fn inc(&self, t0: f64, t1: f64) -> ImuInc {
+            let m = 4;
+            let hs = (t1 - t0) / m as f64;
+            let mut dth = Vector3::zeros();
+            let mut dv = Vector3::zeros();
+            for j in 0..m {
+                let a = t0 + j as f64 * hs;
+                for (wt, tt) in [(1.0, a), (4.0, a + hs / 2.0), (1.0, a + hs)] {
+                    let (w, f) = self.rate_at(tt);
+                    dth += w * (wt * hs / 6.0);
+                    dv += f * (wt * hs / 6.0);
+                }
+            }
+            ImuInc {
+                t_s: t1,
+                dt_s: t1 - t0,
+                dtheta: dth,
+                dvel: dv,
+            }
+        }
+    }
+
     /// Horizontal circle at constant speed, 50 m radius, heading turning at
     /// the same rate. Truth is defined in geodetic coordinates
     /// (lat = lat0 + N(t)/(R_M0+h), lon = lon0 + E(t)/((R_N0+h)cos lat0)),
@@ -426,58 +501,18 @@ mod tests {
         let dt = period / steps as f64;
         let (lat0, lon0) = (0.6f64, 2.0f64);
         let (rm0, rn0) = earth::radii_m(lat0);
-        let truth = |t: f64| -> (Vector3<f64>, Vector3<f64>, f64) {
-            let (s, c) = (omega * t).sin_cos();
-            let (nn, ee) = (radius * s, radius * (1.0 - c));
-            let (dn, de) = (v * c, v * s);
-            let lat = lat0 + nn / (rm0 + h);
-            let lon = lon0 + ee / ((rn0 + h) * lat0.cos());
-            let (rm, rn) = earth::radii_m(lat);
-            let vn = (rm + h) * dn / (rm0 + h);
-            let ve = (rn + h) * lat.cos() * de / ((rn0 + h) * lat0.cos());
-            (
-                Vector3::new(lat, lon, h),
-                Vector3::new(vn, ve, 0.0),
-                omega * t,
-            )
+        let c = Circle {
+            v,
+            radius,
+            omega,
+            h,
+            lat0,
+            lon0,
+            rm0,
+            rn0,
         };
-        let rate_at = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
-            let (blh, vel, yaw) = truth(t);
-            let e = 1e-4;
-            let acc = (truth(t + e).1 - truth(t - e).1) / (2.0 * e);
-            let (rm, rn) = earth::radii_m(blh[0]);
-            let wie = earth::wie_n(blh[0]);
-            let wen = earth::wen_n(blh[0], blh[2], &vel, rm, rn);
-            let cnb = euler_to_quat(&Vector3::new(0.0, 0.0, yaw))
-                .to_rotation_matrix()
-                .into_inner()
-                .transpose();
-            let w = cnb * (wie + wen) + Vector3::new(0.0, 0.0, omega);
-            let f = cnb
-                * (acc - Vector3::new(0.0, 0.0, earth::gravity_mps2(blh[0], blh[2]))
-                    + (2.0 * wie + wen).cross(&vel));
-            (w, f)
-        };
-        let inc = |t0: f64, t1: f64| -> ImuInc {
-            let m = 4;
-            let hs = (t1 - t0) / m as f64;
-            let mut dth = Vector3::zeros();
-            let mut dv = Vector3::zeros();
-            for j in 0..m {
-                let a = t0 + j as f64 * hs;
-                for (wt, tt) in [(1.0, a), (4.0, a + hs / 2.0), (1.0, a + hs)] {
-                    let (w, f) = rate_at(tt);
-                    dth += w * (wt * hs / 6.0);
-                    dv += f * (wt * hs / 6.0);
-                }
-            }
-            ImuInc {
-                t_s: t1,
-                dt_s: t1 - t0,
-                dtheta: dth,
-                dvel: dv,
-            }
-        };
+        let truth = |t: f64| c.truth(t);
+        let inc = |t0: f64, t1: f64| c.inc(t0, t1);
         let (b0, v0, y0) = truth(0.0);
         let mut pva = Pva {
             t_s: 0.0,

@@ -1,6 +1,6 @@
 //! `mech`: strapdown mechanization at the full IMU rate, closed-loop with
-//! the filter through the deterministic slot protocol of design.md
-//! ([`crate::nav::feedback`]).
+//! the filter through the deterministic slot protocol of
+//! docs/architecture.md ([`crate::nav::feedback`]).
 //!
 //! Per IMU sample j: integrate, publish `nav_ins` (the state before any
 //! correction at j), then apply every correction due at j (slot trigger
