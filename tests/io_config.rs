@@ -85,70 +85,66 @@ fn load_yaml(text: &str) -> Result<Config, ConfigError> {
 #[test]
 fn kfgins_dataset_config_loads_unchanged_in_si() {
     let c = load_yaml(KFGINS_YAML).unwrap();
-    assert!(c.unknown_keys.is_empty());
     assert_eq!(c.imu_columns, 7);
     assert_eq!(c.imu_rate_hz, 200.0);
     assert_eq!(c.start_time_s, 456300.0);
     assert_eq!(c.end_time_s, None);
     assert_eq!(c.gps_week, 0);
     let d2r = std::f64::consts::PI / 180.0;
-    assert!(close(c.init.lat_rad, 30.4447873701 * d2r));
-    assert!(close(c.init.lon_rad, 114.4718632047 * d2r));
-    assert_eq!(c.init.h_m, 20.899);
-    assert!(close(c.init.att_rpy_rad[2], 185.70235133 * d2r));
-    assert_eq!(c.init_std.pos_ned_m, [0.005, 0.004, 0.008]);
-    assert!(close(c.init_std.att_rad[2], 0.023 * d2r));
+    assert!(close(c.filter.init.blh[0], 30.4447873701 * d2r));
+    assert!(close(c.filter.init.blh[1], 114.4718632047 * d2r));
+    assert_eq!(c.filter.init.blh[2], 20.899);
+    assert!(close(c.filter.init.att_rpy_rad[2], 185.70235133 * d2r));
+    assert_eq!(c.filter.init.pos_std_ned_m, [0.005, 0.004, 0.008]);
+    assert!(close(c.filter.init.att_std_rad[2], 0.023 * d2r));
     // ARW deg/sqrt(h) -> rad/sqrt(s): x * (pi/180) / 60
-    assert!(close(c.imu_noise.arw_rad_sqrt_s[0], 0.003 * d2r / 60.0));
+    assert!(close(c.filter.arw_rad_sqrt_s[0], 0.003 * d2r / 60.0));
     // VRW m/s/sqrt(h) -> m/s/sqrt(s): / 60
-    assert!(close(c.imu_noise.vrw_mps_sqrt_s[1], 0.03 / 60.0));
-    assert!(close(
-        c.imu_noise.gyro_bias_std_radps[2],
-        0.027 * d2r / 3600.0
-    ));
-    assert!(close(c.imu_noise.acc_bias_std_mps2[0], 15.0e-5));
-    assert!(close(c.imu_noise.gyro_scale_std[0], 300e-6));
-    assert_eq!(c.imu_noise.corr_time_s, 4.0 * 3600.0);
+    assert!(close(c.filter.vrw_mps_sqrt_s[1], 0.03 / 60.0));
+    assert!(close(c.filter.gyro_bias_std_radps[2], 0.027 * d2r / 3600.0));
+    assert!(close(c.filter.acc_bias_std_mps2[0], 15.0e-5));
+    assert!(close(c.filter.gyro_scale_std[0], 300e-6));
+    assert_eq!(c.filter.gyro_bias_corr_time_s, 4.0 * 3600.0);
     // optional init std default to the noise parameters (as KF-GINS)
-    assert_eq!(c.init_std.gyro_bias_radps, c.imu_noise.gyro_bias_std_radps);
-    assert_eq!(c.init_std.acc_bias_mps2, c.imu_noise.acc_bias_std_mps2);
-    assert_eq!(c.init_std.gyro_scale, c.imu_noise.gyro_scale_std);
-    assert_eq!(c.init_std.acc_scale, c.imu_noise.acc_scale_std);
-    assert_eq!(c.ant_lever_m, [0.136, -0.301, -0.184]);
-    // extension defaults
-    assert_eq!(c.mode, Mode::GnssIns);
-    assert_eq!(c.wheel_lever_m, [0.0; 3]);
-    assert_eq!(c.install_angle_rad, [0.0; 3]);
-    assert_eq!(c.nhc_std_mps, DEFAULT_NHC_STD_MPS);
-    assert_eq!(c.nhc_rate_hz, DEFAULT_NHC_RATE_HZ);
-    assert!(c.nhc_deweight);
-    assert!(c.to_filter_config().nhc_deweight);
-    assert_eq!(c.gnss_corr_time_s, DEFAULT_GNSS_CORR_TIME_S);
     assert_eq!(
-        c.to_filter_config().gnss_corr_time_s,
-        DEFAULT_GNSS_CORR_TIME_S
+        c.filter.init.gyro_bias_std_radps,
+        c.filter.gyro_bias_std_radps
     );
+    assert_eq!(c.filter.init.acc_bias_std_mps2, c.filter.acc_bias_std_mps2);
+    assert_eq!(c.filter.init.gyro_scale_std, c.filter.gyro_scale_std);
+    assert_eq!(c.filter.init.acc_scale_std, c.filter.acc_scale_std);
+    assert_eq!(c.filter.ant_lever_m, [0.136, -0.301, -0.184]);
+    // extension defaults
+    assert_eq!(c.filter.mode, NavMode::GnssIns);
+    assert_eq!(c.filter.wheel_lever_m, [0.0; 3]);
+    assert_eq!(c.filter.install_angle_rad, [0.0; 3]);
+    assert_eq!(c.filter.nhc_std_mps, DEFAULT_NHC_STD_MPS);
+    assert_eq!(c.filter.nhc_rate_hz, DEFAULT_NHC_RATE_HZ);
+    assert!(c.keys.nhc_deweight);
+    assert!(c.filter.nhc_deweight);
+    assert_eq!(c.keys.gnss_corr_time_s, DEFAULT_GNSS_CORR_TIME_S);
+    assert_eq!(c.filter.gnss_corr_time_s, DEFAULT_GNSS_CORR_TIME_S);
     // consistency extension keys: defaults
     {
         use railnav::nav::config::{GnssCorrModel, DEFAULT_GNSS_CORR_FRAC, DEFAULT_ODO_SCALE_STD};
-        assert_eq!(c.gnss_corr_model, GnssCorrModel::Adaptive);
-        assert_eq!(c.gnss_corr_frac, DEFAULT_GNSS_CORR_FRAC);
-        assert_eq!(c.odo_scale_std, DEFAULT_ODO_SCALE_STD);
-        let f = c.to_filter_config();
+        assert_eq!(c.keys.gnss_corr_model, GnssCorrModel::Adaptive);
+        assert_eq!(c.keys.gnss_corr_frac, DEFAULT_GNSS_CORR_FRAC);
+        assert_eq!(c.keys.odo_scale_std_ppm, DEFAULT_ODO_SCALE_STD_PPM);
+        let f = c.filter;
         assert_eq!(f.gnss_corr_model, GnssCorrModel::Adaptive);
         assert_eq!(f.gnss_corr_frac, DEFAULT_GNSS_CORR_FRAC);
         assert_eq!(f.odo_scale_std, DEFAULT_ODO_SCALE_STD);
     }
     assert_eq!(c.odo_path, None);
-    assert_eq!(c.odo_std_mps, DEFAULT_ODO_STD_MPS);
-    assert!(!c.gnss_vel);
+    assert_eq!(c.keys.odo_std_mps, DEFAULT_ODO_STD_MPS);
+    assert!(!c.filter.gnss_vel);
     assert_eq!(c.smoother, SmootherKind::Rts);
     assert_eq!(c.fixed_lag_s, DEFAULT_FIXED_LAG_S);
-    assert_eq!(c.align, railnav::nav::config::AlignMode::Config);
-    let s = c.init_std.as_state_std();
+    assert_eq!(c.filter.align, railnav::nav::config::AlignMode::Config);
+    let s = c.filter.init.state_std();
     assert_eq!(s[0], 0.005);
-    assert_eq!(s[9], c.imu_noise.gyro_bias_std_radps[0]);
-    assert_eq!(s[20], c.imu_noise.acc_scale_std[2]);
+    assert_eq!(s[9], c.filter.gyro_bias_std_radps[0]);
+    assert_eq!(s[20], c.filter.acc_scale_std[2]);
 }
 
 #[test]
@@ -160,21 +156,24 @@ fn optional_init_std_and_extension_keys() {
     );
     let c = load_yaml(&text).unwrap();
     let d2r = std::f64::consts::PI / 180.0;
-    assert!(close(c.init_std.gyro_bias_radps[1], 2.0 * d2r / 3600.0));
-    assert!(close(c.init_std.acc_bias_mps2[0], 50e-5));
-    assert!(close(c.init_std.gyro_scale[0], 100e-6));
-    assert!(close(c.init_std.acc_scale[0], 200e-6));
-    assert_eq!(c.mode, Mode::Nhc);
-    assert_eq!(c.wheel_lever_m, [0.1, 0.2, 0.5]);
-    assert!(close(c.install_angle_rad[2], 1.5 * d2r));
-    assert_eq!(c.nhc_std_mps, [0.02, 0.03]);
-    assert_eq!(c.nhc_rate_hz, 20.0);
-    assert!(!c.nhc_deweight);
-    assert!(!c.to_filter_config().nhc_deweight);
-    assert_eq!(c.gnss_corr_time_s, 0.0);
-    assert_eq!(c.to_filter_config().gnss_corr_time_s, 0.0);
-    assert_eq!(c.odo_std_mps, 0.1);
-    assert!(c.gnss_vel);
+    assert!(close(
+        c.filter.init.gyro_bias_std_radps[1],
+        2.0 * d2r / 3600.0
+    ));
+    assert!(close(c.filter.init.acc_bias_std_mps2[0], 50e-5));
+    assert!(close(c.filter.init.gyro_scale_std[0], 100e-6));
+    assert!(close(c.filter.init.acc_scale_std[0], 200e-6));
+    assert_eq!(c.filter.mode, NavMode::Nhc);
+    assert_eq!(c.filter.wheel_lever_m, [0.1, 0.2, 0.5]);
+    assert!(close(c.filter.install_angle_rad[2], 1.5 * d2r));
+    assert_eq!(c.filter.nhc_std_mps, [0.02, 0.03]);
+    assert_eq!(c.filter.nhc_rate_hz, 20.0);
+    assert!(!c.keys.nhc_deweight);
+    assert!(!c.filter.nhc_deweight);
+    assert_eq!(c.keys.gnss_corr_time_s, 0.0);
+    assert_eq!(c.filter.gnss_corr_time_s, 0.0);
+    assert_eq!(c.keys.odo_std_mps, 0.1);
+    assert!(c.filter.gnss_vel);
     assert_eq!(c.smoother, SmootherKind::FixedLag);
     assert_eq!(c.fixed_lag_s, 45.0);
     assert_eq!(c.gps_week, 2290);
@@ -193,48 +192,46 @@ fn toml_form_round_trips_to_the_same_settings() {
     // every SI field equal to rounding of the user-unit round trip
     assert_eq!(t2.imu_path, c.imu_path);
     assert_eq!(t2.end_time_s, Some(457000.0));
-    assert_eq!(t2.mode, Mode::Nhc);
-    assert_eq!(t2.nhc_std_mps, [0.02, 0.03]);
-    assert_eq!(t2.nhc_play_m, [0.0007, 0.00008]);
-    assert_eq!(t2.to_filter_config().nhc_play_m, [0.0007, 0.00008]);
-    assert!(!t2.nhc_deweight);
-    assert_eq!(t2.gnss_corr_time_s, 150.0);
+    assert_eq!(t2.filter.mode, NavMode::Nhc);
+    assert_eq!(t2.filter.nhc_std_mps, [0.02, 0.03]);
+    assert_eq!(t2.keys.nhc_play_m.0, [0.0007, 0.00008]);
+    assert_eq!(t2.filter.nhc_play_m, [0.0007, 0.00008]);
+    assert!(!t2.filter.nhc_deweight);
+    assert_eq!(t2.filter.gnss_corr_time_s, 150.0);
     assert_eq!(
-        t2.gnss_corr_model,
+        t2.filter.gnss_corr_model,
         railnav::nav::config::GnssCorrModel::CrossTrack
     );
-    assert_eq!(t2.gnss_corr_frac, 0.25);
+    assert_eq!(t2.filter.gnss_corr_frac, 0.25);
     // ppm at the edge, dimensionless inside
-    assert!((c.odo_scale_std - 300e-6).abs() < 1e-18);
-    assert!((t2.odo_scale_std - 300e-6).abs() < 1e-18);
-    assert!((c.to_filter_config().odo_scale_std - 300e-6).abs() < 1e-18);
+    assert_eq!(c.keys.odo_scale_std_ppm, 300.0);
+    assert!((t2.filter.odo_scale_std - 300e-6).abs() < 1e-18);
+    assert!((c.filter.odo_scale_std - 300e-6).abs() < 1e-18);
     assert_eq!(t2.fixed_lag_s, 20.0);
-    let a = c.init_std.as_state_std();
-    let b = t2.init_std.as_state_std();
+    let a = c.filter.init.state_std();
+    let b = t2.filter.init.state_std();
     for (x, y) in a.iter().zip(b.iter()) {
         assert!((x - y).abs() <= 1e-15 * x.abs().max(1e-30), "{x} vs {y}");
     }
-    for (x, y) in c
-        .imu_noise
-        .arw_rad_sqrt_s
-        .iter()
-        .zip(t2.imu_noise.arw_rad_sqrt_s)
-    {
+    for (x, y) in c.filter.arw_rad_sqrt_s.iter().zip(t2.filter.arw_rad_sqrt_s) {
         assert!((x - y).abs() <= 1e-15 * x.abs());
     }
-    assert!((c.init.lat_rad - t2.init.lat_rad).abs() < 1e-15);
-    assert_eq!(c.ant_lever_m, t2.ant_lever_m);
+    assert!((c.filter.init.blh[0] - t2.filter.init.blh[0]).abs() < 1e-15);
+    assert_eq!(c.filter.ant_lever_m, t2.filter.ant_lever_m);
 }
 
 #[test]
 fn alignment_keys_select_the_alignment_in_si() {
     use railnav::nav::config::AlignMode;
     let c = load_yaml(&format!("{KFGINS_YAML}align: static\naligntime: 45\n")).unwrap();
-    assert_eq!(c.align, AlignMode::Static { duration_s: 45.0 });
-    assert_eq!(c.to_filter_config().align, c.align);
+    assert_eq!(c.filter.align, AlignMode::Static { duration_s: 45.0 });
+    assert_eq!(
+        (c.keys.align, c.keys.align_static_s),
+        (AlignKind::Static, 45.0)
+    );
     let c = load_yaml(&format!("{KFGINS_YAML}align: static\n")).unwrap();
     assert_eq!(
-        c.align,
+        c.filter.align,
         AlignMode::Static {
             duration_s: railnav::io::config::DEFAULT_ALIGN_STATIC_S
         }
@@ -243,11 +240,14 @@ fn alignment_keys_select_the_alignment_in_si() {
         "{KFGINS_YAML}align: gnss_track\nalignspeed: 0.8\n"
     ))
     .unwrap();
-    assert_eq!(c.align, AlignMode::GnssTrack { min_speed_mps: 0.8 });
-    assert_eq!(c.to_filter_config().align, c.align);
+    assert_eq!(c.filter.align, AlignMode::GnssTrack { min_speed_mps: 0.8 });
+    assert_eq!(
+        (c.keys.align, c.keys.align_min_speed_mps),
+        (AlignKind::GnssTrack, 0.8)
+    );
     // and through railnav's TOML form
     let t = Config::from_str(Path::new("cfg/railnav.toml"), &c.to_toml(), Syntax::Toml).unwrap();
-    assert_eq!(t.align, c.align);
+    assert_eq!(t.filter.align, c.filter.align);
     assert!(c.to_toml().contains("[align]\nkind = \"gnss_track\""));
 }
 
@@ -377,7 +377,7 @@ fn zero_gbstd_is_allowed_as_noise_but_not_as_default_init_std() {
     // with an explicit initbgstd it loads
     let text = format!("{text}initbgstd: [1, 1, 1]\n");
     let c = load_yaml(&text).unwrap();
-    assert_eq!(c.imu_noise.gyro_bias_std_radps[0], 0.0);
+    assert_eq!(c.filter.gyro_bias_std_radps[0], 0.0);
 }
 
 #[test]
@@ -441,13 +441,48 @@ fn extension_key_errors() {
 }
 
 #[test]
-fn unknown_yaml_keys_are_reported_not_fatal() {
+fn unknown_yaml_keys_are_errors_with_a_suggestion() {
+    let text = format!("{KFGINS_YAML}nhcsdt: [0.001, 0.0005]\n");
+    let e = load_yaml(&text).unwrap_err();
+    let line = text.lines().count();
+    assert_eq!(
+        e.to_string(),
+        format!("cfg/kf-gins.yaml:{line}: key 'nhcsdt': unknown key (did you mean `nhcstd`?)")
+    );
     let text = format!("{KFGINS_YAML}smoothr: rts\n");
-    let c = load_yaml(&text).unwrap();
-    assert_eq!(c.unknown_keys, vec!["smoothr".to_string()]);
+    let e = load_yaml(&text).unwrap_err();
+    assert_eq!(e.key, "smoothr");
+    assert_eq!(e.msg, "unknown key (did you mean `smoother`?)");
+    // nested: named in full, with its line
+    let text = KFGINS_YAML.replace("  corrtime: 4.0", "  corrtime: 4.0\n  corrtim: 1");
+    let e = load_yaml(&text).unwrap_err();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("  corrtim: 1"))
+        .unwrap()
+        + 1;
+    assert_eq!(
+        (e.key.as_str(), e.line, e.msg.as_str()),
+        (
+            "imunoise.corrtim",
+            line,
+            "unknown key (did you mean `imunoise.corrtime`?)"
+        )
+    );
+    // nothing close: no suggestion
     let text = KFGINS_YAML.replace("  corrtime: 4.0", "  corrtime: 4.0\n  extra: 1");
-    let c = load_yaml(&text).unwrap();
-    assert_eq!(c.unknown_keys, vec!["imunoise.extra".to_string()]);
+    let e = load_yaml(&text).unwrap_err();
+    assert_eq!(e.key, "imunoise.extra");
+    assert_eq!(e.msg, "unknown key");
+}
+
+#[test]
+fn toml_unknown_key_suggests_the_declared_name() {
+    let c = load_yaml(KFGINS_YAML).unwrap();
+    let text = c.to_toml().replace("nhc_std_mps", "nhc_sdt_mps");
+    let e = Config::from_str(Path::new("x.toml"), &text, Syntax::Toml).unwrap_err();
+    assert_eq!(e.key, "aiding.nhc_sdt_mps");
+    assert_eq!(e.msg, "unknown key (did you mean `aiding.nhc_std_mps`?)");
 }
 
 #[test]
@@ -508,11 +543,11 @@ fn sim_style_no_odometer_and_truthpath() {
     let text = format!(
         "{KFGINS_YAML}odopath: \"\"\nodostd: 0.0\ntruthpath: \"truth.nav\"\nnhcstd: 0.02  # m/s\n"
     );
+    // loads: every key the simulator writes is declared
     let c = load_yaml(&text).unwrap();
-    assert_eq!(c.nhc_std_mps, [0.02, 0.02]);
+    assert_eq!(c.filter.nhc_std_mps, [0.02, 0.02]);
     assert_eq!(c.odo_path, None);
     assert_eq!(c.truth_path, Some(std::path::PathBuf::from("truth.nav")));
-    assert!(c.unknown_keys.is_empty());
 }
 
 #[test]
@@ -520,14 +555,21 @@ fn converts_into_the_filter_config() {
     let text =
         format!("{KFGINS_YAML}mode: nhc\nwheellever: [0.1, 0.2, 0.5]\nnhcstd: [0.02, 0.03]\n");
     let c = load_yaml(&text).unwrap();
-    let f = c.to_filter_config();
+    let f = c.filter;
     f.validate().unwrap();
     assert_eq!(f.mode, railnav::nav::config::NavMode::Nhc);
     assert_eq!(f.init.t_s, 456300.0);
-    assert_eq!(f.init.blh, [c.init.lat_rad, c.init.lon_rad, c.init.h_m]);
-    assert_eq!(f.init.att_std_rad, c.init_std.att_rad);
-    assert_eq!(f.init.gyro_bias_std_radps, c.init_std.gyro_bias_radps);
-    assert_eq!(f.arw_rad_sqrt_s, c.imu_noise.arw_rad_sqrt_s);
+    // the SI expressions of the conversion, bit for bit
+    let d2r = std::f64::consts::PI / 180.0;
+    assert_eq!(
+        f.init.blh,
+        [30.4447873701 * d2r, 114.4718632047 * d2r, 20.899]
+    );
+    assert_eq!(f.init.att_std_rad, [0.003 * d2r, 0.003 * d2r, 0.023 * d2r]);
+    // initbgstd absent: the gbstd noise, deg/h -> rad/s
+    assert_eq!(f.init.gyro_bias_std_radps, [0.027 * (d2r / 3600.0); 3]);
+    assert_eq!(f.init.gyro_bias_std_radps, f.gyro_bias_std_radps);
+    assert_eq!(f.arw_rad_sqrt_s, [0.003 * d2r / 60.0; 3]);
     assert_eq!(f.gyro_bias_corr_time_s, 4.0 * 3600.0);
     assert_eq!(f.acc_scale_corr_time_s, 4.0 * 3600.0);
     assert_eq!(f.ant_lever_m, [0.136, -0.301, -0.184]);
@@ -535,4 +577,53 @@ fn converts_into_the_filter_config() {
     assert_eq!(f.nhc_std_mps, [0.02, 0.03]);
     assert!(!f.odo_enabled);
     assert!(!f.gnss_vel);
+}
+
+#[test]
+fn nan_and_infinity_are_errors_not_defaults() {
+    let cases: &[(&str, &str, &str)] = &[
+        (
+            "nhcrate: .nan\n",
+            "nhcrate",
+            "expected a number [Hz], got no finite value",
+        ),
+        (
+            "gnsscorrtime: .inf\n",
+            "gnsscorrtime",
+            "expected a number [s], got no finite value",
+        ),
+        (
+            "wheellever: .nan\n",
+            "wheellever",
+            "expected a list of 3 numbers [front, right, down] m, got no finite value",
+        ),
+        (
+            "nhcplay: [.nan, 0]\n",
+            "nhcplay",
+            "expected a list of 2 numbers",
+        ),
+    ];
+    for (add, key, msg) in cases {
+        let text = format!("{KFGINS_YAML}{add}");
+        let e = load_yaml(&text).unwrap_err();
+        assert_eq!(&e.key, key, "{add}: {e}");
+        assert!(e.msg.contains(msg), "{add}: {e}");
+        assert_eq!(e.line, text.lines().count(), "{add}: {e}");
+    }
+    let text = KFGINS_YAML.replace("initvel: [ 0.0, 0.0, 0.0 ]", "initvel: [ .inf, 0.0, 0.0 ]");
+    let e = load_yaml(&text).unwrap_err();
+    assert_eq!(e.key, "initvel");
+    assert!(
+        e.msg
+            .starts_with("expected a list of 3 numbers [vN, vE, vD] m/s"),
+        "{e}"
+    );
+    // and in the TOML form
+    let toml_text = load_yaml(KFGINS_YAML)
+        .unwrap()
+        .to_toml()
+        .replace("rate_hz = 200.0", "rate_hz = nan");
+    let e = Config::from_str(Path::new("x.toml"), &toml_text, Syntax::Toml).unwrap_err();
+    assert_eq!(e.key, "imu.rate_hz");
+    assert!(e.msg.contains("expected a number [Hz]"), "{e}");
 }

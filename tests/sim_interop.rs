@@ -4,7 +4,7 @@
 //! the files: perfect imu.txt integrated by nav::mech from config.yaml's
 //! initial state follows truth.nav to < 1 mm over 60 s.
 
-use railnav::io::config::{Config, Mode};
+use railnav::io::config::{Config, NavMode as Mode};
 use railnav::io::kfgins::{GnssReader, ImuReader, NavReader};
 use railnav::nav::earth;
 use railnav::nav::mech::{mechanize, ImuInc};
@@ -28,20 +28,16 @@ fn files_read_by_railnav_and_selfcheck_through_files() {
     .unwrap();
     let sum = write_survey(&mut s, d.path(), false).unwrap();
 
+    // an unknown key is a load error: the simulator writes declared keys only
     let cfg = Config::load(d.path().join("config.yaml")).unwrap();
-    assert!(
-        cfg.unknown_keys.is_empty(),
-        "unknown keys {:?}",
-        cfg.unknown_keys
-    );
     assert_eq!(cfg.imu_columns, 7);
     assert_eq!(cfg.imu_rate_hz, 200.0);
     assert_eq!(cfg.gps_week, sc.gps_week);
-    assert_eq!(cfg.mode, Mode::Nhc);
-    assert_eq!(cfg.ant_lever_m, sc.mount.gnss_lever_m);
-    assert_eq!(cfg.wheel_lever_m, sc.mount.wheel_lever_m);
+    assert_eq!(cfg.filter.mode, Mode::Nhc);
+    assert_eq!(cfg.filter.ant_lever_m, sc.mount.gnss_lever_m);
+    assert_eq!(cfg.filter.wheel_lever_m, sc.mount.wheel_lever_m);
     for i in 0..3 {
-        assert!((cfg.install_angle_rad[i] - sc.mount.mount_rpy_deg[i].to_radians()).abs() < 1e-12);
+        assert!((cfg.filter.install_angle_rad[i] - sc.mount.mount_rpy_deg[i].to_radians()).abs() < 1e-12);
     }
     assert!(cfg.odo_path.is_some());
     assert_eq!(
@@ -67,11 +63,11 @@ fn files_read_by_railnav_and_selfcheck_through_files() {
     railnav::geometry::design::DesignFile::read(&d.path().join("design.csv")).unwrap();
 
     // self-check through the files, from config.yaml's initial state
-    let i0 = &cfg.init;
+    let i0 = &cfg.filter.init;
     assert!((imu[0].t_s - cfg.start_time_s).abs() < 1e-9);
     let mut pva = Pva {
         t_s: imu[0].t_s,
-        blh: nalgebra::Vector3::new(i0.lat_rad, i0.lon_rad, i0.h_m),
+        blh: nalgebra::Vector3::from(i0.blh),
         vel_n: nalgebra::Vector3::from(i0.vel_ned_mps),
         q_bn: rotation::euler_to_quat(&nalgebra::Vector3::from(i0.att_rpy_rad)),
     };

@@ -373,7 +373,7 @@ fn run_one(
     let args = args.to_vec();
     let cfg_path = cfg_path.to_path_buf();
     let conf = Config::load(&cfg_path)?;
-    let mut cfg = conf.to_filter_config();
+    let mut cfg = conf.filter;
     if let Some(m) = arg(&args, "--mode") {
         cfg.mode = match m.as_str() {
             "gnss_ins" => NavMode::GnssIns,

@@ -1,9 +1,10 @@
-//! Filter settings, SI units throughout. `io::config` (YAML/TOML, KF-GINS
-//! keys and units) converts into [`FilterConfig`]; nothing here parses files.
+//! Filter settings, SI units throughout. `io::config` declares the config
+//! keys (YAML/TOML, KF-GINS keys and units, docs/config.md) and converts
+//! them into [`FilterConfig`]; nothing here parses files.
 
 use serde::{Deserialize, Serialize};
 
-/// Integration mode (`mode:` extension key).
+/// Integration mode (`mode` key), the one mode enum of io and nav.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum NavMode {
@@ -35,8 +36,9 @@ pub enum AlignMode {
 pub enum FeedbackMode {
     /// KF-GINS closed loop: after every epoch with an update.
     Immediate,
-    /// design.md slots: correction s computed at t_s = s·period, applied at
-    /// the first IMU sample after the trigger with t ≥ t_s + delay.
+    /// Feedback slots (docs/architecture.md): correction s computed at
+    /// t_s = s·period, applied at the first IMU sample after the trigger
+    /// with t ≥ t_s + delay.
     Slotted { period_s: f64, delay_s: f64 },
 }
 
@@ -72,6 +74,26 @@ pub struct InitState {
     pub acc_bias_std_mps2: [f64; 3],
     pub gyro_scale_std: [f64; 3],
     pub acc_scale_std: [f64; 3],
+}
+
+impl InitState {
+    /// The 21 initial std in state order (δr, δv, φ, b_g, b_a, s_g, s_a).
+    pub fn state_std(&self) -> [f64; 21] {
+        let mut s = [0.0; 21];
+        let groups = [
+            self.pos_std_ned_m,
+            self.vel_std_ned_mps,
+            self.att_std_rad,
+            self.gyro_bias_std_radps,
+            self.acc_bias_std_mps2,
+            self.gyro_scale_std,
+            self.acc_scale_std,
+        ];
+        for (g, vals) in groups.iter().enumerate() {
+            s[3 * g..3 * g + 3].copy_from_slice(vals);
+        }
+        s
+    }
 }
 
 impl Default for InitState {

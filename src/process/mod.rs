@@ -88,7 +88,6 @@ pub struct ProcessReport {
     pub wall_s: f64,
     pub filter_summary: String,
     pub smoother_summary: String,
-    pub unknown_config_keys: Vec<String>,
     /// Accuracy against `truthpath` (filter, smoothed), when given.
     pub accuracy: Vec<(String, AccuracySummary)>,
 }
@@ -226,7 +225,7 @@ pub fn smoother_for(cfg: &Config, epoch_rate_hz: f64, duration_s: f64) -> Option
             false,
         )
         .with_play_consider(crate::nav::updates::nhc::PlayConsider::from_config(
-            &cfg.to_filter_config(),
+            &cfg.filter,
         )),
     )
 }
@@ -250,9 +249,6 @@ fn progress_bar(enabled: bool, span_s: f64) -> indicatif::ProgressBar {
 /// Runs `railnav process` on a config file.
 pub fn process(config_path: &Path, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
     let cfg = Config::load(config_path)?;
-    for k in &cfg.unknown_keys {
-        tracing::warn!(key = %k, "config key not used by railnav");
-    }
     match opts.transport {
         Transport::Direct => process_direct(&cfg, opts),
         Transport::Inproc | Transport::Shm => process_pipeline(&cfg, opts),
@@ -262,7 +258,7 @@ pub fn process(config_path: &Path, opts: &ProcessOptions) -> anyhow::Result<Proc
 /// Direct path: library engine + smoother in this thread.
 pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
     let wall = std::time::Instant::now();
-    let fcfg = cfg.to_filter_config();
+    let fcfg = cfg.filter;
     let mut engine = Engine::new(&fcfg).context("filter settings")?;
     let out_dir = opts
         .out_dir
@@ -311,7 +307,6 @@ pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<Pro
     };
     let mut rep = ProcessReport {
         out_dir: out_dir.clone(),
-        unknown_config_keys: cfg.unknown_keys.clone(),
         ..Default::default()
     };
     let pb = progress_bar(opts.progress, span_s);
@@ -504,7 +499,7 @@ pub fn pipeline_text(cfg: &Config, transport: Transport, name: &str) -> anyhow::
             std::env::current_dir()?.join(p)
         })
     };
-    let fcfg = cfg.to_filter_config();
+    let fcfg = cfg.filter;
     let epoch_rate_hz = fcfg.epoch_rate_bound_hz(cfg.imu_rate_hz);
     let mut t = String::new();
     writeln!(
@@ -669,7 +664,6 @@ pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<P
     }
     let mut rep = ProcessReport {
         out_dir: out_dir.clone(),
-        unknown_config_keys: cfg.unknown_keys.clone(),
         ..Default::default()
     };
     rep.files = vec![

@@ -144,7 +144,7 @@ pub fn nav_config(
         }
         let path = ctx.base_dir.join(rel);
         let cfg = crate::io::config::Config::load(&path)?;
-        Ok(cfg.to_filter_config())
+        Ok(cfg.filter)
     } else {
         toml::Value::Table(settings.clone())
             .try_into()
