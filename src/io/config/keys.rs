@@ -2,9 +2,9 @@
 //! the name), its KF-GINS/YAML name, its TOML name, its unit text, its
 //! default and its meaning. The YAML and TOML readers, the TOML writer and
 //! the key table in docs/config.md are generated from it; [`Keys::validate`]
-//! checks the values and [`super::si`] converts them to SI.
+//! checks the values and `si.rs` converts them to SI.
 //!
-//! Adding a key is one line in [`declare_keys!`]'s invocation below, plus its
+//! Adding a key is one line in the `declare_keys!` invocation below, plus its
 //! use (its check in [`Keys::validate`] and its SI field in `si.rs`).
 
 use super::doc::Doc;
@@ -42,7 +42,7 @@ pub struct KeyRow {
 
 /// Declares the keys: `field: Type = default => "yaml", "toml", "unit";`
 /// with the meaning as doc comment. `Type` is the value kind
-/// ([`Field`]); an `Option<T>` key may be absent, a `T` key with default
+/// (`Field`); an `Option<T>` key may be absent, a `T` key with default
 /// `None` is required.
 macro_rules! declare_keys {
     ($( $(#[doc = $doc:literal])* $field:ident : $ty:ty = $default:expr
