@@ -1,5 +1,5 @@
 //! Promise: a broken pipeline file is rejected before anything starts, and
-//! every error names the file, the line and the key (issue 2, item 3).
+//! every error names the file, the line and the key.
 
 use std::path::Path;
 
@@ -410,7 +410,7 @@ fn docs_list_every_stage_kind_as_the_registry_has_it() {
 
 #[test]
 fn spin_settings_are_validated_and_named() {
-    // default (session 4, docs/runtime.md): 500 µs, lead 250 µs; 0 = off
+    // default (docs/runtime.md): 500 µs, lead 100 µs; 0 = off
     let p = Pipeline::parse(Path::new(FILE), GOOD, false, None).unwrap();
     assert_eq!((p.spin_us, p.spin_lead_us), (500, 100));
     assert!(p.spin_config().enabled());

@@ -2,4 +2,5 @@
 pub mod config;
 pub mod kfgins;
 pub mod mcap;
+pub mod navfile;
 pub mod raw;

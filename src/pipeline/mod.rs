@@ -1,6 +1,8 @@
-//! The pipeline file, its validation, and the supervisor.
+//! The pipeline: its typed model (below the transports), the file front
+//! end, and the supervisor (above both). Layers: docs/architecture.md.
 pub mod file;
+pub mod model;
 pub mod summary;
 pub mod supervisor;
 
-pub use file::{Channel, Overflow, Pipeline, PipelineError, StageInst, TransportKind};
+pub use model::{Channel, Overflow, Pipeline, PipelineError, StageInst, TransportKind};

@@ -1,7 +1,5 @@
-//! Private reader for KF-GINS `.nav` files (11 columns: GPS week, seconds of
-//! week, lat, lon (deg), h (m), vN, vE, vD (m/s), roll, pitch, yaw (deg)),
-//! separated by spaces, tabs or commas, through `io::kfgins::NavReader`), and
-//! the `track.csv` sleeper points.
+//! The report's inputs: `.nav` trajectories (through the one `.nav` reader,
+//! [`crate::io::navfile`]) and the `track.csv` sleeper points.
 
 use crate::metrics::accuracy::Trajectory;
 use anyhow::{bail, Context};
@@ -9,31 +7,12 @@ use std::path::Path;
 
 pub const GPS_WEEK_S: f64 = 604_800.0;
 
-/// A KF-GINS `.nav` file as a [`Trajectory`], read through the project's one
-/// `.nav` parser ([`crate::io::kfgins::NavReader`]: units converted there,
-/// malformed lines named by file and line). Time base: seconds of week, as
-/// the pipeline streams (KF-GINS writes week 0 in its own outputs, so the
-/// week is not compared). Times must increase.
+/// A KF-GINS `.nav` file as a [`Trajectory`] of at least 2 epochs, read by
+/// the one `.nav` reader ([`crate::io::navfile::read_trajectory`]: units
+/// converted, malformed lines and times that do not increase named by file
+/// and line).
 pub fn read_nav(path: &Path) -> anyhow::Result<Trajectory> {
-    let mut rd = crate::io::kfgins::NavReader::open(path)?;
-    let mut tr = Trajectory::default();
-    while let Some(rec) = rd.next() {
-        let r = rec?;
-        if let Some(&prev) = tr.t_s.last() {
-            if r.t_s <= prev {
-                bail!(
-                    "{}:{}: time {} s does not increase (previous {prev} s)",
-                    path.display(),
-                    rd.line_no(),
-                    r.t_s
-                );
-            }
-        }
-        tr.t_s.push(r.t_s);
-        tr.blh.push([r.lat_rad, r.lon_rad, r.h_m]);
-        tr.vel_ned_mps.push(r.vel_ned_mps);
-        tr.rpy_rad.push(r.att_rpy_rad);
-    }
+    let tr = crate::io::navfile::read_trajectory(path)?;
     if tr.len() < 2 {
         bail!("{}: fewer than 2 epochs", path.display());
     }

@@ -75,7 +75,7 @@ use super::counters::Counters;
 use super::driver::{self, Ending, HealthPort, InPort, LoopConfig, OutPort};
 use super::Message;
 use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
-use crate::pipeline::file::{Overflow, Pipeline, HEALTH_CHANNEL};
+use crate::pipeline::model::{Overflow, Pipeline, HEALTH_CHANNEL};
 
 /// Fixed event-service settings (see the module table).
 pub const EVENT_MAX_NOTIFIERS: usize = 4;
@@ -541,7 +541,7 @@ pub fn run_stage(
 
 /// Builds the stage object of a stage instance.
 pub type StageBuilder<'b> = dyn FnMut(
-        &crate::pipeline::StageInst,
+        &crate::pipeline::model::StageInst,
         &crate::stages::api::StageContext,
     ) -> anyhow::Result<Box<dyn crate::stages::api::Stage>>
     + 'b;

@@ -1,0 +1,25 @@
+//! The end-of-run report of one stage, returned by every transport.
+
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StageReport {
+    pub name: String,
+    pub kind: String,
+    pub pid: u32,
+    pub msgs_in: u64,
+    pub msgs_out: u64,
+    /// Messages missing in the input sequence numbers.
+    pub gaps: u64,
+    /// Sends that reached fewer consumers than the pipeline has.
+    pub undelivered: u64,
+    /// Messages the upstream publishers sent that this stage neither received
+    /// nor counted as a gap (e.g. END_OF_STREAM lost with a crashed process):
+    /// sum over inputs of published - received - gaps, from the final health.
+    pub missed: u64,
+    pub rejected: u64,
+    pub restarts: u32,
+    pub wall_s: f64,
+    /// "finished", "stopped", "failed: ..."
+    pub ending: String,
+}

@@ -1,0 +1,132 @@
+//! Heartbeats and exits: the health channel read into the slots, and stage
+//! processes reaped (restarted with backoff, or the run failed).
+
+use std::time::{Duration, Instant};
+
+use super::slots::{State, Supervisor};
+use crate::msg::stage_state;
+use crate::transport::counters::stage_name;
+use crate::transport::shm;
+
+impl Supervisor<'_> {
+    pub(super) fn drain_health(&mut self) {
+        loop {
+            match self.health.receive() {
+                Ok(Some(s)) => {
+                    let h = *s.payload();
+                    let name = stage_name(&h);
+                    if let Some(i) = self.p.stage_index(&name) {
+                        let slot = &mut self.slots[i];
+                        let pid_ok = slot
+                            .child
+                            .as_ref()
+                            .map(|c| c.id() == h.pid)
+                            .unwrap_or(false)
+                            || slot.pids.last() == Some(&h.pid);
+                        if pid_ok {
+                            let progress = h.received.iter().sum::<u64>()
+                                + h.published.iter().sum::<u64>()
+                                + h.gap_msgs.iter().sum::<u64>();
+                            if progress != slot.progress {
+                                slot.progress = progress;
+                                slot.progress_at = Instant::now();
+                            }
+                            slot.last_health = Some(h);
+                            slot.last_seen = Instant::now();
+                            if slot.state == State::Starting && h.state >= stage_state::READY {
+                                slot.state = State::Running;
+                            }
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "health receive failed");
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Reap exited children; returns Some(reason) when the run must fail.
+    pub(super) fn reap(&mut self, stopping: bool) -> Option<String> {
+        let now = Instant::now();
+        for i in 0..self.slots.len() {
+            let name = self.p.stages[i].name.clone();
+            let slot = &mut self.slots[i];
+            let Some(child) = slot.child.as_mut() else {
+                continue;
+            };
+            let status = match child.try_wait() {
+                Ok(Some(s)) => s,
+                Ok(None) => continue,
+                Err(e) => {
+                    tracing::warn!(stage = name.as_str(), error = %e, "wait failed");
+                    continue;
+                }
+            };
+            let pid = child.id();
+            slot.child = None;
+            if status.success() {
+                tracing::info!(stage = name.as_str(), pid, "stage stop (exit 0)");
+                slot.state = State::Done;
+                slot.ended = Some(now);
+                slot.exit = "finished".into();
+                continue;
+            }
+            let why = match (
+                status.code(),
+                std::os::unix::process::ExitStatusExt::signal(&status),
+            ) {
+                (Some(c), _) => format!("exit code {c}"),
+                (None, Some(s)) => format!("killed by signal {s}"),
+                _ => "unknown exit".into(),
+            };
+            if stopping {
+                tracing::info!(
+                    stage = name.as_str(),
+                    pid,
+                    reason = why.as_str(),
+                    "stage stop during shutdown"
+                );
+                slot.state = State::Done;
+                slot.ended = Some(now);
+                slot.exit = format!("stopped ({why})");
+                continue;
+            }
+            let (removed, _) = shm::cleanup_dead_nodes();
+            if slot.restarts >= self.p.max_restarts {
+                tracing::error!(
+                    stage = name.as_str(),
+                    pid,
+                    reason = why.as_str(),
+                    restarts = slot.restarts,
+                    "stage failed: restart budget exhausted"
+                );
+                slot.state = State::Failed;
+                slot.ended = Some(now);
+                slot.exit = format!("failed: {why}");
+                return Some(format!(
+                    "stage `{name}` cannot be kept alive: {why} after {} restart(s) (max_restarts = {})",
+                    slot.restarts, self.p.max_restarts
+                ));
+            }
+            let backoff = Duration::from_millis(
+                self.p
+                    .restart_backoff_ms
+                    .saturating_mul(1 << slot.restarts.min(10)),
+            );
+            tracing::warn!(
+                stage = name.as_str(),
+                pid,
+                reason = why.as_str(),
+                dead_nodes_removed = removed,
+                backoff_ms = backoff.as_millis() as u64,
+                "stage crashed; restart scheduled"
+            );
+            slot.restarts += 1;
+            slot.state = State::RestartAt(now + backoff);
+        }
+        None
+    }
+}

@@ -1,0 +1,77 @@
+//! The end-of-run report of each stage, from its slot and last health.
+
+use std::collections::HashMap;
+
+use super::slots::Supervisor;
+use crate::pipeline::model::StageReport;
+
+impl Supervisor<'_> {
+    /// Whether stage `i` has a forward input on a `drop_newest` channel.
+    pub(super) fn has_lossy_input(&self, i: usize) -> bool {
+        self.p.stages[i]
+            .inputs
+            .iter()
+            .filter(|p| p.connected() && !p.feedback)
+            .filter_map(|p| self.p.channels.get(&p.channel))
+            .any(|c| c.overflow == crate::pipeline::file::Overflow::DropNewest)
+    }
+
+    /// Sum over the inputs of stage `i`: published upstream - received - gaps.
+    pub(super) fn missed(&self, i: usize) -> u64 {
+        let Some(h) = self.slots[i].last_health else {
+            return 0;
+        };
+        let mut m = 0u64;
+        for (pi, port) in self.p.stages[i].inputs.iter().enumerate() {
+            let Some(ch) = self.p.channels.get(&port.channel) else {
+                continue;
+            };
+            let (ps, po) = ch.publisher;
+            let Some(up) = self.slots[ps].last_health else {
+                continue;
+            };
+            if pi >= h.received.len() || po >= up.published.len() {
+                continue;
+            }
+            m += up.published[po].saturating_sub(h.received[pi] + h.gap_msgs[pi]);
+        }
+        m
+    }
+
+    pub(super) fn reports(&self) -> Vec<StageReport> {
+        let mut by_order: HashMap<usize, StageReport> = HashMap::new();
+        for (i, s) in self.slots.iter().enumerate() {
+            let st = &self.p.stages[i];
+            let h = s.last_health.unwrap_or_default();
+            let wall = match (s.first_start, s.ended) {
+                (Some(a), Some(b)) => b.duration_since(a).as_secs_f64(),
+                (Some(a), None) => a.elapsed().as_secs_f64(),
+                _ => 0.0,
+            };
+            by_order.insert(
+                i,
+                StageReport {
+                    name: st.name.clone(),
+                    kind: st.kind.clone(),
+                    pid: s.pids.last().copied().unwrap_or(0),
+                    msgs_in: h.received.iter().sum(),
+                    msgs_out: h.published.iter().sum(),
+                    gaps: h.gap_msgs.iter().sum(),
+                    undelivered: h.undelivered.iter().sum(),
+                    missed: self.missed(i),
+                    rejected: h.rejected,
+                    restarts: s.restarts,
+                    wall_s: wall,
+                    ending: if s.exit.is_empty() {
+                        format!("{:?}", s.state)
+                    } else {
+                        s.exit.clone()
+                    },
+                },
+            );
+        }
+        (0..self.slots.len())
+            .filter_map(|i| by_order.remove(&i))
+            .collect()
+    }
+}

@@ -1,0 +1,275 @@
+//! The direct path of `railnav process`: the library engine and smoother
+//! called in this thread, writing the KF-GINS output files.
+
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+use super::{output_dir, progress_bar, smoother_for, ProcessOptions, ProcessReport};
+use crate::io::config::Config;
+use crate::io::kfgins::output_names::{FILTER_NAV, IMU_ERR_FILE, SMOOTHED_NAV, STD_FILE};
+use crate::io::kfgins::{
+    last_time_of_file, GnssReader, ImuErrWriter, ImuReader, NavWriter, OdoReader, StdWriter,
+};
+use crate::msg::{FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, SmoothedState};
+use crate::nav::engine::{Engine, FilterSink};
+use crate::nav::smoother::NavSmoother;
+
+/// Writers of the output files, fed by the filter and the smoother.
+struct Outputs {
+    filter_nav: NavWriter,
+    smoothed_nav: Option<NavWriter>,
+    std: StdWriter,
+    imu_err: ImuErrWriter,
+    smoother: Option<NavSmoother>,
+    epochs: u64,
+    first_err: Option<anyhow::Error>,
+}
+
+fn write_smoothed(w: &mut Option<NavWriter>, err: &mut Option<anyhow::Error>, s: &SmoothedState) {
+    if let Some(w) = w {
+        if let Err(e) = w.write_nav(&s.nav) {
+            err.get_or_insert(e.into());
+        }
+    }
+}
+
+impl Outputs {
+    /// The writers of `out_dir`, and the files they write.
+    fn create(
+        cfg: &Config,
+        out_dir: &Path,
+        smoother: Option<NavSmoother>,
+    ) -> anyhow::Result<(Self, Vec<PathBuf>)> {
+        let mut files = vec![
+            out_dir.join(FILTER_NAV),
+            out_dir.join(STD_FILE),
+            out_dir.join(IMU_ERR_FILE),
+        ];
+        let smoothed_nav = match smoother {
+            Some(_) => {
+                files.push(out_dir.join(SMOOTHED_NAV));
+                Some(NavWriter::create(out_dir.join(SMOOTHED_NAV), cfg.gps_week)?)
+            }
+            None => None,
+        };
+        let out = Outputs {
+            filter_nav: NavWriter::create(out_dir.join(FILTER_NAV), cfg.gps_week)?,
+            smoothed_nav,
+            std: StdWriter::create(out_dir.join(STD_FILE))?,
+            imu_err: ImuErrWriter::create(out_dir.join(IMU_ERR_FILE))?,
+            smoother,
+            epochs: 0,
+            first_err: None,
+        };
+        Ok((out, files))
+    }
+
+    fn keep<T, E: Into<anyhow::Error>>(&mut self, r: Result<T, E>) {
+        if let Err(e) = r {
+            self.first_err.get_or_insert(e.into());
+        }
+    }
+
+    /// Flush the smoother and every writer; row counts into `rep`.
+    fn finish(&mut self, rep: &mut ProcessReport) -> anyhow::Result<()> {
+        if let Some(sm) = &mut self.smoother {
+            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
+            sm.finish(&mut |s| write_smoothed(w, e, s));
+            rep.smoother_summary = format!("{:?} {:?}", sm.kind(), sm.stats());
+        }
+        if let Some(e) = self.first_err.take() {
+            return Err(e);
+        }
+        self.filter_nav.flush()?;
+        self.std.flush()?;
+        self.imu_err.flush()?;
+        if let Some(w) = &mut self.smoothed_nav {
+            w.flush()?;
+            rep.smoothed_rows = w.rows();
+        }
+        rep.filter_rows = self.filter_nav.rows();
+        rep.epochs = self.epochs;
+        Ok(())
+    }
+}
+
+impl FilterSink for Outputs {
+    fn nav(&mut self, n: &NavState) {
+        let r = self.filter_nav.write_nav(n);
+        self.keep(r);
+        if let Some(sm) = &mut self.smoother {
+            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
+            sm.on_nav(n, &mut |s| write_smoothed(w, e, s));
+        }
+    }
+
+    fn epoch(&mut self, ep: &FilterEpoch) {
+        self.epochs += 1;
+        let r = self.std.write_epoch(ep);
+        self.keep(r);
+        let r = self.imu_err.write_epoch(ep);
+        self.keep(r);
+        if let Some(sm) = &mut self.smoother {
+            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
+            if let Err(er) = sm.on_epoch(ep, &mut |s| write_smoothed(w, e, s)) {
+                self.first_err.get_or_insert(er.into());
+            }
+        }
+    }
+}
+
+/// The span of IMU data `railnav process` covers: (end, span), s.
+fn data_span(cfg: &Config) -> anyhow::Result<(f64, f64)> {
+    let file_end = last_time_of_file(&cfg.imu_path)?.unwrap_or(cfg.start_time_s);
+    let end_s = cfg
+        .end_time_s
+        .unwrap_or(file_end)
+        .min(file_end.max(cfg.start_time_s));
+    Ok((end_s, (end_s - cfg.start_time_s).max(0.0)))
+}
+
+/// Direct path: library engine + smoother in this thread.
+pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
+    let wall = std::time::Instant::now();
+    let fcfg = cfg.to_filter_config();
+    let mut engine = Engine::new(&fcfg).context("filter settings")?;
+    let out_dir = output_dir(cfg, opts)?;
+    let (_, span_s) = data_span(cfg)?;
+    // covariance epoch rate (buffer reservation only)
+    let epoch_rate_hz = fcfg.epoch_rate_bound_hz(cfg.imu_rate_hz);
+    let smoother = smoother_for(cfg, epoch_rate_hz, span_s + 10.0);
+    let (mut out, files) = Outputs::create(cfg, &out_dir, smoother)?;
+    let mut rep = ProcessReport {
+        out_dir: out_dir.clone(),
+        unknown_config_keys: cfg.unknown_keys.clone(),
+        ..Default::default()
+    };
+    let pb = progress_bar(opts.progress, span_s);
+    let mut f = EngineFeed {
+        engine: &mut engine,
+        out: &mut out,
+    };
+    rep.data_s = feed(cfg, &mut f, &mut rep, &pb)?;
+    out.finish(&mut rep)?;
+    pb.finish_and_clear();
+    rep.files = files;
+    rep.filter_summary = engine.summary();
+    rep.wall_s = wall.elapsed().as_secs_f64();
+    rep.accuracy = super::accuracy::against_truth(cfg, &rep.files)?;
+    Ok(rep)
+}
+
+/// What [`feed`] gives the records to.
+pub(super) trait Feed {
+    fn gnss(&mut self, fix: &GnssFix);
+    fn odo(&mut self, m: &OdoSample);
+    fn imu(&mut self, imu: &ImuSample) -> anyhow::Result<()>;
+}
+
+/// The forward filter, writing into the outputs.
+struct EngineFeed<'a> {
+    engine: &'a mut Engine,
+    out: &'a mut Outputs,
+}
+
+impl Feed for EngineFeed<'_> {
+    fn gnss(&mut self, fix: &GnssFix) {
+        self.engine.add_gnss(fix);
+    }
+    fn odo(&mut self, m: &OdoSample) {
+        self.engine.add_odo(m);
+    }
+    fn imu(&mut self, imu: &ImuSample) -> anyhow::Result<()> {
+        self.engine.add_imu(imu, self.out)?;
+        match self.out.first_err.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Nothing: [`feed`] only counts (the pipeline path's summary counts).
+pub(super) struct CountOnly;
+
+impl Feed for CountOnly {
+    fn gnss(&mut self, _: &GnssFix) {}
+    fn odo(&mut self, _: &OdoSample) {}
+    fn imu(&mut self, _: &ImuSample) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// Feed every input record in time order (each GNSS and odometer record
+/// with t <= t_imu before that IMU sample), as the `kfgins_files` stage
+/// publishes them; counts into `rep`. Returns the data time span processed, s.
+pub(super) fn feed<F: Feed>(
+    cfg: &Config,
+    f: &mut F,
+    rep: &mut ProcessReport,
+    pb: &indicatif::ProgressBar,
+) -> anyhow::Result<f64> {
+    let imu = ImuReader::open_with_len(&cfg.imu_path, cfg.imu_columns)?;
+    let mut gnss = GnssReader::open(&cfg.gnss_path)?.peekable();
+    let mut odo = match &cfg.odo_path {
+        Some(p) => Some(OdoReader::open(p)?.peekable()),
+        None => None,
+    };
+    let mut first_t: Option<f64> = None;
+    let mut last_t = cfg.start_time_s;
+    for rec in imu {
+        let r = rec?;
+        rep.imu_records += 1;
+        if cfg.end_time_s.is_some_and(|e| r.t_s > e) {
+            rep.imu_after_end += 1;
+            continue;
+        }
+        while let Some(g) = gnss.next_if(|g| g.as_ref().map_or(true, |g| g.t_s <= r.t_s)) {
+            let g = g?;
+            rep.gnss_records += 1;
+            let fix: GnssFix = g.to_msg();
+            f.gnss(&fix);
+        }
+        if let Some(o) = &mut odo {
+            while let Some(x) = o.next_if(|x| x.as_ref().map_or(true, |x| x.t_s <= r.t_s)) {
+                let x = x?;
+                rep.odo_records += 1;
+                let m: OdoSample = x.to_msg();
+                f.odo(&m);
+            }
+        }
+        if let Some(m) = r.odo_msg() {
+            if r.dt_s > 0.0 {
+                f.odo(&m);
+            }
+        }
+        f.imu(&r.to_msg())?;
+        if r.t_s >= cfg.start_time_s {
+            first_t.get_or_insert(r.t_s);
+            last_t = r.t_s;
+        }
+        if rep.imu_records % 4096 == 0 {
+            pb.set_position(((r.t_s - cfg.start_time_s).max(0.0) * 10.0) as u64);
+            pb.set_message(format!("{:.0} s", r.t_s - cfg.start_time_s));
+        }
+    }
+    rep.gnss_records += count_unused_gnss(gnss)?;
+    Ok(first_t.map_or(0.0, |f| last_t - f))
+}
+
+/// GNSS after the last IMU sample are not used: count them.
+fn count_unused_gnss<R, E: Into<anyhow::Error>>(
+    gnss: impl Iterator<Item = Result<R, E>>,
+) -> anyhow::Result<u64> {
+    let mut gnss_after = 0u64;
+    for g in gnss {
+        g.map_err(Into::into)?;
+        gnss_after += 1;
+    }
+    if gnss_after > 0 {
+        tracing::info!(
+            gnss_after,
+            "GNSS records after the last IMU sample (not used)"
+        );
+    }
+    Ok(gnss_after)
+}
