@@ -77,6 +77,12 @@ fn unknown_channel_key_is_named() {
     let t = GOOD.replace("type = \"nav\"", "type = \"nav\"\nbuffr = 10");
     let line = t.lines().position(|l| l.starts_with("buffr")).unwrap() + 1;
     assert_names(&error_of(&t), line, "channels.nav.buffr", "unknown key");
+    assert_names(
+        &error_of(&t),
+        line,
+        "channels.nav.buffr",
+        "did you mean `buffer`?",
+    );
 }
 
 #[test]
@@ -88,6 +94,43 @@ fn unknown_stage_setting_is_named_by_the_stage_builder() {
         Err(e) => e.to_string(),
     };
     assert_names(&e, line, "stages.src.cuont", "unknown key");
+    assert_names(&e, line, "stages.src.cuont", "did you mean `count`?");
+}
+
+#[test]
+fn a_missing_file_names_the_file_and_its_cause_once() {
+    let e = Pipeline::load(Path::new("/nope/missing.toml"), false).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "cannot read pipeline file /nope/missing.toml: No such file or directory"
+    );
+}
+
+#[test]
+fn the_builder_gives_the_pipeline_the_file_describes() {
+    use railnav::msg::MsgKind;
+    use railnav::pipeline::model::{ChannelDecl, PipelineBuilder, StageDecl};
+    let mut b = PipelineBuilder::new("ok");
+    b.path(Path::new(FILE))
+        .channel(ChannelDecl::new("nav").kind(MsgKind::Nav))
+        .stage(
+            StageDecl::new("src", "pattern_source")
+                .output("imu", "imu")
+                .setting("count", 10),
+        )
+        .stage(
+            StageDecl::new("relay", "passthrough")
+                .input("in", "imu")
+                .output("out", "nav"),
+        )
+        .stage(StageDecl::new("sink", "stats_sink").input("nav", "nav"));
+    let built = b.build().unwrap();
+    let parsed = Pipeline::parse(Path::new(FILE), GOOD, false, None).unwrap();
+    assert_eq!(built.to_toml(), parsed.to_toml());
+    assert_eq!(
+        format!("{:?}", built.channels),
+        format!("{:?}", parsed.channels)
+    );
 }
 
 #[test]

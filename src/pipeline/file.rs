@@ -297,6 +297,21 @@ impl FrontEnd<'_> {
                 }
             }
         }
+        self.spin_lead_below_spin(t, &run, spin_lead_line);
+        if t.get("name").is_none() {
+            let l = self.key_line(root, "pipeline");
+            self.err(l, "pipeline.name", "missing (expected a name)");
+        }
+        self.b.run_settings(run);
+    }
+
+    /// `spin_lead_us` < `spin_us` when the spin is on.
+    fn spin_lead_below_spin(
+        &mut self,
+        t: &dyn TableLike,
+        run: &RunSettings,
+        spin_lead_line: usize,
+    ) {
         if run.spin_us > 0 && run.spin_lead_us >= run.spin_us {
             let l = match spin_lead_line {
                 0 => self.key_line(t, "spin_us"),
@@ -304,11 +319,6 @@ impl FrontEnd<'_> {
             };
             self.err(l, "pipeline.spin_lead_us", format!("expected less than spin_us ({}): the spin starts spin_lead_us before the predicted arrival and lasts at most spin_us", run.spin_us));
         }
-        if t.get("name").is_none() {
-            let l = self.key_line(root, "pipeline");
-            self.err(l, "pipeline.name", "missing (expected a name)");
-        }
-        self.b.run_settings(run);
     }
 
     /// `[channels.NAME]`.

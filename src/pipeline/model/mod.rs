@@ -192,6 +192,11 @@ impl fmt::Display for PipelineError {
             if i > 0 {
                 writeln!(f)?;
             }
+            if p.line == 0 && p.key.is_empty() {
+                // not about a line of the file (it cannot be read)
+                write!(f, "{}", p.message)?;
+                continue;
+            }
             write!(
                 f,
                 "{}:{}: `{}`: {}",
