@@ -18,15 +18,19 @@
 //! Time inside is the files' seconds of week; `gpsweek` only fills the
 //! .nav week column.
 
+mod accuracy;
+mod direct;
+mod pipeline;
+
 use crate::io::config::{Config, SmootherKind};
-use crate::io::kfgins::{
-    last_time_of_file, GnssReader, ImuErrWriter, ImuReader, NavWriter, OdoReader, StdWriter,
-};
-use crate::msg::{FilterEpoch, GnssFix, NavState, OdoSample, SmoothedState};
-use crate::nav::engine::{Engine, FilterSink};
 use crate::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
+
+pub use crate::io::navfile::read_trajectory;
+pub use accuracy::{accuracy_summary, AccuracySummary};
+pub use direct::process_direct;
+pub use pipeline::{pipeline_model, process_pipeline, PIPELINE_FILE};
 
 pub use crate::io::kfgins::output_names::{FILTER_NAV, IMU_ERR_FILE, SMOOTHED_NAV, STD_FILE};
 
@@ -92,113 +96,12 @@ pub struct ProcessReport {
     pub accuracy: Vec<(String, AccuracySummary)>,
 }
 
-/// Pooled figures of one output against the reference, m.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct AccuracySummary {
-    /// [along, lateral, vertical].
-    pub rms_m: [Option<f64>; 3],
-    pub sigma1_5m_m: [Option<f64>; 3],
-    pub adev_5m_m: [Option<f64>; 3],
-    pub passes: usize,
-}
-
-/// Reads a .nav file as a metrics trajectory (time = seconds of week).
-pub fn read_trajectory(path: &Path) -> anyhow::Result<crate::metrics::accuracy::Trajectory> {
-    let mut t = crate::metrics::accuracy::Trajectory::default();
-    for r in crate::io::kfgins::NavReader::open(path)? {
-        let r = r?;
-        t.t_s.push(r.t_s);
-        t.blh.push([r.lat_rad, r.lon_rad, r.h_m]);
-        t.vel_ned_mps.push(r.vel_ned_mps);
-        t.rpy_rad.push(r.att_rpy_rad);
-    }
-    Ok(t)
-}
-
-/// σ1(5 m), ADEV(5 m) and RMS per track axis of `est` against `reference`
-/// (paper section 2, [`crate::metrics::accuracy`] with its defaults).
-pub fn accuracy_summary(
-    est: &crate::metrics::accuracy::Trajectory,
-    reference: &crate::metrics::accuracy::Trajectory,
-) -> anyhow::Result<AccuracySummary> {
-    use crate::metrics::accuracy::{compute, AccuracyConfig};
-    let cfg = AccuracyConfig::default();
-    let i5 = cfg
-        .scales_m
-        .iter()
-        .position(|&l| l == 5.0)
-        .ok_or_else(|| anyhow::anyhow!("no 5 m scale in the accuracy config"))?;
-    let r = compute(est, reference, &cfg)?;
-    let mut s = AccuracySummary {
-        passes: r.passes.len(),
-        ..Default::default()
-    };
-    for a in 0..3 {
-        s.rms_m[a] = r.pooled[a].rms_m;
-        s.sigma1_5m_m[a] = r.pooled[a].sigma1_m.get(i5).copied().flatten();
-        s.adev_5m_m[a] = r.pooled[a].adev_m.get(i5).copied().flatten();
-    }
-    Ok(s)
-}
-
 impl ProcessReport {
     pub fn realtime_factor(&self) -> f64 {
         if self.wall_s > 0.0 {
             self.data_s / self.wall_s
         } else {
             f64::INFINITY
-        }
-    }
-}
-
-/// Writers of the output files, fed by the filter and the smoother.
-struct Outputs {
-    filter_nav: NavWriter,
-    smoothed_nav: Option<NavWriter>,
-    std: StdWriter,
-    imu_err: ImuErrWriter,
-    smoother: Option<NavSmoother>,
-    epochs: u64,
-    first_err: Option<anyhow::Error>,
-}
-
-fn write_smoothed(w: &mut Option<NavWriter>, err: &mut Option<anyhow::Error>, s: &SmoothedState) {
-    if let Some(w) = w {
-        if let Err(e) = w.write_nav(&s.nav) {
-            err.get_or_insert(e.into());
-        }
-    }
-}
-
-impl Outputs {
-    fn keep<T, E: Into<anyhow::Error>>(&mut self, r: Result<T, E>) {
-        if let Err(e) = r {
-            self.first_err.get_or_insert(e.into());
-        }
-    }
-}
-
-impl FilterSink for Outputs {
-    fn nav(&mut self, n: &NavState) {
-        let r = self.filter_nav.write_nav(n);
-        self.keep(r);
-        if let Some(sm) = &mut self.smoother {
-            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
-            sm.on_nav(n, &mut |s| write_smoothed(w, e, s));
-        }
-    }
-
-    fn epoch(&mut self, ep: &FilterEpoch) {
-        self.epochs += 1;
-        let r = self.std.write_epoch(ep);
-        self.keep(r);
-        let r = self.imu_err.write_epoch(ep);
-        self.keep(r);
-        if let Some(sm) = &mut self.smoother {
-            let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
-            if let Err(er) = sm.on_epoch(ep, &mut |s| write_smoothed(w, e, s)) {
-                self.first_err.get_or_insert(er.into());
-            }
         }
     }
 }
@@ -244,6 +147,17 @@ fn progress_bar(enabled: bool, span_s: f64) -> indicatif::ProgressBar {
         pb.set_style(style);
     }
     pb
+}
+
+/// The output directory of a run (default: the config's `outputpath`), created.
+fn output_dir(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<PathBuf> {
+    let out_dir = opts
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| cfg.output_path.clone());
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    Ok(out_dir)
 }
 
 /// Runs `railnav process` on a config file.
@@ -450,27 +364,7 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     for f in &rep.files {
         println!("  wrote {}", f.display());
     }
-    if !rep.accuracy.is_empty() {
-        let mm = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:.3}", v * 1e3));
-        println!("  accuracy vs truthpath (pooled over passes; mm):");
-        println!(
-            "    {:<9} {:<9} {:>9} {:>12} {:>11}",
-            "output", "axis", "rms", "sigma1(5m)", "adev(5m)"
-        );
-        for (label, a) in &rep.accuracy {
-            for (i, axis) in ["lateral", "vertical"].iter().enumerate() {
-                let k = i + 1;
-                println!(
-                    "    {:<9} {:<9} {:>9} {:>12} {:>11}",
-                    label,
-                    axis,
-                    mm(a.rms_m[k]),
-                    mm(a.sigma1_5m_m[k]),
-                    mm(a.adev_5m_m[k])
-                );
-            }
-        }
-    }
+    print_accuracy(&rep.accuracy);
     Ok(())
 }
 
@@ -712,4 +606,28 @@ pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<P
         }
     }
     Ok(rep)
+/// The accuracy table of `railnav process` (mm).
+fn print_accuracy(accuracy: &[(String, AccuracySummary)]) {
+    if accuracy.is_empty() {
+        return;
+    }
+    let mm = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:.3}", v * 1e3));
+    println!("  accuracy vs truthpath (pooled over passes; mm):");
+    println!(
+        "    {:<9} {:<9} {:>9} {:>12} {:>11}",
+        "output", "axis", "rms", "sigma1(5m)", "adev(5m)"
+    );
+    for (label, a) in accuracy {
+        for (i, axis) in ["lateral", "vertical"].iter().enumerate() {
+            let k = i + 1;
+            println!(
+                "    {:<9} {:<9} {:>9} {:>12} {:>11}",
+                label,
+                axis,
+                mm(a.rms_m[k]),
+                mm(a.sigma1_5m_m[k]),
+                mm(a.adev_5m_m[k])
+            );
+        }
+    }
 }
