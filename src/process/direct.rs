@@ -75,7 +75,7 @@ impl Outputs {
         if let Some(sm) = &mut self.smoother {
             let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
             sm.finish(&mut |s| write_smoothed(w, e, s));
-            rep.smoother_summary = format!("{:?} {:?}", sm.kind(), sm.stats());
+            rep.smoother_summary = format!("{}: {}", sm.kind(), sm.stats());
         }
         if let Some(e) = self.first_err.take() {
             return Err(e);
@@ -131,7 +131,7 @@ fn data_span(cfg: &Config) -> anyhow::Result<(f64, f64)> {
 /// Direct path: library engine + smoother in this thread.
 pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
     let wall = std::time::Instant::now();
-    let fcfg = cfg.to_filter_config();
+    let fcfg = cfg.filter;
     let mut engine = Engine::new(&fcfg).context("filter settings")?;
     let out_dir = output_dir(cfg, opts)?;
     let (_, span_s) = data_span(cfg)?;
@@ -141,7 +141,6 @@ pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<Pro
     let (mut out, files) = Outputs::create(cfg, &out_dir, smoother)?;
     let mut rep = ProcessReport {
         out_dir: out_dir.clone(),
-        unknown_config_keys: cfg.unknown_keys.clone(),
         ..Default::default()
     };
     let pb = progress_bar(opts.progress, span_s);

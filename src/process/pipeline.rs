@@ -52,7 +52,7 @@ pub fn pipeline_model(
         Transport::Shm => TransportKind::Shm,
         Transport::Direct => anyhow::bail!("the direct path has no pipeline"),
     };
-    let fcfg = cfg.to_filter_config();
+    let fcfg = cfg.filter;
     let shape = Shape {
         odo: cfg.odo_path.is_some() || cfg.imu_columns >= 8,
         smoothed: cfg.smoother != SmootherKind::None,
@@ -231,7 +231,6 @@ pub fn process_pipeline(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<P
     check_outcome(&path, outcome.ok, outcome.reason, &outcome.reports)?;
     let mut rep = ProcessReport {
         out_dir: out_dir.clone(),
-        unknown_config_keys: cfg.unknown_keys.clone(),
         ..Default::default()
     };
     rep.files = output_files(cfg, &out_dir);
