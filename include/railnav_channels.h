@@ -1,13 +1,14 @@
 /*
  * railnav_channels.h -- the railnav channel message contract for C consumers.
  *
- * Byte-for-byte mirror of src/msg/mod.rs (Rust, #[repr(C)]). Every struct is
+ * Byte-for-byte mirror of src/msg/ (Rust, #[repr(C)]). Every struct is
  * padded explicitly: there are no implicit holes, so a message can be copied
  * or memcpy'd as raw bytes, and the same bytes are what railnav records to
  * MCAP (encoding "railnav-raw-v1", little-endian).
  *
- * tests/channel_layout.rs compiles this header and checks sizeof/offsetof of
- * every field and every type-name string against the Rust definitions. Any
+ * tests/channel_layout.rs compiles this header and checks, for every kind of
+ * the Rust message list, sizeof/offsetof and the scalar type of every field,
+ * the type-name string and the kind constant against the Rust definitions. Any
  * layout change bumps RAILNAV_LAYOUT_VERSION here and LAYOUT_VERSION in Rust.
  *
  * Units: SI, named by suffix (_rad, _m, _mps, _s, _radps, _mps2). Times are

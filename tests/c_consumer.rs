@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use railnav::io::mcap::{McapCompression, McapRecorder};
-use railnav::io::raw::RawMsg;
 use railnav::msg::*;
 
 fn build_reader(dir: &Path) -> PathBuf {
@@ -55,7 +54,7 @@ fn write(path: &Path, c: McapCompression) -> (Vec<ImuSample>, Vec<NavState>) {
         imu.dtheta_rad = [1e-5 * i as f64, -0.1 / 3.0, std::f64::consts::PI * 1e-7];
         imu.dvel_mps = [0.049, 1.0 / 7.0, -9.80665 / 200.0];
         imu.dt_s = 0.005;
-        rec.write(a, imu.msg_ref()).unwrap();
+        rec.write(a, imu.as_msg_ref()).unwrap();
         imus.push(imu);
         if i % 2 == 0 {
             let mut n = NavState {
@@ -67,7 +66,7 @@ fn write(path: &Path, c: McapCompression) -> (Vec<ImuSample>, Vec<NavState>) {
             n.h_m = 45.123456789;
             n.att_rpy_rad = [0.01, -0.02, 3.0];
             n.status = nav_status::ALIGNED | nav_status::GNSS_UPDATED;
-            rec.write(b, n.msg_ref()).unwrap();
+            rec.write(b, n.as_msg_ref()).unwrap();
             navs.push(n);
         }
     }
@@ -77,7 +76,7 @@ fn write(path: &Path, c: McapCompression) -> (Vec<ImuSample>, Vec<NavState>) {
     };
     hl.stage[..6].copy_from_slice(b"filter");
     hl.received[0] = 123;
-    rec.write(h, hl.msg_ref()).unwrap();
+    rec.write(h, hl.as_msg_ref()).unwrap();
     rec.finish().unwrap();
     (imus, navs)
 }

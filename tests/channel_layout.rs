@@ -1,113 +1,336 @@
-//! The C header `include/railnav_channels.h` matches `src/msg/mod.rs` byte for
-//! byte: every struct's size, every field's offset and size, the type-name
-//! strings iceoryx2 checks at open, and the flag / kind / code constants.
+//! The C header `include/railnav_channels.h` and the Python module
+//! `tools/consumers/python/railnav_channels.py` match the Rust message contract
+//! byte for byte. Both checks are driven by the message list (`MsgKind::ALL`)
+//! and the field lists of `railnav::msg::fields`: for every kind, the size and
+//! alignment of its struct, the offset, size and scalar type of every field of
+//! its flattened field list (nested structs included: `nav.header.t_s`), its
+//! type name and its kind id; plus the header struct and the flag / code
+//! constants. A kind added to the list without a C struct, a C type-name macro,
+//! a C kind constant, or a Python class fails these tests.
 //!
-//! A small C program is generated from the table below, compiled with `cc`
-//! (`-Wpadded -Werror`: implicit padding in C is an error too) and run; its
-//! output is compared line by line with the same facts computed in Rust.
-//! The table itself is checked against the field list parsed from
-//! `src/msg/mod.rs`, so a field added in Rust but not here fails the test.
+//! C: a small program is generated, compiled with `cc` (`-Wpadded -Werror`:
+//! implicit padding in C is an error too) and run. Python: a small script
+//! walks the ctypes classes. Their output is compared line by line with the
+//! same facts computed in Rust.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use iceoryx2::prelude::ZeroCopySend;
 use railnav::msg::*;
 
-fn field_size<F>(_: *const F) -> usize {
-    core::mem::size_of::<F>()
+/// One struct of the contract: the header, or the struct of a kind.
+struct Layout {
+    /// C typedef name: `railnav_imu_sample_t`.
+    c_name: String,
+    kind: Option<MsgKind>,
+    size: usize,
+    align: usize,
+    fields: Vec<FieldDesc>,
 }
 
-macro_rules! field_size {
-    ($t:ty, $f:ident) => {{
-        let u = core::mem::MaybeUninit::<$t>::uninit();
-        let p = u.as_ptr();
-        // SAFETY: addr_of! on a field of an uninitialised value creates no reference.
-        field_size(unsafe { core::ptr::addr_of!((*p).$f) })
-    }};
+/// `ImuSample` -> `imu_sample`.
+fn snake(camel: &str) -> String {
+    let mut out = String::new();
+    for (i, ch) in camel.chars().enumerate() {
+        if ch.is_ascii_uppercase() && i > 0 {
+            out.push('_');
+        }
+        out.push(ch.to_ascii_lowercase());
+    }
+    out
 }
 
-struct Table {
-    /// (rust name, c name, c type-name macro or "")
-    structs: Vec<(&'static str, &'static str, &'static str)>,
-    /// rust struct name -> field names in declaration order
-    fields: BTreeMap<&'static str, Vec<&'static str>>,
-    rust_lines: Vec<String>,
-    c_body: String,
+fn layouts() -> Vec<Layout> {
+    let mut header = Vec::new();
+    <Header as FieldLayout>::push_fields(&mut header, "", 0);
+    let mut v = vec![Layout {
+        c_name: "railnav_header_t".into(),
+        kind: None,
+        size: core::mem::size_of::<Header>(),
+        align: core::mem::align_of::<Header>(),
+        fields: header,
+    }];
+    for k in MsgKind::ALL {
+        v.push(Layout {
+            c_name: format!("railnav_{}_t", snake(k.struct_name())),
+            kind: Some(k),
+            size: k.size(),
+            align: railnav::with_msg_type!(k, T => core::mem::align_of::<T>()),
+            fields: k.fields(),
+        });
+    }
+    v
 }
 
-macro_rules! table {
-    ($( $rust:ident => $c:literal, $tn:literal, [ $($f:ident),* $(,)? ] );* $(;)?) => {{
-        let mut t = Table { structs: vec![], fields: BTreeMap::new(), rust_lines: vec![], c_body: String::new() };
-        $(
-            t.structs.push((stringify!($rust), $c, $tn));
-            t.fields.insert(stringify!($rust), vec![$(stringify!($f)),*]);
-            t.rust_lines.push(format!("size {} {}", $c, core::mem::size_of::<$rust>()));
-            t.rust_lines.push(format!("align {} {}", $c, core::mem::align_of::<$rust>()));
-            writeln!(t.c_body, "  printf(\"size %s %zu\\n\", \"{0}\", sizeof({0}));", $c).unwrap();
-            writeln!(t.c_body, "  printf(\"align %s %zu\\n\", \"{0}\", _Alignof({0}));", $c).unwrap();
-            $(
-                t.rust_lines.push(format!(
-                    "field {} {} {} {}",
-                    $c,
-                    stringify!($f),
-                    core::mem::offset_of!($rust, $f),
-                    field_size!($rust, $f)
-                ));
-                writeln!(
-                    t.c_body,
-                    "  printf(\"field %s %s %zu %zu\\n\", \"{0}\", \"{1}\", offsetof({0}, {1}), sizeof((({0} *)0)->{1}));",
-                    $c, stringify!($f)
-                ).unwrap();
-            )*
-            if !$tn.is_empty() {
-                // SAFETY: type_name() only returns the static name.
-                let name = unsafe { <$rust as ZeroCopySend>::type_name() };
-                t.rust_lines.push(format!("type_name {} {}", $c, name));
-                writeln!(t.c_body, "  printf(\"type_name %s %s\\n\", \"{}\", {});", $c, $tn).unwrap();
-            }
-        )*
-        t
-    }};
-}
-
-fn table() -> Table {
-    table! {
-        Header => "railnav_header_t", "", [seq, t_s, flags, layout, kind, sync];
-        ImuSample => "railnav_imu_sample_t", "RAILNAV_TYPE_NAME_IMU",
-            [header, dtheta_rad, dvel_mps, dt_s, status, _pad];
-        GnssFix => "railnav_gnss_fix_t", "RAILNAV_TYPE_NAME_GNSS",
-            [header, lat_rad, lon_rad, h_m, pos_std_ned_m, vel_ned_mps, vel_std_ned_mps,
-             has_vel, quality, n_sats, _pad];
-        OdoSample => "railnav_odo_sample_t", "RAILNAV_TYPE_NAME_ODO",
-            [header, ddist_m, dt_s, speed_mps, status, _pad];
-        NavState => "railnav_nav_state_t", "RAILNAV_TYPE_NAME_NAV",
-            [header, lat_rad, lon_rad, h_m, vel_ned_mps, att_rpy_rad, q_nb, pos_std_ned_m,
-             vel_std_ned_mps, att_std_rad, omega_ib_b_radps, f_b_mps2, dist_m, status, _pad];
-        FilterEpoch => "railnav_filter_epoch_t", "RAILNAV_TYPE_NAME_FILTER_EPOCH",
-            [header, dt_s, lat_rad, lon_rad, h_m, vel_ned_mps, q_nb, gyro_bias_radps,
-             acc_bias_mps2, gyro_scale, acc_scale, x_minus, x_plus, dx_fed_back, p_minus,
-             p_plus, phi, dist_m, status, _pad];
-        Correction => "railnav_correction_t", "RAILNAV_TYPE_NAME_CORRECTION",
-            [header, slot, t_apply_s, dx];
-        SmoothedState => "railnav_smoothed_state_t", "RAILNAV_TYPE_NAME_SMOOTHED",
-            [nav, lag_s, gyro_bias_radps, acc_bias_mps2];
-        AccuracyReport => "railnav_accuracy_report_t", "RAILNAV_TYPE_NAME_ACCURACY",
-            [header, chainage_start_m, chainage_end_m, scales_m, sigma1_m, adev_m, rms_m,
-             sigma1_limit_m, adev_limit_m, n_points, with_reference, exceed_mask, _pad];
-        IrregularityEvent => "railnav_irregularity_event_t", "RAILNAV_TYPE_NAME_IRREGULARITY",
-            [header, chainage_m, lat_rad, lon_rad, h_m, value_m, limit_m, indicator, channel, _pad];
-        Health => "railnav_health_t", "RAILNAV_TYPE_NAME_HEALTH",
-            [header, stage, pid, state, n_inputs, n_outputs, _pad, received, gap_msgs,
-             published, undelivered, rejected, restarts, _pad2];
+/// The scalar type a field is stored as in C and ctypes (text is `uint8_t`).
+fn storage_scalar(f: &FieldDesc) -> &'static str {
+    match f.scalar {
+        Scalar::Utf8 => Scalar::U8.name(),
+        s => s.name(),
     }
 }
 
+/// The facts both Rust and C state about one struct.
+fn rust_facts(l: &Layout) -> Vec<String> {
+    let mut out = vec![
+        format!("size {} {}", l.c_name, l.size),
+        format!("align {} {}", l.c_name, l.align),
+    ];
+    for f in &l.fields {
+        out.push(format!(
+            "field {} {} {} {} {}",
+            l.c_name,
+            f.name,
+            f.offset,
+            f.size(),
+            storage_scalar(f)
+        ));
+    }
+    if let Some(k) = l.kind {
+        out.push(format!("type_name {} {}", l.c_name, k.type_name()));
+        out.push(format!("kind {} {}", l.c_name, k as u16));
+    }
+    out
+}
+
+fn header_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("include/railnav_channels.h")
+}
+
+/// The C statements that print [`rust_facts`] of `l`.
+fn c_statements(l: &Layout, body: &mut String) {
+    let c = &l.c_name;
+    writeln!(body, "  printf(\"size %s %zu\\n\", \"{c}\", sizeof({c}));").unwrap();
+    writeln!(
+        body,
+        "  printf(\"align %s %zu\\n\", \"{c}\", _Alignof({c}));"
+    )
+    .unwrap();
+    for f in &l.fields {
+        let member = format!("(({c} *)0)->{}", f.name);
+        let elem = format!("{member}{}", "[0]".repeat(f.shape.len()));
+        writeln!(
+            body,
+            "  printf(\"field %s %s %zu %zu %s\\n\", \"{c}\", \"{n}\", offsetof({c}, {n}), \
+             sizeof({member}), SCALAR({elem}));",
+            n = f.name
+        )
+        .unwrap();
+    }
+    if let Some(k) = l.kind {
+        let upper = k.name().to_uppercase();
+        writeln!(
+            body,
+            "  printf(\"type_name %s %s\\n\", \"{c}\", RAILNAV_TYPE_NAME_{upper});"
+        )
+        .unwrap();
+        writeln!(
+            body,
+            "  printf(\"kind %s %u\\n\", \"{c}\", (unsigned)RAILNAV_KIND_{upper});"
+        )
+        .unwrap();
+    }
+}
+
+/// Runs the generated C program and returns its output lines.
+fn c_lines(layouts: &[Layout], consts: &[(String, u64)]) -> Vec<String> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = dir.path().join("layout.c");
+    let exe = dir.path().join("layout");
+    let mut prog = String::from(
+        "#include <stddef.h>\n#include <stdint.h>\n#include <stdio.h>\n#include \"railnav_channels.h\"\n\
+         #define SCALAR(x) _Generic((x), double: \"f64\", uint8_t: \"u8\", uint16_t: \"u16\", \
+         uint32_t: \"u32\", uint64_t: \"u64\", default: \"other\")\nint main(void) {\n",
+    );
+    for l in layouts {
+        c_statements(l, &mut prog);
+    }
+    for (name, _) in consts {
+        writeln!(
+            prog,
+            "  printf(\"const %s %llu\\n\", \"{0}\", (unsigned long long)({0}));",
+            name
+        )
+        .unwrap();
+    }
+    prog.push_str("  return 0;\n}\n");
+    std::fs::write(&src, prog).expect("write layout.c");
+    let include = header_path().parent().unwrap().to_path_buf();
+    let out = Command::new("cc")
+        .args(["-std=c11", "-Wall", "-Wextra", "-Wpadded", "-Werror", "-I"])
+        .arg(&include)
+        .arg(&src)
+        .arg("-o")
+        .arg(&exe)
+        .output()
+        .expect("run cc (a C compiler is required for this test)");
+    assert!(
+        out.status.success(),
+        "cc failed on include/railnav_channels.h (a kind of the message list without its C \
+         struct, RAILNAV_TYPE_NAME_* or RAILNAV_KIND_* fails here):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = Command::new(&exe).output().expect("run layout program");
+    assert!(run.status.success());
+    lines(&run.stdout)
+}
+
+fn lines(out: &[u8]) -> Vec<String> {
+    String::from_utf8(out.to_vec())
+        .unwrap()
+        .lines()
+        .map(str::to_owned)
+        .collect()
+}
+
+/// Asserts two fact lists are equal, listing the differing lines.
+fn assert_same_facts(what: &str, rust: &[String], other: &[String]) {
+    let mismatches: Vec<String> = rust
+        .iter()
+        .zip(other.iter())
+        .filter(|(r, c)| r != c)
+        .map(|(r, c)| format!("  rust: {r}\n  {what}: {c}"))
+        .collect();
+    assert!(
+        mismatches.is_empty(),
+        "{what} differs from src/msg:\n{}",
+        mismatches.join("\n")
+    );
+    assert_eq!(rust.len(), other.len(), "{what}: line counts differ");
+}
+
+#[test]
+fn c_header_matches_rust_layout() {
+    let layouts = layouts();
+    let consts = constants();
+    let mut rust: Vec<String> = layouts.iter().flat_map(rust_facts).collect();
+    for (name, v) in &consts {
+        rust.push(format!("const {name} {v}"));
+    }
+    let c = c_lines(&layouts, &consts);
+    assert_same_facts("C", &rust, &c);
+    // A non-trivial number of facts were compared.
+    assert!(rust.len() > 150, "{} facts", rust.len());
+}
+
+/// Walks the ctypes classes of the Python module: for each kind named on the
+/// command line, the same facts as [`rust_facts`] plus each field's shape.
+const PY_WALK: &str = r#"
+import ctypes, sys
+sys.path.insert(0, sys.argv[1])
+import railnav_channels as rc
+SCALARS = {ctypes.c_double: "f64", ctypes.c_uint8: "u8", ctypes.c_uint16: "u16",
+           ctypes.c_uint32: "u32", ctypes.c_uint64: "u64"}
+def walk(cls, cname, prefix, base):
+    for name, t in cls._fields_:
+        off = base + getattr(cls, name).offset
+        if isinstance(t, type) and issubclass(t, ctypes.Structure):
+            walk(t, cname, prefix + name + ".", off)
+            continue
+        el, shape = t, []
+        while hasattr(el, "_length_"):
+            shape.append(str(el._length_))
+            el = el._type_
+        print(f"field {cname} {prefix}{name} {off} {ctypes.sizeof(t)} {SCALARS.get(el, el.__name__)}")
+        print(f"shape {cname} {prefix}{name} [{','.join(shape)}]")
+def facts(cls, cname, kind):
+    print(f"size {cname} {ctypes.sizeof(cls)}")
+    print(f"align {cname} {ctypes.alignment(cls)}")
+    walk(cls, cname, "", 0)
+    if kind is not None:
+        print(f"type_name {cname} {cls.type_name()}")
+        ids = [i for i, c in rc.BY_KIND_ID.items() if c is cls]
+        print(f"kind {cname} {ids[0] if len(ids) == 1 else ids}")
+        print(f"const KIND_{kind.upper()} {getattr(rc, 'KIND_' + kind.upper())}")
+facts(rc.Header, "railnav_header_t", None)
+for arg in sys.argv[2:]:
+    kind, cname = arg.split("=")
+    facts(rc.BY_KIND[kind], cname, kind)
+print(f"const LAYOUT_VERSION {rc.LAYOUT_VERSION}")
+"#;
+
+/// [`rust_facts`] in the form the Python walk prints them.
+fn rust_python_facts(l: &Layout) -> Vec<String> {
+    let mut out = Vec::new();
+    for line in rust_facts(l) {
+        let is_field = line.starts_with("field ");
+        out.push(line);
+        if is_field {
+            let f = &l.fields[out.iter().filter(|x| x.starts_with("field ")).count() - 1];
+            let dims: Vec<String> = f.shape.iter().map(|d| d.to_string()).collect();
+            out.push(format!(
+                "shape {} {} [{}]",
+                l.c_name,
+                f.name,
+                dims.join(",")
+            ));
+        }
+    }
+    if let Some(k) = l.kind {
+        out.push(format!(
+            "const KIND_{} {}",
+            k.name().to_uppercase(),
+            k as u16
+        ));
+    }
+    out
+}
+
+#[test]
+fn python_module_matches_rust_layout() {
+    let layouts = layouts();
+    let mut rust: Vec<String> = layouts.iter().flat_map(rust_python_facts).collect();
+    rust.push(format!("const LAYOUT_VERSION {LAYOUT_VERSION}"));
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/consumers/python");
+    let args: Vec<String> = layouts
+        .iter()
+        .filter_map(|l| Some(format!("{}={}", l.kind?.name(), l.c_name)))
+        .collect();
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(PY_WALK)
+        .arg(&dir)
+        .args(&args)
+        .output()
+        .expect("run python3 (required for this test)");
+    assert!(
+        out.status.success(),
+        "the Python walk of railnav_channels.py failed (a kind of the message list without \
+         its ctypes class in BY_KIND / BY_KIND_ID fails here):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_same_facts("Python", &rust, &lines(&out.stdout));
+    assert!(rust.len() > 300, "{} facts", rust.len());
+}
+
+/// Every field list tiles its struct (no implicit padding in Rust, so raw
+/// bytes are fully defined and MCAP bytes are stable), and the C / Python
+/// checks above therefore cover every byte of every message.
+#[test]
+fn field_lists_cover_every_byte_of_every_struct() {
+    for l in layouts() {
+        let mut end = 0;
+        for f in &l.fields {
+            assert_eq!(
+                f.offset, end,
+                "{}: implicit padding before field {}",
+                l.c_name, f.name
+            );
+            end = f.offset + f.size();
+        }
+        assert_eq!(end, l.size, "{}: implicit tail padding", l.c_name);
+    }
+    assert_eq!(
+        layouts().len(),
+        MsgKind::ALL.len() + 1,
+        "header + one struct per kind"
+    );
+}
+
 /// (C macro, Rust value) for every constant the header mirrors.
-fn constants() -> Vec<(&'static str, u64)> {
-    let mut v: Vec<(&'static str, u64)> = vec![
+fn constants() -> Vec<(String, u64)> {
+    let named: Vec<(&'static str, u64)> = vec![
         ("RAILNAV_LAYOUT_VERSION", LAYOUT_VERSION as u64),
         ("RAILNAV_N_STATES", N_STATES as u64),
         ("RAILNAV_N_STATES_SQ", N_STATES_SQ as u64),
@@ -163,169 +386,13 @@ fn constants() -> Vec<(&'static str, u64)> {
         ("RAILNAV_STAGE_FINISHED", stage_state::FINISHED as u64),
         ("RAILNAV_STAGE_FAILED", stage_state::FAILED as u64),
     ];
-    let kinds = [
-        ("RAILNAV_KIND_IMU", MsgKind::Imu),
-        ("RAILNAV_KIND_GNSS", MsgKind::Gnss),
-        ("RAILNAV_KIND_ODO", MsgKind::Odo),
-        ("RAILNAV_KIND_NAV", MsgKind::Nav),
-        ("RAILNAV_KIND_FILTER_EPOCH", MsgKind::FilterEpoch),
-        ("RAILNAV_KIND_CORRECTION", MsgKind::Correction),
-        ("RAILNAV_KIND_SMOOTHED", MsgKind::Smoothed),
-        ("RAILNAV_KIND_ACCURACY", MsgKind::Accuracy),
-        ("RAILNAV_KIND_IRREGULARITY", MsgKind::Irregularity),
-        ("RAILNAV_KIND_HEALTH", MsgKind::Health),
-    ];
-    assert_eq!(
-        kinds.len(),
-        MsgKind::ALL.len(),
-        "every MsgKind has a C constant"
-    );
-    for (name, k) in kinds {
-        v.push((name, k as u16 as u64));
+    let mut v: Vec<(String, u64)> = named.into_iter().map(|(n, x)| (n.to_owned(), x)).collect();
+    // One kind constant per entry of the message list.
+    for k in MsgKind::ALL {
+        v.push((
+            format!("RAILNAV_KIND_{}", k.name().to_uppercase()),
+            k as u16 as u64,
+        ));
     }
     v
-}
-
-fn header_path() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("include/railnav_channels.h")
-}
-
-/// Runs the generated C program and returns its output lines.
-fn c_lines(t: &Table, consts: &[(&str, u64)]) -> Vec<String> {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let src = dir.path().join("layout.c");
-    let exe = dir.path().join("layout");
-    let mut prog = String::new();
-    prog.push_str("#include <stddef.h>\n#include <stdio.h>\n#include \"railnav_channels.h\"\nint main(void) {\n");
-    prog.push_str(&t.c_body);
-    for (name, _) in consts {
-        writeln!(
-            prog,
-            "  printf(\"const %s %llu\\n\", \"{0}\", (unsigned long long)({0}));",
-            name
-        )
-        .unwrap();
-    }
-    prog.push_str("  return 0;\n}\n");
-    std::fs::write(&src, prog).expect("write layout.c");
-    let include = header_path().parent().unwrap().to_path_buf();
-    let out = Command::new("cc")
-        .args(["-std=c11", "-Wall", "-Wextra", "-Wpadded", "-Werror", "-I"])
-        .arg(&include)
-        .arg(&src)
-        .arg("-o")
-        .arg(&exe)
-        .output()
-        .expect("run cc (a C compiler is required for this test)");
-    assert!(
-        out.status.success(),
-        "cc failed on include/railnav_channels.h:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let run = Command::new(&exe).output().expect("run layout program");
-    assert!(run.status.success());
-    String::from_utf8(run.stdout)
-        .unwrap()
-        .lines()
-        .map(str::to_owned)
-        .collect()
-}
-
-#[test]
-fn c_header_matches_rust_layout() {
-    let t = table();
-    let consts = constants();
-    let mut rust = t.rust_lines.clone();
-    for (name, v) in &consts {
-        rust.push(format!("const {name} {v}"));
-    }
-    let c = c_lines(&t, &consts);
-    let mismatches: Vec<String> = rust
-        .iter()
-        .zip(c.iter())
-        .filter(|(r, c)| r != c)
-        .map(|(r, c)| format!("  rust: {r}\n  C:    {c}"))
-        .collect();
-    assert_eq!(rust.len(), c.len(), "line counts differ");
-    assert!(
-        mismatches.is_empty(),
-        "include/railnav_channels.h differs from src/msg/mod.rs:\n{}",
-        mismatches.join("\n")
-    );
-    // A non-trivial number of facts were compared.
-    assert!(rust.len() > 150, "{} facts", rust.len());
-}
-
-/// No implicit padding anywhere in Rust: fields are contiguous and fill the
-/// struct exactly (so raw bytes are fully defined and MCAP bytes are stable).
-#[test]
-fn rust_structs_have_no_implicit_padding() {
-    let t = table();
-    let mut by_struct: BTreeMap<String, (usize, Vec<(usize, usize, String)>)> = BTreeMap::new();
-    for line in &t.rust_lines {
-        let w: Vec<&str> = line.split(' ').collect();
-        match w[0] {
-            "size" => by_struct.entry(w[1].into()).or_default().0 = w[2].parse().unwrap(),
-            "field" => by_struct.entry(w[1].into()).or_default().1.push((
-                w[3].parse().unwrap(),
-                w[4].parse().unwrap(),
-                w[2].into(),
-            )),
-            _ => {}
-        }
-    }
-    for (name, (size, mut fields)) in by_struct {
-        fields.sort();
-        let mut end = 0;
-        for (off, sz, f) in &fields {
-            assert_eq!(*off, end, "{name}: implicit padding before field {f}");
-            end = off + sz;
-        }
-        assert_eq!(end, size, "{name}: implicit tail padding");
-    }
-}
-
-/// The table above lists every field of every message struct in src/msg/mod.rs.
-#[test]
-fn table_covers_every_field_of_src_msg() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/msg/mod.rs");
-    let text = std::fs::read_to_string(&path).unwrap();
-    let mut parsed: BTreeMap<String, Vec<String>> = BTreeMap::new();
-    let mut current: Option<String> = None;
-    for line in text.lines() {
-        let l = line.trim();
-        if let Some(rest) = l.strip_prefix("pub struct ") {
-            let name = rest
-                .split(|c: char| !c.is_alphanumeric() && c != '_')
-                .next()
-                .unwrap();
-            current = Some(name.to_owned());
-            parsed.entry(name.to_owned()).or_default();
-            continue;
-        }
-        if l.starts_with('}') {
-            current = None;
-            continue;
-        }
-        if let (Some(s), Some(rest)) = (&current, l.strip_prefix("pub ")) {
-            if let Some((field, _)) = rest.split_once(':') {
-                parsed.get_mut(s).unwrap().push(field.trim().to_owned());
-            }
-        }
-    }
-    let t = table();
-    let listed: BTreeMap<String, Vec<String>> = t
-        .fields
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.iter().map(|s| s.to_string()).collect()))
-        .collect();
-    assert_eq!(
-        listed, parsed,
-        "tests/channel_layout.rs table vs src/msg/mod.rs"
-    );
-    assert_eq!(
-        t.structs.len(),
-        MsgKind::ALL.len() + 1,
-        "header + one struct per kind"
-    );
 }

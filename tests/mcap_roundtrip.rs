@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use railnav::io::mcap::{dump, info, DumpFormat, McapCompression, McapReader, McapRecorder};
-use railnav::io::raw::{self, msg_bytes, MsgSlots, RawMsg};
+use railnav::io::raw::{self, MsgSlots};
 use railnav::msg::*;
 
 /// Deterministic pseudo-random bytes (xorshift64*).
@@ -22,7 +22,7 @@ impl Rng {
 
 /// A message with every byte random (NaN payloads, denormals, anything),
 /// except a valid header layout/kind and an increasing seq / t.
-fn random_msg<T: RawMsg + Default>(rng: &mut Rng, seq: u64) -> T {
+fn random_msg<T: Message>(rng: &mut Rng, seq: u64) -> T {
     let mut x = T::default();
     let n = core::mem::size_of::<T>();
     // SAFETY: test only; T is plain data, any bit pattern is valid.
@@ -31,8 +31,7 @@ fn random_msg<T: RawMsg + Default>(rng: &mut Rng, seq: u64) -> T {
         let r = rng.next().to_le_bytes();
         c.copy_from_slice(&r[..c.len()]);
     }
-    // SAFETY: every message starts with a Header.
-    let h = unsafe { &mut *((&mut x as *mut T).cast::<Header>()) };
+    let h = x.header_mut();
     h.layout = LAYOUT_VERSION;
     h.kind = T::KIND as u16;
     h.seq = seq;
@@ -44,29 +43,23 @@ fn random_msg<T: RawMsg + Default>(rng: &mut Rng, seq: u64) -> T {
 fn all_kinds(per_kind: u64) -> Vec<(String, MsgKind, Vec<Vec<u8>>)> {
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let mut out = Vec::new();
-    macro_rules! gen {
-        ($name:literal, $t:ty) => {{
-            let msgs: Vec<Vec<u8>> = (0..per_kind)
-                .map(|s| {
-                    let m: $t = random_msg(&mut rng, s);
-                    msg_bytes(m.msg_ref()).to_vec()
+    let mut gen = |name: &str, kind: MsgKind| {
+        let msgs: Vec<Vec<u8>> = (0..per_kind)
+            .map(|s| {
+                railnav::with_msg_type!(kind, T => {
+                    let m: T = random_msg(&mut rng, s);
+                    m.bytes().to_vec()
                 })
-                .collect();
-            out.push(($name.to_string(), <$t as RawMsg>::KIND, msgs));
-        }};
+            })
+            .collect();
+        out.push((name.to_string(), kind, msgs));
+    };
+    // Every kind of the message list, on a channel named after its kind.
+    for kind in MsgKind::ALL {
+        gen(kind.name(), kind);
     }
-    gen!("imu", ImuSample);
-    gen!("gnss", GnssFix);
-    gen!("odo", OdoSample);
-    gen!("nav.ins", NavState);
-    gen!("filter.epoch", FilterEpoch);
-    gen!("filter.correction", Correction);
-    gen!("nav.smoothed", SmoothedState);
-    gen!("accuracy", AccuracyReport);
-    gen!("irregularity", IrregularityEvent);
-    gen!("health", Health);
     // A second channel of an already-used kind.
-    gen!("nav.filter", NavState);
+    gen("nav.filter", MsgKind::Nav);
     out
 }
 
@@ -114,7 +107,7 @@ fn every_kind_round_trips_bit_exactly() {
         while let Some(rec) = r.next_record().unwrap() {
             // Typed reinterpretation gives back the same bytes.
             let m = slots.decode(rec.channel.kind, rec.data).unwrap();
-            assert_eq!(msg_bytes(m), rec.data);
+            assert_eq!(m.bytes(), rec.data);
             let h = raw::peek_header(rec.data).unwrap();
             assert_eq!(rec.sequence, h.seq as u32);
             assert_eq!(rec.log_time_ns, railnav::io::mcap::log_time_ns(h.t_s).0);
@@ -150,19 +143,19 @@ fn typed_decode_equals_original_struct() {
     let b = rec
         .add_channel("filter.epoch", MsgKind::FilterEpoch)
         .unwrap();
-    rec.write(a, imu.msg_ref()).unwrap();
-    rec.write(b, fe.msg_ref()).unwrap();
+    rec.write(a, imu.as_msg_ref()).unwrap();
+    rec.write(b, fe.as_msg_ref()).unwrap();
     // Wrong kind on a channel is refused.
-    assert!(rec.write(a, fe.msg_ref()).is_err());
+    assert!(rec.write(a, fe.as_msg_ref()).is_err());
     rec.finish().unwrap();
     let mut r = McapReader::open(&path).unwrap();
     let x = r.next_record().unwrap().unwrap();
     let back: ImuSample = raw::decode(x.data).unwrap();
-    assert_eq!(msg_bytes(back.msg_ref()), msg_bytes(imu.msg_ref()));
+    assert_eq!(back.bytes(), imu.bytes());
     let y = r.next_record().unwrap().unwrap();
     assert!(raw::decode::<ImuSample>(y.data).is_err());
     let back: FilterEpoch = raw::decode(y.data).unwrap();
-    assert_eq!(msg_bytes(back.msg_ref()), msg_bytes(fe.msg_ref()));
+    assert_eq!(back.bytes(), fe.bytes());
     assert!(r.next_record().unwrap().is_none());
 }
 
@@ -261,7 +254,7 @@ fn wrong_payload_size_or_layout_is_rejected() {
     let schema = serde_json::to_vec(&raw::schema_json(MsgKind::Imu)).unwrap();
     let mut rng = Rng(5);
     let good: ImuSample = random_msg(&mut rng, 0);
-    let good = msg_bytes(good.msg_ref()).to_vec();
+    let good = good.bytes().to_vec();
     let mut old_layout = good.clone();
     old_layout[20..22].copy_from_slice(&(LAYOUT_VERSION + 1).to_le_bytes());
     for (name, payload, want) in [
@@ -322,13 +315,13 @@ fn dump_csv_and_json_show_exact_values() {
     };
     imu.dtheta_rad = [0.1, -1e-9, f64::NAN];
     imu.dt_s = 0.005;
-    rec.write(a, imu.msg_ref()).unwrap();
+    rec.write(a, imu.as_msg_ref()).unwrap();
     let mut hl = Health::default();
     hl.header.layout = LAYOUT_VERSION;
     hl.header.kind = MsgKind::Health as u16;
     hl.stage[..4].copy_from_slice(b"mech");
     hl.received[0] = 42;
-    rec.write(h, hl.msg_ref()).unwrap();
+    rec.write(h, hl.as_msg_ref()).unwrap();
     rec.finish().unwrap();
 
     let mut out = Vec::new();
@@ -397,10 +390,8 @@ fn record_longer_than_its_chunk_is_an_error() {
         log_time: 0,
         publish_time: 0,
     };
-    w.write_to_known_channel(&hdr, msg_bytes(m.msg_ref()))
-        .unwrap();
-    w.write_to_known_channel(&hdr, msg_bytes(m.msg_ref()))
-        .unwrap();
+    w.write_to_known_channel(&hdr, m.bytes()).unwrap();
+    w.write_to_known_channel(&hdr, m.bytes()).unwrap();
     w.finish().unwrap();
     drop(w);
     let mut b = std::fs::read(&p).unwrap();

@@ -356,14 +356,13 @@ impl Stage for McapReplay {
 mod tests {
     use super::*;
     use crate::io::mcap::{McapCompression, McapRecorder};
-    use crate::io::raw::msg_bytes;
     use crate::msg::*;
 
     #[derive(Default)]
     struct Collect(Vec<(usize, Vec<u8>)>);
     impl Output for Collect {
         fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
-            self.0.push((port, msg_bytes(msg).to_vec()));
+            self.0.push((port, msg.bytes().to_vec()));
         }
     }
 
@@ -383,21 +382,19 @@ mod tests {
                 sync: [i as u32 / 10, 0],
             };
             imu.dtheta_rad = [i as f64, -(i as f64), 1e-3];
-            rec.write(a, imu.msg_ref()).unwrap();
-            imu_bytes.push(msg_bytes(imu.msg_ref()).to_vec());
+            rec.write(a, imu.as_msg_ref()).unwrap();
+            imu_bytes.push(imu.bytes().to_vec());
             if i % 10 == 0 {
                 let mut g = GnssFix::default();
                 g.header.layout = LAYOUT_VERSION;
                 g.header.kind = MsgKind::Gnss as u16;
                 g.header.t_s = imu.header.t_s;
-                rec.write(b, g.msg_ref()).unwrap();
+                rec.write(b, g.as_msg_ref()).unwrap();
             }
         }
         rec.finish().unwrap();
         imu_bytes
     }
-
-    use crate::io::raw::RawMsg;
 
     #[test]
     fn fast_forward_skips_the_published_prefix_of_the_file() {

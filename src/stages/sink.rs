@@ -190,7 +190,7 @@ impl Stage for FileSink {
     ) -> anyhow::Result<()> {
         let w = &mut self.files[input];
         match self.format {
-            Format::Bin => w.write_all(crate::transport::msg_bytes(msg)),
+            Format::Bin => w.write_all(msg.bytes()),
             Format::Csv => write_csv(w, msg),
         }
         .map_err(|e| anyhow::anyhow!("{}: write failed: {e}", self.paths[input].display()))?;

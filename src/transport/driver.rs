@@ -253,7 +253,7 @@ impl Outputs<'_, '_> {
             let counters = &mut *self.counters;
             let msg = crate::with_msg_type!(kind, T => {
                 let v = T::default();
-                p.send(crate::transport::Message::as_msg_ref(&v), &mut |h| counters.stamp_eos(o, kind, h))?
+                p.send(crate::msg::Message::as_msg_ref(&v), &mut |h| counters.stamp_eos(o, kind, h))?
             });
             let expected = p.expected();
             if !self.counters.on_sent(o, msg, expected, true) {

@@ -17,7 +17,7 @@ use crossbeam::channel::{
 
 use super::counters::Counters;
 use super::driver::{self, Ending, HealthPort, InPort, LoopConfig, OutPort};
-use super::Message;
+use crate::msg::Message;
 use crate::msg::{Header, Health, MsgKind, MsgRef};
 use crate::pipeline::file::{Overflow, Pipeline};
 use crate::pipeline::summary::StageReport;

@@ -73,7 +73,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 
 use super::counters::Counters;
 use super::driver::{self, Ending, HealthPort, InPort, LoopConfig, OutPort};
-use super::Message;
+use crate::msg::Message;
 use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
 use crate::pipeline::file::{Overflow, Pipeline, HEALTH_CHANNEL};
 

@@ -16,10 +16,9 @@ use std::path::Path;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use railnav::io::raw::msg_bytes;
+use railnav::msg::Message;
 use railnav::pipeline::file::{Overflow, Pipeline, HEALTH_CHANNEL};
 use railnav::transport::shm::{create_node, open_channel, ChannelDesc, ShmChannel};
-use railnav::transport::Message;
 
 trait AnySub {
     /// Ok(Some(n)): n bytes copied; Ok(None): nothing pending.
@@ -39,7 +38,7 @@ impl<T: Message> AnySub for Sub<T> {
             Ok(None) => return Ok(None),
             Err(e) => anyhow::bail!("receive on `{}`: {e:?}", self.service),
         };
-        let b = msg_bytes(s.payload().as_msg_ref());
+        let b = s.payload().bytes();
         anyhow::ensure!(
             buf.len() >= b.len(),
             "buffer of {} bytes, message needs {}",
@@ -94,7 +93,7 @@ fn open(pipeline: &Path, channel: &str, direct: bool) -> anyhow::Result<RailnavS
     Ok(RailnavSub {
         inner,
         kind: desc.kind as u16,
-        size: railnav::io::raw::kind_size(desc.kind),
+        size: desc.kind.size(),
         _node: node,
         last_error: std::ffi::CString::default(),
     })

@@ -1,8 +1,8 @@
 """railnav channel messages as ctypes structures.
 
-Byte-for-byte mirror of src/msg/mod.rs and include/railnav_channels.h
-(checked by tests/test_layout.py against the C header, which
-tests/channel_layout.rs checks against Rust). Each message class has a
+Byte-for-byte mirror of src/msg/ and include/railnav_channels.h
+(tests/channel_layout.rs checks every kind of the Rust message list against
+both; tests/test_layout.py checks this module against the C header). Each message class has a
 ``type_name()`` staticmethod returning the Rust ``#[type_name]``, which is what
 iceoryx2 compares when a Python subscriber opens a railnav service.
 

@@ -24,10 +24,10 @@ use anyhow::{bail, Context as _, Result};
 use clap::Parser;
 
 use railnav::io::mcap::{McapCompression, McapRecorder};
+use railnav::msg::Message;
 use railnav::msg::{flags, MsgKind};
 use railnav::pipeline::file::{Overflow, Pipeline, HEALTH_CHANNEL};
 use railnav::transport::shm::{create_node, install_stop_signals, open_channel, ChannelDesc, STOP};
-use railnav::transport::Message;
 
 #[derive(Parser, Debug)]
 #[command(about = "Subscribe to a railnav channel (consumer tap) and print it")]

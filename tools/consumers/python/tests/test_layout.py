@@ -1,8 +1,8 @@
 """railnav_channels.py matches include/railnav_channels.h byte for byte.
 
 Compiles a small C program (cc) that prints sizeof/offsetof of every field
-named in the ctypes classes, and compares it with ctypes. The C header is in
-turn checked against Rust by tests/channel_layout.rs.
+named in the ctypes classes, and compares it with ctypes. Rust's message list
+drives the check of both against Rust (tests/channel_layout.rs).
 """
 
 import ctypes
@@ -22,19 +22,14 @@ import railnav_channels as rc  # noqa: E402
 
 HEADER = ROOT / "include" / "railnav_channels.h"
 
-C_NAMES = {
-    rc.Header: "railnav_header_t",
-    rc.ImuSample: "railnav_imu_sample_t",
-    rc.GnssFix: "railnav_gnss_fix_t",
-    rc.OdoSample: "railnav_odo_sample_t",
-    rc.NavState: "railnav_nav_state_t",
-    rc.FilterEpoch: "railnav_filter_epoch_t",
-    rc.Correction: "railnav_correction_t",
-    rc.SmoothedState: "railnav_smoothed_state_t",
-    rc.AccuracyReport: "railnav_accuracy_report_t",
-    rc.IrregularityEvent: "railnav_irregularity_event_t",
-    rc.Health: "railnav_health_t",
-}
+
+def c_name(cls):
+    """C typedef of a ctypes class: ``ImuSample`` -> ``railnav_imu_sample_t``."""
+    return "railnav_" + re.sub(r"(?<!^)(?=[A-Z])", "_", cls.__name__).lower() + "_t"
+
+
+#: The header and every message class of the module (BY_KIND), by C name.
+C_NAMES = {cls: c_name(cls) for cls in [rc.Header, *rc.BY_KIND.values()]}
 
 
 def python_facts():

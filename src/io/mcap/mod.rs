@@ -1,0 +1,59 @@
+//! MCAP audit recordings of railnav channels, and their reader.
+//!
+//! File layout (profile `railnav`):
+//! - one MCAP **schema** per message kind: name = the iceoryx2 type name
+//!   (`railnav.ImuSample.v1`), encoding [`RAW_ENCODING`](super::raw::RAW_ENCODING) (`railnav-raw-v1`),
+//!   data = a JSON document with the size, layout version and the field list
+//!   (name, scalar type, byte offset, shape) of the raw little-endian repr(C)
+//!   struct ([`super::raw::schema_json`]);
+//! - one MCAP **channel** per railnav channel: topic = the channel name
+//!   (`nav.filter`), message encoding `railnav-raw-v1`, metadata
+//!   `railnav.kind`, `railnav.type_name`, `railnav.layout_version`;
+//! - one MCAP **message** per railnav message: data = the exact bytes of the
+//!   struct, `log_time` = header `t_s` in ns (saturated to [0, u64::MAX];
+//!   clamped ones are counted), `publish_time` = wall clock (ns since the Unix
+//!   epoch) when recorded, `sequence` = low 32 bits of header `seq` (the full
+//!   64-bit `seq` is inside the bytes).
+//!
+//! The reader streams the file (constant memory), validates chunk and
+//! data-section CRCs, and every error names the file and the record number.
+//!
+//! Submodules: [`writer`] (the recorder), [`reader`] (the streaming reader and
+//! the summary reader) and [`dump`] (`railnav mcap info` / `dump`).
+
+pub mod dump;
+pub mod reader;
+pub mod writer;
+
+pub use dump::{dump, info, ChannelStats, DumpFormat, FileInfo};
+pub use reader::{summary_channels, ChannelInfo, McapReader, RawRecord};
+pub use writer::{log_time_ns, McapRecorder, RecChannel, RecordSummary};
+
+/// MCAP profile written by railnav.
+pub const PROFILE: &str = "railnav";
+
+/// Name of the metadata record that tells which channels ended with
+/// END_OF_STREAM before the recording was finished (`channel -> "yes"|"no"`).
+pub const EOS_METADATA: &str = "railnav.end_of_stream";
+
+/// Compression of MCAP chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum McapCompression {
+    /// zstd (default): ~3-10x smaller for navigation data.
+    #[default]
+    Zstd,
+    Lz4,
+    /// Uncompressed chunks: readable by the plain C reader in tools/consumers/c.
+    None,
+}
+
+impl McapCompression {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "zstd" => Some(Self::Zstd),
+            "lz4" => Some(Self::Lz4),
+            "none" => Some(Self::None),
+            _ => None,
+        }
+    }
+}

@@ -1,0 +1,256 @@
+//! The MCAP recorder: one schema per kind, one channel per railnav channel,
+//! one message per railnav message (layout in [`super`]).
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context as _, Result};
+use mcap::records::MessageHeader;
+
+use super::{McapCompression, EOS_METADATA, PROFILE};
+use crate::io::raw::{self, RAW_ENCODING};
+use crate::msg::{MsgKind, MsgRef, LAYOUT_VERSION};
+
+/// Index of a channel added to a [`McapRecorder`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RecChannel(usize);
+
+/// Counts of a finished recording.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecordSummary {
+    pub path: PathBuf,
+    /// (channel, kind, messages written)
+    pub channels: Vec<(String, MsgKind, u64)>,
+    pub messages: u64,
+    /// Messages whose `t_s` was negative, NaN or too large for a u64 of ns
+    /// (recorded with a clamped `log_time`; the bytes keep the true value).
+    pub clamped_log_times: u64,
+}
+
+/// Records messages of any kind to one MCAP file.
+pub struct McapRecorder {
+    path: PathBuf,
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    /// MCAP schema id of each kind added so far.
+    schema_ids: HashMap<MsgKind, u16>,
+    channels: Vec<(String, MsgKind, u16, u64)>,
+    ended: Vec<bool>,
+    messages: u64,
+    clamped: u64,
+}
+
+/// `t_s` in ns, saturated to u64; `None` when it had to be clamped.
+pub fn log_time_ns(t_s: f64) -> (u64, bool) {
+    let ns = t_s * 1e9;
+    if ns.is_nan() || ns < 0.0 {
+        (0, true)
+    } else if ns >= u64::MAX as f64 {
+        (u64::MAX, true)
+    } else {
+        (ns.round() as u64, false)
+    }
+}
+
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+impl McapRecorder {
+    /// Creates (truncates) `path`.
+    pub fn create(path: &Path, compression: McapCompression) -> Result<Self> {
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating directory {}", dir.display()))?;
+            }
+        }
+        let file =
+            File::create(path).with_context(|| format!("creating MCAP file {}", path.display()))?;
+        let opts = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .library(format!("railnav {}", env!("CARGO_PKG_VERSION")))
+            .compression(match compression {
+                McapCompression::Zstd => Some(mcap::Compression::Zstd),
+                McapCompression::Lz4 => Some(mcap::Compression::Lz4),
+                McapCompression::None => None,
+            });
+        let mut writer = opts
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .with_context(|| format!("starting MCAP file {}", path.display()))?;
+        let mut meta = BTreeMap::new();
+        meta.insert("railnav_version".into(), env!("CARGO_PKG_VERSION").into());
+        meta.insert("layout_version".into(), LAYOUT_VERSION.to_string());
+        meta.insert("encoding".into(), RAW_ENCODING.into());
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "railnav".into(),
+                metadata: meta,
+            })
+            .with_context(|| format!("writing MCAP metadata to {}", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            writer: Some(writer),
+            schema_ids: HashMap::new(),
+            channels: Vec::new(),
+            ended: Vec::new(),
+            messages: 0,
+            clamped: 0,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
+        let path = self.path.display().to_string();
+        self.writer
+            .as_mut()
+            .ok_or_else(|| anyhow!("MCAP file {path} is already finished"))
+    }
+
+    /// Declares railnav channel `name` of `kind`. Names must be unique.
+    pub fn add_channel(&mut self, name: &str, kind: MsgKind) -> Result<RecChannel> {
+        if self.channels.iter().any(|c| c.0 == name) {
+            bail!(
+                "MCAP file {}: channel `{name}` added twice",
+                self.path.display()
+            );
+        }
+        let path = self.path.display().to_string();
+        if !self.schema_ids.contains_key(&kind) {
+            let data = serde_json::to_vec(&raw::schema_json(kind))?;
+            let id = self
+                .writer()?
+                .add_schema(kind.type_name(), RAW_ENCODING, &data)
+                .with_context(|| format!("MCAP file {path}: adding schema for {}", kind.name()))?;
+            self.schema_ids.insert(kind, id);
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("railnav.kind".into(), kind.name().into());
+        meta.insert("railnav.type_name".into(), kind.type_name().into());
+        meta.insert("railnav.layout_version".into(), LAYOUT_VERSION.to_string());
+        let schema = self.schema_ids[&kind];
+        let id = self
+            .writer()?
+            .add_channel(schema, name, RAW_ENCODING, &meta)
+            .with_context(|| format!("MCAP file {path}: adding channel {name}"))?;
+        self.channels.push((name.to_string(), kind, id, 0));
+        self.ended.push(false);
+        Ok(RecChannel(self.channels.len() - 1))
+    }
+
+    /// Writes one message on `ch`. Its kind must be the channel's kind.
+    pub fn write(&mut self, ch: RecChannel, msg: MsgRef<'_>) -> Result<()> {
+        let (name, kind, id, _) = self
+            .channels
+            .get(ch.0)
+            .ok_or_else(|| anyhow!("MCAP file {}: no channel #{}", self.path.display(), ch.0))?;
+        if msg.kind() != *kind {
+            bail!(
+                "MCAP file {}: a `{}` message on channel {name} of kind `{}`",
+                self.path.display(),
+                msg.kind().name(),
+                kind.name()
+            );
+        }
+        let id = *id;
+        let h = msg.header();
+        let (log_time, clamped) = log_time_ns(h.t_s);
+        let header = MessageHeader {
+            channel_id: id,
+            sequence: h.seq as u32,
+            log_time,
+            publish_time: wall_ns(),
+        };
+        let path = self.path.display().to_string();
+        self.writer()?
+            .write_to_known_channel(&header, msg.bytes())
+            .with_context(|| format!("writing MCAP file {path}"))?;
+        self.clamped += clamped as u64;
+        self.messages += 1;
+        self.channels[ch.0].3 += 1;
+        Ok(())
+    }
+
+    /// Notes that `ch` delivered its END_OF_STREAM (an EOS message carries
+    /// no data and is not recorded as a message): written at [`Self::finish`]
+    /// as the metadata record [`EOS_METADATA`], `channel -> "yes" | "no"`.
+    pub fn mark_end_of_stream(&mut self, ch: RecChannel) {
+        if let Some(e) = self.ended.get_mut(ch.0) {
+            *e = true;
+        }
+    }
+
+    /// Writes the end-of-stream metadata and the summary, and closes the file.
+    pub fn finish(&mut self) -> Result<RecordSummary> {
+        if self.writer.is_some() {
+            let meta: BTreeMap<String, String> = self
+                .channels
+                .iter()
+                .zip(&self.ended)
+                .map(|(c, e)| (c.0.clone(), if *e { "yes" } else { "no" }.to_string()))
+                .collect();
+            let path = self.path.display().to_string();
+            self.writer()?
+                .write_metadata(&mcap::records::Metadata {
+                    name: EOS_METADATA.into(),
+                    metadata: meta,
+                })
+                .with_context(|| format!("writing MCAP metadata to {path}"))?;
+        }
+        if let Some(mut w) = self.writer.take() {
+            w.finish()
+                .with_context(|| format!("finishing MCAP file {}", self.path.display()))?;
+            let mut inner = w.into_inner();
+            std::io::Write::flush(&mut inner)
+                .with_context(|| format!("flushing MCAP file {}", self.path.display()))?;
+        }
+        Ok(RecordSummary {
+            path: self.path.clone(),
+            channels: self
+                .channels
+                .iter()
+                .map(|(n, k, _, c)| (n.clone(), *k, *c))
+                .collect(),
+            messages: self.messages,
+            clamped_log_times: self.clamped,
+        })
+    }
+}
+
+impl Drop for McapRecorder {
+    fn drop(&mut self) {
+        if self.writer.is_some() {
+            if let Err(e) = self.finish() {
+                tracing::error!("{e:#}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_time_saturates_and_counts() {
+        assert_eq!(log_time_ns(1.5), (1_500_000_000, false));
+        assert_eq!(log_time_ns(-1.0), (0, true));
+        assert_eq!(log_time_ns(f64::NAN), (0, true));
+        assert_eq!(log_time_ns(1e30), (u64::MAX, true));
+        // A GNSS time of 2026 (~1.45e9 s) fits in ns; f64 resolves it to
+        // ~0.24 us there, so log_time is exact to that resolution.
+        let (ns, c) = log_time_ns(1.45e9 + 0.005);
+        assert!(!c);
+        assert!(
+            (ns as i128 - 1_450_000_000_005_000_000i128).abs() < 300,
+            "{ns}"
+        );
+    }
+}
