@@ -53,6 +53,7 @@ pub struct ReportArgs {
     /// Design geometry CSV (chainage_m + lat_deg,lon_deg,h_m | curv_h_1pm,curv_v_1pm | v10_h_m,v10_v_m).
     #[arg(long)]
     pub design: Option<PathBuf>,
+    /// Output folder for report.json, the CSV tables and the PNG plots (created if missing).
     #[arg(long)]
     pub out: PathBuf,
     /// Lever arm IMU → rail contact point, body front-right-down, m: "x,y,z".
@@ -61,8 +62,11 @@ pub struct ReportArgs {
     /// Distance scales, m (multiples of the 0.625 m grid).
     #[arg(long, default_value = "0.625,1.25,2.5,5,10")]
     pub scales: String,
+    /// Pass limit on σ1(L) at --limit-scale-m, lateral and vertical, mm (paper: 0.67 mm at 5 m).
     #[arg(long, default_value_t = 0.67)]
     pub sigma1_limit_mm: f64,
+    /// Pass limit on the Allan deviation over distance at --limit-scale-m, lateral and
+    /// vertical, mm (paper: 0.16 mm at 5 m).
     #[arg(long, default_value_t = 0.16)]
     pub adev_limit_mm: f64,
     /// Scale at which the thresholds apply, m.

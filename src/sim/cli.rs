@@ -18,8 +18,9 @@ pub struct SimArgs {
     /// RNG seed: same seed, same bytes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Output directory.
-    #[arg(long)]
+    /// Output directory for the survey (KF-GINS files, truth, config.yaml); required
+    /// unless --list.
+    #[arg(long, required_unless_present = "list")]
     pub out: Option<PathBuf>,
     /// Switch every sensor error off (IMU, GNSS, odometer).
     #[arg(long)]
