@@ -37,7 +37,10 @@ fn files_read_by_railnav_and_selfcheck_through_files() {
     assert_eq!(cfg.filter.ant_lever_m, sc.mount.gnss_lever_m);
     assert_eq!(cfg.filter.wheel_lever_m, sc.mount.wheel_lever_m);
     for i in 0..3 {
-        assert!((cfg.filter.install_angle_rad[i] - sc.mount.mount_rpy_deg[i].to_radians()).abs() < 1e-12);
+        assert!(
+            (cfg.filter.install_angle_rad[i] - sc.mount.mount_rpy_deg[i].to_radians()).abs()
+                < 1e-12
+        );
     }
     assert!(cfg.odo_path.is_some());
     assert_eq!(

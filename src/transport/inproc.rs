@@ -19,8 +19,8 @@ use super::counters::Counters;
 use super::driver::{self, Ending, HealthPort, InPort, LoopConfig, OutPort};
 use crate::msg::Message;
 use crate::msg::{Header, Health, MsgKind, MsgRef};
-use crate::pipeline::model::{Overflow, Pipeline};
 use crate::pipeline::model::StageReport;
+use crate::pipeline::model::{Overflow, Pipeline};
 use crate::stages::api::Role;
 
 struct Consumer<T> {

@@ -98,13 +98,27 @@ impl Supervisor<'_> {
     /// Watch the running stages until all are done; the reason of a failure.
     fn supervise(&mut self, order: &[usize], stop: &AtomicBool) -> anyhow::Result<Option<String>> {
         let mut stopping = Stopping::default();
+        let progress = super::display::RunProgress::new(&self.p.name);
+        let outcome = self.supervise_loop(order, stop, &mut stopping, &progress);
+        progress.finish();
+        outcome
+    }
+
+    fn supervise_loop(
+        &mut self,
+        order: &[usize],
+        stop: &AtomicBool,
+        stopping: &mut Stopping,
+        progress: &super::display::RunProgress,
+    ) -> anyhow::Result<Option<String>> {
         loop {
             std::thread::sleep(Duration::from_millis(10));
             self.drain_health();
+            progress.update(self);
             if stop.load(Ordering::Relaxed) && stopping.since.is_none() {
-                self.begin_stop(&mut stopping);
+                self.begin_stop(stopping);
             }
-            if self.escalate_stop(&mut stopping, order) {
+            if self.escalate_stop(stopping, order) {
                 return Ok(None);
             }
             if let Some(r) = self.reap(stopping.since.is_some()) {

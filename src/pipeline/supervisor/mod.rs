@@ -14,6 +14,7 @@
 //!   exit 0;
 //! - at the end prints a per-stage summary and writes `<out>/summary.json`.
 
+mod display;
 mod health;
 mod lifecycle;
 mod progress;
