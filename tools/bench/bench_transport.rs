@@ -60,20 +60,22 @@ struct Cli {
     /// Run every stage process under SCHED_FIFO with this priority (1..=99).
     #[arg(long)]
     fifo: Option<i32>,
-    /// Spin tunings to compare (comma separated): `default` (this build's
-    /// `SpinTuning::DEFAULT`) and/or `session3` (main 1d606ae's behaviour:
-    /// one slow yield gives the window up and pauses the spin, predictions
-    /// anchored at the last detected arrival), or a custom
-    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold];
-    /// `session4` is main ac03ba3's default. Each may carry +/- modifiers
-    /// (`envelope`, `margin`, `guest`, `yield20`: `default-envelope`) and
-    /// `@LEAD_US` (its own `spin_lead_us`: `session4@250,default@100`).
+    /// Spin tunings to compare (comma separated): `default` (alias
+    /// `early_edge`: `SpinTuning::DEFAULT`), `mean_lock`
+    /// (`SpinTuning::MEAN_LOCK`: the phase locked on the mean of the
+    /// arrivals), `last_arrival` (`SpinTuning::LAST_ARRIVAL`: one slow yield
+    /// gives the window up and pauses the spin, predictions anchored at the
+    /// last detected arrival), or a custom
+    /// SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold].
+    /// Each may carry +/- modifiers (`envelope`, `margin`, `guest`,
+    /// `yield20`: `default-envelope`) and `@LEAD_US` (its own
+    /// `spin_lead_us`: `mean_lock@250,default@100`).
     #[arg(long, default_value = "default")]
     tuning: String,
     /// How the paced source waits for each sample's due time: `abs`
     /// (clock_nanosleep to the absolute deadline, timer slack 1 µs) or
     /// `sleep` (std::thread::sleep for the remaining time, default timer
-    /// slack: the session-3 bench). The stamp is taken after the wait
+    /// slack). The stamp is taken after the wait
     /// either way; this only changes how regular the arrivals are.
     #[arg(long, default_value = "abs")]
     sender: String,
@@ -321,7 +323,7 @@ const SENDER_ENV: &str = "RAILNAV_BENCH_SENDER";
 
 /// A tuning name with optional `+FLAG` / `-FLAG` modifiers (FLAG one of
 /// `envelope`, `margin`, `guest`, `yield20`), e.g. `default-envelope` or
-/// `session4+margin`.
+/// `mean_lock+margin`.
 fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuning> {
     let cut = name.find(['+', '-']).unwrap_or(name.len());
     let mut t = tuning_base(&name[..cut])?;
@@ -353,15 +355,15 @@ fn tuning_named(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuni
 fn tuning_base(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTuning> {
     use railnav::transport::spin::SpinTuning;
     match name {
-        "default" => Ok(SpinTuning::DEFAULT),
-        "session4" => Ok(SpinTuning::SESSION4),
-        "session3" => Ok(SpinTuning::SESSION3),
+        "default" | "early_edge" => Ok(SpinTuning::DEFAULT),
+        "mean_lock" => Ok(SpinTuning::MEAN_LOCK),
+        "last_arrival" => Ok(SpinTuning::LAST_ARRIVAL),
         x => {
             // custom: slow_yield_us:slow_per_window:windows_to_pause:phase_gain
             let f: Vec<&str> = x.split(':').collect();
             let bad = || {
                 anyhow::anyhow!(
-                    "--tuning: expected `default`, `session4`, `session3` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold] (e.g. 50:2:2:1.0:nohold; session-4 rules otherwise), each optionally with +/-envelope, margin, guest, yield20, got `{x}`"
+                    "--tuning: expected `default` (`early_edge`), `mean_lock`, `last_arrival` or SLOW_YIELD_US:SLOW_PER_WINDOW:WINDOWS_TO_PAUSE:PHASE_GAIN[:hold|nohold] (e.g. 50:2:2:1.0:nohold; the mean lock's rules otherwise), each optionally with +/-envelope, margin, guest, yield20, got `{x}`"
                 )
             };
             if f.len() != 4 && f.len() != 5 {
@@ -377,7 +379,7 @@ fn tuning_base(name: &str) -> anyhow::Result<railnav::transport::spin::SpinTunin
                     Some(&"nohold") => false,
                     Some(_) => return Err(bad()),
                 },
-                ..SpinTuning::SESSION4
+                ..SpinTuning::MEAN_LOCK
             };
             anyhow::ensure!(
                 t.slow_per_window >= 1
