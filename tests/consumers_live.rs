@@ -317,12 +317,14 @@ inputs = {{ imu = "imu" }}
     assert!(e.contains("missing.mcap") && e.contains("file"), "{e}");
 }
 
-/// The start-up race (issue 2): a fast `mcap_replay` publishes its whole file
-/// while the recorder, already subscribed (and counted), has not yet been
-/// scheduled to attach its side of the connection. The test knob
-/// `RAILNAV_TEST_STAGE_DELAY_MS` holds the recorder for 3 s after READY.
-/// - Without the ready handshake (`RAILNAV_TEST_NO_READY_HANDSHAKE`, the old
-///   start) the replay's samples and its END_OF_STREAM are lost; the
+/// The start-up race: a fast `mcap_replay` publishes its whole file while
+/// the recorder, already subscribed (and counted), has not yet been
+/// scheduled to attach its side of the connection. An injected fault
+/// (`fault = { start_delay_ms = 3000 }`) holds the recorder for 3 s after
+/// READY.
+/// - Without the ready handshake (the replay's `fault = {
+///   skip_ready_handshake = true }`: it waits only for the subscriber
+///   count) the replay's samples and its END_OF_STREAM are lost; the
 ///   supervisor must report the stalled recorder and fail within
 ///   `stall_timeout_ms`, not wait forever.
 /// - With the handshake the replay holds its first send until the recorder
@@ -334,7 +336,7 @@ fn a_late_recorder_misses_nothing_of_a_fast_replay() {
     let p = pipeline(dir.path(), &name);
     let out1 = dir.path().join("out1");
     run(&p, &out1);
-    let replay = |tag: &str| {
+    let replay = |tag: &str, replay_fault: &str| {
         let f = dir.path().join(format!("replay-{tag}.toml"));
         std::fs::write(
             &f,
@@ -353,24 +355,24 @@ kind = "mcap_replay"
 file = "out1/rec.mcap"
 pace = "fast"
 outputs = {{ imu = "imu" }}
+{replay_fault}
 
 [stages.rec2]
 kind = "recorder"
 inputs = {{ imu = "imu" }}
+fault = {{ start_delay_ms = 3000 }}
 "#
             ),
         )
         .unwrap();
         f
     };
-    let delay = ("RAILNAV_TEST_STAGE_DELAY_MS", "rec2:3000");
-
     // the old start: reproduces the loss, and the supervisor ends the run
     let t0 = std::time::Instant::now();
     let (ok, log) = run_env(
-        &replay("a"),
+        &replay("a", "fault = { skip_ready_handshake = true }"),
         &dir.path().join("out-a"),
-        &[delay, ("RAILNAV_TEST_NO_READY_HANDSHAKE", "1")],
+        &[],
     );
     let took = t0.elapsed();
     assert!(!ok, "the race must reproduce without the handshake:\n{log}");
@@ -382,7 +384,7 @@ inputs = {{ imu = "imu" }}
 
     // with the ready handshake: nothing lost
     let out2 = dir.path().join("out-b");
-    let (ok, log) = run_env(&replay("b"), &out2, &[delay]);
+    let (ok, log) = run_env(&replay("b", ""), &out2, &[]);
     assert!(ok, "{log}");
     let read = |p: &Path| -> Vec<Vec<u8>> {
         let mut r = McapReader::open(p).unwrap();

@@ -1,4 +1,4 @@
-//! Promises (issue 2, item 4): a replay pipeline ends by itself when its
+//! Promises: a replay pipeline ends by itself when its
 //! inputs end (END_OF_STREAM travels stage to stage), for both transports;
 //! and on SIGINT/SIGTERM the supervisor stops the sources first, lets
 //! END_OF_STREAM drain every stage downstream (nothing in flight is lost),
@@ -148,7 +148,7 @@ fn a_second_run_of_the_same_pipeline_is_refused() {
     assert!(show(&o).contains("is already running"), "{}", show(&o));
 }
 
-/// `railnav run` with extra environment (test knobs), in the background.
+/// `railnav run` with extra environment, in the background.
 fn spawn_env(
     file: &std::path::Path,
     out: &std::path::Path,
@@ -207,28 +207,31 @@ fn sigterm_during_start_exits_zero() {
 }
 
 /// SIGTERM while a stage waits for an END_OF_STREAM that was lost (here: the
-/// start-up race reproduced with the test knobs, the old start without the
-/// ready handshake): the supervisor does not sit out its 15 s drain timeout;
+/// start-up race reproduced with injected faults: `mid` starts 1.5 s late and
+/// `src` publishes without the ready handshake): the supervisor does not sit out its 15 s drain timeout;
 /// it sees that the stage's upstream finished and that it makes no progress,
 /// stops it at once (it drains and ends), and exits 0.
 #[test]
 fn sigterm_with_a_lost_end_of_stream_drains_without_the_drain_timeout() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("p.toml");
-    let text = pipeline(&unique("siglost"), "shm", 3000, 0.0).replace(
-        "transport = \"shm\"",
-        "transport = \"shm\"\nstall_timeout_ms = 600000",
-    );
+    let text = pipeline(&unique("siglost"), "shm", 3000, 0.0)
+        .replace(
+            "transport = \"shm\"",
+            "transport = \"shm\"\nstall_timeout_ms = 600000",
+        )
+        .replace(
+            "rate_hz = 0.0\n",
+            "rate_hz = 0.0\nfault = { skip_ready_handshake = true }\n",
+        )
+        .replace(
+            "outputs = { out = \"nav\" }\n",
+            "outputs = { out = \"nav\" }\nfault = { start_delay_ms = 1500 }\n",
+        );
+    assert_eq!(text.matches("fault = ").count(), 2, "{text}");
     std::fs::write(&file, text).unwrap();
     let out = dir.path().join("out");
-    let mut child = spawn_env(
-        &file,
-        &out,
-        &[
-            ("RAILNAV_TEST_STAGE_DELAY_MS", "mid:1500"),
-            ("RAILNAV_TEST_NO_READY_HANDSHAKE", "1"),
-        ],
-    );
+    let mut child = spawn_env(&file, &out, &[]);
     // until the source has finished (and its END_OF_STREAM is lost)
     let t0 = Instant::now();
     loop {

@@ -41,6 +41,7 @@ use std::path::{Path, PathBuf};
 
 use crate::msg::MsgKind;
 use crate::stages::api::{PortInfo, PortSpec, Role, SettingError, StageContext, StageSpec};
+use crate::transport::fault::StartFault;
 
 /// Name of the channel every stage publishes its `Health` on.
 pub const HEALTH_CHANNEL: &str = "health";
@@ -100,6 +101,8 @@ pub struct StageInst {
     pub spec: StageSpec,
     pub role: Role,
     pub settings: toml::Table,
+    /// Injected start-up faults (`fault = { .. }`; none by default).
+    pub fault: StartFault,
     pub inputs: Vec<PortInfo>,
     pub outputs: Vec<PortInfo>,
     pub line: usize,
@@ -561,6 +564,14 @@ impl Pipeline {
                     settings.remove("inputs");
                     settings.remove("outputs");
                     settings.remove("feedback");
+                    let fault = match settings.remove(StartFault::KEY) {
+                        None => StartFault::default(),
+                        Some(v) => StartFault::from_toml(&v).unwrap_or_else(|m| {
+                            let line = key_line(&c, st, StartFault::KEY);
+                            c.err(line, format!("{skey}.{}", StartFault::KEY), m);
+                            StartFault::default()
+                        }),
+                    };
                     for (k, _) in st.iter() {
                         lines.insert(format!("{skey}.{k}"), key_line(&c, st, k));
                     }
@@ -734,6 +745,7 @@ impl Pipeline {
                         spec,
                         role: spec.role,
                         settings,
+                        fault,
                         inputs: ins.into_iter().map(|x| x.0).collect(),
                         outputs: outs.into_iter().map(|x| x.0).collect(),
                         line: sl,

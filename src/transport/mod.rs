@@ -3,6 +3,7 @@
 
 pub mod counters;
 pub mod driver;
+pub mod fault;
 pub mod inproc;
 pub mod shm;
 pub mod spin;

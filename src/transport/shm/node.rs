@@ -1,0 +1,102 @@
+//! iceoryx2 nodes: creation with railnav's iceoryx2 configuration, listing,
+//! and the cleanup of nodes left behind by killed stages.
+
+use iceoryx2::prelude::*;
+
+/// Node name of a stage (or `supervisor`) of a pipeline.
+pub fn node_name(pipeline: &str, who: &str) -> String {
+    format!("railnav.{pipeline}.{who}")
+}
+
+/// Quiet iceoryx2's own logger (warnings and errors only; `IOX2_LOG_LEVEL` overrides).
+pub fn quiet_iceoryx2_log() {
+    set_log_level_from_env_or(LogLevel::Warn);
+}
+
+/// railnav's iceoryx2 configuration: `config/iceoryx2.toml` of the
+/// repository, compiled in. Every node railnav creates and every node listing
+/// uses it, so a stage behaves the same whatever the working directory, and
+/// iceoryx2 never searches for a config file (nor warns that it found none).
+/// Third-party consumers load the same file themselves (config/railnav.service
+/// installs it as /etc/iceoryx2/iceoryx2.toml).
+pub fn iceoryx2_config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        toml::from_str(include_str!("../../../config/iceoryx2.toml"))
+            .expect("config/iceoryx2.toml is a valid iceoryx2 configuration (tested)")
+    })
+}
+
+/// A node of railnav's iceoryx2 configuration ([`iceoryx2_config`]).
+pub fn create_node(name: &str) -> anyhow::Result<Node<ipc::Service>> {
+    quiet_iceoryx2_log();
+    let nn: NodeName = name
+        .try_into()
+        .map_err(|e| anyhow::anyhow!("invalid node name `{name}`: {e:?}"))?;
+    NodeBuilder::new()
+        .config(iceoryx2_config())
+        .name(&nn)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create iceoryx2 node `{name}`: {e:?}"))
+}
+
+/// Remove the resources of every dead iceoryx2 node (kill -9 leaves them).
+/// Returns (removed, failed).
+pub fn cleanup_dead_nodes() -> (usize, usize) {
+    let mut removed = 0;
+    let mut failed = 0;
+    let r = Node::<ipc::Service>::list(iceoryx2_config(), |state| {
+        if let NodeState::<ipc::Service>::Dead(view) = state {
+            match view.try_remove_stale_resources() {
+                Ok(()) => removed += 1,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "cannot remove the resources of a dead iceoryx2 node");
+                    failed += 1;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(e) = r {
+        tracing::warn!(error = ?e, "cannot list iceoryx2 nodes");
+    }
+    (removed, failed)
+}
+
+/// Process ids of alive iceoryx2 nodes whose name starts with `prefix`
+/// (e.g. `railnav.<pipeline>.`): detects a pipeline that is already running.
+pub fn alive_nodes_with_prefix(prefix: &str) -> Vec<(String, u32)> {
+    use iceoryx2::node::NodeView;
+    let mut v = Vec::new();
+    let _ = Node::<ipc::Service>::list(iceoryx2_config(), |state| {
+        if let NodeState::<ipc::Service>::Alive(view) = &state {
+            if let Some(d) = view.details() {
+                let name = d.name().as_str().to_string();
+                if name.starts_with(prefix) {
+                    v.push((name, d.process_id().value() as u32));
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_compiled_in_config_is_the_repository_file_over_the_defaults() {
+        let c = iceoryx2_config();
+        assert_eq!(c.global.prefix.to_string(), "iox2_");
+        assert!(c.global.node.cleanup_dead_nodes_on_creation);
+        assert!(c.global.node.cleanup_dead_nodes_on_destruction);
+        assert!(c.global.service.cleanup_dead_nodes_on_open);
+        // unlisted keys keep iceoryx2's defaults
+        let d = Config::default();
+        assert_eq!(c.defaults, d.defaults);
+        assert_eq!(c.global.root_path(), d.global.root_path());
+    }
+}
