@@ -1,8 +1,9 @@
-//! Promise (issue 2, tests): the demo pipeline — ingest → timesync → mech ⇄
+//! Promise: the demo pipeline — ingest → timesync → mech ⇄
 //! filter → smoother → monitor → output, on the embedded sample survey — runs
 //! every stage as its own OS process over iceoryx2, and every message reaches
 //! the end: zero loss, zero gaps, zero undelivered sends, and the message
-//! counts of every hop add up to what the data files hold.
+//! counts of every hop add up to what the data files hold. And what a user
+//! sees of a run is short and clean wherever it is started.
 
 mod common;
 use common::*;
@@ -109,4 +110,58 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
         sync_gnss + 1 >= n_gnss && sync_gnss <= n_gnss,
         "sync_gnss {sync_gnss} of {n_gnss}"
     );
+}
+
+/// Run from a directory outside the repository (no config/iceoryx2.toml
+/// there) with stderr into a pipe: iceoryx2 does not warn about a missing
+/// config file (railnav's is compiled in), no ANSI colour codes reach the
+/// pipe, and each stage ends with one short INFO line.
+#[test]
+fn a_run_outside_the_repository_logs_one_short_clean_line_per_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.toml");
+    let text = format!(
+        r#"[pipeline]
+name = "{}"
+transport = "shm"
+
+[stages.src]
+kind = "pattern_source"
+outputs = {{ imu = "imu" }}
+count = 2000
+rate_hz = 0.0
+
+[stages.sink]
+kind = "stats_sink"
+inputs = {{ imu = "imu" }}
+"#,
+        unique("outside")
+    );
+    std::fs::write(&file, text).unwrap();
+    let o = std::process::Command::new(railnav())
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .current_dir(dir.path())
+        .env("RUST_LOG", "info")
+        .env_remove("IOX2_LOG_LEVEL")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", show(&o));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("No config file was loaded"), "{stderr}");
+    assert!(!stderr.contains('\x1b'), "ANSI codes in a pipe: {stderr}");
+    let finished: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("stage finished"))
+        .collect();
+    assert_eq!(finished.len(), 2, "{stderr}");
+    for l in finished {
+        assert!(l.len() < 240, "{} characters: {l}", l.len());
+        for field in ["msgs_in=", "msgs_out=", "gaps=", "undelivered=", "wall_s="] {
+            assert!(l.contains(field), "{field} in {l}");
+        }
+        assert!(!l.contains("spin_"), "{l}");
+    }
 }

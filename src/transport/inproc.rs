@@ -152,6 +152,19 @@ impl HealthPort for CollectHealth {
 type InBox = Box<dyn InPort + Send>;
 type OutBox = Box<dyn OutPort + Send>;
 
+/// The ports of every stage, by stage and port index (None: unconnected).
+struct Wiring {
+    ins: Vec<Vec<Option<InBox>>>,
+    outs: Vec<Vec<Option<OutBox>>>,
+}
+
+/// The stop flags of a pipeline run: the sources' (a stop request), and
+/// everyone's (the drain timeout, a failed stage).
+struct Stops {
+    sources: Arc<AtomicBool>,
+    all: Arc<AtomicBool>,
+}
+
 /// Run the whole pipeline as threads. `stop` (e.g. set by a signal) stops the
 /// sources first; the others drain through END_OF_STREAM, and are stopped
 /// after `drain_timeout` if they do not.
@@ -162,29 +175,58 @@ pub fn run_pipeline(
     drain_timeout: Duration,
 ) -> anyhow::Result<Vec<StageReport>> {
     let n = p.stages.len();
-    let stop_sources = Arc::new(AtomicBool::new(false));
-    let stop_all = Arc::new(AtomicBool::new(false));
+    let stops = Stops {
+        sources: Arc::new(AtomicBool::new(false)),
+        all: Arc::new(AtomicBool::new(false)),
+    };
     let bells: Vec<(Sender<()>, Receiver<()>)> = (0..n).map(|_| bounded(1)).collect();
-    let mut ins: Vec<Vec<Option<InBox>>> = p
-        .stages
-        .iter()
-        .map(|s| s.inputs.iter().map(|_| None).collect())
-        .collect();
-    let mut outs: Vec<Vec<Option<OutBox>>> = p
-        .stages
-        .iter()
-        .map(|s| s.outputs.iter().map(|_| None).collect())
-        .collect();
+    let mut wiring = wire_channels(p, &bells, &stops.all);
+    let health = Arc::new(Mutex::new(vec![None; n]));
+    let mut handles = Vec::new();
+    for si in 0..n {
+        handles.push(spawn_stage(
+            p,
+            si,
+            out_dir,
+            &mut wiring,
+            &bells[si].1,
+            &stops,
+            &health,
+        )?);
+    }
+    let results = watch_stages(p, handles, &stops, stop, drain_timeout);
+    collect_reports(results, &health)
+}
+
+/// One bounded queue per consumer of every channel, its sender in the
+/// publisher's output port, its receiver in the consumer's input port.
+fn wire_channels(
+    p: &Pipeline,
+    bells: &[(Sender<()>, Receiver<()>)],
+    stop_all: &Arc<AtomicBool>,
+) -> Wiring {
+    let mut w = Wiring {
+        ins: p
+            .stages
+            .iter()
+            .map(|s| s.inputs.iter().map(|_| None).collect())
+            .collect(),
+        outs: p
+            .stages
+            .iter()
+            .map(|s| s.outputs.iter().map(|_| None).collect())
+            .collect(),
+    };
     for ch in p.channels.values() {
         let (ps, po) = ch.publisher;
         crate::with_msg_type!(ch.kind, T => {
             let mut consumers = Vec::new();
             for &(cs, cp) in &ch.consumers {
                 let (tx, rx) = bounded::<T>(ch.buffer);
-                ins[cs][cp] = Some(Box::new(InprocIn::<T> { rx: rx.clone() }) as InBox);
+                w.ins[cs][cp] = Some(Box::new(InprocIn::<T> { rx: rx.clone() }) as InBox);
                 consumers.push(Consumer { tx, rx, bell: bells[cs].0.clone() });
             }
-            outs[ps][po] = Some(Box::new(InprocOut::<T> {
+            w.outs[ps][po] = Some(Box::new(InprocOut::<T> {
                 consumers,
                 overflow: ch.overflow,
                 timeout: Duration::from_millis(ch.block_timeout_ms),
@@ -192,112 +234,186 @@ pub fn run_pipeline(
             }) as OutBox);
         });
     }
-    let health = Arc::new(Mutex::new(vec![None; n]));
-    let mut handles = Vec::new();
-    for (si, st) in p.stages.iter().enumerate() {
-        let ctx = p.context(si, out_dir, 0);
-        let stage = crate::stages::build(&st.kind, &st.settings, &ctx).map_err(|e| {
-            let (line, key, msg) = p.describe_build_error(si, &e);
-            anyhow::anyhow!("{}:{line}: `{key}`: {msg}", p.path.display())
-        })?;
-        let inputs = std::mem::take(&mut ins[si]);
-        let outputs = std::mem::take(&mut outs[si]);
-        let bell = bells[si].1.clone();
-        let stop_flag = if st.role == Role::Source {
-            stop_sources.clone()
+    w
+}
+
+/// Build stage `si` and start its thread: the stage loop over its ports,
+/// woken by its doorbell `bell`; returns its report.
+fn spawn_stage(
+    p: &Pipeline,
+    si: usize,
+    out_dir: &std::path::Path,
+    wiring: &mut Wiring,
+    bell: &Receiver<()>,
+    stops: &Stops,
+    health: &Arc<Mutex<Vec<Option<Health>>>>,
+) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<StageReport>>> {
+    let st = &p.stages[si];
+    let ctx = p.context(si, out_dir, 0);
+    let stage = crate::stages::build(&st.kind, &st.settings, &ctx).map_err(|e| {
+        let (line, key, msg) = p.describe_build_error(si, &e);
+        anyhow::anyhow!("{}:{line}: `{key}`: {msg}", p.path.display())
+    })?;
+    let t = StageThread {
+        stage,
+        inputs: std::mem::take(&mut wiring.ins[si]),
+        outputs: std::mem::take(&mut wiring.outs[si]),
+        bell: bell.clone(),
+        stop: if st.role == Role::Source {
+            stops.sources.clone()
         } else {
-            stop_all.clone()
-        };
-        let name = st.name.clone();
-        let kind = st.kind.clone();
-        let role = st.role;
-        let feedback_outputs = LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len());
-        let tick = Duration::from_millis(p.tick_ms);
-        let health_period = Duration::from_millis(p.health_ms);
-        let spin = p.spin_config();
-        let hp = CollectHealth {
+            stops.all.clone()
+        },
+        name: st.name.clone(),
+        kind: st.kind.clone(),
+        role: st.role,
+        fault: st.fault,
+        feedback_outputs: LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len()),
+        tick: Duration::from_millis(p.tick_ms),
+        health_period: Duration::from_millis(p.health_ms),
+        spin: p.spin_config(),
+        health: CollectHealth {
             slot: si,
             all: health.clone(),
+        },
+    };
+    Ok(std::thread::Builder::new()
+        .name(format!("stage-{}", st.name))
+        .spawn(move || t.run())?)
+}
+
+/// Everything the thread of one stage owns.
+struct StageThread {
+    stage: Box<dyn crate::stages::api::Stage>,
+    inputs: Vec<Option<InBox>>,
+    outputs: Vec<Option<OutBox>>,
+    bell: Receiver<()>,
+    stop: Arc<AtomicBool>,
+    name: String,
+    kind: String,
+    role: Role,
+    fault: crate::transport::fault::StartFault,
+    feedback_outputs: Vec<bool>,
+    tick: Duration,
+    health_period: Duration,
+    spin: crate::transport::spin::SpinConfig,
+    health: CollectHealth,
+}
+
+impl StageThread {
+    /// The stage loop over the thread's ports, woken by its doorbell.
+    fn run(self) -> anyhow::Result<StageReport> {
+        let StageThread {
+            mut stage,
+            inputs,
+            outputs,
+            bell,
+            stop,
+            name,
+            kind,
+            role,
+            fault,
+            feedback_outputs,
+            tick,
+            health_period,
+            spin,
+            mut health,
+        } = self;
+        let t0 = Instant::now();
+        let mut inputs: Vec<Option<Box<dyn InPort>>> = inputs
+            .into_iter()
+            .map(|x| x.map(|b| b as Box<dyn InPort>))
+            .collect();
+        let outputs: Vec<Option<Box<dyn OutPort>>> = outputs
+            .into_iter()
+            .map(|x| x.map(|b| b as Box<dyn OutPort>))
+            .collect();
+        let mut counters = Counters::in_memory(&name, inputs.len(), outputs.len());
+        let cfg = LoopConfig {
+            name: &name,
+            role,
+            tick,
+            health_period,
+            silence_warn: Duration::from_secs(10),
+            stop: &stop,
+            feedback_outputs,
+            spin,
         };
-        let h = std::thread::Builder::new()
-            .name(format!("stage-{name}"))
-            .spawn(move || -> anyhow::Result<StageReport> {
-                let mut stage = stage;
-                let t0 = Instant::now();
-                let mut inputs: Vec<Option<Box<dyn InPort>>> = inputs
-                    .into_iter()
-                    .map(|x| x.map(|b| b as Box<dyn InPort>))
-                    .collect();
-                let outputs: Vec<Option<Box<dyn OutPort>>> = outputs
-                    .into_iter()
-                    .map(|x| x.map(|b| b as Box<dyn OutPort>))
-                    .collect();
-                let mut counters = Counters::in_memory(&name, inputs.len(), outputs.len());
-                let mut hp = hp;
-                let cfg = LoopConfig {
-                    name: &name,
-                    role,
-                    tick,
-                    health_period,
-                    silence_warn: Duration::from_secs(10),
-                    stop: &stop_flag,
-                    feedback_outputs,
-                    spin,
-                };
-                // recv_timeout is precise to the microsecond: `precise` needs nothing more
-                let mut wait =
-                    |timeout: Duration, _precise: bool, _acc: &[bool]| -> anyhow::Result<()> {
-                        if timeout.is_zero() {
-                            let _ = bell.try_recv();
-                        } else {
-                            match bell.recv_timeout(timeout) {
-                                Ok(()) | Err(RecvTimeoutError::Timeout) => {}
-                                Err(RecvTimeoutError::Disconnected) => {}
-                            }
-                        }
-                        Ok(())
-                    };
-                tracing::info!(
-                    stage = name.as_str(),
-                    kind = kind.as_str(),
-                    "stage start (inproc thread)"
-                );
-                let ending = driver::run_loop(
-                    &cfg,
-                    stage.as_mut(),
-                    &mut inputs,
-                    outputs,
-                    &mut counters,
-                    &mut hp,
-                    &mut wait,
-                )?;
-                drop(stage);
-                Ok(StageReport {
-                    name: name.clone(),
-                    kind,
-                    pid: std::process::id(),
-                    msgs_in: counters.total_in(),
-                    msgs_out: counters.total_out(),
-                    gaps: counters.total_gaps(),
-                    undelivered: counters.total_undelivered(),
-                    missed: 0,
-                    rejected: 0,
-                    restarts: 0,
-                    wall_s: t0.elapsed().as_secs_f64(),
-                    ending: match ending {
-                        Ending::Finished => "finished".into(),
-                        Ending::Stopped => "stopped".into(),
-                    },
-                })
-            })?;
-        handles.push(h);
+        // recv_timeout is precise to the microsecond: `precise` needs nothing more
+        let mut wait = |timeout: Duration, _precise: bool, _acc: &[bool]| -> anyhow::Result<()> {
+            if timeout.is_zero() {
+                let _ = bell.try_recv();
+            } else {
+                match bell.recv_timeout(timeout) {
+                    Ok(()) | Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => {}
+                }
+            }
+            Ok(())
+        };
+        tracing::info!(
+            stage = name.as_str(),
+            kind = kind.as_str(),
+            "stage start (inproc thread)"
+        );
+        fault.delay_start(&name);
+        let ending = driver::run_loop(
+            &cfg,
+            stage.as_mut(),
+            &mut inputs,
+            outputs,
+            &mut counters,
+            &mut health,
+            &mut wait,
+        )?;
+        drop(stage);
+        Ok(stage_report(name.clone(), kind, &counters, t0, ending))
     }
-    // Watch: signal -> stop the sources; then give the rest time to drain.
-    // A stage that fails (error or panic) is joined at once and stops the
-    // whole pipeline: its consumers would otherwise wait for an
-    // END_OF_STREAM that never comes, and its producers block on a full
-    // channel. (The shm supervisor restarts a failed process instead; a
-    // thread has no separate state to restart from.)
+}
+
+/// The report of an inproc stage (`rejected` is filled in from its last
+/// `Health` by [`collect_reports`]).
+fn stage_report(
+    name: String,
+    kind: String,
+    counters: &Counters,
+    t0: Instant,
+    ending: Ending,
+) -> StageReport {
+    StageReport {
+        name,
+        kind,
+        pid: std::process::id(),
+        msgs_in: counters.total_in(),
+        msgs_out: counters.total_out(),
+        gaps: counters.total_gaps(),
+        undelivered: counters.total_undelivered(),
+        missed: 0,
+        rejected: 0,
+        restarts: 0,
+        wall_s: t0.elapsed().as_secs_f64(),
+        ending: match ending {
+            Ending::Finished => "finished".into(),
+            Ending::Stopped => "stopped".into(),
+        },
+    }
+}
+
+/// Watch the stage threads until each has ended: a stop request stops the
+/// sources, then the rest get `drain_timeout` to drain. A stage that fails
+/// (error or panic) is joined at once and stops the whole pipeline: its
+/// consumers would otherwise wait for an END_OF_STREAM that never comes,
+/// and its producers block on a full channel. (The shm supervisor restarts
+/// a failed process instead; a thread has no separate state to restart
+/// from.)
+fn watch_stages(
+    p: &Pipeline,
+    handles: Vec<std::thread::JoinHandle<anyhow::Result<StageReport>>>,
+    stops: &Stops,
+    stop: &AtomicBool,
+    drain_timeout: Duration,
+) -> Vec<Option<Result<StageReport, String>>> {
+    let n = handles.len();
     let mut handles: Vec<Option<_>> = handles.into_iter().map(Some).collect();
     let mut results: Vec<Option<Result<StageReport, String>>> = (0..n).map(|_| None).collect();
     let mut stop_seen: Option<Instant> = None;
@@ -308,11 +424,7 @@ pub fn run_pipeline(
                 continue;
             }
             let h = handles[si].take().expect("checked above");
-            let r = match h.join() {
-                Ok(Ok(r)) => Ok(r),
-                Ok(Err(e)) => Err(format!("stage `{}`: {e:#}", p.stages[si].name)),
-                Err(_) => Err(format!("stage `{}` panicked", p.stages[si].name)),
-            };
+            let r = join_stage(p, si, h);
             if let Err(e) = &r {
                 tracing::error!(
                     stage = p.stages[si].name.as_str(),
@@ -320,19 +432,19 @@ pub fn run_pipeline(
                     "stage failed: stopping the pipeline"
                 );
                 failed_at.get_or_insert_with(Instant::now);
-                stop_sources.store(true, Ordering::Relaxed);
-                stop_all.store(true, Ordering::Relaxed);
+                stops.sources.store(true, Ordering::Relaxed);
+                stops.all.store(true, Ordering::Relaxed);
             }
             results[si] = Some(r);
         }
         if stop.load(Ordering::Relaxed) && stop_seen.is_none() {
             tracing::info!("stop requested: stopping sources, draining downstream");
-            stop_sources.store(true, Ordering::Relaxed);
+            stops.sources.store(true, Ordering::Relaxed);
             stop_seen = Some(Instant::now());
         }
         if let Some(t) = stop_seen {
             if t.elapsed() > drain_timeout {
-                stop_all.store(true, Ordering::Relaxed);
+                stops.all.store(true, Ordering::Relaxed);
             }
         }
         if failed_at.is_some_and(|t| t.elapsed() > drain_timeout) {
@@ -349,6 +461,28 @@ pub fn run_pipeline(
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    results
+}
+
+/// Join the (finished) thread of stage `si`: its report, or what failed.
+fn join_stage(
+    p: &Pipeline,
+    si: usize,
+    h: std::thread::JoinHandle<anyhow::Result<StageReport>>,
+) -> Result<StageReport, String> {
+    match h.join() {
+        Ok(Ok(r)) => Ok(r),
+        Ok(Err(e)) => Err(format!("stage `{}`: {e:#}", p.stages[si].name)),
+        Err(_) => Err(format!("stage `{}` panicked", p.stages[si].name)),
+    }
+}
+
+/// The reports of every stage (with `rejected` from its last `Health`), or
+/// every failure.
+fn collect_reports(
+    results: Vec<Option<Result<StageReport, String>>>,
+    health: &Mutex<Vec<Option<Health>>>,
+) -> anyhow::Result<Vec<StageReport>> {
     let mut reports = Vec::new();
     let mut errors = Vec::new();
     for (si, r) in results.into_iter().enumerate() {

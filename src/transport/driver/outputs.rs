@@ -1,0 +1,150 @@
+//! The stage's [`Output`]: stamps headers, counts, remembers errors, sends
+//! END_OF_STREAM at the end.
+
+use std::time::{Duration, Instant};
+
+use super::OutPort;
+use crate::msg::MsgRef;
+use crate::stages::api::Output;
+use crate::transport::counters::Counters;
+
+/// Outputs seen by the stage: stamps headers, counts, remembers errors.
+pub struct Outputs<'c, 'p> {
+    pub ports: Vec<Option<Box<dyn OutPort + 'p>>>,
+    pub counters: &'c mut Counters,
+    pub error: Option<anyhow::Error>,
+    pub sent_this_wake: usize,
+    pub(super) name: &'c str,
+    pub(super) alarm_at: Instant,
+    pub(super) alarms_suppressed: u64,
+    /// Resume of a restarted source: messages per output still to drop
+    /// (already published by the previous instance), and how many were.
+    pub(super) resume_skip: [u64; crate::msg::MAX_PORTS],
+    pub(super) resume_skipped: [u64; crate::msg::MAX_PORTS],
+}
+
+impl Output for Outputs<'_, '_> {
+    #[inline]
+    fn publish(&mut self, port: usize, msg: MsgRef<'_>) {
+        let Some(slot) = self.ports.get_mut(port) else {
+            if self.error.is_none() {
+                self.error = Some(anyhow::anyhow!(
+                    "stage `{}` published on output {port}, but it has only {} outputs",
+                    self.name,
+                    self.ports.len()
+                ));
+            }
+            return;
+        };
+        let Some(p) = slot else {
+            return; // unconnected optional port: no-op
+        };
+        if self.resume_skip[port] > 0 {
+            // published before the restart: drop, do not send twice
+            self.resume_skip[port] -= 1;
+            self.resume_skipped[port] += 1;
+            return;
+        }
+        if msg.kind() != p.kind() {
+            if self.error.is_none() {
+                self.error = Some(anyhow::anyhow!(
+                    "stage `{}` published a {} message on output {port} of kind {}",
+                    self.name,
+                    msg.kind().name(),
+                    p.kind().name()
+                ));
+            }
+            return;
+        }
+        let kind = p.kind();
+        let counters = &mut *self.counters;
+        match p.send(msg, &mut |h| counters.stamp(port, kind, h)) {
+            Ok(n) => {
+                let expected = p.expected();
+                if !self.counters.on_sent(port, n, expected, false) {
+                    self.alarm(port, n, expected);
+                }
+                self.sent_this_wake += 1;
+            }
+            Err(e) => {
+                if self.error.is_none() {
+                    self.error = Some(e);
+                }
+            }
+        }
+    }
+}
+
+impl<'c, 'p> Outputs<'c, 'p> {
+    /// The outputs of stage `name` over `ports`, nothing sent yet.
+    pub(super) fn new(
+        ports: Vec<Option<Box<dyn OutPort + 'p>>>,
+        counters: &'c mut Counters,
+        name: &'c str,
+    ) -> Self {
+        Self {
+            ports,
+            counters,
+            error: None,
+            sent_this_wake: 0,
+            name,
+            alarm_at: Instant::now(),
+            alarms_suppressed: 0,
+            resume_skip: [0; crate::msg::MAX_PORTS],
+            resume_skipped: [0; crate::msg::MAX_PORTS],
+        }
+    }
+
+    fn alarm(&mut self, port: usize, n: usize, expected: usize) {
+        // Logged at most once per second (no formatting on the hot path otherwise).
+        let now = Instant::now();
+        if now >= self.alarm_at {
+            tracing::warn!(
+                stage = self.name,
+                port,
+                recipients = n,
+                expected,
+                undelivered_total = self.counters.p().out_undelivered[port],
+                suppressed = self.alarms_suppressed,
+                "ALARM: send reached fewer consumers than expected (undelivered)"
+            );
+            self.alarm_at = now + Duration::from_secs(1);
+            self.alarms_suppressed = 0;
+        } else {
+            self.alarms_suppressed += 1;
+        }
+    }
+
+    pub(super) fn notify_all(&mut self) {
+        for p in self.ports.iter_mut().flatten() {
+            p.notify();
+        }
+    }
+
+    pub(super) fn send_eos(&mut self, feedback_outputs: &[bool]) -> anyhow::Result<()> {
+        for (o, p) in self.ports.iter_mut().enumerate() {
+            let Some(p) = p else { continue };
+            if feedback_outputs.get(o).copied().unwrap_or(false) {
+                continue;
+            }
+            let kind = p.kind();
+            let counters = &mut *self.counters;
+            let msg = crate::with_msg_type!(kind, T => {
+                let v = T::default();
+                p.send(crate::transport::Message::as_msg_ref(&v), &mut |h| counters.stamp_eos(o, kind, h))?
+            });
+            let expected = p.expected();
+            if !self.counters.on_sent(o, msg, expected, true) {
+                tracing::warn!(
+                    stage = self.name,
+                    port = o,
+                    recipients = msg,
+                    expected,
+                    "ALARM: END_OF_STREAM reached fewer consumers than expected (undelivered)"
+                );
+            }
+            p.notify();
+        }
+        Ok(())
+    }
+}
