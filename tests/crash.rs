@@ -1,4 +1,4 @@
-//! Promises (issue 2, fault test): `kill -9` of a middle stage during a live
+//! Promises: `kill -9` of a middle stage during a live
 //! run -> the supervisor cleans up its dead iceoryx2 node and restarts it,
 //! output resumes to the end of the stream, and the lost messages are
 //! reported (sequence gaps / undelivered sends), not hidden. And: a stage

@@ -1,4 +1,4 @@
-//! Promise (issue 2, soak): many messages over >= 4 process hops with zero
+//! Promise: many messages over >= 4 process hops with zero
 //! loss, zero gaps and no stall. CI size: 300 000 messages over 5 hops
 //! (source -> 4 relays -> sink); the multi-million version is
 //! `tools/soak/soak.sh` (release build).

@@ -1,4 +1,4 @@
-//! Promise (issue 2, item 6): the same pipeline gives bit-identical outputs
+//! Promise: the same pipeline gives bit-identical outputs
 //! over `shm` (one process per stage, iceoryx2) and `inproc` (threads,
 //! crossbeam). The outputs are the raw bytes of every message, headers included.
 
