@@ -367,7 +367,7 @@ fault = {{ start_delay_ms = 3000 }}
         .unwrap();
         f
     };
-    // the old start: reproduces the loss, and the supervisor ends the run
+    // without the handshake: reproduces the loss, and the supervisor ends the run
     let t0 = std::time::Instant::now();
     let (ok, log) = run_env(
         &replay("a", "fault = { skip_ready_handshake = true }"),

@@ -122,28 +122,43 @@ pub(super) fn wait_or_spin(
                 wait(Duration::ZERO, false, accepting)?;
                 return Ok(WakePath::SpinHit);
             }
-            Window::GivenUp(t) => {
-                if any_waiting(inputs, accepting)? {
-                    wait(Duration::ZERO, false, accepting)?;
-                } else {
-                    wait(tick_end.saturating_duration_since(t), false, accepting)?;
-                }
-                return Ok(WakePath::Contended);
-            }
-            Window::Missed { slow } => {
-                // nothing in this window: the next one is a period on (or none)
-                spin.stats.missed += 1;
-                spin.stats.missed_since_data = true;
-                // data found right after a window whose (one) slow yield ran
-                // past its end came late because of that yield
-                slept = if slow > 0 {
-                    WakePath::Contended
-                } else {
-                    WakePath::AfterMiss
-                };
-            }
+            Window::GivenUp(t) => return give_up_window(t, tick_end, inputs, accepting, wait),
+            Window::Missed { slow } => slept = spin.missed_window(slow),
         }
     }
+}
+
+impl SpinState {
+    /// A window passed without data (`slow` slow yields in it): the next
+    /// one is a period on (or none). Returns the path of data found right
+    /// after it: late because of a slow yield that ran past the window's
+    /// end, or simply after the window.
+    fn missed_window(&mut self, slow: u32) -> WakePath {
+        self.stats.missed += 1;
+        self.stats.missed_since_data = true;
+        if slow > 0 {
+            WakePath::Contended
+        } else {
+            WakePath::AfterMiss
+        }
+    }
+}
+
+/// A window given up at `t` on contention: consume what is waiting, or
+/// sleep on the plain wait until the tick.
+fn give_up_window(
+    t: Instant,
+    tick_end: Instant,
+    inputs: &mut [Option<Box<dyn InPort + '_>>],
+    accepting: &[bool],
+    wait: &mut dyn FnMut(Duration, bool, &[bool]) -> anyhow::Result<()>,
+) -> anyhow::Result<WakePath> {
+    if any_waiting(inputs, accepting)? {
+        wait(Duration::ZERO, false, accepting)?;
+    } else {
+        wait(tick_end.saturating_duration_since(t), false, accepting)?;
+    }
+    Ok(WakePath::Contended)
 }
 
 /// The times of a sleep before a spin window (`now_s`, `target_s`: seconds

@@ -61,13 +61,7 @@ pub fn run_stage_with(
     // Health publisher first, so the supervisor sees us starting.
     let health_ch = open_channel::<Health>(&node, &ChannelDesc::health(p))?;
     let mut health = ShmHealth::new(make_pub(&health_ch, stop)?);
-    let mut counters = Counters::mapped(
-        &run_dir(&p.name).join(format!("{name}.state")),
-        name,
-        st.inputs.len(),
-        st.outputs.len(),
-        restarts,
-    )?;
+    let mut counters = state_counters(p, si, restarts)?;
     let mut keep: Vec<Box<dyn Any>> = Vec::new();
     let StageInputs {
         mut ports,
@@ -109,16 +103,7 @@ pub fn run_stage_with(
         "stage ready"
     );
 
-    let cfg = LoopConfig {
-        name,
-        role: st.role,
-        tick,
-        health_period: Duration::from_millis(p.health_ms),
-        silence_warn: Duration::from_secs(10),
-        stop,
-        feedback_outputs: LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len()),
-        spin: p.spin_config(),
-    };
+    let cfg = loop_config(p, si, stop);
     let ending = loop_on_waitset(
         &cfg,
         &waitset,
@@ -130,6 +115,34 @@ pub fn run_stage_with(
     )?;
     drop(guards);
     Ok(ending)
+}
+
+/// The counters of stage `si`, mapped to its state file in the run
+/// directory (the supervisor reads them; a restart resumes from them).
+fn state_counters(p: &Pipeline, si: usize, restarts: u32) -> anyhow::Result<Counters> {
+    let st = &p.stages[si];
+    Counters::mapped(
+        &run_dir(&p.name).join(format!("{}.state", st.name)),
+        &st.name,
+        st.inputs.len(),
+        st.outputs.len(),
+        restarts,
+    )
+}
+
+/// The stage loop's settings for stage `si`.
+fn loop_config<'a>(p: &'a Pipeline, si: usize, stop: &'a AtomicBool) -> LoopConfig<'a> {
+    let st = &p.stages[si];
+    LoopConfig {
+        name: &st.name,
+        role: st.role,
+        tick: Duration::from_millis(p.tick_ms),
+        health_period: Duration::from_millis(p.health_ms),
+        silence_warn: Duration::from_secs(10),
+        stop,
+        feedback_outputs: LoopConfig::feedback_outputs_of(&st.spec, st.outputs.len()),
+        spin: p.spin_config(),
+    }
 }
 
 /// The stage loop, waiting on `waitset` (events + tick), or to the
