@@ -45,6 +45,7 @@ use crate::msg::MsgKind;
 use crate::stages::api::did_you_mean;
 
 use super::model::builder::FeedbackDecl;
+use super::model::fault::StartFault;
 pub use super::model::validation::valid_name;
 use super::model::validation::NAME_RULE;
 pub use super::model::{
@@ -77,7 +78,7 @@ const CHANNEL_KEYS: &[&str] = &[
     "block_timeout_ms",
 ];
 /// Keys of a stage table that are not the kind's settings.
-const STAGE_KEYS: &[&str] = &["kind", "inputs", "outputs", "feedback"];
+const STAGE_KEYS: &[&str] = &["kind", "inputs", "outputs", "feedback", StartFault::KEY];
 
 impl Pipeline {
     /// Read, parse and validate a pipeline file. With `check_settings`, every
@@ -421,6 +422,15 @@ impl FrontEnd<'_> {
             d.key_lines.insert(k.to_string(), self.key_line(st, k));
             if !STAGE_KEYS.contains(&k) {
                 d.settings.insert(k.to_string(), to_value(item));
+            }
+        }
+        if let Some(item) = st.get(StartFault::KEY) {
+            match StartFault::from_toml(&to_value(item)) {
+                Ok(f) => d.fault = f,
+                Err(m) => {
+                    let l = self.key_line(st, StartFault::KEY);
+                    self.err(l, format!("{skey}.{}", StartFault::KEY), m);
+                }
             }
         }
         d.inputs = self.ports(st, &skey, "inputs");

@@ -111,6 +111,8 @@ pub struct StageDecl {
     pub key_lines: HashMap<String, usize>,
     /// Added by the builder for `record = true` channels.
     pub synthesized: bool,
+    /// Injected start-up faults (none by default).
+    pub fault: super::fault::StartFault,
 }
 
 impl StageDecl {
@@ -125,6 +127,7 @@ impl StageDecl {
             line: 0,
             key_lines: HashMap::new(),
             synthesized: false,
+            fault: Default::default(),
         }
     }
     pub fn input(mut self, port: &str, channel: &str) -> Self {

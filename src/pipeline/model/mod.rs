@@ -12,6 +12,7 @@
 //! - [`report`]: the per-stage end-of-run report every transport returns.
 
 pub mod builder;
+pub mod fault;
 pub mod graph;
 pub mod report;
 pub mod serialize;
@@ -130,6 +131,8 @@ pub struct StageInst {
     /// Added by the model for `record = true` channels (not written by
     /// [`serialize`]: the channel's `record` flag brings it back).
     pub synthesized: bool,
+    /// Injected start-up faults (`fault = { .. }`; none by default).
+    pub fault: fault::StartFault,
 }
 
 #[derive(Debug, Clone)]

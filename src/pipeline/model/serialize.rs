@@ -85,6 +85,9 @@ fn stage_table(s: &StageInst) -> Table {
     for (k, v) in &s.settings {
         t.insert(k, setting(v));
     }
+    if !s.fault.is_none() {
+        t.insert(super::fault::StartFault::KEY, setting(&s.fault.to_toml()));
+    }
     t
 }
 

@@ -99,6 +99,7 @@ pub fn resolve_stage(decl: &StageDecl, r: &mut Resolution, problems: &mut Vec<Pr
         outputs: outs.into_iter().map(|x| x.0).collect(),
         line: decl.line,
         synthesized: decl.synthesized,
+        fault: decl.fault,
     });
 }
 
