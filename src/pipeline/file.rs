@@ -507,3 +507,54 @@ fn value(v: &toml_edit::Value) -> toml::Value {
         }
     }
 }
+
+/// The `fault` stage setting as the file front end reads it.
+#[cfg(test)]
+mod fault_tests {
+    use super::StartFault;
+    use std::time::Duration;
+
+    const PIPELINE: &str = r#"[pipeline]
+name = "faults"
+
+[stages.src]
+kind = "pattern_source"
+outputs = { imu = "imu" }
+FAULT
+
+[stages.sink]
+kind = "stats_sink"
+inputs = { imu = "imu" }
+"#;
+
+    fn pipeline(fault: &str) -> Result<crate::pipeline::Pipeline, String> {
+        let text = PIPELINE.replace("FAULT", fault);
+        crate::pipeline::Pipeline::parse(std::path::Path::new("t.toml"), &text, true, None)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_pipeline_declares_the_fault_per_stage_and_the_stage_never_sees_it() {
+        let p = pipeline("fault = { start_delay_ms = 20, skip_ready_handshake = true }").unwrap();
+        let src = &p.stages[p.stage_index("src").unwrap()];
+        assert_eq!(src.fault.start_delay, Duration::from_millis(20));
+        assert!(src.fault.skip_ready_handshake);
+        assert!(!src.settings.contains_key(StartFault::KEY));
+        let sink = &p.stages[p.stage_index("sink").unwrap()];
+        assert!(sink.fault.is_none());
+        assert!(pipeline("")
+            .unwrap()
+            .stages
+            .iter()
+            .all(|s| s.fault.is_none()));
+    }
+
+    #[test]
+    fn a_bad_fault_is_a_file_line_key_error() {
+        let e = pipeline("fault = { start_delay_ms = \"soon\" }").unwrap_err();
+        assert!(
+            e.contains("t.toml:7: `stages.src.fault`: `start_delay_ms`: expected an integer"),
+            "{e}"
+        );
+    }
+}
