@@ -45,14 +45,7 @@ impl<T: Message> OutPort for InprocOut<T> {
         msg: MsgRef<'_>,
         stamp: &mut dyn FnMut(&mut Header),
     ) -> anyhow::Result<usize> {
-        let Some(v) = T::from_msg_ref(msg) else {
-            anyhow::bail!(
-                "{} message on a {} channel",
-                msg.kind().name(),
-                T::KIND.name()
-            );
-        };
-        let mut v = *v;
+        let mut v = super::typed_copy::<T>(msg)?;
         stamp(v.header_mut());
         // END_OF_STREAM is never dropped nor timed out: a consumer that
         // missed it would wait forever. It waits for room until delivered or

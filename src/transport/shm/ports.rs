@@ -165,14 +165,7 @@ impl<T: Message> OutPort for ShmOut<T> {
         msg: MsgRef<'_>,
         stamp: &mut dyn FnMut(&mut Header),
     ) -> anyhow::Result<usize> {
-        let Some(v) = T::from_msg_ref(msg) else {
-            anyhow::bail!(
-                "{} message on a {} channel",
-                msg.kind().name(),
-                T::KIND.name()
-            );
-        };
-        let mut v = *v;
+        let mut v = crate::transport::typed_copy::<T>(msg)?;
         stamp(v.header_mut());
         let n = self.main.send(&v)?;
         if let Some(t) = &self.tap {
