@@ -250,15 +250,40 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let (acfg, icfg, lever) = configs(args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    let pb = steps_bar(args);
+    pb.set_message("reading inputs");
     let inputs = Inputs::read(args)?;
+    pb.inc(1);
+    pb.set_message("track geometry");
     let geo = Geometry::of(&inputs, &acfg, &lever)?;
-    let modes = analyse_modes(&inputs, &geo, &acfg, &icfg, &lever)?;
+    pb.inc(1);
+    let modes = analyse_modes(&inputs, &geo, &acfg, &icfg, &lever, &pb)?;
+    pb.set_message("writing report.json and tables");
     write_outputs(args, &acfg, &icfg, &modes, inputs.design_file.is_some())?;
+    pb.inc(1);
     if !args.no_plots {
+        pb.set_message("plots");
         plot::write_all(&args.out, &acfg, &icfg, &modes)?;
+        pb.inc(1);
     }
+    pb.finish_and_clear();
     print_summary(&acfg, &modes);
     Ok(())
+}
+
+/// The report's progress on a terminal, one step per phase and per mode
+/// (indicatif draws nothing when stderr is not a terminal).
+fn steps_bar(args: &ReportArgs) -> indicatif::ProgressBar {
+    let steps = 3 + args.est.len() + usize::from(!args.no_plots);
+    let pb = indicatif::ProgressBar::new(steps as u64);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} report [{bar:30}] {pos}/{len} {elapsed} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    pb.enable_steady_tick(std::time::Duration::from_millis(200));
+    pb
 }
 
 /// The accuracy and irregularity configuration and the lever arm from the
@@ -398,23 +423,16 @@ fn analyse_modes(
     acfg: &AccuracyConfig,
     icfg: &IrrConfig,
     lever: &[f64; 3],
+    pb: &indicatif::ProgressBar,
 ) -> anyhow::Result<Vec<ModeResult>> {
-    let pb = indicatif::ProgressBar::new(inputs.ests.len() as u64);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} report [{bar:30}] {pos}/{len} modes {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
     let mut modes = Vec::new();
     for (name, est) in &inputs.ests {
-        pb.set_message(name.clone());
+        pb.set_message(format!("mode {name}: accuracy and irregularity"));
         modes.push(analyse_mode(name, est, inputs, geo, acfg, icfg, lever)?);
         pb.inc(1);
         let m = modes.last().expect("just pushed");
         tracing::info!(mode = %name, passes = m.irregularity.len(), reference = m.reference, "mode analysed");
     }
-    pb.finish_and_clear();
     Ok(modes)
 }
 

@@ -10,9 +10,7 @@ pub mod spin;
 
 /// A copy of `msg` as the channel's type `T`, or the error that names both
 /// kinds (a stage published on the wrong output).
-pub(crate) fn typed_copy<T: crate::msg::Message>(
-    msg: crate::msg::MsgRef<'_>,
-) -> anyhow::Result<T> {
+pub(crate) fn typed_copy<T: crate::msg::Message>(msg: crate::msg::MsgRef<'_>) -> anyhow::Result<T> {
     match T::from_msg_ref(msg) {
         Some(v) => Ok(*v),
         None => anyhow::bail!(
