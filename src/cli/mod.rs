@@ -51,8 +51,13 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         restarts: u32,
     },
-    /// List the stage kinds a pipeline file can use: ports (channel types) and what they do.
-    Stages,
+    /// List the stage kinds a pipeline file can use: ports (channel types),
+    /// how many settings, and what they do; with KIND, every setting of that
+    /// kind (type, default, unit, meaning).
+    Stages {
+        /// A stage kind, e.g. `timesync`: print its ports and settings.
+        kind: Option<String>,
+    },
     /// Relative accuracy and track-irregularity report from .nav outputs.
     Report(crate::report::ReportArgs),
     /// Post-process a KF-GINS config: forward filter + smoother, KF-GINS output files.
@@ -72,8 +77,12 @@ pub fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Sim(a) => crate::sim::cli::run(a),
-        Command::Stages => {
+        Command::Stages { kind: None } => {
             print!("{}", crate::stages::kinds_table());
+            Ok(())
+        }
+        Command::Stages { kind: Some(k) } => {
+            print!("{}", crate::stages::kind_text(&k)?);
             Ok(())
         }
         Command::Mcap(cmd) => mcap::run(cmd),

@@ -16,6 +16,11 @@
 
 use crate::msg::{MsgKind, MsgRef};
 
+pub mod settings;
+pub use settings::{
+    check_keys, did_you_mean, names, setting, settings_table, DefaultIs, Setting, Settings, Ty,
+};
+
 /// A port of a stage kind: a named, typed input or output.
 #[derive(Debug, Clone, Copy)]
 pub struct PortSpec {
@@ -100,6 +105,10 @@ pub struct StageSpec {
     pub description: &'static str,
     pub inputs: &'static [PortSpec],
     pub outputs: &'static [PortSpec],
+    /// Every setting of the kind's stage table, declared once
+    /// ([`settings`]): the unknown-key check, `railnav stages KIND` and the
+    /// builder's [`Settings`] reader all use this list.
+    pub settings: &'static [Setting],
     /// Role in start/stop ordering.
     pub role: Role,
 }
@@ -158,6 +167,14 @@ impl Default for StageContext {
     }
 }
 
+impl StageSpec {
+    /// `table` read through this kind's declaration: unknown keys are a
+    /// [`SettingError`] with a "did you mean" hint.
+    pub fn read<'a>(&self, table: &'a toml::Table) -> Result<Settings<'a>, SettingError> {
+        Settings::check(table, self.kind, self.settings)
+    }
+}
+
 impl StageContext {
     /// Context for unit tests: every port of `spec` connected to a channel
     /// named like the port.
@@ -200,101 +217,6 @@ impl SettingError {
         Self {
             key: key.to_string(),
             message: message.into(),
-        }
-    }
-}
-
-/// Reject settings keys not in `allowed` (builders call this first).
-pub fn check_keys(settings: &toml::Table, allowed: &[&str]) -> Result<(), SettingError> {
-    for k in settings.keys() {
-        if !allowed.contains(&k.as_str()) {
-            let hint = did_you_mean(k, allowed)
-                .map(|m| format!("; did you mean `{m}`?"))
-                .unwrap_or_default();
-            return Err(SettingError::new(
-                k,
-                format!(
-                    "unknown key (expected one of: {}){hint}",
-                    allowed.join(", ")
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// The candidate nearest to `word` (edit distance at most a third of its
-/// length, at least 1), for "did you mean" hints.
-pub fn did_you_mean<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
-    let limit = (word.chars().count() / 3).max(1);
-    candidates
-        .iter()
-        .map(|c| (edit_distance(word, c), *c))
-        .filter(|(d, _)| *d <= limit)
-        .min_by_key(|(d, _)| *d)
-        .map(|(_, c)| c)
-}
-
-/// Levenshtein distance, with a transposition of neighbours counting 1.
-fn edit_distance(a: &str, b: &str) -> usize {
-    let a: Vec<char> = a.chars().collect();
-    let b: Vec<char> = b.chars().collect();
-    let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
-    for (i, row) in d.iter_mut().enumerate() {
-        row[0] = i;
-    }
-    for j in 0..=b.len() {
-        d[0][j] = j;
-    }
-    for i in 1..=a.len() {
-        for j in 1..=b.len() {
-            let cost = usize::from(a[i - 1] != b[j - 1]);
-            let mut v = (d[i - 1][j] + 1)
-                .min(d[i][j - 1] + 1)
-                .min(d[i - 1][j - 1] + cost);
-            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
-                v = v.min(d[i - 2][j - 2] + 1);
-            }
-            d[i][j] = v;
-        }
-    }
-    d[a.len()][b.len()]
-}
-
-/// Typed settings accessors that fail with a [`SettingError`].
-pub mod setting {
-    use super::SettingError;
-
-    pub fn str<'a>(t: &'a toml::Table, key: &str) -> Result<Option<&'a str>, SettingError> {
-        match t.get(key) {
-            None => Ok(None),
-            Some(toml::Value::String(s)) => Ok(Some(s)),
-            Some(_) => Err(SettingError::new(key, "expected a string")),
-        }
-    }
-    pub fn req_str<'a>(t: &'a toml::Table, key: &str) -> Result<&'a str, SettingError> {
-        str(t, key)?.ok_or_else(|| SettingError::new(key, "missing (expected a string)"))
-    }
-    pub fn f64(t: &toml::Table, key: &str) -> Result<Option<f64>, SettingError> {
-        match t.get(key) {
-            None => Ok(None),
-            Some(toml::Value::Float(x)) => Ok(Some(*x)),
-            Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
-            Some(_) => Err(SettingError::new(key, "expected a number")),
-        }
-    }
-    pub fn u64(t: &toml::Table, key: &str) -> Result<Option<u64>, SettingError> {
-        match t.get(key) {
-            None => Ok(None),
-            Some(toml::Value::Integer(i)) if *i >= 0 => Ok(Some(*i as u64)),
-            Some(_) => Err(SettingError::new(key, "expected a non-negative integer")),
-        }
-    }
-    pub fn bool(t: &toml::Table, key: &str) -> Result<Option<bool>, SettingError> {
-        match t.get(key) {
-            None => Ok(None),
-            Some(toml::Value::Boolean(b)) => Ok(Some(*b)),
-            Some(_) => Err(SettingError::new(key, "expected true or false")),
         }
     }
 }

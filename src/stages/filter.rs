@@ -36,6 +36,7 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("epoch", MsgKind::FilterEpoch),
         PortSpec::feedback("correction", MsgKind::Correction),
     ],
+    settings: super::NAV_SETTINGS,
     role: Role::Transform,
 };
 

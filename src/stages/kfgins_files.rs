@@ -8,14 +8,13 @@
 //! last published IMU record are counted and not published (the direct path
 //! never gives them to the engine either).
 //!
-//! Settings: `imu_file` (required), `gnss_file` (required), `odo_file`,
-//! `imudatalen` (default 7), `end_time_s`, `batch` (IMU records per tick,
-//! default 4096). Relative paths resolve against the pipeline's directory.
+//! Settings: declared in `SETTINGS`, listed by `railnav stages kfgins_files`.
+//! Relative paths resolve against the pipeline's directory.
 
 use crate::io::kfgins::{GnssReader, GnssRecord, ImuReader, OdoReader, OdoRecord};
 use crate::msg::{MsgKind, MsgRef};
 use crate::stages::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 use std::iter::Peekable;
 
@@ -33,8 +32,54 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("gnss", MsgKind::Gnss),
         PortSpec::optional("odo", MsgKind::Odo),
     ],
+    settings: SETTINGS,
     role: Role::Source,
 };
+
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "imu_file",
+        Ty::Path,
+        DefaultIs::Required,
+        "",
+        "KF-GINS IMU text file",
+    ),
+    Setting::new(
+        "gnss_file",
+        Ty::Path,
+        DefaultIs::Required,
+        "",
+        "KF-GINS GNSS text file",
+    ),
+    Setting::new(
+        "odo_file",
+        Ty::Path,
+        DefaultIs::Unset("no odometer file"),
+        "",
+        "odometer text file (t, speed)",
+    ),
+    Setting::new(
+        "imudatalen",
+        Ty::Count,
+        DefaultIs::Count(7),
+        "columns",
+        "IMU file columns: 7, or 8 with the odometer speed",
+    ),
+    Setting::new(
+        "end_time_s",
+        Ty::Number,
+        DefaultIs::Unset("the whole file"),
+        "s of week",
+        "IMU records after this time are not published",
+    ),
+    Setting::new(
+        "batch",
+        Ty::Count,
+        DefaultIs::Count(4096),
+        "records",
+        "IMU records per tick (at least 1)",
+    ),
+];
 
 pub struct KfginsFiles {
     imu: Option<ImuReader>,
@@ -60,25 +105,15 @@ impl std::fmt::Debug for KfginsFiles {
 
 impl KfginsFiles {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(
-            settings,
-            &[
-                "imu_file",
-                "gnss_file",
-                "odo_file",
-                "imudatalen",
-                "end_time_s",
-                "batch",
-            ],
-        )?;
+        let st = SPEC.read(settings)?;
         let path = |k: &str| -> anyhow::Result<Option<std::path::PathBuf>> {
-            Ok(setting::str(settings, k)?.map(|p| ctx.base_dir.join(p)))
+            Ok(st.str(k)?.map(|p| ctx.base_dir.join(p)))
         };
         let imu_path = path("imu_file")?
             .ok_or_else(|| SettingError::new("imu_file", "missing (expected a path)"))?;
         let gnss_path = path("gnss_file")?
             .ok_or_else(|| SettingError::new("gnss_file", "missing (expected a path)"))?;
-        let len = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
+        let len = st.u64("imudatalen")? as usize;
         let imu = ImuReader::open_with_len(&imu_path, len)
             .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
         let gnss = GnssReader::open(&gnss_path)
@@ -92,12 +127,12 @@ impl KfginsFiles {
             ),
             None => None,
         };
-        let batch = setting::u64(settings, "batch")?.unwrap_or(4096).max(1) as usize;
+        let batch = st.u64("batch")?.max(1) as usize;
         Ok(Self {
             imu: Some(imu),
             gnss,
             odo,
-            end_time_s: setting::f64(settings, "end_time_s")?,
+            end_time_s: st.opt_f64("end_time_s")?,
             batch,
             n_imu: 0,
             n_gnss: 0,

@@ -2,11 +2,7 @@
 //! file) and publishes `ImuSample` / `GnssFix` (and `OdoSample` from the IMU
 //! file's 8th column when `imudatalen = 8`), merged in time order.
 //!
-//! Settings: `imu_file` (required), `gnss_file`, `imudatalen` (7 or 8,
-//! default 7), `gps_week` (t_s = week·604800 + seconds of week; default: no
-//! week, t_s = seconds of week), `batch` (records per wake, default 1024),
-//! `realtime` (pace to the file's time, default false = as fast as the
-//! channels accept).
+//! Settings: declared in `SETTINGS`, listed by `railnav stages kfgins_source`.
 //!
 //! File layouts (KF-GINS): IMU `t dθx dθy dθz [rad] dvx dvy dvz [m/s] [odo m/s]`,
 //! GNSS `t lat lon [deg] h [m] σN σE σD [m]` (7 columns) or with velocity
@@ -20,7 +16,7 @@ use std::path::{Path, PathBuf};
 use crate::io::kfgins::{GnssReader, ImuReader};
 use crate::msg::*;
 use crate::stages::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 
 pub const OUT_IMU: usize = 0;
@@ -36,8 +32,54 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("gnss", MsgKind::Gnss),
         PortSpec::optional("odo", MsgKind::Odo),
     ],
+    settings: SETTINGS,
     role: Role::Source,
 };
+
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "imu_file",
+        Ty::Path,
+        DefaultIs::Required,
+        "",
+        "KF-GINS IMU text file",
+    ),
+    Setting::new(
+        "gnss_file",
+        Ty::Path,
+        DefaultIs::Unset("no GNSS"),
+        "",
+        "KF-GINS GNSS text file (needs output `gnss`)",
+    ),
+    Setting::new(
+        "imudatalen",
+        Ty::Count,
+        DefaultIs::Count(7),
+        "columns",
+        "IMU file columns: 7, or 8 with the odometer speed (output `odo`)",
+    ),
+    Setting::new(
+        "gps_week",
+        Ty::Count,
+        DefaultIs::Unset("no week: t_s = seconds of week"),
+        "weeks",
+        "t_s = week·604800 + seconds of week",
+    ),
+    Setting::new(
+        "batch",
+        Ty::Count,
+        DefaultIs::Count(1024),
+        "records",
+        "records per wake (at least 1)",
+    ),
+    Setting::new(
+        "realtime",
+        Ty::Bool,
+        DefaultIs::Bool(false),
+        "",
+        "pace to the file's time (always on in a live pipeline)",
+    ),
+];
 
 const WEEK_S: f64 = 604_800.0;
 
@@ -60,17 +102,7 @@ pub struct KfginsSource {
 
 impl KfginsSource {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(
-            settings,
-            &[
-                "imu_file",
-                "gnss_file",
-                "imudatalen",
-                "gps_week",
-                "batch",
-                "realtime",
-            ],
-        )?;
+        let st = SPEC.read(settings)?;
         let resolve = |p: &str| -> PathBuf {
             let p = Path::new(p);
             if p.is_absolute() {
@@ -79,7 +111,7 @@ impl KfginsSource {
                 ctx.base_dir.join(p)
             }
         };
-        let imudatalen = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
+        let imudatalen = st.u64("imudatalen")? as usize;
         if imudatalen != 7 && imudatalen != 8 {
             return Err(SettingError::new(
                 "imudatalen",
@@ -87,10 +119,10 @@ impl KfginsSource {
             )
             .into());
         }
-        let imu_path = resolve(setting::req_str(settings, "imu_file")?);
+        let imu_path = resolve(st.req_str("imu_file")?);
         let imu = ImuReader::open_with_len(&imu_path, imudatalen)
             .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
-        let gnss = match setting::str(settings, "gnss_file")? {
+        let gnss = match st.str("gnss_file")? {
             Some(g) => Some(
                 GnssReader::open(resolve(g))
                     .map_err(|e| SettingError::new("gnss_file", e.to_string()))?,
@@ -113,7 +145,8 @@ impl KfginsSource {
                 SettingError::new("imudatalen", "output `odo` needs imudatalen = 8").into(),
             );
         }
-        let week_s = setting::u64(settings, "gps_week")?
+        let week_s = st
+            .opt_u64("gps_week")?
             .map(|w| w as f64 * WEEK_S)
             .unwrap_or(0.0);
         Ok(Self {
@@ -121,8 +154,8 @@ impl KfginsSource {
             gnss_done: gnss.is_none(),
             gnss,
             week_s,
-            batch: setting::u64(settings, "batch")?.unwrap_or(1024).max(1) as usize,
-            realtime: setting::bool(settings, "realtime")?.unwrap_or(false) || ctx.live,
+            batch: st.u64("batch")?.max(1) as usize,
+            realtime: st.bool("realtime")? || ctx.live,
             publish_odo: odo_connected,
             next_imu: None,
             next_gnss: None,

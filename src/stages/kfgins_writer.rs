@@ -6,13 +6,14 @@
 //! (filter.epoch → `std_file` and `imu_err_file`). Files are relative to the
 //! context's `out_dir`.
 //!
-//! Settings: `nav_file` (default `railnav_filter.nav`), `smoothed_file`
-//! (`railnav_smoothed.nav`), `std_file` (`railnav_std.txt`), `imu_err_file`
-//! (`railnav_imu_err.txt`), `gps_week` (0).
+//! Settings: declared in `SETTINGS`, listed by `railnav stages kfgins_writer`.
 
 use crate::io::kfgins::{output_names, ImuErrWriter, NavWriter, StdWriter};
 use crate::msg::{MsgKind, MsgRef};
-use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+use crate::stages::api::{
+    DefaultIs, EosTracker, Output, PortSpec, Role, Setting, SettingError, Settings, Stage,
+    StageContext, StageSpec, Ty,
+};
 
 pub const SPEC: StageSpec = StageSpec {
     kind: "kfgins_writer",
@@ -24,15 +25,46 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("epoch", MsgKind::FilterEpoch),
     ],
     outputs: &[],
+    settings: SETTINGS,
     role: Role::Sink,
 };
 
-const KEYS: &[&str] = &[
-    "nav_file",
-    "smoothed_file",
-    "std_file",
-    "imu_err_file",
-    "gps_week",
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "nav_file",
+        Ty::Path,
+        DefaultIs::Str(output_names::FILTER_NAV),
+        "",
+        "file of input `nav`, under --out",
+    ),
+    Setting::new(
+        "smoothed_file",
+        Ty::Path,
+        DefaultIs::Str(output_names::SMOOTHED_NAV),
+        "",
+        "file of input `smoothed`, under --out",
+    ),
+    Setting::new(
+        "std_file",
+        Ty::Path,
+        DefaultIs::Str(output_names::STD_FILE),
+        "",
+        "std file of input `epoch`, under --out",
+    ),
+    Setting::new(
+        "imu_err_file",
+        Ty::Path,
+        DefaultIs::Str(output_names::IMU_ERR_FILE),
+        "",
+        "IMU-error file of input `epoch`, under --out",
+    ),
+    Setting::new(
+        "gps_week",
+        Ty::Count,
+        DefaultIs::Count(0),
+        "weeks",
+        "GPS week written in the rows",
+    ),
 ];
 
 #[derive(Debug)]
@@ -45,29 +77,29 @@ pub struct KfginsWriter {
     done: bool,
 }
 
-fn name<'a>(t: &'a toml::Table, key: &str, default: &'a str) -> anyhow::Result<&'a str> {
-    match t.get(key) {
+fn name<'a>(st: &Settings<'a>, key: &str, default: &'a str) -> Result<&'a str, SettingError> {
+    match st.value(key) {
         None => Ok(default),
         Some(toml::Value::String(s)) if !s.is_empty() => Ok(s),
-        Some(v) => anyhow::bail!("setting `{key}`: expected a file name, got {v}"),
+        Some(v) => Err(SettingError::new(
+            key,
+            format!("expected a file name, got {v}"),
+        )),
     }
 }
 
 impl KfginsWriter {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        for k in settings.keys() {
-            if !KEYS.contains(&k.as_str()) {
-                anyhow::bail!(
-                    "setting `{k}`: unknown key (expected one of: {})",
-                    KEYS.join(", ")
-                );
-            }
-        }
-        let week = match settings.get("gps_week") {
+        let st = SPEC.read(settings)?;
+        let week = match st.value("gps_week") {
             None => 0,
             Some(toml::Value::Integer(w)) if *w >= 0 && *w <= i64::from(u32::MAX) => *w as u32,
             Some(v) => {
-                anyhow::bail!("setting `gps_week`: expected a non-negative integer, got {v}")
+                return Err(SettingError::new(
+                    "gps_week",
+                    format!("expected a non-negative integer, got {v}"),
+                )
+                .into())
             }
         };
         let conn = |i: usize| ctx.inputs_connected.get(i).copied().unwrap_or(false);
@@ -79,7 +111,7 @@ impl KfginsWriter {
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
         let nav = if conn(0) {
             Some(NavWriter::create(
-                dir.join(name(settings, "nav_file", output_names::FILTER_NAV)?),
+                dir.join(name(&st, "nav_file", output_names::FILTER_NAV)?),
                 week,
             )?)
         } else {
@@ -87,7 +119,7 @@ impl KfginsWriter {
         };
         let smoothed = if conn(1) {
             Some(NavWriter::create(
-                dir.join(name(settings, "smoothed_file", output_names::SMOOTHED_NAV)?),
+                dir.join(name(&st, "smoothed_file", output_names::SMOOTHED_NAV)?),
                 week,
             )?)
         } else {
@@ -96,12 +128,12 @@ impl KfginsWriter {
         let (std, imu_err) = if conn(2) {
             (
                 Some(StdWriter::create(dir.join(name(
-                    settings,
+                    &st,
                     "std_file",
                     output_names::STD_FILE,
                 )?))?),
                 Some(ImuErrWriter::create(dir.join(name(
-                    settings,
+                    &st,
                     "imu_err_file",
                     output_names::IMU_ERR_FILE,
                 )?))?),

@@ -14,7 +14,7 @@ use std::path::Path;
 use anyhow::{bail, Result};
 
 use super::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 use crate::io::mcap::{summary_channels, McapReader};
 use crate::io::raw::{self, MsgSlots};
@@ -24,7 +24,43 @@ use crate::msg::MsgKind;
 pub const KIND: &str = "mcap_replay";
 
 /// Settings keys of an `mcap_replay` stage.
-pub const SETTINGS: &[&str] = &["file", "pace", "speed", "batch", "on_truncation"];
+pub const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "file",
+        Ty::Path,
+        DefaultIs::Required,
+        "",
+        "the MCAP recording to replay",
+    ),
+    Setting::new(
+        "pace",
+        Ty::Str,
+        DefaultIs::Str("fast"),
+        "",
+        "\"fast\" (as downstream accepts) or \"recorded\" (at the recorded rate)",
+    ),
+    Setting::new(
+        "speed",
+        Ty::Number,
+        DefaultIs::Number(1.0),
+        "× real time",
+        "replay rate factor with pace = \"recorded\"",
+    ),
+    Setting::new(
+        "batch",
+        Ty::Count,
+        DefaultIs::Count(DEFAULT_BATCH as u64),
+        "messages",
+        "published per tick with pace = \"fast\"",
+    ),
+    Setting::new(
+        "on_truncation",
+        Ty::Str,
+        DefaultIs::Str("error"),
+        "",
+        "a damaged file end: \"error\" or \"stop\" (end the replay there)",
+    ),
+];
 
 /// Default maximum messages published per tick in `fast` mode (keeps the
 /// stage loop responsive: heartbeats, signals).
@@ -88,6 +124,7 @@ pub const SPEC: StageSpec = StageSpec {
     description: "republish channels recorded by a recorder stage (fast or at the recorded rate)",
     inputs: &[],
     outputs: &[PortSpec::any("any")],
+    settings: SETTINGS,
     role: Role::Source,
 };
 
@@ -97,12 +134,12 @@ impl McapReplay {
     /// `on_truncation = "error" | "stop"`. Output port names are recorded
     /// channel names: `outputs = { "nav.filter" = "nav.filter" }`.
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> Result<Self> {
-        check_keys(settings, SETTINGS)?;
-        let file = setting::req_str(settings, "file")?;
+        let st = SPEC.read(settings)?;
+        let file = st.req_str("file")?;
         let path = ctx.base_dir.join(file);
-        let pace = setting::str(settings, "pace")?;
-        let speed = setting::f64(settings, "speed")?;
-        let batch = setting::u64(settings, "batch")?;
+        let pace = st.str("pace")?;
+        let speed = st.opt_f64("speed")?;
+        let batch = st.opt_u64("batch")?;
         let pace = Pace::from_settings(pace, speed, batch).map_err(|e| {
             let key = if e.to_string().contains("speed") {
                 "speed"
@@ -111,7 +148,7 @@ impl McapReplay {
             };
             SettingError::new(key, e.to_string())
         })?;
-        let stop = match setting::str(settings, "on_truncation")? {
+        let stop = match st.str("on_truncation")? {
             None | Some("error") => false,
             Some("stop") => true,
             Some(o) => {

@@ -41,6 +41,7 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("gnss", MsgKind::Gnss),
     ],
     outputs: &[PortSpec::required("nav_ins", MsgKind::Nav)],
+    settings: super::NAV_SETTINGS,
     role: Role::Transform,
 };
 

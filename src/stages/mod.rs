@@ -1,8 +1,8 @@
 //! Stage kinds, one file each, all implementing [`api::Stage`].
 //!
-//! The registry: [`spec`] gives a kind's ports, [`build`] constructs an
-//! instance from its pipeline-file settings. Add one arm to each (and the
-//! kind's name to [`kinds`]) per stage kind.
+//! The registry: [`spec`] gives a kind's ports and declared settings,
+//! [`build`] constructs an instance from its pipeline-file settings. A new
+//! kind adds its `SPEC` to [`SPECS`] and one arm to [`build`].
 pub mod api;
 pub mod filter;
 pub mod kfgins_files;
@@ -14,12 +14,14 @@ pub mod monitor;
 pub mod passthrough;
 pub mod pattern_source;
 pub mod recorder;
+#[cfg(test)]
+mod registry_tests;
 pub mod sim_source;
 pub mod sink;
 pub mod smoother;
 pub mod timesync;
 
-use api::{Stage, StageContext, StageSpec};
+use api::{DefaultIs, Setting, Stage, StageContext, StageSpec, Ty};
 
 /// Every registered stage kind, in the order `railnav stages` lists them.
 pub const SPECS: &[StageSpec] = &[
@@ -66,7 +68,8 @@ fn port_text(p: &api::PortSpec) -> String {
 }
 
 /// The registry as a Markdown table (`railnav stages`; docs/runtime.md
-/// carries the same rows, checked by a test).
+/// carries the same rows, checked by a test). `settings` counts the declared
+/// settings, which `railnav stages KIND` lists.
 pub fn kinds_table() -> String {
     let ports = |ps: &[api::PortSpec]| {
         if ps.is_empty() {
@@ -75,17 +78,56 @@ pub fn kinds_table() -> String {
             ps.iter().map(port_text).collect::<Vec<_>>().join(", ")
         }
     };
-    let mut t = String::from("| kind | inputs | outputs | what |\n|---|---|---|---|\n");
+    let mut t =
+        String::from("| kind | inputs | outputs | settings | what |\n|---|---|---|---|---|\n");
     for s in SPECS {
         t += &format!(
-            "| `{}` | {} | {} | {} |\n",
+            "| `{}` | {} | {} | {} | {} |\n",
             s.kind,
             ports(s.inputs),
             ports(s.outputs),
+            s.settings.len(),
             s.description
         );
     }
     t
+}
+
+/// One kind as `railnav stages KIND` prints it: what it does, its ports and
+/// every declared setting. An unknown kind is an error with a "did you mean".
+pub fn kind_text(kind: &str) -> anyhow::Result<String> {
+    let Some(s) = spec(kind) else {
+        let hint = api::did_you_mean(kind, &kinds())
+            .map(|m| format!("; did you mean `{m}`?"))
+            .unwrap_or_default();
+        anyhow::bail!("unknown stage kind `{kind}` (`railnav stages` lists them){hint}");
+    };
+    let ports = |ps: &[api::PortSpec]| {
+        if ps.is_empty() {
+            "–".to_string()
+        } else {
+            ps.iter().map(port_text).collect::<Vec<_>>().join(", ")
+        }
+    };
+    let mut t = format!(
+        "`{}`: {}\n\ninputs: {}\noutputs: {}\n\n",
+        s.kind,
+        s.description,
+        ports(s.inputs),
+        ports(s.outputs)
+    );
+    if s.settings.is_empty() {
+        t += "no settings\n";
+    } else {
+        t += &api::settings_table(s.settings);
+    }
+    if s.settings == NAV_SETTINGS {
+        t += &format!(
+            "\nWithout `config`, the table itself is the navigation config in SI keys: {}\n",
+            filter_config_keys().join(", ")
+        );
+    }
+    Ok(t)
 }
 
 /// Build an instance of `kind` from its settings (the stage table minus
@@ -122,6 +164,24 @@ pub fn build(
     }
 }
 
+/// The declared settings of the `mech` and `filter` stages (see [`nav_config`]).
+pub const NAV_SETTINGS: &[Setting] = &[Setting::new(
+    "config",
+    Ty::Path,
+    DefaultIs::Unset("the stage table is itself the navigation config, SI keys"),
+    "",
+    "KF-GINS YAML (or railnav TOML) config, relative to the pipeline file; give mech and filter the same",
+)];
+
+/// The keys of an inline navigation config: the fields of
+/// [`crate::nav::config::FilterConfig`], as serde writes them.
+pub fn filter_config_keys() -> Vec<String> {
+    match toml::Table::try_from(crate::nav::config::FilterConfig::default()) {
+        Ok(t) => t.keys().cloned().collect(),
+        Err(e) => panic!("FilterConfig does not serialize to a TOML table: {e}"),
+    }
+}
+
 /// Navigation settings of the `mech` and `filter` stages. Both stages of a
 /// pipeline must see the same settings, so the usual form is
 /// `config = "path/to/config.yaml"`: a KF-GINS YAML (or railnav TOML) config,
@@ -146,6 +206,10 @@ pub fn nav_config(
         let cfg = crate::io::config::Config::load(&path)?;
         Ok(cfg.filter)
     } else {
+        let known = filter_config_keys();
+        let mut allowed: Vec<&str> = NAV_SETTINGS.iter().map(|s| s.name).collect();
+        allowed.extend(known.iter().map(String::as_str));
+        api::check_keys(settings, &allowed)?;
         toml::Value::Table(settings.clone())
             .try_into()
             .map_err(|e| anyhow::anyhow!("navigation settings: {e}"))

@@ -20,7 +20,7 @@
 
 use crate::msg::*;
 use crate::stages::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 
 pub const SPEC: StageSpec = StageSpec {
@@ -28,8 +28,26 @@ pub const SPEC: StageSpec = StageSpec {
     description: "forward (and convert) the primary input to the output; placeholder stage",
     inputs: &[PortSpec::any("in")],
     outputs: &[PortSpec::any("out")],
+    settings: SETTINGS,
     role: Role::Transform,
 };
+
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "primary",
+        Ty::Str,
+        DefaultIs::Unset("the first input port"),
+        "",
+        "the input port forwarded (the others are consumed)",
+    ),
+    Setting::new(
+        "busy_us",
+        Ty::Count,
+        DefaultIs::Count(0),
+        "µs",
+        "simulated processing time per forwarded message",
+    ),
+];
 
 pub struct Passthrough {
     primary: usize,
@@ -57,8 +75,8 @@ fn supported(from: MsgKind, to: MsgKind) -> bool {
 
 impl Passthrough {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(settings, &["primary", "busy_us"])?;
-        let busy_us = setting::u64(settings, "busy_us")?.unwrap_or(0);
+        let st = SPEC.read(settings)?;
+        let busy_us = st.u64("busy_us")?;
         if ctx.inputs.is_empty() {
             return Err(SettingError::new("inputs", "passthrough needs at least one input").into());
         }
@@ -67,7 +85,7 @@ impl Passthrough {
                 SettingError::new("outputs", "passthrough needs exactly one output").into(),
             );
         }
-        let primary = match setting::str(settings, "primary")? {
+        let primary = match st.str("primary")? {
             None => 0,
             Some(p) => ctx.inputs.iter().position(|i| i.name == p).ok_or_else(|| {
                 SettingError::new("primary", format!("no input port named `{p}`"))

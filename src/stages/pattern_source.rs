@@ -1,12 +1,12 @@
 //! `pattern_source`: a synthetic IMU source for soak tests and benchmarks.
 //! Publishes `count` ImuSamples at `t = t0_s + i * dt_s` with a deterministic
-//! increment pattern; `rate_hz = 0` (default) publishes as fast as the
-//! channel accepts, otherwise paced to the wall clock. `batch` bounds the
-//! samples per loop wake (default 1024).
+//! increment pattern; `rate_hz = 0` publishes as fast as the channel accepts,
+//! otherwise paced to the wall clock. `batch` bounds the samples per loop
+//! wake. Settings: `railnav stages pattern_source`.
 
 use crate::msg::*;
 use crate::stages::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 
 pub const SPEC: StageSpec = StageSpec {
@@ -14,8 +14,47 @@ pub const SPEC: StageSpec = StageSpec {
     description: "synthetic IMU samples (soak tests, benchmarks)",
     inputs: &[],
     outputs: &[PortSpec::required("imu", MsgKind::Imu)],
+    settings: SETTINGS,
     role: Role::Source,
 };
+
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "count",
+        Ty::Count,
+        DefaultIs::Count(1000),
+        "samples",
+        "samples published in all",
+    ),
+    Setting::new(
+        "dt_s",
+        Ty::Number,
+        DefaultIs::Number(0.005),
+        "s",
+        "sample interval (> 0)",
+    ),
+    Setting::new(
+        "t0_s",
+        Ty::Number,
+        DefaultIs::Number(0.0),
+        "s",
+        "time of the first sample",
+    ),
+    Setting::new(
+        "rate_hz",
+        Ty::Number,
+        DefaultIs::Number(0.0),
+        "Hz",
+        "wall-clock pace (0 = as fast as the channel accepts)",
+    ),
+    Setting::new(
+        "batch",
+        Ty::Count,
+        DefaultIs::Count(1024),
+        "samples",
+        "samples per loop wake (at least 1)",
+    ),
+];
 
 pub struct PatternSource {
     count: u64,
@@ -29,25 +68,25 @@ pub struct PatternSource {
 
 impl PatternSource {
     pub fn new(settings: &toml::Table, _ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(settings, &["count", "dt_s", "t0_s", "rate_hz", "batch"])?;
-        let count = setting::u64(settings, "count")?.unwrap_or(1000);
-        let dt_s = setting::f64(settings, "dt_s")?.unwrap_or(0.005);
+        let st = SPEC.read(settings)?;
+        let count = st.u64("count")?;
+        let dt_s = st.f64("dt_s")?;
         if !(dt_s > 0.0) {
             return Err(
                 SettingError::new("dt_s", "expected a positive interval in seconds").into(),
             );
         }
-        let rate_hz = setting::f64(settings, "rate_hz")?.unwrap_or(0.0);
+        let rate_hz = st.f64("rate_hz")?;
         if !(rate_hz >= 0.0) {
             return Err(
                 SettingError::new("rate_hz", "expected >= 0 (0 = as fast as possible)").into(),
             );
         }
-        let batch = setting::u64(settings, "batch")?.unwrap_or(1024).max(1);
+        let batch = st.u64("batch")?.max(1);
         Ok(Self {
             count,
             dt_s,
-            t0_s: setting::f64(settings, "t0_s")?.unwrap_or(0.0),
+            t0_s: st.f64("t0_s")?,
             rate_hz,
             batch,
             next: 0,

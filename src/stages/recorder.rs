@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 
 use super::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 use crate::io::mcap::{McapCompression, McapRecorder, RecChannel, RecordSummary};
 use crate::msg::{MsgKind, MsgRef};
@@ -22,7 +22,22 @@ use crate::msg::{MsgKind, MsgRef};
 pub const KIND: &str = "recorder";
 
 /// Settings keys of a `recorder` stage.
-pub const SETTINGS: &[&str] = &["compression", "file"];
+pub const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "compression",
+        Ty::Str,
+        DefaultIs::Str("zstd"),
+        "",
+        "chunk compression: \"zstd\", \"lz4\" or \"none\"",
+    ),
+    Setting::new(
+        "file",
+        Ty::Path,
+        DefaultIs::Unset("<stage>.mcap"),
+        "",
+        "file name under --out (relative, no `..`)",
+    ),
+];
 
 /// The MCAP path of recorder `name` (restart `restarts`) under `out_dir`.
 /// `file` (a setting) overrides the `<name>.mcap` file name.
@@ -45,6 +60,7 @@ pub const SPEC: StageSpec = StageSpec {
     description: "record every input channel to <out>/<stage>.mcap (MCAP, railnav-raw-v1)",
     inputs: &[PortSpec::any("any")],
     outputs: &[],
+    settings: SETTINGS,
     role: Role::Sink,
 };
 
@@ -52,8 +68,8 @@ impl Recorder {
     /// Builder for pipeline files: `compression = "zstd" | "lz4" | "none"`,
     /// `file = "NAME.mcap"` (default `<stage>.mcap`, under `--out`).
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> Result<Self> {
-        check_keys(settings, SETTINGS)?;
-        let compression = match setting::str(settings, "compression")? {
+        let st = SPEC.read(settings)?;
+        let compression = match st.str("compression")? {
             None => McapCompression::Zstd,
             Some(s) => McapCompression::parse(s).ok_or_else(|| {
                 SettingError::new(
@@ -62,7 +78,7 @@ impl Recorder {
                 )
             })?,
         };
-        let file = setting::str(settings, "file")?;
+        let file = st.str("file")?;
         if let Some(f) = file {
             if f.is_empty() || Path::new(f).is_absolute() || f.contains("..") {
                 return Err(SettingError::new(

@@ -3,13 +3,8 @@
 //! (odometer at its rate) in time order, paced to real time (`realtime = true`,
 //! or when run as a live service) or as fast as possible (`batch` epochs per wake).
 //!
-//! Settings: `scenario` (default "smoke"; see `railnav sim --list`; or a
-//! scenario .json/.toml file, relative to the pipeline file), `seed`
-//! (default 1), `perfect` (default false), `imu` (profile override:
-//! navigation, tactical, mems or a TOML path), `body_motion` (default true),
-//! `irregularities` (default true), `realtime` (default false), `speed`
-//! (real-time factor, default 1), `batch` (epochs per wake when not paced,
-//! default 2000), `duration_s` (stop after this much simulated time).
+//! Settings: declared in `SETTINGS`, listed by `railnav stages sim_source`
+//! (a scenario file is relative to the pipeline file).
 //!
 //! Times: t_s = GPS week · 604800 + seconds of week (continuous GPS seconds).
 //! An IMU sample at t holds the increments over (t − dt, t]; the first sample
@@ -19,7 +14,9 @@
 
 use crate::msg::*;
 use crate::sim::engine::{Epoch, SimOptions, Simulator};
-use crate::stages::api::{Output, PortSpec, Role, Stage, StageContext, StageSpec};
+use crate::stages::api::{
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
+};
 
 pub const OUT_IMU: usize = 0;
 pub const OUT_GNSS: usize = 1;
@@ -35,55 +32,86 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("gnss", MsgKind::Gnss),
         PortSpec::optional("odo", MsgKind::Odo),
     ],
+    settings: SETTINGS,
     role: Role::Source,
 };
 
 const WEEK_S: f64 = 604_800.0;
-const KEYS: &[&str] = &[
-    "scenario",
-    "seed",
-    "perfect",
-    "imu",
-    "body_motion",
-    "irregularities",
-    "realtime",
-    "speed",
-    "batch",
-    "duration_s",
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "scenario",
+        Ty::Str,
+        DefaultIs::Str("smoke"),
+        "",
+        "a built-in scenario (`railnav sim --list`) or a .json/.toml file",
+    ),
+    Setting::new(
+        "seed",
+        Ty::Count,
+        DefaultIs::Count(1),
+        "",
+        "random seed of the sensor errors",
+    ),
+    Setting::new(
+        "perfect",
+        Ty::Bool,
+        DefaultIs::Bool(false),
+        "",
+        "error-free sensors",
+    ),
+    Setting::new(
+        "imu",
+        Ty::Str,
+        DefaultIs::Derived("the scenario's"),
+        "",
+        "IMU profile: navigation, tactical, mems or a TOML path",
+    ),
+    Setting::new(
+        "body_motion",
+        Ty::Bool,
+        DefaultIs::Derived("the scenario's"),
+        "",
+        "simulate the trolley body's motion",
+    ),
+    Setting::new(
+        "irregularities",
+        Ty::Bool,
+        DefaultIs::Derived("the scenario's"),
+        "",
+        "simulate track irregularities",
+    ),
+    Setting::new(
+        "realtime",
+        Ty::Bool,
+        DefaultIs::Bool(false),
+        "",
+        "pace to real time (always on in a live pipeline)",
+    ),
+    Setting::new(
+        "speed",
+        Ty::Number,
+        DefaultIs::Number(1.0),
+        "× real time",
+        "real-time factor when paced (> 0)",
+    ),
+    Setting::new(
+        "batch",
+        Ty::Count,
+        DefaultIs::Count(2000),
+        "epochs",
+        "epochs per wake when not paced (at least 1)",
+    ),
+    Setting::new(
+        "duration_s",
+        Ty::Number,
+        DefaultIs::Unset("the whole scenario"),
+        "s",
+        "stop after this much simulated time (> 0)",
+    ),
 ];
 
 fn bad(key: &str, msg: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("setting `{key}`: {msg}")
-}
-
-fn get_str<'a>(t: &'a toml::Table, k: &str) -> anyhow::Result<Option<&'a str>> {
-    match t.get(k) {
-        None => Ok(None),
-        Some(toml::Value::String(s)) => Ok(Some(s)),
-        Some(_) => Err(bad(k, "expected a string")),
-    }
-}
-fn get_bool(t: &toml::Table, k: &str) -> anyhow::Result<Option<bool>> {
-    match t.get(k) {
-        None => Ok(None),
-        Some(toml::Value::Boolean(b)) => Ok(Some(*b)),
-        Some(_) => Err(bad(k, "expected true or false")),
-    }
-}
-fn get_f64(t: &toml::Table, k: &str) -> anyhow::Result<Option<f64>> {
-    match t.get(k) {
-        None => Ok(None),
-        Some(toml::Value::Float(x)) => Ok(Some(*x)),
-        Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
-        Some(_) => Err(bad(k, "expected a number")),
-    }
-}
-fn get_u64(t: &toml::Table, k: &str) -> anyhow::Result<Option<u64>> {
-    match t.get(k) {
-        None => Ok(None),
-        Some(toml::Value::Integer(i)) if *i >= 0 => Ok(Some(*i as u64)),
-        Some(_) => Err(bad(k, "expected a non-negative integer")),
-    }
+    SettingError::new(key, msg.to_string()).into()
 }
 
 pub struct SimSource {
@@ -110,7 +138,7 @@ impl SimSource {
         let c = |i: usize| ctx.outputs_connected.get(i).copied().unwrap_or(false);
         // a scenario file path is relative to the pipeline file
         let mut st = settings.clone();
-        if let Some(toml::Value::String(p)) = settings.get("scenario") {
+        if let Some(toml::Value::String(p)) = SPEC.read(settings)?.value("scenario") {
             let path = std::path::Path::new(p);
             let is_file = p.ends_with(".json") || p.ends_with(".toml");
             if is_file && path.is_relative() {
@@ -130,37 +158,30 @@ impl SimSource {
         outputs_connected: [bool; 3],
         live: bool,
     ) -> anyhow::Result<Self> {
-        for k in settings.keys() {
-            if !KEYS.contains(&k.as_str()) {
-                return Err(bad(
-                    k,
-                    format!("unknown key (expected one of: {})", KEYS.join(", ")),
-                ));
-            }
-        }
-        let name = get_str(settings, "scenario")?.unwrap_or("smoke");
+        let st = SPEC.read(settings)?;
+        let name = st.str_or_default("scenario")?;
         let mut sc = crate::sim::scenario::load(name).map_err(|e| bad("scenario", e))?;
-        if let Some(p) = get_str(settings, "imu")? {
+        if let Some(p) = st.str("imu")? {
             sc.imu_profile = p.to_string();
         }
-        if let Some(b) = get_bool(settings, "body_motion")? {
+        if let Some(b) = st.opt_bool("body_motion")? {
             sc.body.enabled = b;
         }
-        if let Some(b) = get_bool(settings, "irregularities")? {
+        if let Some(b) = st.opt_bool("irregularities")? {
             sc.track.irregularity.enabled = b;
         }
         let publish_odo = outputs_connected[OUT_ODO];
         sc.odo.enabled = publish_odo;
         let opts = SimOptions {
-            seed: get_u64(settings, "seed")?.unwrap_or(1),
-            perfect: get_bool(settings, "perfect")?.unwrap_or(false),
+            seed: st.u64("seed")?,
+            perfect: st.bool("perfect")?,
         };
-        let speed = get_f64(settings, "speed")?.unwrap_or(1.0);
+        let speed = st.f64("speed")?;
         if !(speed > 0.0 && speed.is_finite()) {
             return Err(bad("speed", "expected a real-time factor > 0"));
         }
         let sim = Simulator::new(&sc, opts).map_err(|e| bad("scenario", format!("{e:#}")))?;
-        let end_k = match get_f64(settings, "duration_s")? {
+        let end_k = match st.opt_f64("duration_s")? {
             Some(d) if d > 0.0 => ((d / sim.dt_s).floor() as u64 + 1).min(sim.n_epochs),
             Some(_) => return Err(bad("duration_s", "expected a duration > 0 s")),
             None => sim.n_epochs,
@@ -168,9 +189,9 @@ impl SimSource {
         Ok(Self {
             week_s: sim.scenario.gps_week as f64 * WEEK_S,
             sim,
-            realtime: get_bool(settings, "realtime")?.unwrap_or(false) || live,
+            realtime: st.bool("realtime")? || live,
             speed,
-            batch: get_u64(settings, "batch")?.unwrap_or(2000).max(1) as usize,
+            batch: st.u64("batch")?.max(1) as usize,
             end_k,
             start: None,
             pending: None,

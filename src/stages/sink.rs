@@ -14,7 +14,8 @@ use std::path::PathBuf;
 
 use crate::msg::*;
 use crate::stages::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Settings, Stage, StageContext,
+    StageSpec, Ty,
 };
 
 pub const FILE_SINK: StageSpec = StageSpec {
@@ -22,6 +23,7 @@ pub const FILE_SINK: StageSpec = StageSpec {
     description: "write every input to a file under --out (raw bytes or CSV)",
     inputs: &[PortSpec::any("any")],
     outputs: &[],
+    settings: &[FORMAT, DIR],
     role: Role::Sink,
 };
 
@@ -30,8 +32,24 @@ pub const STATS_SINK: StageSpec = StageSpec {
     description: "count messages per input; write <out>/<stage>.stats.json",
     inputs: &[PortSpec::any("any")],
     outputs: &[],
+    settings: &[DIR],
     role: Role::Sink,
 };
+
+const FORMAT: Setting = Setting::new(
+    "format",
+    Ty::Str,
+    DefaultIs::Str("bin"),
+    "",
+    "\"bin\" (raw message bytes) or \"csv\" (one row per message)",
+);
+const DIR: Setting = Setting::new(
+    "dir",
+    Ty::Path,
+    DefaultIs::Unset("--out itself"),
+    "",
+    "subdirectory of --out for the files",
+);
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Format {
@@ -49,11 +67,11 @@ pub struct FileSink {
 
 fn out_path(
     ctx: &StageContext,
-    settings: &toml::Table,
+    settings: &Settings<'_>,
     port: &str,
     ext: &str,
 ) -> Result<PathBuf, SettingError> {
-    let dir = match setting::str(settings, "dir")? {
+    let dir = match settings.str("dir")? {
         Some(d) => ctx.out_dir.join(d),
         None => ctx.out_dir.clone(),
     };
@@ -62,8 +80,8 @@ fn out_path(
 
 impl FileSink {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(settings, &["format", "dir"])?;
-        let format = match setting::str(settings, "format")? {
+        let settings = FILE_SINK.read(settings)?;
+        let format = match settings.str("format")? {
             None | Some("bin") => Format::Bin,
             Some("csv") => Format::Csv,
             Some(_) => {
@@ -77,7 +95,7 @@ impl FileSink {
         let mut files = Vec::new();
         let mut paths = Vec::new();
         for p in &ctx.inputs {
-            let path = out_path(ctx, settings, &p.name, ext)?;
+            let path = out_path(ctx, &settings, &p.name, ext)?;
             if let Some(d) = path.parent() {
                 std::fs::create_dir_all(d).map_err(|e| anyhow::anyhow!("{}: {e}", d.display()))?;
             }
@@ -253,11 +271,11 @@ pub struct StatsSink {
 
 impl StatsSink {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(settings, &["dir"])?;
+        let settings = STATS_SINK.read(settings)?;
         if ctx.inputs.is_empty() {
             return Err(SettingError::new("inputs", "stats_sink needs at least one input").into());
         }
-        let path = out_path(ctx, settings, "stats", "json")?;
+        let path = out_path(ctx, &settings, "stats", "json")?;
         let path = path.with_file_name(format!("{}.stats.json", ctx.name));
         Ok(Self {
             names: ctx.inputs.iter().map(|p| p.name.clone()).collect(),

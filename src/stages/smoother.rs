@@ -7,20 +7,15 @@
 //! [`crate::nav::smoother::NavSmoother`], the same code `railnav process`
 //! runs directly, so both give the same bits.
 //!
-//! Settings (all optional):
-//! | key | meaning | default |
-//! |---|---|---|
-//! | `smoother` | `"fixed_lag"` or `"rts"` (full run, emitted at end of stream) | `"fixed_lag"` |
-//! | `lag_s` | fixed-lag lag, s | 30 |
-//! | `block_s` | data between backward passes, s | 1 |
-//! | `epoch_rate_hz` | covariance epoch rate (buffer reservation) | 10 |
-//! | `nav_rate_hz` | nav.filter rate (buffer reservation) | 200 |
-//! | `expected_duration_s` | run length reserved by `rts` | 3600 |
-//! | `smoothed_cov` | smooth the covariance (std of the outputs) | false |
+//! Settings (all optional): declared in `SETTINGS`, listed by
+//! `railnav stages smoother`.
 
 use crate::msg::{FilterEpoch, MsgKind, MsgRef, NavState, SmoothedState};
 use crate::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
-use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+use crate::stages::api::{
+    DefaultIs, EosTracker, Output, PortSpec, Role, Setting, SettingError, Settings, Stage,
+    StageContext, StageSpec, Ty,
+};
 
 pub const SPEC: StageSpec = StageSpec {
     kind: "smoother",
@@ -31,6 +26,7 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("nav", MsgKind::Nav),
     ],
     outputs: &[PortSpec::required("smoothed", MsgKind::Smoothed)],
+    settings: SETTINGS,
     role: Role::Transform,
 };
 
@@ -38,17 +34,63 @@ const IN_EPOCH: usize = 0;
 const IN_NAV: usize = 1;
 const OUT_SMOOTHED: usize = 0;
 
-const KEYS: &[&str] = &[
-    // the filter's config file (as the filter stage's `config`): only its
-    // `nhcplay` consider term is used here (taken off each epoch's P⁺)
-    "config",
-    "smoother",
-    "lag_s",
-    "block_s",
-    "epoch_rate_hz",
-    "nav_rate_hz",
-    "expected_duration_s",
-    "smoothed_cov",
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "config",
+        Ty::Path,
+        DefaultIs::Unset("no consider term"),
+        "",
+        "the filter's config file: its `nhcplay` consider term is taken off each epoch's P⁺",
+    ),
+    Setting::new(
+        "smoother",
+        Ty::Str,
+        DefaultIs::Str("fixed_lag"),
+        "",
+        "\"fixed_lag\" or \"rts\" (full run, emitted at end of stream)",
+    ),
+    Setting::new(
+        "lag_s",
+        Ty::Number,
+        DefaultIs::Number(30.0),
+        "s",
+        "fixed-lag lag (> 0)",
+    ),
+    Setting::new(
+        "block_s",
+        Ty::Number,
+        DefaultIs::Number(1.0),
+        "s",
+        "data between backward passes (> 0)",
+    ),
+    Setting::new(
+        "epoch_rate_hz",
+        Ty::Number,
+        DefaultIs::Number(10.0),
+        "Hz",
+        "covariance epoch rate (buffer reservation)",
+    ),
+    Setting::new(
+        "nav_rate_hz",
+        Ty::Number,
+        DefaultIs::Number(200.0),
+        "Hz",
+        "nav.filter rate (buffer reservation)",
+    ),
+    Setting::new(
+        "expected_duration_s",
+        Ty::Number,
+        DefaultIs::Number(3600.0),
+        "s",
+        "run length reserved by `rts`",
+    ),
+    Setting::new(
+        "smoothed_cov",
+        Ty::Bool,
+        DefaultIs::Bool(false),
+        "",
+        "smooth the covariance (std of the outputs)",
+    ),
 ];
 
 /// Settings of the smoother stage (SI).
@@ -76,19 +118,24 @@ impl Default for SmootherSettings {
     }
 }
 
-fn num(t: &toml::Table, key: &str) -> anyhow::Result<Option<f64>> {
-    match t.get(key) {
-        None => Ok(None),
-        Some(toml::Value::Float(x)) => Ok(Some(*x)),
-        Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
-        Some(v) => anyhow::bail!("setting `{key}`: expected a number, got {v}"),
-    }
+fn bad(key: &str, msg: String) -> anyhow::Error {
+    SettingError::new(key, msg).into()
 }
 
-fn positive(t: &toml::Table, key: &str, default: f64) -> anyhow::Result<f64> {
-    let v = num(t, key)?.unwrap_or(default);
+/// A declared number setting that must be positive (its declared default
+/// when absent).
+fn positive(st: &Settings<'_>, key: &str) -> anyhow::Result<f64> {
+    let v = match st.value(key) {
+        None => match st.default_of(key) {
+            DefaultIs::Number(d) => d,
+            d => panic!("smoother setting `{key}` declares no number default ({d:?})"),
+        },
+        Some(toml::Value::Float(x)) => *x,
+        Some(toml::Value::Integer(i)) => *i as f64,
+        Some(v) => return Err(bad(key, format!("expected a number, got {v}"))),
+    };
     if !(v.is_finite() && v > 0.0) {
-        anyhow::bail!("setting `{key}`: must be a positive number, got {v}");
+        return Err(bad(key, format!("must be a positive number, got {v}")));
     }
     Ok(v)
 }
@@ -96,41 +143,42 @@ fn positive(t: &toml::Table, key: &str, default: f64) -> anyhow::Result<f64> {
 impl SmootherSettings {
     /// Parses the stage table (pipeline file); unknown keys are an error.
     pub fn from_table(t: &toml::Table) -> anyhow::Result<Self> {
-        for k in t.keys() {
-            if !KEYS.contains(&k.as_str()) {
-                anyhow::bail!(
-                    "setting `{k}`: unknown key (expected one of: {})",
-                    KEYS.join(", ")
-                );
-            }
-        }
+        let st = SPEC.read(t)?;
         let d = Self::default();
-        let lag_s = positive(t, "lag_s", 30.0)?;
-        let block_s = positive(t, "block_s", 1.0)?;
-        let kind = match t.get("smoother") {
+        let lag_s = positive(&st, "lag_s")?;
+        let block_s = positive(&st, "block_s")?;
+        let kind = match st.value("smoother") {
             None => d.kind,
             Some(toml::Value::String(s)) if s == "fixed_lag" => {
                 NavSmootherKind::FixedLag { lag_s, block_s }
             }
             Some(toml::Value::String(s)) if s == "rts" => NavSmootherKind::Rts,
             Some(v) => {
-                anyhow::bail!("setting `smoother`: expected \"fixed_lag\" or \"rts\", got {v}")
+                return Err(bad(
+                    "smoother",
+                    format!("expected \"fixed_lag\" or \"rts\", got {v}"),
+                ))
             }
         };
         let kind = match kind {
             NavSmootherKind::FixedLag { .. } => NavSmootherKind::FixedLag { lag_s, block_s },
             k => k,
         };
-        let smoothed_cov = match t.get("smoothed_cov") {
-            None => false,
+        let smoothed_cov = match st.value("smoothed_cov") {
+            None => d.smoothed_cov,
             Some(toml::Value::Boolean(b)) => *b,
-            Some(v) => anyhow::bail!("setting `smoothed_cov`: expected true or false, got {v}"),
+            Some(v) => {
+                return Err(bad(
+                    "smoothed_cov",
+                    format!("expected true or false, got {v}"),
+                ))
+            }
         };
         Ok(Self {
             kind,
-            epoch_rate_hz: positive(t, "epoch_rate_hz", d.epoch_rate_hz)?,
-            nav_rate_hz: positive(t, "nav_rate_hz", d.nav_rate_hz)?,
-            expected_duration_s: positive(t, "expected_duration_s", d.expected_duration_s)?,
+            epoch_rate_hz: positive(&st, "epoch_rate_hz")?,
+            nav_rate_hz: positive(&st, "nav_rate_hz")?,
+            expected_duration_s: positive(&st, "expected_duration_s")?,
             smoothed_cov,
         })
     }
@@ -175,7 +223,7 @@ impl SmootherStage {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
         let s = SmootherSettings::from_table(settings)?;
         let mut st = Self::with_settings(&s, ctx);
-        if let Some(v) = settings.get("config") {
+        if let Some(v) = SPEC.read(settings)?.value("config") {
             // the filter's wheel-play consider term (nhcplay), if it has one
             let mut t = toml::Table::new();
             t.insert("config".into(), v.clone());

@@ -39,7 +39,7 @@ use std::collections::BinaryHeap;
 
 use crate::msg::*;
 use crate::stages::api::{
-    check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+    DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 
 pub const IN_IMU: usize = 0;
@@ -59,8 +59,68 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::optional("gnss", MsgKind::Gnss),
         PortSpec::optional("odo", MsgKind::Odo),
     ],
+    settings: SETTINGS,
     role: Role::Transform,
 };
+
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "window_s",
+        Ty::Number,
+        DefaultIs::Number(0.3),
+        "s",
+        "reorder window behind each stream's newest sample, 0..=60",
+    ),
+    Setting::new(
+        "max_lead_s",
+        Ty::Number,
+        DefaultIs::Number(2.0),
+        "s",
+        "an input this far ahead of another live input is not read (> window_s)",
+    ),
+    Setting::new(
+        "stall_timeout_s",
+        Ty::Number,
+        DefaultIs::Number(1.0),
+        "s (wall clock)",
+        "a lagging input silent this long no longer holds the others back",
+    ),
+    Setting::new(
+        "live",
+        Ty::Bool,
+        DefaultIs::Derived("the pipeline's live flag"),
+        "",
+        "a stalled input's watermark is ignored (bounded latency through outages)",
+    ),
+    Setting::new(
+        "max_buffer",
+        Ty::Count,
+        DefaultIs::Count(1 << 18),
+        "samples",
+        "buffered samples before the oldest is emitted anyway (at least 16)",
+    ),
+    Setting::new(
+        "imu_offset_s",
+        Ty::Number,
+        DefaultIs::Number(0.0),
+        "s",
+        "GNSS time = IMU time + offset",
+    ),
+    Setting::new(
+        "gnss_offset_s",
+        Ty::Number,
+        DefaultIs::Number(0.0),
+        "s",
+        "GNSS time = receiver time + offset",
+    ),
+    Setting::new(
+        "odo_offset_s",
+        Ty::Number,
+        DefaultIs::Number(0.0),
+        "s",
+        "GNSS time = odometer time + offset",
+    ),
+];
 
 #[derive(Clone, Copy)]
 enum Payload {
@@ -132,28 +192,16 @@ pub struct TimeSync {
 
 impl TimeSync {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
-        check_keys(
-            settings,
-            &[
-                "window_s",
-                "max_lead_s",
-                "stall_timeout_s",
-                "live",
-                "max_buffer",
-                "imu_offset_s",
-                "gnss_offset_s",
-                "odo_offset_s",
-            ],
-        )?;
-        let window_s = setting::f64(settings, "window_s")?.unwrap_or(0.3);
+        let st = SPEC.read(settings)?;
+        let window_s = st.f64("window_s")?;
         if !(0.0..=60.0).contains(&window_s) {
             return Err(SettingError::new("window_s", "expected a reorder window 0..=60 s").into());
         }
-        let max_lead_s = setting::f64(settings, "max_lead_s")?.unwrap_or(2.0);
+        let max_lead_s = st.f64("max_lead_s")?;
         if !(max_lead_s > window_s) {
             return Err(SettingError::new("max_lead_s", "expected a time > window_s, s").into());
         }
-        let stall_timeout_s = setting::f64(settings, "stall_timeout_s")?.unwrap_or(1.0);
+        let stall_timeout_s = st.f64("stall_timeout_s")?;
         if !(stall_timeout_s > 0.0) {
             return Err(SettingError::new(
                 "stall_timeout_s",
@@ -182,9 +230,9 @@ impl TimeSync {
         }
         Ok(Self {
             offset_s: [
-                setting::f64(settings, "imu_offset_s")?.unwrap_or(0.0),
-                setting::f64(settings, "gnss_offset_s")?.unwrap_or(0.0),
-                setting::f64(settings, "odo_offset_s")?.unwrap_or(0.0),
+                st.f64("imu_offset_s")?,
+                st.f64("gnss_offset_s")?,
+                st.f64("odo_offset_s")?,
             ],
             window_s,
             max_lead_s,
@@ -193,10 +241,8 @@ impl TimeSync {
             blocked_since: None,
             stalls: 0,
             forced: 0,
-            live_mode: setting::bool(settings, "live")?.unwrap_or(ctx.live),
-            max_buffer: setting::u64(settings, "max_buffer")?
-                .unwrap_or(1 << 18)
-                .max(16) as usize,
+            live_mode: st.opt_bool("live")?.unwrap_or(ctx.live),
+            max_buffer: st.u64("max_buffer")?.max(16) as usize,
             connected,
             ended: [false; 3],
             newest: [f64::NEG_INFINITY; 3],

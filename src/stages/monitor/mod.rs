@@ -60,7 +60,9 @@ use crate::msg::{
     SmoothedState, N_SCALES,
 };
 use crate::nav::earth::{blh_from_ned_offset, ned_offset_m};
-use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
+use crate::stages::api::{
+    DefaultIs, EosTracker, Output, PortSpec, Role, Setting, Stage, StageContext, StageSpec, Ty,
+};
 use anyhow::Context;
 use nalgebra::{Matrix4, Vector3, Vector4};
 use serde::Deserialize;
@@ -77,8 +79,118 @@ pub const SPEC: StageSpec = StageSpec {
         PortSpec::required("accuracy", MsgKind::Accuracy),
         PortSpec::optional("irregularity", MsgKind::Irregularity),
     ],
+    settings: SETTINGS,
     role: Role::Transform,
 };
+
+/// The fields of [`MonitorSettings`], as the pipeline file writes them.
+const SETTINGS: &[Setting] = &[
+    Setting::new(
+        "window_m",
+        Ty::Number,
+        DefaultIs::Number(200.0),
+        "m",
+        "length of the sliding window",
+    ),
+    Setting::new(
+        "grid_m",
+        Ty::Number,
+        DefaultIs::Number(0.625),
+        "m",
+        "grid spacing along the travelled distance",
+    ),
+    Setting::new(
+        "scales_m",
+        Ty::Value,
+        DefaultIs::Derived("[0.625, 1.25, 2.5, 5, 10]"),
+        "m",
+        "the 5 distance scales L of σ1(L) and ADEV(L)",
+    ),
+    Setting::new(
+        "report_every_m",
+        Ty::Number,
+        DefaultIs::Number(10.0),
+        "m",
+        "travel between accuracy reports",
+    ),
+    Setting::new(
+        "sigma1_limit_mm",
+        Ty::Number,
+        DefaultIs::Number(0.67),
+        "mm",
+        "σ1 threshold at `limit_scale_m` that flags a window",
+    ),
+    Setting::new(
+        "adev_limit_mm",
+        Ty::Number,
+        DefaultIs::Number(0.16),
+        "mm",
+        "ADEV threshold at `limit_scale_m` that flags a window",
+    ),
+    Setting::new(
+        "limit_scale_m",
+        Ty::Number,
+        DefaultIs::Number(5.0),
+        "m",
+        "the scale (one of `scales_m`) the thresholds apply at",
+    ),
+    Setting::new(
+        "min_speed_mps",
+        Ty::Number,
+        DefaultIs::Number(0.2),
+        "m/s",
+        "slower samples are a stop and skipped",
+    ),
+    Setting::new(
+        "lever_arm_m",
+        Ty::Value,
+        DefaultIs::Derived("[0, 0, 0]"),
+        "m",
+        "IMU → rail contact point, body FRD",
+    ),
+    Setting::new(
+        "reference_nav",
+        Ty::Path,
+        DefaultIs::Unset("no truth file"),
+        "",
+        "truth .nav file: measured instead of predicted accuracy",
+    ),
+    Setting::new(
+        "reference_points",
+        Ty::Path,
+        DefaultIs::Unset("no survey points"),
+        "",
+        "sleeper survey points CSV (chainage_m, lat_deg, lon_deg, h_m)",
+    ),
+    Setting::new(
+        "corr_length_m",
+        Ty::Number,
+        DefaultIs::Number(300.0),
+        "m",
+        "error correlation length of the prediction without a reference",
+    ),
+    Setting::new(
+        "dv_limit_mm",
+        Ty::Number,
+        DefaultIs::Number(2.0),
+        "mm",
+        "ΔV above this is an irregularity event",
+    ),
+    Setting::new(
+        "flag_along",
+        Ty::Bool,
+        DefaultIs::Bool(false),
+        "",
+        "also flag windows on the along-track axis",
+    ),
+    Setting::new(
+        "truth_buffer",
+        Ty::Count,
+        DefaultIs::Count(65536),
+        "samples",
+        "capacity of the `truth` input buffer",
+    ),
+];
 
 const IN_SMOOTHED: usize = 0;
 const IN_TRUTH: usize = 1;
@@ -239,7 +351,8 @@ impl MonitorStage {
         inputs_connected: &[bool],
         outputs_connected: &[bool],
     ) -> anyhow::Result<Self> {
-        let s: MonitorSettings = toml::Value::Table(settings.clone())
+        let st = SPEC.read(settings)?;
+        let s: MonitorSettings = toml::Value::Table(st.table().clone())
             .try_into()
             .map_err(|e| anyhow::anyhow!("monitor settings: {e}"))?;
         Self::from_parts(s, base_dir, inputs_connected, outputs_connected)
