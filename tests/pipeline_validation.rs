@@ -436,6 +436,35 @@ fn feedback_on_a_fixed_port_kind_is_rejected() {
 /// docs/runtime.md lists every stage kind with its ports exactly as the
 /// registry has them (`railnav stages`).
 #[test]
+fn a_bad_simulator_setting_names_its_own_line_and_a_hint() {
+    // sim_source reads through its declaration, so its errors carry the key
+    let text = r#"[pipeline]
+name = "ok"
+
+[stages.src]
+kind = "sim_source"
+outputs = { imu = "imu" }
+sed = 3
+
+[stages.sink]
+kind = "stats_sink"
+inputs = { imu = "imu" }
+"#;
+    let line = text.lines().position(|l| l.starts_with("sed")).unwrap() + 1;
+    let e = match Pipeline::parse(Path::new(FILE), text, true, Some(&std::env::temp_dir())) {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert_names(&e, line, "stages.src.sed", "did you mean `seed`?");
+    let text = text.replace("sed = 3", "speed = \"fast\"");
+    let e = match Pipeline::parse(Path::new(FILE), &text, true, Some(&std::env::temp_dir())) {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert_names(&e, line, "stages.src.speed", "expected a number");
+}
+
+#[test]
 fn docs_list_every_stage_kind_as_the_registry_has_it() {
     let doc =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/runtime.md")).unwrap();
