@@ -4,3 +4,4 @@ pub mod kfgins;
 pub mod mcap;
 pub mod navfile;
 pub mod raw;
+pub mod suggest;

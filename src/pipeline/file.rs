@@ -162,7 +162,7 @@ fn line_of(text: &str, span: Option<std::ops::Range<usize>>) -> usize {
 
 /// "unknown key (expected …)", with the nearest known key.
 fn unknown_key(k: &str, known: &[&str], expected: &str) -> String {
-    match did_you_mean(k, known) {
+    match did_you_mean(k, known.iter().copied()) {
         Some(m) => format!("unknown key (expected {expected}); did you mean `{m}`?"),
         None => format!("unknown key (expected {expected})"),
     }

@@ -97,7 +97,7 @@ pub fn kinds_table() -> String {
 /// every declared setting. An unknown kind is an error with a "did you mean".
 pub fn kind_text(kind: &str) -> anyhow::Result<String> {
     let Some(s) = spec(kind) else {
-        let hint = api::did_you_mean(kind, &kinds())
+        let hint = api::did_you_mean(kind, kinds().iter().copied())
             .map(|m| format!("; did you mean `{m}`?"))
             .unwrap_or_default();
         anyhow::bail!("unknown stage kind `{kind}` (`railnav stages` lists them){hint}");

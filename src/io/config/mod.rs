@@ -185,43 +185,9 @@ fn parse_root(path: &Path, text: &str, syntax: Syntax) -> Result<Value, ConfigEr
     Ok(root)
 }
 
-/// The closest declared name to an unknown one, if it looks like a typo of
-/// it (at most two edits, a swap of neighbours counting as one).
-fn did_you_mean<'k>(name: &str, candidates: impl Iterator<Item = &'k str>) -> Option<&'k str> {
-    candidates
-        .map(|c| (edit_distance(name, c), c))
-        .filter(|(d, _)| *d <= 2 && *d < name.chars().count())
-        .min_by_key(|(d, _)| *d)
-        .map(|(_, c)| c)
-}
-
-/// Optimal-string-alignment distance (Levenshtein plus adjacent swaps).
-fn edit_distance(a: &str, b: &str) -> usize {
-    let (a, b): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
-    let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
-    for (i, row) in d.iter_mut().enumerate() {
-        row[0] = i;
-    }
-    for j in 0..=b.len() {
-        d[0][j] = j;
-    }
-    for i in 1..=a.len() {
-        for j in 1..=b.len() {
-            let cost = usize::from(a[i - 1] != b[j - 1]);
-            d[i][j] = (d[i - 1][j] + 1)
-                .min(d[i][j - 1] + 1)
-                .min(d[i - 1][j - 1] + cost);
-            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
-                d[i][j] = d[i][j].min(d[i - 2][j - 2] + 1);
-            }
-        }
-    }
-    d[a.len()][b.len()]
-}
-
 /// The message of an unknown key, with the declared name it may be a typo of.
 fn unknown_key_msg<'k>(name: &str, candidates: impl Iterator<Item = &'k str>) -> String {
-    match did_you_mean(name, candidates) {
+    match crate::io::suggest::did_you_mean(name, candidates) {
         Some(c) => format!("unknown key (did you mean `{c}`?)"),
         None => "unknown key".into(),
     }
@@ -438,11 +404,10 @@ mod tests {
     #[test]
     fn typos_are_matched_to_the_declared_name() {
         let names = ["nhcstd", "nhcrate", "nhcplay", "smoother"];
-        assert_eq!(did_you_mean("nhcsdt", names.into_iter()), Some("nhcstd"));
-        assert_eq!(did_you_mean("smoothr", names.into_iter()), Some("smoother"));
-        assert_eq!(did_you_mean("nhcrat", names.into_iter()), Some("nhcrate"));
-        assert_eq!(did_you_mean("walk", names.into_iter()), None);
-        assert_eq!(edit_distance("ab", "ba"), 1);
-        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        let did_you_mean = crate::io::suggest::did_you_mean;
+        assert_eq!(did_you_mean("nhcsdt", names), Some("nhcstd"));
+        assert_eq!(did_you_mean("smoothr", names), Some("smoother"));
+        assert_eq!(did_you_mean("nhcrat", names), Some("nhcrate"));
+        assert_eq!(did_you_mean("walk", names), None);
     }
 }

@@ -256,7 +256,7 @@ impl<'a> Settings<'a> {
 pub fn check_keys(settings: &toml::Table, allowed: &[&str]) -> Result<(), SettingError> {
     for k in settings.keys() {
         if !allowed.contains(&k.as_str()) {
-            let hint = did_you_mean(k, allowed)
+            let hint = did_you_mean(k, allowed.iter().copied())
                 .map(|m| format!("; did you mean `{m}`?"))
                 .unwrap_or_default();
             return Err(SettingError::new(
@@ -271,43 +271,7 @@ pub fn check_keys(settings: &toml::Table, allowed: &[&str]) -> Result<(), Settin
     Ok(())
 }
 
-/// The candidate nearest to `word` (edit distance at most a third of its
-/// length, at least 1), for "did you mean" hints.
-pub fn did_you_mean<'a>(word: &str, candidates: &[&'a str]) -> Option<&'a str> {
-    let limit = (word.chars().count() / 3).max(1);
-    candidates
-        .iter()
-        .map(|c| (edit_distance(word, c), *c))
-        .filter(|(d, _)| *d <= limit)
-        .min_by_key(|(d, _)| *d)
-        .map(|(_, c)| c)
-}
-
-/// Levenshtein distance, with a transposition of neighbours counting 1.
-fn edit_distance(a: &str, b: &str) -> usize {
-    let a: Vec<char> = a.chars().collect();
-    let b: Vec<char> = b.chars().collect();
-    let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
-    for (i, row) in d.iter_mut().enumerate() {
-        row[0] = i;
-    }
-    for j in 0..=b.len() {
-        d[0][j] = j;
-    }
-    for i in 1..=a.len() {
-        for j in 1..=b.len() {
-            let cost = usize::from(a[i - 1] != b[j - 1]);
-            let mut v = (d[i - 1][j] + 1)
-                .min(d[i][j - 1] + 1)
-                .min(d[i - 1][j - 1] + cost);
-            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
-                v = v.min(d[i - 2][j - 2] + 1);
-            }
-            d[i][j] = v;
-        }
-    }
-    d[a.len()][b.len()]
-}
+pub use crate::io::suggest::did_you_mean;
 
 /// Typed accessors of a raw table that fail with a [`SettingError`]
 /// ([`Settings`] reads through these).
