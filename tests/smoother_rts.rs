@@ -312,64 +312,202 @@ fn bits<const N: usize>(v: &SVector<f64, N>) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
+/// Full RTS over epochs `..=m`, cached by `m`.
+fn rts_upto<'a, const N: usize>(
+    cache: &'a mut std::collections::HashMap<usize, Vec<SmoothedEpoch<N>>>,
+    run: &Run<N>,
+    m: usize,
+) -> &'a [SmoothedEpoch<N>] {
+    cache.entry(m).or_insert_with(|| {
+        let mut r = RtsSmoother::<N>::new(true, m + 1);
+        for e in &run.inputs[..=m] {
+            r.push(e).unwrap();
+        }
+        r.finish()
+    })
+}
+
+/// The pass tag of the states the final flush emits.
+const FLUSH: usize = usize::MAX;
+
+/// Runs a fixed-lag smoother over `run`; every emitted state with the
+/// index of the newest epoch of the pass that emitted it ([`FLUSH`] for the
+/// final flush).
+fn fixed_lag_run<const N: usize>(
+    run: &Run<N>,
+    lag: f64,
+    block: f64,
+    with_cov: bool,
+) -> (Vec<(usize, SmoothedEpoch<N>)>, usize, FixedLagStats) {
+    let mut fl = FixedLagSmoother::<N>::new(lag, block, 10.0, with_cov);
+    let mut emitted: Vec<(usize, SmoothedEpoch<N>)> = Vec::new();
+    for (i, e) in run.inputs.iter().enumerate() {
+        fl.push(e, &mut |s| emitted.push((i, *s))).unwrap();
+    }
+    let before_finish = emitted.len();
+    fl.finish(&mut |s| emitted.push((FLUSH, *s)));
+    (emitted, before_finish, fl.stats())
+}
+
+/// The statement (module documentation of `nav::smoother`, "Fixed lag"):
+/// pass j (newest epoch m_j, cutoff c_j = t_{m_j} − lag) emits the epochs
+/// with c_{j−1} < t_k ≤ c_j, each the blend of the full RTS over `..=m_{j−1}`
+/// and over `..=m_j` with the newer's weight min(1, (t_k − c_{j−1}) / w_j),
+/// w_j = c_j − c_{j−1} (`block` for the final flush); epochs the previous
+/// pass did not hold (the first pass) are the newer RTS alone. Bit for bit.
 #[test]
-fn fixed_lag_equals_full_rts_over_data_received_so_far() {
+fn fixed_lag_equals_a_blend_of_full_rts_over_data_received_by_two_passes() {
     let m = pos_vel();
     let run = simulate(&m, 400, 3, Feedback::Slotted(7), 3);
     for (lag, block) in [(2.0, 0.5), (5.0, 1.0), (1.0, 0.1)] {
-        let mut fl = FixedLagSmoother::<2>::new(lag, block, 10.0, true);
-        let mut emitted: Vec<(usize, SmoothedEpoch<2>)> = Vec::new();
-        for (i, e) in run.inputs.iter().enumerate() {
-            fl.push(e, &mut |s| emitted.push((i, *s))).unwrap();
-        }
-        let before_finish = emitted.len();
+        let (emitted, before_finish, st) = fixed_lag_run(&run, lag, block, true);
         assert!(before_finish > 0);
         let last = run.inputs.len() - 1;
-        fl.finish(&mut |s| emitted.push((last, *s)));
         // every epoch exactly once, in order
         assert_eq!(emitted.len(), run.inputs.len());
         for (k, (_, s)) in emitted.iter().enumerate() {
             assert_eq!(s.index, k as u64);
         }
-        let st = fl.stats();
         assert_eq!(st.epochs_in, 400);
         assert_eq!(st.epochs_out, 400);
         assert_eq!(st.ring_grown, 0);
-        // each emitted state == full RTS over epochs ..= m, bit for bit
-        let mut cache: std::collections::HashMap<usize, Vec<SmoothedEpoch<2>>> = Default::default();
+        let mut cache = Default::default();
+        // the passes in order: (newest epoch, cutoff, span to the previous cutoff)
+        let mut passes: Vec<usize> = emitted.iter().map(|(mi, _)| *mi).collect();
+        passes.dedup();
+        let cutoff = |j: usize| -> f64 {
+            if passes[j] == FLUSH {
+                f64::INFINITY
+            } else {
+                run.inputs[passes[j]].t_s - lag
+            }
+        };
+        let newest = |j: usize| passes[j].min(last);
+        let (mut blended, mut single) = (0, 0);
         for (mi, s) in &emitted {
-            let full = cache.entry(*mi).or_insert_with(|| {
-                let mut r = RtsSmoother::<2>::new(true, mi + 1);
-                for e in &run.inputs[..=*mi] {
-                    r.push(e).unwrap();
+            let j = passes.iter().position(|p| p == mi).unwrap();
+            let newer = rts_upto(&mut cache, &run, newest(j))[s.index as usize];
+            let expect = if j == 0 || s.index as usize > newest(j - 1) {
+                newer
+            } else {
+                let older = rts_upto(&mut cache, &run, newest(j - 1))[s.index as usize];
+                let (c, c_prev) = (cutoff(j), cutoff(j - 1));
+                let span = if c.is_finite() { c - c_prev } else { block };
+                let in_hold = s.t_s <= c_prev + 2.0 * block;
+                if in_hold {
+                    let a = ((s.t_s - c_prev) / span).min(1.0);
+                    SmoothedEpoch::blend(&older, &newer, a)
+                } else {
+                    newer
                 }
-                r.finish()
-            });
-            let f = &full[s.index as usize];
+            };
+            if expect.weight_newer < 1.0 {
+                blended += 1;
+            } else {
+                single += 1;
+            }
+            let at = format!("lag {lag} block {block}: k={} m={mi}", s.index);
+            assert_eq!(bits(&s.dx_smoothed), bits(&expect.dx_smoothed), "{at}");
+            assert_eq!(bits(&s.corr_plus), bits(&expect.corr_plus), "{at}");
+            assert_eq!(bits(&s.corr_minus), bits(&expect.corr_minus), "{at}");
             assert_eq!(
-                bits(&s.dx_smoothed),
-                bits(&f.dx_smoothed),
-                "k={} m={}",
-                s.index,
-                mi
+                bits(&s.p_smoothed_diag),
+                bits(&expect.p_smoothed_diag),
+                "{at}"
             );
-            assert_eq!(bits(&s.corr_plus), bits(&f.corr_plus));
-            assert_eq!(bits(&s.corr_minus), bits(&f.corr_minus));
-            assert_eq!(bits(&s.p_smoothed_diag), bits(&f.p_smoothed_diag));
-            // the lag is respected (except the final flush)
+            assert_eq!(
+                s.weight_newer.to_bits(),
+                expect.weight_newer.to_bits(),
+                "{at}"
+            );
+            assert_eq!(
+                s.lag_older_s.to_bits(),
+                expect.lag_older_s.to_bits(),
+                "{at}"
+            );
+            // the lag is respected (except the final flush): at least `lag`
+            // on the newer pass, at least lag − (block + one epoch) on the older
             if (*mi) < last {
                 assert!(s.lag_s >= lag - 1e-9, "lag {} < {}", s.lag_s, lag);
                 assert!(s.lag_s < lag + block + 0.1 + 1e-9);
+                assert!(s.lag_older_s >= lag - block - 0.1 - 1e-9, "{at}");
             }
         }
-        // and the final flush equals the full-run RTS
-        let full = cache.get(&last).unwrap();
-        for (_, s) in &emitted[before_finish..] {
+        // most epochs are blends (all but those at a pass's own cutoff, the
+        // first pass's and the final flush's)
+        assert!(
+            blended > 0 && 3 * blended >= before_finish,
+            "lag {lag} block {block}: {blended} blended, {single} not, {before_finish} before the flush"
+        );
+        // and the final flush, beyond its blend with the previous pass, equals the full-run RTS
+        let full = rts_upto(&mut cache, &run, last).to_vec();
+        let flushed = &emitted[before_finish..];
+        assert!(flushed.iter().any(|(_, s)| s.weight_newer == 1.0));
+        for (_, s) in flushed.iter().filter(|(_, s)| s.weight_newer == 1.0) {
             assert_eq!(
                 bits(&s.dx_smoothed),
                 bits(&full[s.index as usize].dx_smoothed)
             );
         }
+    }
+}
+
+/// Mean and largest |step| of (fixed-lag − full RTS) between consecutive
+/// epochs, where the two come from different passes and within one pass.
+fn step_statistics(
+    emitted: &[(usize, SmoothedEpoch<2>)],
+    full: &[SmoothedEpoch<2>],
+) -> ((f64, f64), (f64, f64)) {
+    let d: Vec<f64> = emitted
+        .iter()
+        .map(|(_, s)| s.dx_smoothed[0] - full[s.index as usize].dx_smoothed[0])
+        .collect();
+    let (mut at, mut inside) = (Vec::new(), Vec::new());
+    for k in 1..emitted.len() {
+        // the final flush is the full RTS: left out
+        if emitted[k].0 == FLUSH {
+            break;
+        }
+        let step = (d[k] - d[k - 1]).abs();
+        if emitted[k].0 != emitted[k - 1].0 {
+            at.push(step);
+        } else {
+            inside.push(step);
+        }
+    }
+    let stat = |v: &[f64]| {
+        (
+            v.iter().sum::<f64>() / v.len() as f64,
+            v.iter().copied().fold(0.0, f64::max),
+        )
+    };
+    (stat(&at), stat(&inside))
+}
+
+/// No step at a pass boundary: the step of (fixed-lag − full RTS) from the
+/// last epoch of one pass to the first of the next is no larger than the
+/// epoch-to-epoch variation within a pass (mean and maximum).
+#[test]
+fn fixed_lag_has_no_step_at_pass_boundaries() {
+    let m = pos_vel();
+    let run = simulate(&m, 3000, 3, Feedback::Every, 11);
+    let mut full = RtsSmoother::<2>::new(false, 3000);
+    for e in &run.inputs {
+        full.push(e).unwrap();
+    }
+    let full = full.finish();
+    for (lag, block) in [(3.0, 1.0), (10.0, 1.0), (5.0, 2.0)] {
+        let (emitted, _, _) = fixed_lag_run(&run, lag, block, false);
+        let ((at_mean, at_max), (in_mean, in_max)) = step_statistics(&emitted, &full);
+        eprintln!(
+            "lag {lag} block {block}: step at boundaries mean {at_mean:.3e} max {at_max:.3e}, \
+             inside a pass mean {in_mean:.3e} max {in_max:.3e}"
+        );
+        assert!(in_mean > 0.0);
+        assert!(
+            at_mean <= 1.5 * in_mean && at_max <= in_max,
+            "lag {lag} block {block}: boundary steps {at_mean:e} (max {at_max:e}) against {in_mean:e} (max {in_max:e}) inside"
+        );
     }
 }
 

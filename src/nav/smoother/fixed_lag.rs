@@ -1,5 +1,6 @@
 //! The fixed-lag RTS smoother: a ring buffer of the lag, a backward pass per
-//! block of data (see the module documentation of [`super`]).
+//! block of data, consecutive passes cross-faded (see the module
+//! documentation of [`super`]).
 
 use super::rts::{backward_pass, BackwardScratch, GainTracker};
 use super::{EpochInput, EpochRef, SmoothedEpoch, SmootherError, StoredCov, StoredEpoch};
@@ -27,7 +28,9 @@ impl std::fmt::Display for FixedLagStats {
     }
 }
 
-/// Fixed-lag RTS smoother with a ring buffer of the lag.
+/// Fixed-lag RTS smoother with a ring buffer of the lag; consecutive
+/// backward passes are cross-faded (see the module documentation of
+/// [`super`], "Fixed lag").
 #[derive(Debug, Clone)]
 pub struct FixedLagSmoother<const N: usize, const M: usize = N> {
     lag_s: f64,
@@ -37,8 +40,19 @@ pub struct FixedLagSmoother<const N: usize, const M: usize = N> {
     covs: Option<VecDeque<StoredCov<N>>>,
     scratch: BackwardScratch<N>,
     last_pass_t_s: f64,
+    /// What the previous pass gave for the epochs just past its cutoff
+    /// (index order): the older side of the next blend.
+    held: VecDeque<SmoothedEpoch<N>>,
+    /// Filled by the running pass, then swapped with `held`.
+    next_held: VecDeque<SmoothedEpoch<N>>,
+    /// Cutoff of the previous pass (−∞ before the first).
+    prev_cutoff_s: f64,
     stats: FixedLagStats,
 }
+
+/// Epochs past the cutoff that a pass keeps for the next blend: those within
+/// this many blocks of it.
+const HOLD_BLOCKS: f64 = 2.0;
 
 impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
     /// `lag_s`: minimum age of an emitted state (10–60 s typical);
@@ -46,6 +60,7 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
     /// epoch rate, used to reserve the ring (`(lag + block) · rate` + margin).
     pub fn new(lag_s: f64, block_s: f64, epoch_rate_hz: f64, with_cov: bool) -> Self {
         let cap = (((lag_s + block_s) * epoch_rate_hz).ceil() as usize).saturating_add(16);
+        let hold = (((HOLD_BLOCKS * block_s) * epoch_rate_hz).ceil() as usize).saturating_add(16);
         Self {
             lag_s,
             block_s,
@@ -54,6 +69,9 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
             covs: with_cov.then(|| VecDeque::with_capacity(cap)),
             scratch: BackwardScratch::with_capacity(cap, with_cov),
             last_pass_t_s: f64::NEG_INFINITY,
+            held: VecDeque::with_capacity(hold),
+            next_held: VecDeque::with_capacity(hold),
+            prev_cutoff_s: f64::NEG_INFINITY,
             stats: FixedLagStats::default(),
         }
     }
@@ -102,37 +120,80 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
             self.last_pass_t_s = e.t_s;
             let cutoff = e.t_s - self.lag_s;
             let n_emit = self.ring.iter().take_while(|s| s.t_s <= cutoff).count();
-            self.pass(n_emit, emit);
+            self.pass(n_emit, cutoff, cutoff - self.prev_cutoff_s, emit);
         }
         Ok(())
     }
 
-    /// End of data: one backward pass emitting everything held (these equal
-    /// the full-run RTS).
+    /// End of data: one backward pass emitting everything held (the full-run
+    /// RTS, cross-faded from the previous pass over one block).
     pub fn finish(&mut self, emit: &mut dyn FnMut(&SmoothedEpoch<N>)) {
         let n = self.ring.len();
-        self.pass(n, emit);
+        self.pass(n, f64::INFINITY, self.block_s, emit);
     }
 
-    fn pass(&mut self, n_emit: usize, emit: &mut dyn FnMut(&SmoothedEpoch<N>)) {
+    /// A backward pass from the newest epoch: emits the oldest `n_emit`
+    /// epochs, blended with the previous pass over `span_s` from its cutoff,
+    /// and keeps the next ones (up to [`HOLD_BLOCKS`] past `cutoff_s`) for
+    /// the next blend.
+    fn pass(
+        &mut self,
+        n_emit: usize,
+        cutoff_s: f64,
+        span_s: f64,
+        emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+    ) {
         if n_emit == 0 {
             return;
         }
         self.stats.passes += 1;
         let n = self.ring.len();
+        let hold_to = cutoff_s + HOLD_BLOCKS * self.block_s;
+        let n_hold = self
+            .ring
+            .iter()
+            .skip(n_emit)
+            .take_while(|s| s.t_s <= hold_to)
+            .count();
+        let (held, next) = (&mut self.held, &mut self.next_held);
+        let prev_cutoff = self.prev_cutoff_s;
+        next.clear();
         let mut count = 0u64;
+        let mut grown = 0u64;
         backward_pass(
             &self.ring,
             self.covs.as_ref(),
             n,
-            n_emit,
+            n_emit + n_hold,
             &mut self.scratch,
-            &mut |s| {
+            &mut |pos, s| {
+                if pos >= n_emit {
+                    grown += u64::from(next.len() == next.capacity());
+                    next.push_back(*s);
+                    return;
+                }
+                while held.front().is_some_and(|h| h.index < s.index) {
+                    held.pop_front();
+                }
                 count += 1;
-                emit(s)
+                match held.front() {
+                    Some(h) if h.index == s.index => {
+                        let a = if span_s > 0.0 {
+                            ((s.t_s - prev_cutoff) / span_s).min(1.0)
+                        } else {
+                            1.0
+                        };
+                        emit(&SmoothedEpoch::blend(h, s, a));
+                        held.pop_front();
+                    }
+                    _ => emit(s),
+                }
             },
         );
+        std::mem::swap(&mut self.held, &mut self.next_held);
+        self.prev_cutoff_s = cutoff_s;
         self.stats.epochs_out += count;
+        self.stats.ring_grown += grown;
         self.ring.drain(..n_emit);
         if let Some(c) = &mut self.covs {
             c.drain(..n_emit);

@@ -37,10 +37,23 @@
 //! # Fixed lag
 //! The fixed-lag smoother keeps a ring buffer of the lag. Each block of
 //! `block_s` seconds of data it runs the backward recursion from the newest
-//! epoch and emits the epochs older than `lag_s`. The backward recursion for
-//! epoch k only involves epochs k..m, so each emitted state is exactly (same
-//! operations, same bits) what a full RTS over the data received so far
-//! (epochs ..=m) gives for it.
+//! epoch m_j (pass j) and emits the epochs older than the cutoff
+//! c_j = t_{m_j} − `lag_s`. The backward recursion for epoch k only involves
+//! epochs k..m, so R_m(k), what a pass from m gives for epoch k, is exactly
+//! (same operations, same bits) what a full RTS over epochs ..=m gives.
+//!
+//! Consecutive passes are cross-faded so that the output has no step where
+//! one pass hands over to the next: pass j emits the epochs k with
+//! c_{j−1} < t_k ≤ c_j, each as [`SmoothedEpoch::blend`] of R_{m_{j−1}}(k)
+//! and R_{m_j}(k) with the newer pass's weight
+//! a_k = min(1, (t_k − c_{j−1}) / w_j), w_j = c_j − c_{j−1} (`block_s` for the
+//! flush at the end of data). The weight goes from 0 at the start of the
+//! block (where the previous block ended on R_{m_{j−1}}) to 1 at its end
+//! (where the next block starts on R_{m_j}). Epochs that pass j−1 did not
+//! smooth (the first emitting pass; t_k > c_{j−1} + 2·`block_s` after a data
+//! gap) are R_{m_j}(k) alone. j−1 is the previous pass that ran (a pass with
+//! nothing to emit is skipped). Each emitted state has lag ≥ `lag_s` on the
+//! newer pass and ≥ `lag_s` − w_j on the older.
 //!
 //! No allocation per epoch: fixed-size matrices, storage reserved up front
 //! (the full-run smoother's epoch vector grows geometrically).
@@ -165,9 +178,36 @@ pub struct SmoothedEpoch<const N: usize> {
     pub has_cov: bool,
     /// Newest epoch time used for this state minus t_s (the lag), s.
     pub lag_s: f64,
+    /// The same for the older of the two blended passes (= `lag_s` when the
+    /// state comes from one pass), s.
+    pub lag_older_s: f64,
+    /// Weight of the newer pass in the blend (1: one pass, no blend).
+    pub weight_newer: f64,
 }
 
 impl<const N: usize> SmoothedEpoch<N> {
+    /// The blend of two smoothed states of the same epoch: `older·(1 − a)
+    /// + newer·a` for the errors, corrections and smoothed variances, with
+    /// the newer's lag; `a ≥ 1` is `newer` itself (bit for bit).
+    pub fn blend(older: &Self, newer: &Self, a: f64) -> Self {
+        if a >= 1.0 {
+            return *newer;
+        }
+        let b = 1.0 - a;
+        Self {
+            t_s: newer.t_s,
+            index: newer.index,
+            dx_smoothed: older.dx_smoothed * b + newer.dx_smoothed * a,
+            corr_plus: older.corr_plus * b + newer.corr_plus * a,
+            corr_minus: older.corr_minus * b + newer.corr_minus * a,
+            p_smoothed_diag: older.p_smoothed_diag * b + newer.p_smoothed_diag * a,
+            has_cov: newer.has_cov,
+            lag_s: newer.lag_s,
+            lag_older_s: older.lag_s,
+            weight_newer: a,
+        }
+    }
+
     /// Smoothing correction to the filter output at time `t_s` in
     /// [self.t_s, next.t_s): linear in time from `corr_plus` of this epoch to
     /// `corr_minus` of the next. `next = None` (no later epoch) gives

@@ -177,12 +177,14 @@ fn smoothed_epoch<const N: usize, const M: usize>(
         p_smoothed_diag: p_diag.copied().unwrap_or_else(SVector::zeros),
         has_cov: p_diag.is_some(),
         lag_s: t_new_s - e.t_s,
+        lag_older_s: t_new_s - e.t_s,
+        weight_newer: 1.0,
     }
 }
 
 /// Runs the backward recursion over `epochs` (time order, newest last),
 /// starting from the newest (y = x⁺), calling `emit` for positions
-/// `< n_emit` (oldest first) with their smoothed epoch. Covariances are
+/// `< n_emit` (oldest first) with the position and its smoothed epoch. Covariances are
 /// smoothed when `covs` is given (same indexing as `epochs`). `scratch`
 /// receives the smoothed errors (21 numbers per epoch, 42 with covariances)
 /// before the smoothed epochs are built and handed out in time order
@@ -193,7 +195,7 @@ pub(super) fn backward_pass<const N: usize, const M: usize, E, C>(
     n: usize,
     n_emit: usize,
     scratch: &mut BackwardScratch<N>,
-    emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+    emit: &mut dyn FnMut(usize, &SmoothedEpoch<N>),
 ) where
     E: std::ops::Index<usize, Output = StoredEpoch<N, M>> + ?Sized,
     C: std::ops::Index<usize, Output = StoredCov<N>> + ?Sized,
@@ -232,7 +234,7 @@ pub(super) fn backward_pass<const N: usize, const M: usize, E, C>(
     let n_kept = scratch.y.len();
     for (pos, i) in (0..n_kept).rev().enumerate() {
         let pd = covs.is_some().then(|| &scratch.p_diag[i]);
-        emit(&smoothed_epoch(&epochs[pos], &scratch.y[i], pd, t_new));
+        emit(pos, &smoothed_epoch(&epochs[pos], &scratch.y[i], pd, t_new));
     }
 }
 
@@ -375,7 +377,7 @@ impl<const N: usize, const M: usize> RtsSmoother<N, M> {
             n,
             n,
             &mut scratch,
-            emit,
+            &mut |_, s| emit(s),
         );
     }
 
