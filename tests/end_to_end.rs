@@ -60,22 +60,23 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
 
     let n_imu = data_lines(&format!("{root}/data/sample/imu.txt"));
     let n_gnss = data_lines(&format!("{root}/data/sample/gnss.txt"));
+    let n_odo = data_lines(&format!("{root}/data/sample/odo.txt"));
     assert!(
-        n_imu > 20_000 && n_gnss > 100,
-        "sample data {n_imu} {n_gnss}"
+        n_imu > 20_000 && n_gnss > 100 && n_odo > 1000,
+        "sample data {n_imu} {n_gnss} {n_odo}"
     );
     let ingest = stage(&s, "ingest");
-    assert_eq!(u(ingest, "msgs_out"), n_imu + n_gnss);
-    assert_eq!(u(stage(&s, "timesync"), "msgs_in"), n_imu + n_gnss);
-    assert_eq!(u(stage(&s, "timesync"), "msgs_out"), n_imu + n_gnss);
+    assert_eq!(u(ingest, "msgs_out"), n_imu + n_gnss + n_odo);
+    assert_eq!(u(stage(&s, "timesync"), "msgs_in"), n_imu + n_gnss + n_odo);
+    assert_eq!(u(stage(&s, "timesync"), "msgs_out"), n_imu + n_gnss + n_odo);
     // mech: every IMU sample in and out as nav.ins, plus one correction per slot
     let mech = stage(&s, "mech");
     assert_eq!(u(mech, "msgs_out"), n_imu);
     let corrections = u(mech, "msgs_in") - n_imu;
     assert!(corrections > 0, "mech received corrections: {mech}");
-    // filter: every nav.ins + every fix in; out = nav.filter + epochs + corrections
+    // filter: every nav.ins, fix and odometer sample in; out = nav.filter + epochs + corrections
     let filter = stage(&s, "filter");
-    assert_eq!(u(filter, "msgs_in"), n_imu + n_gnss);
+    assert_eq!(u(filter, "msgs_in"), n_imu + n_gnss + n_odo);
     let epochs = u(filter, "msgs_out") - n_imu - corrections;
     assert!(epochs > 0, "filter epochs: {filter}");
     // smoother: every epoch and every nav.filter in; one smoothed state per IMU epoch out

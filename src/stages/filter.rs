@@ -10,11 +10,20 @@
 //! in as well. What is processed at each sample therefore depends only on the
 //! data. Mech never waits on sample k+1 for a correction triggered at k, so
 //! the one-sample look-ahead cannot deadlock.
+//!
+//! Settings: the navigation settings ([`crate::stages::nav_config`], usually
+//! `config = "path/to/config.yaml"`) and `ignore_sensors`: the sensors out of
+//! [`IGNORABLE_SENSORS`] that the config names but the pipeline leaves unfed
+//! on purpose. Any other sensor the config names (`odopath`, `gnssvel`) that
+//! no connected input feeds is a settings error naming the config file and
+//! key.
 
 use crate::msg::{Correction, FilterEpoch, MsgKind, MsgRef, NavState};
 use crate::nav::config::{FeedbackMode, FilterConfig};
 use crate::nav::engine::{FilterCore, FilterSink, Ring};
-use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageSpec};
+use crate::stages::api::{
+    EosTracker, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
+};
 
 pub const IN_NAV_INS: usize = 0;
 pub const IN_GNSS: usize = 1;
@@ -79,7 +88,92 @@ impl FilterSink for OutSink<'_> {
     }
 }
 
+/// Sensors a filter stage may leave unfed on purpose (`ignore_sensors`):
+/// the odometer a config's `odopath` names, the GNSS velocity of `gnssvel`.
+pub const IGNORABLE_SENSORS: &[&str] = &["odo", "gnss_vel"];
+
+/// The `ignore_sensors` setting: names from [`IGNORABLE_SENSORS`].
+fn ignored_sensors(v: Option<&toml::Value>) -> Result<Vec<&'static str>, SettingError> {
+    let Some(v) = v else { return Ok(Vec::new()) };
+    let bad = |what: String| {
+        SettingError::new(
+            "ignore_sensors",
+            format!(
+                "{what}: expected an array of sensor names out of {}",
+                IGNORABLE_SENSORS.join(", ")
+            ),
+        )
+    };
+    let arr = v.as_array().ok_or_else(|| bad(format!("got {v}")))?;
+    arr.iter()
+        .map(|x| {
+            let name = x.as_str().ok_or_else(|| bad(format!("got {x}")))?;
+            IGNORABLE_SENSORS
+                .iter()
+                .find(|s| **s == name)
+                .copied()
+                .ok_or_else(|| bad(format!("unknown sensor `{name}`")))
+        })
+        .collect()
+}
+
+/// Every sensor the config file names is fed by a connected input, or
+/// ignored on purpose; the error names the config file and key.
+fn check_sensors_fed(
+    file: &crate::io::config::Config,
+    ignored: &[&str],
+    connected: &[bool],
+) -> Result<(), SettingError> {
+    let conn = |i: usize| connected.get(i).copied().unwrap_or(false);
+    let key = |yaml: &'static str, toml: &'static str| {
+        let is_toml = file.source.extension().is_some_and(|e| e == "toml");
+        if is_toml {
+            toml
+        } else {
+            yaml
+        }
+    };
+    let unfed = |sensor: &str, what: String, port: &str| {
+        SettingError::new(
+            "inputs",
+            format!(
+                "{} {what}, but no channel feeds the filter's `{port}` input: connect \
+                 `inputs.{port}`, or say `ignore_sensors = [\"{sensor}\"]` to leave it out",
+                file.source.display()
+            ),
+        )
+    };
+    if let Some(odo) = &file.odo_path {
+        if !conn(IN_ODO) && !ignored.contains(&"odo") {
+            let k = key("odopath", "files.odo");
+            let what = format!("key `{k}` names an odometer ({})", odo.display());
+            return Err(unfed("odo", what, "odo"));
+        }
+    }
+    if file.filter.gnss_vel && !conn(IN_GNSS) && !ignored.contains(&"gnss_vel") {
+        let k = key("gnssvel", "aiding.gnss_vel");
+        let what = format!("key `{k}` asks for the GNSS velocity");
+        return Err(unfed("gnss_vel", what, "gnss"));
+    }
+    Ok(())
+}
+
 impl FilterStage {
+    /// The stage of a pipeline file's settings: the navigation settings
+    /// ([`crate::stages::nav_config`]) and `ignore_sensors`. A sensor the
+    /// `config` file names that no connected input feeds is an error, unless
+    /// ignored.
+    pub fn from_settings(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
+        let ignored = ignored_sensors(settings.get("ignore_sensors"))?;
+        let mut nav = settings.clone();
+        nav.remove("ignore_sensors");
+        let (cfg, file) = crate::stages::nav_config_file(&nav, ctx)?;
+        if let Some(file) = &file {
+            check_sensors_fed(file, &ignored, &ctx.inputs_connected)?;
+        }
+        Self::new(&cfg, &ctx.inputs_connected)
+    }
+
     /// `inputs_connected`: which of (nav_ins, gnss, odo) are connected.
     pub fn new(cfg: &FilterConfig, inputs_connected: &[bool]) -> anyhow::Result<Self> {
         if !matches!(cfg.feedback, FeedbackMode::Slotted { .. }) {

@@ -1,8 +1,11 @@
 //! `kfgins_source`: reads a KF-GINS IMU text file (and optionally a GNSS text
 //! file) and publishes `ImuSample` / `GnssFix` (and `OdoSample` from the IMU
-//! file's 8th column when `imudatalen = 8`), merged in time order.
+//! file's 8th column when `imudatalen = 8`, or from a KF-GINS odometer file
+//! `odo_file`), merged in time order (on equal times: IMU, GNSS, odometer
+//! file).
 //!
-//! Settings: `imu_file` (required), `gnss_file`, `imudatalen` (7 or 8,
+//! Settings: `imu_file` (required), `gnss_file`, `odo_file` (`t ddist dt`
+//! or `t speed` lines, as `railnav process` reads it), `imudatalen` (7 or 8,
 //! default 7), `gps_week` (t_s = week·604800 + seconds of week; default: no
 //! week, t_s = seconds of week), `batch` (records per wake, default 1024),
 //! `realtime` (pace to the file's time, default false = as fast as the
@@ -17,7 +20,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::io::kfgins::{GnssReader, ImuReader};
+use crate::io::kfgins::{GnssReader, ImuReader, OdoReader};
 use crate::msg::*;
 use crate::stages::api::{
     check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
@@ -44,14 +47,17 @@ const WEEK_S: f64 = 604_800.0;
 pub struct KfginsSource {
     imu: ImuReader,
     gnss: Option<GnssReader>,
+    odo: Option<OdoReader>,
     week_s: f64,
     batch: usize,
     realtime: bool,
     publish_odo: bool,
     next_imu: Option<(ImuSample, Option<OdoSample>)>,
     next_gnss: Option<GnssFix>,
+    next_odo: Option<OdoSample>,
     imu_done: bool,
     gnss_done: bool,
+    odo_done: bool,
     start: Option<(f64, f64)>,
     n_imu: u64,
     n_gnss: u64,
@@ -65,6 +71,7 @@ impl KfginsSource {
             &[
                 "imu_file",
                 "gnss_file",
+                "odo_file",
                 "imudatalen",
                 "gps_week",
                 "batch",
@@ -108,10 +115,30 @@ impl KfginsSource {
             );
         }
         let odo_connected = ctx.outputs_connected.get(OUT_ODO).copied().unwrap_or(false);
-        if odo_connected && imudatalen != 8 {
-            return Err(
-                SettingError::new("imudatalen", "output `odo` needs imudatalen = 8").into(),
-            );
+        let odo = match setting::str(settings, "odo_file")? {
+            Some(o) if imudatalen == 8 => {
+                let m = format!("`{o}` given, but the IMU file's 8th column is the odometer already (imudatalen = 8)");
+                return Err(SettingError::new("odo_file", m).into());
+            }
+            Some(_) if !odo_connected => {
+                return Err(SettingError::new(
+                    "odo_file",
+                    "given but output `odo` is not connected",
+                )
+                .into());
+            }
+            Some(o) => Some(
+                OdoReader::open(resolve(o))
+                    .map_err(|e| SettingError::new("odo_file", e.to_string()))?,
+            ),
+            None => None,
+        };
+        if odo_connected && imudatalen != 8 && odo.is_none() {
+            return Err(SettingError::new(
+                "imudatalen",
+                "output `odo` needs imudatalen = 8 or an `odo_file`",
+            )
+            .into());
         }
         let week_s = setting::u64(settings, "gps_week")?
             .map(|w| w as f64 * WEEK_S)
@@ -120,12 +147,15 @@ impl KfginsSource {
             imu,
             gnss_done: gnss.is_none(),
             gnss,
+            odo_done: odo.is_none(),
+            odo,
             week_s,
             batch: setting::u64(settings, "batch")?.unwrap_or(1024).max(1) as usize,
             realtime: setting::bool(settings, "realtime")?.unwrap_or(false) || ctx.live,
             publish_odo: odo_connected,
             next_imu: None,
             next_gnss: None,
+            next_odo: None,
             imu_done: false,
             start: None,
             n_imu: 0,
@@ -172,20 +202,54 @@ impl KfginsSource {
         }
         Ok(())
     }
+
+    fn read_odo(&mut self) -> anyhow::Result<()> {
+        if self.next_odo.is_some() || self.odo_done {
+            return Ok(());
+        }
+        let Some(o) = self.odo.as_mut() else {
+            return Ok(());
+        };
+        match o.next() {
+            None => self.odo_done = true,
+            Some(Err(e)) => return Err(e.into()),
+            Some(Ok(r)) => {
+                let mut m = r.to_msg();
+                m.header.t_s += self.week_s;
+                self.next_odo = Some(m);
+            }
+        }
+        Ok(())
+    }
+
+    /// The stream whose record is next (IMU, then GNSS, then the odometer
+    /// file on equal times) and its time; None at the end of all files.
+    fn next_stream(&mut self) -> anyhow::Result<Option<(usize, f64)>> {
+        self.read_imu()?;
+        self.read_gnss()?;
+        self.read_odo()?;
+        let cands = [
+            (OUT_IMU, self.next_imu.as_ref().map(|x| x.0.header.t_s)),
+            (OUT_GNSS, self.next_gnss.as_ref().map(|x| x.header.t_s)),
+            (OUT_ODO, self.next_odo.as_ref().map(|x| x.header.t_s)),
+        ];
+        let mut best: Option<(usize, f64)> = None;
+        for (port, t) in cands {
+            if let Some(t) = t {
+                if best.is_none_or(|(_, bt)| t < bt) {
+                    best = Some((port, t));
+                }
+            }
+        }
+        Ok(best)
+    }
 }
 
 impl Stage for KfginsSource {
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         for _ in 0..self.batch {
-            self.read_imu()?;
-            self.read_gnss()?;
-            let ti = self.next_imu.as_ref().map(|x| x.0.header.t_s);
-            let tg = self.next_gnss.as_ref().map(|x| x.header.t_s);
-            let t = match (ti, tg) {
-                (None, None) => return Ok(()),
-                (Some(a), Some(b)) => a.min(b),
-                (Some(a), None) => a,
-                (None, Some(b)) => b,
+            let Some((port, t)) = self.next_stream()? else {
+                return Ok(());
             };
             if self.realtime {
                 let (w0, d0) = *self.start.get_or_insert((now_s, t));
@@ -195,57 +259,72 @@ impl Stage for KfginsSource {
             }
             // IMU first on equal times: the sample at t brings the state to t,
             // then the fix at t updates it (timesync orders ties the same way).
-            if tg.is_some() && tg < ti.or(Some(f64::INFINITY)) {
-                if let Some(g) = self.next_gnss.take() {
-                    out.publish(OUT_GNSS, MsgRef::Gnss(&g));
-                    self.n_gnss += 1;
+            match port {
+                OUT_GNSS => {
+                    if let Some(g) = self.next_gnss.take() {
+                        out.publish(OUT_GNSS, MsgRef::Gnss(&g));
+                        self.n_gnss += 1;
+                    }
                 }
-            } else if let Some((imu, odo)) = self.next_imu.take() {
-                out.publish(OUT_IMU, MsgRef::Imu(&imu));
-                self.n_imu += 1;
-                if let (true, Some(o)) = (self.publish_odo, odo) {
-                    out.publish(OUT_ODO, MsgRef::Odo(&o));
-                    self.n_odo += 1;
+                OUT_ODO => {
+                    if let Some(o) = self.next_odo.take() {
+                        out.publish(OUT_ODO, MsgRef::Odo(&o));
+                        self.n_odo += 1;
+                    }
+                }
+                _ => {
+                    if let Some((imu, odo)) = self.next_imu.take() {
+                        out.publish(OUT_IMU, MsgRef::Imu(&imu));
+                        self.n_imu += 1;
+                        if let (true, Some(o)) = (self.publish_odo, odo) {
+                            out.publish(OUT_ODO, MsgRef::Odo(&o));
+                            self.n_odo += 1;
+                        }
+                    }
                 }
             }
         }
         Ok(())
     }
     fn finished(&self) -> bool {
-        self.imu_done && self.gnss_done && self.next_imu.is_none() && self.next_gnss.is_none()
+        self.imu_done
+            && self.gnss_done
+            && self.odo_done
+            && self.next_imu.is_none()
+            && self.next_gnss.is_none()
+            && self.next_odo.is_none()
     }
     /// After a restart: skip the records the previous instance published (a
     /// prefix of the merged, time-ordered stream), without publishing.
     fn fast_forward(&mut self, to_skip: &mut [u64]) -> anyhow::Result<()> {
-        loop {
-            self.read_imu()?;
-            self.read_gnss()?;
-            let ti = self.next_imu.as_ref().map(|x| x.0.header.t_s);
-            let tg = self.next_gnss.as_ref().map(|x| x.header.t_s);
-            if ti.is_none() && tg.is_none() {
-                return Ok(());
-            }
-            // the same choice as on_tick: IMU first on equal times
-            let gnss_next = tg.is_some() && tg < ti.or(Some(f64::INFINITY));
-            let port = if gnss_next { OUT_GNSS } else { OUT_IMU };
+        // the same choice as on_tick
+        while let Some((port, _)) = self.next_stream()? {
             match to_skip.get_mut(port) {
                 Some(k) if *k > 0 => *k -= 1,
                 _ => return Ok(()),
             }
-            if gnss_next {
-                self.next_gnss = None;
-                self.n_gnss += 1;
-            } else {
-                let had_odo = self.next_imu.take().and_then(|x| x.1).is_some();
-                self.n_imu += 1;
-                if self.publish_odo && had_odo {
-                    if let Some(k) = to_skip.get_mut(OUT_ODO) {
-                        *k = k.saturating_sub(1);
-                    }
+            match port {
+                OUT_GNSS => {
+                    self.next_gnss = None;
+                    self.n_gnss += 1;
+                }
+                OUT_ODO => {
+                    self.next_odo = None;
                     self.n_odo += 1;
+                }
+                _ => {
+                    let had_odo = self.next_imu.take().and_then(|x| x.1).is_some();
+                    self.n_imu += 1;
+                    if self.publish_odo && had_odo {
+                        if let Some(k) = to_skip.get_mut(OUT_ODO) {
+                            *k = k.saturating_sub(1);
+                        }
+                        self.n_odo += 1;
+                    }
                 }
             }
         }
+        Ok(())
     }
     fn summary(&self) -> String {
         format!("imu {} gnss {} odo {}", self.n_imu, self.n_gnss, self.n_odo)

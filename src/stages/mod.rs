@@ -109,10 +109,7 @@ pub fn build(
             &nav_config(settings, ctx)?,
             &ctx.inputs_connected,
         )?)),
-        "filter" => Ok(Box::new(filter::FilterStage::new(
-            &nav_config(settings, ctx)?,
-            &ctx.inputs_connected,
-        )?)),
+        "filter" => Ok(Box::new(filter::FilterStage::from_settings(settings, ctx)?)),
         "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
         "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
         "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
@@ -132,6 +129,17 @@ pub fn nav_config(
     settings: &toml::Table,
     ctx: &StageContext,
 ) -> anyhow::Result<crate::nav::config::FilterConfig> {
+    Ok(nav_config_file(settings, ctx)?.0)
+}
+
+/// [`nav_config`] and, with `config`, the whole config file it came from.
+pub fn nav_config_file(
+    settings: &toml::Table,
+    ctx: &StageContext,
+) -> anyhow::Result<(
+    crate::nav::config::FilterConfig,
+    Option<crate::io::config::Config>,
+)> {
     if let Some(v) = settings.get("config") {
         let rel = v
             .as_str()
@@ -144,10 +152,11 @@ pub fn nav_config(
         }
         let path = ctx.base_dir.join(rel);
         let cfg = crate::io::config::Config::load(&path)?;
-        Ok(cfg.filter)
+        Ok((cfg.filter, Some(cfg)))
     } else {
-        toml::Value::Table(settings.clone())
+        let f = toml::Value::Table(settings.clone())
             .try_into()
-            .map_err(|e| anyhow::anyhow!("navigation settings: {e}"))
+            .map_err(|e| anyhow::anyhow!("navigation settings: {e}"))?;
+        Ok((f, None))
     }
 }
