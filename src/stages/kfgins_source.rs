@@ -451,6 +451,55 @@ mod tests {
         assert_eq!(out.0, all[120..].to_vec());
     }
 
+    /// An odometer file is merged in time order (IMU, GNSS, odometer on
+    /// equal times), and fast-forward skips its prefix as well.
+    #[test]
+    fn an_odometer_file_is_merged_and_fast_forwarded() {
+        let d = tempfile::tempdir().unwrap();
+        write_sample_pair(d.path(), 2.0, 100.0, 1.0).unwrap();
+        let odo: String = (0..=40)
+            .map(|k| format!("{:.3} 0.05 0.05\n", 345_600.0 + 0.05 * k as f64))
+            .collect();
+        std::fs::write(d.path().join("odo.txt"), odo).unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("odo_file".into(), "odo.txt".into());
+        let c = StageContext {
+            outputs_connected: vec![true, true, true],
+            ..ctx(d.path())
+        };
+        let run = |skip: Option<[u64; 3]>| {
+            let mut s = KfginsSource::new(&set, &c).unwrap();
+            if let Some(mut k) = skip {
+                s.fast_forward(&mut k).unwrap();
+                assert_eq!(k, [0, 0, 0]);
+            }
+            let mut out = Rec::default();
+            while !s.finished() {
+                s.on_tick(0.0, &mut out).unwrap();
+            }
+            out.0
+        };
+        let all = run(None);
+        assert_eq!(all.iter().filter(|e| e.0 == OUT_ODO).count(), 41);
+        for w in all.windows(2) {
+            assert!(w[0].1 <= w[1].1);
+            if w[0].1 == w[1].1 {
+                assert!(w[0].0 < w[1].0, "{w:?}");
+            }
+        }
+        let mut k = [0u64; 3];
+        for e in &all[..150] {
+            k[e.0] += 1;
+        }
+        assert_eq!(run(Some(k)), all[150..].to_vec());
+        // the odometer column and an odometer file at once is refused
+        set.insert("imudatalen".into(), 8.into());
+        let e = KfginsSource::new(&set, &c).err().unwrap();
+        assert_eq!(e.downcast_ref::<SettingError>().unwrap().key, "odo_file");
+    }
+
     #[test]
     fn a_bad_line_names_file_and_line() {
         let d = tempfile::tempdir().unwrap();
