@@ -1,6 +1,8 @@
 //! `kfgins_source`: reads a KF-GINS IMU text file (and optionally a GNSS text
 //! file) and publishes `ImuSample` / `GnssFix` (and `OdoSample` from the IMU
-//! file's 8th column when `imudatalen = 8`), merged in time order.
+//! file's 8th column when `imudatalen = 8`, or from a KF-GINS odometer file
+//! `odo_file`), merged in time order (on equal times: IMU, GNSS, odometer
+//! file).
 //!
 //! Settings: declared in `SETTINGS`, listed by `railnav stages kfgins_source`.
 //!
@@ -13,7 +15,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::io::kfgins::{GnssReader, ImuReader};
+use crate::io::kfgins::{GnssReader, ImuReader, OdoReader};
 use crate::msg::*;
 use crate::stages::api::{
     DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
@@ -52,6 +54,13 @@ const SETTINGS: &[Setting] = &[
         "KF-GINS GNSS text file (needs output `gnss`)",
     ),
     Setting::new(
+        "odo_file",
+        Ty::Path,
+        DefaultIs::Unset("no odometer file"),
+        "",
+        "KF-GINS odometer file (`t ddist dt` or `t speed` lines, as `railnav process` reads it; needs output `odo`, not with imudatalen = 8)",
+    ),
+    Setting::new(
         "imudatalen",
         Ty::Count,
         DefaultIs::Count(7),
@@ -86,14 +95,17 @@ const WEEK_S: f64 = 604_800.0;
 pub struct KfginsSource {
     imu: ImuReader,
     gnss: Option<GnssReader>,
+    odo: Option<OdoReader>,
     week_s: f64,
     batch: usize,
     realtime: bool,
     publish_odo: bool,
     next_imu: Option<(ImuSample, Option<OdoSample>)>,
     next_gnss: Option<GnssFix>,
+    next_odo: Option<OdoSample>,
     imu_done: bool,
     gnss_done: bool,
+    odo_done: bool,
     start: Option<(f64, f64)>,
     n_imu: u64,
     n_gnss: u64,
@@ -140,10 +152,30 @@ impl KfginsSource {
             );
         }
         let odo_connected = ctx.outputs_connected.get(OUT_ODO).copied().unwrap_or(false);
-        if odo_connected && imudatalen != 8 {
-            return Err(
-                SettingError::new("imudatalen", "output `odo` needs imudatalen = 8").into(),
-            );
+        let odo = match st.str("odo_file")? {
+            Some(o) if imudatalen == 8 => {
+                let m = format!("`{o}` given, but the IMU file's 8th column is the odometer already (imudatalen = 8)");
+                return Err(SettingError::new("odo_file", m).into());
+            }
+            Some(_) if !odo_connected => {
+                return Err(SettingError::new(
+                    "odo_file",
+                    "given but output `odo` is not connected",
+                )
+                .into());
+            }
+            Some(o) => Some(
+                OdoReader::open(resolve(o))
+                    .map_err(|e| SettingError::new("odo_file", e.to_string()))?,
+            ),
+            None => None,
+        };
+        if odo_connected && imudatalen != 8 && odo.is_none() {
+            return Err(SettingError::new(
+                "imudatalen",
+                "output `odo` needs imudatalen = 8 or an `odo_file`",
+            )
+            .into());
         }
         let week_s = st
             .opt_u64("gps_week")?
@@ -153,12 +185,15 @@ impl KfginsSource {
             imu,
             gnss_done: gnss.is_none(),
             gnss,
+            odo_done: odo.is_none(),
+            odo,
             week_s,
             batch: st.u64("batch")?.max(1) as usize,
             realtime: st.bool("realtime")? || ctx.live,
             publish_odo: odo_connected,
             next_imu: None,
             next_gnss: None,
+            next_odo: None,
             imu_done: false,
             start: None,
             n_imu: 0,
@@ -205,20 +240,54 @@ impl KfginsSource {
         }
         Ok(())
     }
+
+    fn read_odo(&mut self) -> anyhow::Result<()> {
+        if self.next_odo.is_some() || self.odo_done {
+            return Ok(());
+        }
+        let Some(o) = self.odo.as_mut() else {
+            return Ok(());
+        };
+        match o.next() {
+            None => self.odo_done = true,
+            Some(Err(e)) => return Err(e.into()),
+            Some(Ok(r)) => {
+                let mut m = r.to_msg();
+                m.header.t_s += self.week_s;
+                self.next_odo = Some(m);
+            }
+        }
+        Ok(())
+    }
+
+    /// The stream whose record is next (IMU, then GNSS, then the odometer
+    /// file on equal times) and its time; None at the end of all files.
+    fn next_stream(&mut self) -> anyhow::Result<Option<(usize, f64)>> {
+        self.read_imu()?;
+        self.read_gnss()?;
+        self.read_odo()?;
+        let cands = [
+            (OUT_IMU, self.next_imu.as_ref().map(|x| x.0.header.t_s)),
+            (OUT_GNSS, self.next_gnss.as_ref().map(|x| x.header.t_s)),
+            (OUT_ODO, self.next_odo.as_ref().map(|x| x.header.t_s)),
+        ];
+        let mut best: Option<(usize, f64)> = None;
+        for (port, t) in cands {
+            if let Some(t) = t {
+                if best.is_none_or(|(_, bt)| t < bt) {
+                    best = Some((port, t));
+                }
+            }
+        }
+        Ok(best)
+    }
 }
 
 impl Stage for KfginsSource {
     fn on_tick(&mut self, now_s: f64, out: &mut dyn Output) -> anyhow::Result<()> {
         for _ in 0..self.batch {
-            self.read_imu()?;
-            self.read_gnss()?;
-            let ti = self.next_imu.as_ref().map(|x| x.0.header.t_s);
-            let tg = self.next_gnss.as_ref().map(|x| x.header.t_s);
-            let t = match (ti, tg) {
-                (None, None) => return Ok(()),
-                (Some(a), Some(b)) => a.min(b),
-                (Some(a), None) => a,
-                (None, Some(b)) => b,
+            let Some((port, t)) = self.next_stream()? else {
+                return Ok(());
             };
             if self.realtime {
                 let (w0, d0) = *self.start.get_or_insert((now_s, t));
@@ -228,57 +297,72 @@ impl Stage for KfginsSource {
             }
             // IMU first on equal times: the sample at t brings the state to t,
             // then the fix at t updates it (timesync orders ties the same way).
-            if tg.is_some() && tg < ti.or(Some(f64::INFINITY)) {
-                if let Some(g) = self.next_gnss.take() {
-                    out.publish(OUT_GNSS, MsgRef::Gnss(&g));
-                    self.n_gnss += 1;
+            match port {
+                OUT_GNSS => {
+                    if let Some(g) = self.next_gnss.take() {
+                        out.publish(OUT_GNSS, MsgRef::Gnss(&g));
+                        self.n_gnss += 1;
+                    }
                 }
-            } else if let Some((imu, odo)) = self.next_imu.take() {
-                out.publish(OUT_IMU, MsgRef::Imu(&imu));
-                self.n_imu += 1;
-                if let (true, Some(o)) = (self.publish_odo, odo) {
-                    out.publish(OUT_ODO, MsgRef::Odo(&o));
-                    self.n_odo += 1;
+                OUT_ODO => {
+                    if let Some(o) = self.next_odo.take() {
+                        out.publish(OUT_ODO, MsgRef::Odo(&o));
+                        self.n_odo += 1;
+                    }
+                }
+                _ => {
+                    if let Some((imu, odo)) = self.next_imu.take() {
+                        out.publish(OUT_IMU, MsgRef::Imu(&imu));
+                        self.n_imu += 1;
+                        if let (true, Some(o)) = (self.publish_odo, odo) {
+                            out.publish(OUT_ODO, MsgRef::Odo(&o));
+                            self.n_odo += 1;
+                        }
+                    }
                 }
             }
         }
         Ok(())
     }
     fn finished(&self) -> bool {
-        self.imu_done && self.gnss_done && self.next_imu.is_none() && self.next_gnss.is_none()
+        self.imu_done
+            && self.gnss_done
+            && self.odo_done
+            && self.next_imu.is_none()
+            && self.next_gnss.is_none()
+            && self.next_odo.is_none()
     }
     /// After a restart: skip the records the previous instance published (a
     /// prefix of the merged, time-ordered stream), without publishing.
     fn fast_forward(&mut self, to_skip: &mut [u64]) -> anyhow::Result<()> {
-        loop {
-            self.read_imu()?;
-            self.read_gnss()?;
-            let ti = self.next_imu.as_ref().map(|x| x.0.header.t_s);
-            let tg = self.next_gnss.as_ref().map(|x| x.header.t_s);
-            if ti.is_none() && tg.is_none() {
-                return Ok(());
-            }
-            // the same choice as on_tick: IMU first on equal times
-            let gnss_next = tg.is_some() && tg < ti.or(Some(f64::INFINITY));
-            let port = if gnss_next { OUT_GNSS } else { OUT_IMU };
+        // the same choice as on_tick
+        while let Some((port, _)) = self.next_stream()? {
             match to_skip.get_mut(port) {
                 Some(k) if *k > 0 => *k -= 1,
                 _ => return Ok(()),
             }
-            if gnss_next {
-                self.next_gnss = None;
-                self.n_gnss += 1;
-            } else {
-                let had_odo = self.next_imu.take().and_then(|x| x.1).is_some();
-                self.n_imu += 1;
-                if self.publish_odo && had_odo {
-                    if let Some(k) = to_skip.get_mut(OUT_ODO) {
-                        *k = k.saturating_sub(1);
-                    }
+            match port {
+                OUT_GNSS => {
+                    self.next_gnss = None;
+                    self.n_gnss += 1;
+                }
+                OUT_ODO => {
+                    self.next_odo = None;
                     self.n_odo += 1;
+                }
+                _ => {
+                    let had_odo = self.next_imu.take().and_then(|x| x.1).is_some();
+                    self.n_imu += 1;
+                    if self.publish_odo && had_odo {
+                        if let Some(k) = to_skip.get_mut(OUT_ODO) {
+                            *k = k.saturating_sub(1);
+                        }
+                        self.n_odo += 1;
+                    }
                 }
             }
         }
+        Ok(())
     }
     fn summary(&self) -> String {
         format!("imu {} gnss {} odo {}", self.n_imu, self.n_gnss, self.n_odo)
@@ -403,6 +487,55 @@ mod tests {
             s.on_tick(0.0, &mut out).unwrap();
         }
         assert_eq!(out.0, all[120..].to_vec());
+    }
+
+    /// An odometer file is merged in time order (IMU, GNSS, odometer on
+    /// equal times), and fast-forward skips its prefix as well.
+    #[test]
+    fn an_odometer_file_is_merged_and_fast_forwarded() {
+        let d = tempfile::tempdir().unwrap();
+        write_sample_pair(d.path(), 2.0, 100.0, 1.0).unwrap();
+        let odo: String = (0..=40)
+            .map(|k| format!("{:.3} 0.05 0.05\n", 345_600.0 + 0.05 * k as f64))
+            .collect();
+        std::fs::write(d.path().join("odo.txt"), odo).unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("odo_file".into(), "odo.txt".into());
+        let c = StageContext {
+            outputs_connected: vec![true, true, true],
+            ..ctx(d.path())
+        };
+        let run = |skip: Option<[u64; 3]>| {
+            let mut s = KfginsSource::new(&set, &c).unwrap();
+            if let Some(mut k) = skip {
+                s.fast_forward(&mut k).unwrap();
+                assert_eq!(k, [0, 0, 0]);
+            }
+            let mut out = Rec::default();
+            while !s.finished() {
+                s.on_tick(0.0, &mut out).unwrap();
+            }
+            out.0
+        };
+        let all = run(None);
+        assert_eq!(all.iter().filter(|e| e.0 == OUT_ODO).count(), 41);
+        for w in all.windows(2) {
+            assert!(w[0].1 <= w[1].1);
+            if w[0].1 == w[1].1 {
+                assert!(w[0].0 < w[1].0, "{w:?}");
+            }
+        }
+        let mut k = [0u64; 3];
+        for e in &all[..150] {
+            k[e.0] += 1;
+        }
+        assert_eq!(run(Some(k)), all[150..].to_vec());
+        // the odometer column and an odometer file at once is refused
+        set.insert("imudatalen".into(), 8.into());
+        let e = KfginsSource::new(&set, &c).err().unwrap();
+        assert_eq!(e.downcast_ref::<SettingError>().unwrap().key, "odo_file");
     }
 
     #[test]

@@ -121,7 +121,7 @@ pub fn kind_text(kind: &str) -> anyhow::Result<String> {
     } else {
         t += &api::settings_table(s.settings);
     }
-    if s.settings == NAV_SETTINGS {
+    if matches!(s.kind, "mech" | "filter") {
         t += &format!(
             "\nWithout `config`, the table itself is the navigation config in SI keys: {}\n",
             filter_config_keys().join(", ")
@@ -151,10 +151,7 @@ pub fn build(
             &nav_config(settings, ctx)?,
             &ctx.inputs_connected,
         )?)),
-        "filter" => Ok(Box::new(filter::FilterStage::new(
-            &nav_config(settings, ctx)?,
-            &ctx.inputs_connected,
-        )?)),
+        "filter" => Ok(Box::new(filter::FilterStage::from_settings(settings, ctx)?)),
         "smoother" => Ok(Box::new(smoother::SmootherStage::new(settings, ctx)?)),
         "monitor" => Ok(Box::new(monitor::MonitorStage::new(settings, ctx)?)),
         "sim_source" => Ok(Box::new(sim_source::SimSource::new(settings, ctx)?)),
@@ -172,6 +169,19 @@ pub const NAV_SETTINGS: &[Setting] = &[Setting::new(
     "",
     "KF-GINS YAML (or railnav TOML) config, relative to the pipeline file; give mech and filter the same",
 )];
+
+/// The declared settings of the `filter` stage: [`NAV_SETTINGS`] and the
+/// sensors it may leave unfed on purpose.
+pub const FILTER_SETTINGS: &[Setting] = &[
+    NAV_SETTINGS[0],
+    Setting::new(
+        "ignore_sensors",
+        Ty::Value,
+        DefaultIs::Unset("none: every sensor the config names must be fed"),
+        "",
+        "sensors the config names that no input feeds on purpose: array of \"odo\", \"gnss_vel\"",
+    ),
+];
 
 /// The keys of an inline navigation config: the fields of
 /// [`crate::nav::config::FilterConfig`], as serde writes them.
@@ -192,6 +202,17 @@ pub fn nav_config(
     settings: &toml::Table,
     ctx: &StageContext,
 ) -> anyhow::Result<crate::nav::config::FilterConfig> {
+    Ok(nav_config_file(settings, ctx)?.0)
+}
+
+/// [`nav_config`] and, with `config`, the whole config file it came from.
+pub fn nav_config_file(
+    settings: &toml::Table,
+    ctx: &StageContext,
+) -> anyhow::Result<(
+    crate::nav::config::FilterConfig,
+    Option<crate::io::config::Config>,
+)> {
     if let Some(v) = settings.get("config") {
         let rel = v
             .as_str()
@@ -204,14 +225,15 @@ pub fn nav_config(
         }
         let path = ctx.base_dir.join(rel);
         let cfg = crate::io::config::Config::load(&path)?;
-        Ok(cfg.filter)
+        Ok((cfg.filter, Some(cfg)))
     } else {
         let known = filter_config_keys();
         let mut allowed: Vec<&str> = NAV_SETTINGS.iter().map(|s| s.name).collect();
         allowed.extend(known.iter().map(String::as_str));
         api::check_keys(settings, &allowed)?;
-        toml::Value::Table(settings.clone())
+        let f = toml::Value::Table(settings.clone())
             .try_into()
-            .map_err(|e| anyhow::anyhow!("navigation settings: {e}"))
+            .map_err(|e| anyhow::anyhow!("navigation settings: {e}"))?;
+        Ok((f, None))
     }
 }

@@ -153,7 +153,7 @@ fn every_declared_setting_is_read_a_wrong_type_fails_naming_it() {
 fn every_kind_rejects_an_undeclared_key_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     for s in SPECS {
-        if s.settings == super::NAV_SETTINGS {
+        if matches!(s.kind, "mech" | "filter") {
             continue; // below: with `config`, any other key is an error anyway
         }
         let e = build_with(s.kind, "zz_undeclared", toml::Value::Integer(1), dir.path())
