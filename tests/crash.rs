@@ -224,6 +224,7 @@ restart_backoff_ms = 50
 kind = "kfgins_source"
 outputs = {{ imu = "imu" }}
 imu_file = "imu.txt"
+gps_week = 0
 
 [stages.sink]
 kind = "stats_sink"
@@ -277,6 +278,7 @@ buffer = 16
 kind = "kfgins_source"
 outputs = {{ imu = "imu" }}
 imu_file = "imu.txt"
+gps_week = 0
 
 [stages.mid]
 kind = "passthrough"

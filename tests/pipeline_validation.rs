@@ -228,6 +228,7 @@ name = "p"
 kind = "kfgins_source"
 outputs = { imu = "imu", gnss = "gnss" }
 imu_file = "imu.txt"
+gps_week = 0
 
 [stages.sync]
 kind = "timesync"
@@ -344,6 +345,7 @@ name = "p"
 kind = "kfgins_source"
 outputs = { imu = "imu" }
 imu_file = "/nonexistent/imu.txt"
+gps_week = 0
 
 [stages.sink]
 kind = "stats_sink"

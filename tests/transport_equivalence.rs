@@ -26,6 +26,7 @@ kind = "kfgins_source"
 outputs = {{ imu = "imu.raw", gnss = "gnss.raw" }}
 imu_file = "{imu}"
 gnss_file = "{gnss}"
+gps_week = 0
 batch = 97
 
 [stages.timesync]

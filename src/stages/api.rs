@@ -126,6 +126,9 @@ pub struct StageContext {
     pub name: String,
     /// Directory of the pipeline file (relative paths in settings resolve here).
     pub base_dir: std::path::PathBuf,
+    /// The pipeline file itself (empty when the stage is built without one);
+    /// a recorder stores its text in its recording.
+    pub pipeline_file: std::path::PathBuf,
     /// `--out DIR` of `railnav run` / `railnav process`.
     pub out_dir: std::path::PathBuf,
     /// Which ports are connected (index = port index).
@@ -147,6 +150,7 @@ impl Default for StageContext {
         Self {
             name: "stage".into(),
             base_dir: ".".into(),
+            pipeline_file: std::path::PathBuf::new(),
             out_dir: ".".into(),
             inputs_connected: Vec::new(),
             outputs_connected: Vec::new(),

@@ -3,8 +3,9 @@
 //! file's 8th column when `imudatalen = 8`), merged in time order.
 //!
 //! Settings: `imu_file` (required), `gnss_file`, `imudatalen` (7 or 8,
-//! default 7), `gps_week` (t_s = week·604800 + seconds of week; default: no
-//! week, t_s = seconds of week), `batch` (records per wake, default 1024),
+//! default 7), `gps_week` (required: t_s = week·604800 + seconds of week; 0
+//! for files whose times are already continuous GPS seconds), `batch`
+//! (records per wake, default 1024),
 //! `realtime` (pace to the file's time, default false = as fast as the
 //! channels accept).
 //!
@@ -40,6 +41,12 @@ pub const SPEC: StageSpec = StageSpec {
 };
 
 const WEEK_S: f64 = 604_800.0;
+
+/// Why `gps_week` has no default: without it every time would be read as
+/// week 0 (1980), silently.
+const WEEK_REQUIRED: &str = "required: the GPS week of the files' seconds of week \
+     (the KF-GINS config's `gpsweek`); 0 only if the files' times are already \
+     continuous GPS seconds";
 
 pub struct KfginsSource {
     imu: ImuReader,
@@ -115,7 +122,7 @@ impl KfginsSource {
         }
         let week_s = setting::u64(settings, "gps_week")?
             .map(|w| w as f64 * WEEK_S)
-            .unwrap_or(0.0);
+            .ok_or_else(|| SettingError::new("gps_week", WEEK_REQUIRED))?;
         Ok(Self {
             imu,
             gnss_done: gnss.is_none(),
@@ -323,6 +330,7 @@ mod tests {
         let mut set = toml::Table::new();
         set.insert("imu_file".into(), "imu.txt".into());
         set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("gps_week".into(), toml::Value::Integer(0));
         let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
         let mut out = Rec::default();
         while !s.finished() {
@@ -345,6 +353,7 @@ mod tests {
         let mut set = toml::Table::new();
         set.insert("imu_file".into(), "imu.txt".into());
         set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("gps_week".into(), toml::Value::Integer(0));
         let all = {
             let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
             let mut out = Rec::default();
@@ -382,6 +391,7 @@ mod tests {
         .unwrap();
         let mut set = toml::Table::new();
         set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gps_week".into(), toml::Value::Integer(0));
         let c = StageContext {
             base_dir: d.path().to_path_buf(),
             outputs_connected: vec![true, false, false],
@@ -450,5 +460,20 @@ mod tests {
         set.insert("imu_file".into(), "nope.txt".into());
         let e = KfginsSource::new(&set, &ctx(d.path())).err().unwrap();
         assert_eq!(e.downcast_ref::<SettingError>().unwrap().key, "imu_file");
+    }
+
+    #[test]
+    fn a_source_without_a_gps_week_is_a_setting_error() {
+        let d = tempfile::tempdir().unwrap();
+        write_sample_pair(d.path(), 1.0, 100.0, 1.0).unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        let e = KfginsSource::new(&set, &ctx(d.path())).err().unwrap();
+        let e = e.downcast_ref::<SettingError>().unwrap();
+        assert_eq!(e.key, "gps_week");
+        assert!(e.to_string().contains("gpsweek"), "{e}");
+        set.insert("gps_week".into(), toml::Value::Integer(-1));
+        assert!(KfginsSource::new(&set, &ctx(d.path())).is_err());
     }
 }

@@ -8,6 +8,7 @@
 //! recorder never overwrites the previous file: restart N writes
 //! `<name>.restart<N>.mcap`.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
@@ -15,7 +16,10 @@ use anyhow::Result;
 use super::api::{
     check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
 };
-use crate::io::mcap::{McapCompression, McapRecorder, RecChannel, RecordSummary};
+use crate::io::mcap::{
+    McapCompression, McapRecorder, RecChannel, RecordSummary, CONFIG_METADATA_PREFIX,
+    PIPELINE_METADATA,
+};
 use crate::msg::{MsgKind, MsgRef};
 
 /// Kind name in pipeline files.
@@ -81,8 +85,54 @@ impl Recorder {
             anyhow::bail!("recorder `{}`: an input is not connected", ctx.name);
         }
         let path = output_path(&ctx.out_dir, &ctx.name, file, ctx.restarts);
-        Self::new_lazy(&path, &inputs, compression)
+        let mut r = Self::new_lazy(&path, &inputs, compression)?;
+        if !ctx.pipeline_file.as_os_str().is_empty() {
+            r.pipeline = Some((ctx.pipeline_file.clone(), ctx.base_dir.clone()));
+        }
+        Ok(r)
     }
+}
+
+/// The metadata records of the pipeline file `file` and of the sensor
+/// configs its stages name (`config = "..."`, relative to `base_dir`): name,
+/// then `path` and `text`. A file that cannot be read is recorded with
+/// `error` instead of `text`, and logged.
+pub fn pipeline_metadata(file: &Path, base_dir: &Path) -> Vec<(String, BTreeMap<String, String>)> {
+    let entry = |path: &Path| -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("path".to_string(), path.display().to_string());
+        match std::fs::read_to_string(path) {
+            Ok(text) => m.insert("text".to_string(), text),
+            Err(e) => {
+                tracing::warn!(
+                    "recorder: cannot read {} for the metadata: {e}",
+                    path.display()
+                );
+                m.insert("error".to_string(), e.to_string())
+            }
+        };
+        m
+    };
+    let pipe = entry(file);
+    let configs: Vec<(String, PathBuf)> = pipe
+        .get("text")
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|t| t.get("stages").and_then(|s| s.as_table()).cloned())
+        .map(|stages| {
+            stages
+                .iter()
+                .filter_map(|(name, st)| {
+                    let c = st.get("config")?.as_str()?;
+                    Some((name.clone(), base_dir.join(c)))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut out = vec![(PIPELINE_METADATA.to_string(), pipe)];
+    for (stage, path) in configs {
+        out.push((format!("{CONFIG_METADATA_PREFIX}{stage}"), entry(&path)));
+    }
+    out
 }
 
 pub struct Recorder {
@@ -96,6 +146,8 @@ pub struct Recorder {
     ended: Vec<bool>,
     done: Option<RecordSummary>,
     received: u64,
+    /// The pipeline file and its directory, stored as metadata on open.
+    pipeline: Option<(PathBuf, PathBuf)>,
 }
 
 impl Recorder {
@@ -118,6 +170,7 @@ impl Recorder {
             ended: vec![false; inputs.len()],
             done: None,
             received: 0,
+            pipeline: None,
         })
     }
 
@@ -141,6 +194,11 @@ impl Recorder {
             let mut rec = McapRecorder::create(&self.path, self.compression)?;
             for (name, kind) in &self.inputs {
                 self.chans.push(rec.add_channel(name, *kind)?);
+            }
+            if let Some((file, base)) = &self.pipeline {
+                for (name, meta) in pipeline_metadata(file, base) {
+                    rec.write_metadata(&name, meta)?;
+                }
             }
             tracing::info!(
                 "recorder: recording {} channels to {}",

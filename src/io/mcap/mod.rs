@@ -10,10 +10,16 @@
 //!   (`nav.filter`), message encoding `railnav-raw-v1`, metadata
 //!   `railnav.kind`, `railnav.type_name`, `railnav.layout_version`;
 //! - one MCAP **message** per railnav message: data = the exact bytes of the
-//!   struct, `log_time` = header `t_s` in ns (saturated to [0, u64::MAX];
-//!   clamped ones are counted), `publish_time` = wall clock (ns since the Unix
-//!   epoch) when recorded, `sequence` = low 32 bits of header `seq` (the full
-//!   64-bit `seq` is inside the bytes).
+//!   struct, `log_time` = header `t_s` (GPS seconds) as Unix ns, UTC, with
+//!   the leap seconds of [`time`] (saturated to [0, u64::MAX]; clamped ones
+//!   are counted), `publish_time` = wall clock (ns since the Unix epoch) when
+//!   recorded, `sequence` = low 32 bits of header `seq` (the full 64-bit
+//!   `seq` is inside the bytes);
+//! - metadata records: `railnav` (version, layout, the time rules),
+//!   [`PIPELINE_METADATA`] and [`CONFIG_METADATA_PREFIX`]`<stage>` (the text
+//!   of the pipeline file and of the sensor configs, when recorded by a
+//!   pipeline), and at the end [`EOS_METADATA`] and [`TIME_METADATA`] (the
+//!   GPS − UTC offset used).
 //!
 //! The reader streams the file (constant memory), validates chunk and
 //! data-section CRCs, and every error names the file and the record number.
@@ -23,10 +29,12 @@
 
 pub mod dump;
 pub mod reader;
+pub mod time;
 pub mod writer;
 
 pub use dump::{dump, info, ChannelStats, DumpFormat, FileInfo};
 pub use reader::{summary_channels, ChannelInfo, McapReader, RawRecord};
+pub use time::{gps_minus_utc_s, gps_to_unix_ns};
 pub use writer::{log_time_ns, McapRecorder, RecChannel, RecordSummary};
 
 /// MCAP profile written by railnav.
@@ -35,6 +43,17 @@ pub const PROFILE: &str = "railnav";
 /// Name of the metadata record that tells which channels ended with
 /// END_OF_STREAM before the recording was finished (`channel -> "yes"|"no"`).
 pub const EOS_METADATA: &str = "railnav.end_of_stream";
+
+/// Name of the metadata record with the time conversion: how `log_time`
+/// was made and the GPS − UTC offset (leap seconds) used.
+pub const TIME_METADATA: &str = "railnav.time";
+
+/// Name of the metadata record with the pipeline file (`path`, `text`).
+pub const PIPELINE_METADATA: &str = "railnav.pipeline";
+
+/// Prefix of the metadata records with the sensor configs the pipeline's
+/// stages read (`railnav.config.<stage>`: `path`, `text`).
+pub const CONFIG_METADATA_PREFIX: &str = "railnav.config.";
 
 /// Compression of MCAP chunks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -9,9 +9,17 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context as _, Result};
 use mcap::records::MessageHeader;
 
-use super::{McapCompression, EOS_METADATA, PROFILE};
+use super::time::{gps_to_unix_ns, GPS_EPOCH_UNIX_S};
+use super::{McapCompression, EOS_METADATA, PROFILE, TIME_METADATA};
 use crate::io::raw::{self, RAW_ENCODING};
 use crate::msg::{MsgKind, MsgRef, LAYOUT_VERSION};
+
+/// How `log_time` is made (also in the file's `railnav` metadata).
+pub const LOG_TIME_RULE: &str = "Unix ns (UTC) of header.t_s, read as GPS seconds since \
+     1980-01-06, minus the leap seconds GPS - UTC";
+/// How `publish_time` is made.
+pub const PUBLISH_TIME_RULE: &str =
+    "wall clock (Unix ns, UTC) when the recorder received the message";
 
 /// Index of a channel added to a [`McapRecorder`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,17 +47,18 @@ pub struct McapRecorder {
     ended: Vec<bool>,
     messages: u64,
     clamped: u64,
+    /// GPS − UTC of the first and the last message written, s.
+    offsets: Option<(i64, i64)>,
 }
 
-/// `t_s` in ns, saturated to u64; `None` when it had to be clamped.
+/// `log_time` of a message at GPS time `t_s`: Unix ns (UTC) converted with
+/// the leap-second table ([`super::time`]), saturated to u64; the flag is true
+/// when it had to be clamped (NaN, before 1970, after 2554).
 pub fn log_time_ns(t_s: f64) -> (u64, bool) {
-    let ns = t_s * 1e9;
-    if ns.is_nan() || ns < 0.0 {
-        (0, true)
-    } else if ns >= u64::MAX as f64 {
-        (u64::MAX, true)
-    } else {
-        (ns.round() as u64, false)
+    match gps_to_unix_ns(t_s) {
+        Some((ns, _)) => (ns, false),
+        None if t_s > 0.0 => (u64::MAX, true),
+        None => (0, true),
     }
 }
 
@@ -86,6 +95,9 @@ impl McapRecorder {
         meta.insert("railnav_version".into(), env!("CARGO_PKG_VERSION").into());
         meta.insert("layout_version".into(), LAYOUT_VERSION.to_string());
         meta.insert("encoding".into(), RAW_ENCODING.into());
+        meta.insert("log_time".into(), LOG_TIME_RULE.into());
+        meta.insert("publish_time".into(), PUBLISH_TIME_RULE.into());
+        meta.insert("gps_epoch_unix_s".into(), GPS_EPOCH_UNIX_S.to_string());
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "railnav".into(),
@@ -100,6 +112,7 @@ impl McapRecorder {
             ended: Vec::new(),
             messages: 0,
             clamped: 0,
+            offsets: None,
         })
     }
 
@@ -161,7 +174,14 @@ impl McapRecorder {
         }
         let id = *id;
         let h = msg.header();
-        let (log_time, clamped) = log_time_ns(h.t_s);
+        let (log_time, clamped) = match gps_to_unix_ns(h.t_s) {
+            Some((ns, off)) => {
+                let first = self.offsets.map_or(off, |o| o.0);
+                self.offsets = Some((first, off));
+                (ns, false)
+            }
+            None => log_time_ns(h.t_s),
+        };
         let header = MessageHeader {
             channel_id: id,
             sequence: h.seq as u32,
@@ -176,6 +196,30 @@ impl McapRecorder {
         self.messages += 1;
         self.channels[ch.0].3 += 1;
         Ok(())
+    }
+
+    /// Writes a metadata record `name` (e.g. the pipeline file's text).
+    pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<()> {
+        let path = self.path.display().to_string();
+        self.writer()?
+            .write_metadata(&mcap::records::Metadata {
+                name: name.into(),
+                metadata,
+            })
+            .with_context(|| format!("writing MCAP metadata `{name}` to {path}"))
+    }
+
+    /// The [`TIME_METADATA`] record: the GPS − UTC offsets used.
+    fn time_metadata(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("log_time".into(), LOG_TIME_RULE.into());
+        m.insert("gps_epoch_unix_s".into(), GPS_EPOCH_UNIX_S.to_string());
+        if let Some((first, last)) = self.offsets {
+            m.insert("gps_minus_utc_s".into(), first.to_string());
+            m.insert("gps_minus_utc_s_last".into(), last.to_string());
+        }
+        m.insert("clamped_log_times".into(), self.clamped.to_string());
+        m
     }
 
     /// Notes that `ch` delivered its END_OF_STREAM (an EOS message carries
@@ -196,13 +240,9 @@ impl McapRecorder {
                 .zip(&self.ended)
                 .map(|(c, e)| (c.0.clone(), if *e { "yes" } else { "no" }.to_string()))
                 .collect();
-            let path = self.path.display().to_string();
-            self.writer()?
-                .write_metadata(&mcap::records::Metadata {
-                    name: EOS_METADATA.into(),
-                    metadata: meta,
-                })
-                .with_context(|| format!("writing MCAP metadata to {path}"))?;
+            self.write_metadata(EOS_METADATA, meta)?;
+            let time = self.time_metadata();
+            self.write_metadata(TIME_METADATA, time)?;
         }
         if let Some(mut w) = self.writer.take() {
             w.finish()
@@ -239,17 +279,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn log_time_saturates_and_counts() {
-        assert_eq!(log_time_ns(1.5), (1_500_000_000, false));
-        assert_eq!(log_time_ns(-1.0), (0, true));
+    fn log_time_is_unix_ns_from_gps_and_saturates() {
+        assert_eq!(log_time_ns(1.5), (315_964_801_500_000_000, false));
+        assert_eq!(log_time_ns(-4e8), (0, true));
         assert_eq!(log_time_ns(f64::NAN), (0, true));
         assert_eq!(log_time_ns(1e30), (u64::MAX, true));
-        // A GNSS time of 2026 (~1.45e9 s) fits in ns; f64 resolves it to
-        // ~0.24 us there, so log_time is exact to that resolution.
-        let (ns, c) = log_time_ns(1.45e9 + 0.005);
+        // GPS week 2345, 356 400.005 s of week = 2024-12-19 02:59:42.005 UTC;
+        // f64 resolves ~1.4e9 s to ~0.24 us.
+        let (ns, c) = log_time_ns(2345.0 * 604_800.0 + 356_400.005);
         assert!(!c);
         assert!(
-            (ns as i128 - 1_450_000_000_005_000_000i128).abs() < 300,
+            (ns as i128 - 1_734_577_182_005_000_000i128).abs() < 300,
             "{ns}"
         );
     }

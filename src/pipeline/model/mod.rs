@@ -256,6 +256,7 @@ impl Pipeline {
         StageContext {
             name: s.name.clone(),
             base_dir: self.base_dir.clone(),
+            pipeline_file: self.path.clone(),
             out_dir: out_dir.to_path_buf(),
             inputs_connected: s.inputs.iter().map(|p| p.connected()).collect(),
             outputs_connected: s.outputs.iter().map(|p| p.connected()).collect(),

@@ -98,9 +98,10 @@ pub struct LoopConfig<'a> {
     pub silence_warn: Duration,
     pub stop: &'a AtomicBool,
     /// Per output port: true if the port closes a declared feedback loop (the
-    /// filter's `correction`). Its consumer (mech) ends on its forward inputs
-    /// before this stage can end, so no END_OF_STREAM is sent there: it could
-    /// never be delivered, and would count as an undelivered send.
+    /// filter's `correction`). Its loop consumer (mech) ends on its forward
+    /// inputs before this stage can end, so the END_OF_STREAM sent there may
+    /// not reach it, and that is not counted as undelivered; the channel's
+    /// other consumers (a recorder) receive it and end.
     pub feedback_outputs: Vec<bool>,
     /// Bounded spin before a predicted arrival (`[pipeline] spin_us`,
     /// `spin_lead_us`; `spin.rs`). [`SpinConfig::OFF`]: always the plain wait.

@@ -124,16 +124,21 @@ impl<'c, 'p> Outputs<'c, 'p> {
     pub(super) fn send_eos(&mut self, feedback_outputs: &[bool]) -> anyhow::Result<()> {
         for (o, p) in self.ports.iter_mut().enumerate() {
             let Some(p) = p else { continue };
-            if feedback_outputs.get(o).copied().unwrap_or(false) {
-                continue;
-            }
+            let feedback = feedback_outputs.get(o).copied().unwrap_or(false);
             let kind = p.kind();
             let counters = &mut *self.counters;
             let msg = crate::with_msg_type!(kind, T => {
                 let v = T::default();
                 p.send(crate::msg::Message::as_msg_ref(&v), &mut |h| counters.stamp_eos(o, kind, h))?
             });
-            let expected = p.expected();
+            // The consumer closing a feedback loop (mech) has ended before
+            // this stage could, and may be gone: a shortfall there is
+            // expected. The others (a recorder of the channel) need the EOS.
+            let expected = if feedback {
+                p.expected().min(msg)
+            } else {
+                p.expected()
+            };
             if !self.counters.on_sent(o, msg, expected, true) {
                 tracing::warn!(
                     stage = self.name,
