@@ -39,13 +39,14 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
     let s = summary(out.path());
     assert_eq!(s["ok"], true);
     let stages = s["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 7);
+    // the chain's 7 stages and the demo's 2 recorders
+    assert_eq!(stages.len(), 9);
 
     // every stage a separate process (and not the test process)
     let mut pids: Vec<u64> = stages.iter().map(|st| u(st, "pid")).collect();
     pids.sort();
     pids.dedup();
-    assert_eq!(pids.len(), 7, "distinct pids: {s}");
+    assert_eq!(pids.len(), 9, "distinct pids: {s}");
     assert!(!pids.contains(&(std::process::id() as u64)));
 
     for st in stages {
@@ -88,6 +89,11 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
     assert!(reports > 0, "monitor published: {monitor}");
     // the sink got nav.filter, nav.smoothed and everything the monitor published
     assert_eq!(u(stage(&s, "output"), "msgs_in"), 2 * n_imu + reports);
+    demo_recordings_hold_every_channel(
+        out.path(),
+        &s,
+        [n_imu, n_gnss, epochs, corrections, reports],
+    );
     for f in ["output.nav.csv", "output.smoothed.csv"] {
         let text = std::fs::read_to_string(out.path().join(f)).unwrap();
         assert_eq!(
@@ -110,6 +116,48 @@ fn demo_pipeline_runs_every_stage_in_its_own_process_without_loss() {
         sync_gnss + 1 >= n_gnss && sync_gnss <= n_gnss,
         "sync_gnss {sync_gnss} of {n_gnss}"
     );
+}
+
+/// The demo records every channel: each recording holds exactly what the
+/// pipeline's summary counts, every channel ended with END_OF_STREAM, and
+/// `log_time` is the survey's real date (2024-12-19, GPS week 2345, UTC).
+fn demo_recordings_hold_every_channel(
+    out: &std::path::Path,
+    s: &serde_json::Value,
+    [n_imu, n_gnss, epochs, corrections, reports]: [u64; 5],
+) {
+    let sensors = railnav::io::mcap::info(&out.join("sensors.mcap")).unwrap();
+    let nav = railnav::io::mcap::info(&out.join("nav.mcap")).unwrap();
+    assert_eq!(sensors.messages, u(stage(s, "record_sensors"), "msgs_in"));
+    assert_eq!(nav.messages, u(stage(s, "record_nav"), "msgs_in"));
+    let count = |i: &railnav::io::mcap::FileInfo, c: &str| {
+        let ch = i.channels.iter().find(|x| x.name == c).unwrap();
+        assert!(ch.eos && ch.seq_gaps == 0, "{c}: {i}");
+        ch.messages
+    };
+    for c in ["imu.raw", "imu"] {
+        assert_eq!(count(&sensors, c), n_imu, "{c}");
+    }
+    for c in ["gnss.raw", "gnss"] {
+        assert_eq!(count(&sensors, c), n_gnss, "{c}");
+    }
+    for c in ["nav.ins", "nav.filter", "nav.smoothed"] {
+        assert_eq!(count(&nav, c), n_imu, "{c}");
+    }
+    assert_eq!(count(&nav, "filter.epoch"), epochs);
+    assert_eq!(count(&nav, "filter.correction"), corrections);
+    assert_eq!(
+        count(&nav, "accuracy") + count(&nav, "irregularity"),
+        reports
+    );
+    // 2024-12-19 00:00:00 UTC .. 2024-12-20 00:00:00 UTC
+    let day = 1_734_566_400_000_000_000u64..1_734_652_800_000_000_000u64;
+    for f in ["sensors.mcap", "nav.mcap"] {
+        let mut r = railnav::io::mcap::McapReader::open(&out.join(f)).unwrap();
+        while let Some(rec) = r.next_record().unwrap() {
+            assert!(day.contains(&rec.log_time_ns), "{f}: {}", rec.log_time_ns);
+        }
+    }
 }
 
 /// Run from a directory outside the repository (no config/iceoryx2.toml

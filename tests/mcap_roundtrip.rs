@@ -344,7 +344,9 @@ fn dump_csv_and_json_show_exact_values() {
     assert_eq!(get("dtheta_rad[1]"), "-1e-9");
     assert_eq!(get("dtheta_rad[2]"), "NaN");
     assert_eq!(get("dt_s"), "0.005");
-    assert_eq!(get("log_time_ns"), "1234500000000");
+    // log_time is UTC: GPS second 1234.5 is 1980-01-06 00:20:34.5 (no leap
+    // second yet), Unix 315 964 800 + 1234.5 s.
+    assert_eq!(get("log_time_ns"), "315966034500000000");
 
     let mut out = Vec::new();
     assert_eq!(dump(&path, None, DumpFormat::Json, &mut out).unwrap(), 2);
@@ -407,4 +409,281 @@ fn record_longer_than_its_chunk_is_an_error() {
     std::fs::write(&p, &b).unwrap();
     let e = format!("{:#}", read_all(&p).unwrap_err());
     assert!(e.contains("nocrc.mcap") && e.contains("record"), "{e}");
+}
+
+/// The message kinds' bytes for a nav state at `t_s` (fields vary with i).
+fn nav_at(seq: u64, t_s: f64) -> NavState {
+    let mut n = NavState::default();
+    n.header.layout = LAYOUT_VERSION;
+    n.header.kind = MsgKind::Nav as u16;
+    n.header.seq = seq;
+    n.header.t_s = t_s;
+    let x = seq as f64;
+    n.lat_rad = 0.5328 + x * 1e-9;
+    n.lon_rad = 1.9959 - x * 3e-9;
+    n.h_m = 21.97 + x * 1e-4;
+    n.vel_ned_mps = [1.5 + x * 1e-3, -0.25, 0.001 * x];
+    n.att_rpy_rad = [0.0019, -0.00027, 2.065 + x * 1e-6];
+    n
+}
+
+fn metadata_of(path: &Path) -> BTreeMap<String, BTreeMap<String, String>> {
+    let buf = std::fs::read(path).unwrap();
+    let mut out = BTreeMap::new();
+    for r in mcap::read::LinearReader::new(&buf).unwrap() {
+        if let mcap::records::Record::Metadata(m) = r.unwrap() {
+            out.insert(m.name.clone(), m.metadata.clone());
+        }
+    }
+    out
+}
+
+#[test]
+fn a_recording_is_dated_in_utc_and_carries_version_pipeline_config_and_gps_offset() {
+    use railnav::stages::api::{Output, PortInfo, Stage, StageContext};
+    struct NoOut;
+    impl Output for NoOut {
+        fn publish(&mut self, _: usize, _: MsgRef<'_>) {}
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let pipe = dir.path().join("p.toml");
+    let pipe_text =
+        "[pipeline]\nname = \"x\"\n\n[stages.mech]\nkind = \"mech\"\nconfig = \"cfg.yaml\"\n";
+    std::fs::write(&pipe, pipe_text).unwrap();
+    std::fs::write(dir.path().join("cfg.yaml"), "gpsweek: 2345\n").unwrap();
+    let ctx = StageContext {
+        name: "rec".into(),
+        base_dir: dir.path().to_path_buf(),
+        pipeline_file: pipe.clone(),
+        out_dir: dir.path().to_path_buf(),
+        inputs: vec![PortInfo {
+            name: "nav".into(),
+            channel: "nav.filter".into(),
+            kind: MsgKind::Nav,
+            feedback: false,
+        }],
+        ..Default::default()
+    };
+    let mut r = railnav::stages::recorder::Recorder::new(&toml::Table::new(), &ctx).unwrap();
+    // GPS week 2345, 356 400 s of week = 2024-12-19 02:59:42 UTC.
+    let t0 = 2345.0 * 604_800.0 + 356_400.0;
+    for i in 0..10u64 {
+        let n = nav_at(i, t0 + i as f64 * 0.005);
+        r.on_message(0, n.as_msg_ref(), &mut NoOut).unwrap();
+    }
+    r.on_end_of_stream(0, &mut NoOut).unwrap();
+    assert!(r.finished());
+    drop(r);
+    let path = dir.path().join("rec.mcap");
+    let mut rd = McapReader::open(&path).unwrap();
+    let mut k = 0u64;
+    while let Some(rec) = rd.next_record().unwrap() {
+        let want = 1_734_577_182_000_000_000u64 + k * 5_000_000;
+        assert!(
+            rec.log_time_ns.abs_diff(want) < 300,
+            "log_time {} vs {want}",
+            rec.log_time_ns
+        );
+        k += 1;
+    }
+    assert_eq!(k, 10);
+    let m = metadata_of(&path);
+    assert_eq!(m["railnav"]["railnav_version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(m["railnav.pipeline"]["text"], pipe_text);
+    assert_eq!(m["railnav.pipeline"]["path"], pipe.display().to_string());
+    assert_eq!(m["railnav.config.mech"]["text"], "gpsweek: 2345\n");
+    assert_eq!(m["railnav.time"]["gps_minus_utc_s"], "18");
+    assert_eq!(m["railnav.time"]["gps_minus_utc_s_last"], "18");
+    assert_eq!(m["railnav.time"]["gps_epoch_unix_s"], "315964800");
+    assert_eq!(m["railnav.end_of_stream"]["nav.filter"], "yes");
+}
+
+/// Writes `msgs` through a `kfgins_writer` stage (week `week`, times of the
+/// messages as given) and returns the .nav bytes.
+fn kfgins_writer_file(dir: &Path, msgs: &[NavState], week: u32) -> Vec<u8> {
+    use railnav::stages::api::{Output, Stage, StageContext};
+    struct NoOut;
+    impl Output for NoOut {
+        fn publish(&mut self, _: usize, _: MsgRef<'_>) {}
+    }
+    let ctx = StageContext {
+        out_dir: dir.to_path_buf(),
+        inputs_connected: vec![true, false, false],
+        ..Default::default()
+    };
+    let set: toml::Table = toml::from_str(&format!("gps_week = {week}")).unwrap();
+    let mut w = railnav::stages::kfgins_writer::KfginsWriter::new(&set, &ctx).unwrap();
+    for n in msgs {
+        w.on_message(0, n.as_msg_ref(), &mut NoOut).unwrap();
+    }
+    w.on_end_of_stream(0, &mut NoOut).unwrap();
+    assert!(w.finished());
+    drop(w);
+    std::fs::read(dir.join("railnav_filter.nav")).unwrap()
+}
+
+#[test]
+fn export_of_a_recorded_nav_channel_equals_the_kfgins_writer_file() {
+    use railnav::io::mcap::{export, ExportFormat, ExportTarget};
+    let dir = tempfile::tempdir().unwrap();
+    let week = 2345u32;
+    let sow: Vec<NavState> = (0..500)
+        .map(|i| nav_at(i, 356_400.0 + i as f64 * 0.005))
+        .collect();
+    let expected = kfgins_writer_file(dir.path(), &sow, week);
+    assert_eq!(expected.iter().filter(|b| **b == b'\n').count(), 500);
+    // The same run recorded in seconds of week (the week given) and in
+    // continuous GPS seconds (the week from the data).
+    let continuous: Vec<NavState> = sow
+        .iter()
+        .map(|n| {
+            let mut c = *n;
+            c.header.t_s += week as f64 * 604_800.0;
+            c
+        })
+        .collect();
+    for (name, msgs, gps_week) in [("sow", &sow, Some(week)), ("gps", &continuous, None)] {
+        let path = dir.path().join(format!("{name}.mcap"));
+        let mut rec = McapRecorder::create(&path, McapCompression::Zstd).unwrap();
+        let other = rec.add_channel("imu", MsgKind::Imu).unwrap();
+        let ch = rec.add_channel("nav.filter", MsgKind::Nav).unwrap();
+        for (i, n) in msgs.iter().enumerate() {
+            rec.write(ch, n.as_msg_ref()).unwrap();
+            if i % 7 == 0 {
+                let mut imu = ImuSample::default();
+                imu.header.layout = LAYOUT_VERSION;
+                imu.header.kind = MsgKind::Imu as u16;
+                imu.header.t_s = n.header.t_s;
+                rec.write(other, imu.as_msg_ref()).unwrap();
+            }
+        }
+        rec.finish().unwrap();
+        let nav = dir.path().join(format!("{name}.nav"));
+        let n = export(
+            &path,
+            "nav.filter",
+            ExportFormat::Kfgins,
+            gps_week,
+            ExportTarget::File(&nav),
+        )
+        .unwrap();
+        assert_eq!(n, 500);
+        let got = std::fs::read(&nav).unwrap();
+        assert!(
+            got == expected,
+            "{name}: export differs from the kfgins_writer file"
+        );
+        // and `railnav report`'s reader takes it
+        let t = railnav::io::navfile::read_trajectory(&nav).unwrap();
+        drop(t);
+        // a recording in seconds of week without --gps-week is an error naming it
+        if gps_week.is_some() {
+            let e = export(
+                &path,
+                "nav.filter",
+                ExportFormat::Kfgins,
+                None,
+                ExportTarget::File(&nav),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains("--gps-week") && e.contains("sow.mcap"), "{e}");
+        }
+        // a non-nav channel cannot become a .nav file
+        let e = export(
+            &path,
+            "imu",
+            ExportFormat::Kfgins,
+            gps_week,
+            ExportTarget::File(&nav),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("kind `imu`"), "{e}");
+    }
+    // csv and jsonl: one row per message of the channel
+    let path = dir.path().join("gps.mcap");
+    let mut out = Vec::new();
+    let n = export(
+        &path,
+        "nav.filter",
+        ExportFormat::Jsonl,
+        None,
+        ExportTarget::Stream(&mut out),
+    )
+    .unwrap();
+    assert_eq!(n, 500);
+    assert_eq!(String::from_utf8(out).unwrap().lines().count(), 500);
+}
+
+/// Spawns `railnav ARGS` with stdout into a pipe, reads `keep` bytes (0: none)
+/// and closes the pipe; the command must exit 0 and print nothing on stderr.
+fn closed_pipe_run(args: &[&str], keep: usize) {
+    use std::io::Read;
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_railnav"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .env("RUST_LOG", "warn")
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    let mut buf = vec![0u8; keep];
+    stdout.read_exact(&mut buf).unwrap();
+    drop(stdout);
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success(),
+        "railnav {args:?}: {:?}, stderr: {err}",
+        o.status
+    );
+    assert!(err.is_empty(), "railnav {args:?} printed on stderr: {err}");
+}
+
+#[test]
+fn every_command_writing_to_stdout_exits_quietly_on_a_closed_pipe() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("big.mcap");
+    let mut rec = McapRecorder::create(&path, McapCompression::Zstd).unwrap();
+    let ch = rec.add_channel("nav.filter", MsgKind::Nav).unwrap();
+    // far more than a pipe buffer (64 KiB) of dump output
+    for i in 0..20_000u64 {
+        rec.write(ch, nav_at(i, 1.4e9 + i as f64 * 0.005).as_msg_ref())
+            .unwrap();
+    }
+    rec.finish().unwrap();
+    let p = path.to_str().unwrap();
+    // `| head -c 100`: read a little, then close
+    closed_pipe_run(&["mcap", "dump", p], 100);
+    closed_pipe_run(&["mcap", "dump", p, "--format", "json"], 100);
+    closed_pipe_run(
+        &[
+            "mcap",
+            "export",
+            p,
+            "--channel",
+            "nav.filter",
+            "--format",
+            "csv",
+        ],
+        100,
+    );
+    // closed before the first write
+    closed_pipe_run(&["mcap", "info", p], 0);
+    closed_pipe_run(
+        &[
+            "mcap",
+            "export",
+            p,
+            "--channel",
+            "nav.filter",
+            "--format",
+            "jsonl",
+        ],
+        0,
+    );
+    closed_pipe_run(&["stages"], 0);
+    closed_pipe_run(&["version"], 0);
 }

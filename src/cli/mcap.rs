@@ -1,10 +1,10 @@
-//! `railnav mcap ...`: inspect and dump MCAP audit recordings.
+//! `railnav mcap ...`: inspect, dump and export MCAP audit recordings.
 
 use std::path::PathBuf;
 
 use clap::{Subcommand, ValueEnum};
 
-use crate::io::mcap::{dump, info, DumpFormat};
+use crate::io::mcap::{dump, export, info, DumpFormat, ExportFormat, ExportTarget};
 
 #[derive(Debug, Subcommand)]
 pub enum McapCommand {
@@ -25,6 +25,24 @@ pub enum McapCommand {
         #[arg(long, value_enum, default_value_t = Format::Csv)]
         format: Format,
     },
+    /// Export one recorded channel: CSV, JSON lines, or (a `nav` or
+    /// `smoothed` channel) a KF-GINS .nav file that `railnav report` reads.
+    Export {
+        /// MCAP file written by a `recorder` stage.
+        file: PathBuf,
+        /// The railnav channel (e.g. `nav.filter`).
+        #[arg(long)]
+        channel: String,
+        #[arg(long, value_enum)]
+        format: ExportFmt,
+        /// Output file (required for kfgins; csv and jsonl default to stdout).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// GPS week of a recording whose times are seconds of week (kfgins);
+        /// a recording in continuous GPS seconds carries its week.
+        #[arg(long)]
+        gps_week: Option<u32>,
+    },
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -33,10 +51,19 @@ pub enum Format {
     Json,
 }
 
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ExportFmt {
+    Csv,
+    Jsonl,
+    Kfgins,
+}
+
 pub fn run(cmd: McapCommand) -> anyhow::Result<()> {
     match cmd {
         McapCommand::Info { file } => {
-            print!("{}", info(&file)?);
+            let text = info(&file)?.to_string();
+            let mut out = std::io::stdout().lock();
+            std::io::Write::write_all(&mut out, text.as_bytes())?;
             Ok(())
         }
         McapCommand::Dump {
@@ -53,6 +80,31 @@ pub fn run(cmd: McapCommand) -> anyhow::Result<()> {
             let n = dump(&file, channel.as_deref(), f, &mut out)?;
             std::io::Write::flush(&mut out)?;
             tracing::info!("{n} messages dumped from {}", file.display());
+            Ok(())
+        }
+        McapCommand::Export {
+            file,
+            channel,
+            format,
+            out,
+            gps_week,
+        } => {
+            let f = match format {
+                ExportFmt::Csv => ExportFormat::Csv,
+                ExportFmt::Jsonl => ExportFormat::Jsonl,
+                ExportFmt::Kfgins => ExportFormat::Kfgins,
+            };
+            let n = match &out {
+                Some(path) => export(&file, &channel, f, gps_week, ExportTarget::File(path))?,
+                None => {
+                    let stdout = std::io::stdout();
+                    let mut w = std::io::BufWriter::new(stdout.lock());
+                    let n = export(&file, &channel, f, gps_week, ExportTarget::Stream(&mut w))?;
+                    std::io::Write::flush(&mut w)?;
+                    n
+                }
+            };
+            tracing::info!("{n} messages of {channel} exported from {}", file.display());
             Ok(())
         }
     }

@@ -59,23 +59,64 @@ pub enum Command {
     Process(crate::process::ProcessArgs),
 }
 
+/// Runs the command line. A closed stdout (`railnav mcap dump F | head`)
+/// ends the command quietly with success, like the Unix tools: the reader
+/// has what it wanted.
 pub fn main() -> anyhow::Result<()> {
+    quiet_on_closed_stdout();
+    match dispatch() {
+        Err(e) if is_broken_pipe(&e) => Ok(()),
+        r => r,
+    }
+}
+
+/// True if `e` was caused by writing to a closed pipe.
+pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// `print!` panics when stdout is a closed pipe (Rust ignores SIGPIPE):
+/// that panic exits quietly with status 0; every other panic is reported
+/// as before.
+fn quiet_on_closed_stdout() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| p.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info);
+    }));
+}
+
+/// Writes `text` to stdout, returning the error of a closed pipe.
+fn print_out(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())?;
+    out.flush()?;
+    Ok(())
+}
+
+fn dispatch() -> anyhow::Result<()> {
     let cli = Cli::parse();
     crate::telemetry::init(cli.log_json);
     match cli.command {
-        Command::Version => {
-            println!(
-                "railnav {} (channel layout v{})",
-                env!("CARGO_PKG_VERSION"),
-                crate::msg::LAYOUT_VERSION
-            );
-            Ok(())
-        }
+        Command::Version => print_out(&format!(
+            "railnav {} (channel layout v{})\n",
+            env!("CARGO_PKG_VERSION"),
+            crate::msg::LAYOUT_VERSION
+        )),
         Command::Sim(a) => crate::sim::cli::run(a),
-        Command::Stages => {
-            print!("{}", crate::stages::kinds_table());
-            Ok(())
-        }
+        Command::Stages => print_out(&crate::stages::kinds_table()),
         Command::Mcap(cmd) => mcap::run(cmd),
         Command::Run { pipeline, out } => {
             let code = crate::pipeline::supervisor::run_cli(&pipeline, out)?;

@@ -25,14 +25,17 @@
 //! data-section CRCs, and every error names the file and the record number.
 //!
 //! Submodules: [`writer`] (the recorder), [`reader`] (the streaming reader and
-//! the summary reader) and [`dump`] (`railnav mcap info` / `dump`).
+//! the summary reader), [`dump`] (`railnav mcap info` / `dump`), [`export`]
+//! (`railnav mcap export`) and [`time`] (GPS time to Unix time).
 
 pub mod dump;
+pub mod export;
 pub mod reader;
 pub mod time;
 pub mod writer;
 
 pub use dump::{dump, info, ChannelStats, DumpFormat, FileInfo};
+pub use export::{export, ExportFormat, ExportTarget};
 pub use reader::{summary_channels, ChannelInfo, McapReader, RawRecord};
 pub use time::{gps_minus_utc_s, gps_to_unix_ns};
 pub use writer::{log_time_ns, McapRecorder, RecChannel, RecordSummary};
