@@ -228,7 +228,6 @@ name = "p"
 kind = "kfgins_source"
 outputs = { imu = "imu", gnss = "gnss" }
 imu_file = "imu.txt"
-gps_week = 0
 
 [stages.sync]
 kind = "timesync"
@@ -345,7 +344,6 @@ name = "p"
 kind = "kfgins_source"
 outputs = { imu = "imu" }
 imu_file = "/nonexistent/imu.txt"
-gps_week = 0
 
 [stages.sink]
 kind = "stats_sink"
