@@ -121,10 +121,10 @@ impl McapRecorder {
     }
 
     fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
-        let path = self.path.display().to_string();
+        let path = &self.path;
         self.writer
             .as_mut()
-            .ok_or_else(|| anyhow!("MCAP file {path} is already finished"))
+            .ok_or_else(|| anyhow!("MCAP file {} is already finished", path.display()))
     }
 
     /// Declares railnav channel `name` of `kind`. Names must be unique.
@@ -188,10 +188,14 @@ impl McapRecorder {
             log_time,
             publish_time: wall_ns(),
         };
-        let path = self.path.display().to_string();
-        self.writer()?
-            .write_to_known_channel(&header, msg.bytes())
-            .with_context(|| format!("writing MCAP file {path}"))?;
+        // No formatting per message: the path is formatted on error only.
+        let path = &self.path;
+        let w = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| anyhow!("MCAP file {} is already finished", path.display()))?;
+        w.write_to_known_channel(&header, msg.bytes())
+            .with_context(|| format!("writing MCAP file {}", path.display()))?;
         self.clamped += clamped as u64;
         self.messages += 1;
         self.channels[ch.0].3 += 1;
