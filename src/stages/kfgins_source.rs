@@ -70,9 +70,9 @@ const SETTINGS: &[Setting] = &[
     Setting::new(
         "gps_week",
         Ty::Count,
-        DefaultIs::Unset("no week: t_s = seconds of week"),
+        DefaultIs::Required,
         "weeks",
-        "t_s = week·604800 + seconds of week",
+        "GPS week of the files' seconds of week (the KF-GINS config's `gpsweek`): t_s = week·604800 + seconds of week; 0 only for continuous GPS seconds",
     ),
     Setting::new(
         "batch",
@@ -91,6 +91,12 @@ const SETTINGS: &[Setting] = &[
 ];
 
 const WEEK_S: f64 = 604_800.0;
+
+/// Why `gps_week` has no default: without it every time would be read as
+/// week 0 (1980), silently.
+const WEEK_REQUIRED: &str = "required: the GPS week of the files' seconds of week \
+     (the KF-GINS config's `gpsweek`); 0 only if the files' times are already \
+     continuous GPS seconds";
 
 pub struct KfginsSource {
     imu: ImuReader,
@@ -180,7 +186,7 @@ impl KfginsSource {
         let week_s = st
             .opt_u64("gps_week")?
             .map(|w| w as f64 * WEEK_S)
-            .unwrap_or(0.0);
+            .ok_or_else(|| SettingError::new("gps_week", WEEK_REQUIRED))?;
         Ok(Self {
             imu,
             gnss_done: gnss.is_none(),
@@ -440,6 +446,7 @@ mod tests {
         let mut set = toml::Table::new();
         set.insert("imu_file".into(), "imu.txt".into());
         set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("gps_week".into(), toml::Value::Integer(0));
         let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
         let mut out = Rec::default();
         while !s.finished() {
@@ -462,6 +469,7 @@ mod tests {
         let mut set = toml::Table::new();
         set.insert("imu_file".into(), "imu.txt".into());
         set.insert("gnss_file".into(), "gnss.txt".into());
+        set.insert("gps_week".into(), toml::Value::Integer(0));
         let all = {
             let mut s = KfginsSource::new(&set, &ctx(d.path())).unwrap();
             let mut out = Rec::default();
@@ -548,6 +556,7 @@ mod tests {
         .unwrap();
         let mut set = toml::Table::new();
         set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gps_week".into(), toml::Value::Integer(0));
         let c = StageContext {
             base_dir: d.path().to_path_buf(),
             outputs_connected: vec![true, false, false],
@@ -616,5 +625,20 @@ mod tests {
         set.insert("imu_file".into(), "nope.txt".into());
         let e = KfginsSource::new(&set, &ctx(d.path())).err().unwrap();
         assert_eq!(e.downcast_ref::<SettingError>().unwrap().key, "imu_file");
+    }
+
+    #[test]
+    fn a_source_without_a_gps_week_is_a_setting_error() {
+        let d = tempfile::tempdir().unwrap();
+        write_sample_pair(d.path(), 1.0, 100.0, 1.0).unwrap();
+        let mut set = toml::Table::new();
+        set.insert("imu_file".into(), "imu.txt".into());
+        set.insert("gnss_file".into(), "gnss.txt".into());
+        let e = KfginsSource::new(&set, &ctx(d.path())).err().unwrap();
+        let e = e.downcast_ref::<SettingError>().unwrap();
+        assert_eq!(e.key, "gps_week");
+        assert!(e.to_string().contains("gpsweek"), "{e}");
+        set.insert("gps_week".into(), toml::Value::Integer(-1));
+        assert!(KfginsSource::new(&set, &ctx(d.path())).is_err());
     }
 }

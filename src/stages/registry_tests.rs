@@ -54,6 +54,7 @@ fn base(kind: &str, dir: &Path) -> (toml::Table, StageContext) {
         "kfgins_source" => {
             set("imu_file", "data/sample/imu.txt");
             set("gnss_file", "data/sample/gnss.txt");
+            t.insert("gps_week".into(), toml::Value::Integer(2345));
             ctx.outputs_connected[2] = false;
         }
         "kfgins_files" => {
