@@ -201,51 +201,56 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
     }
 }
 
+/// A transient failure (a crash) is retried with back-off; a stage killed
+/// more often than `max_restarts` fails the run with the reason. (A
+/// deterministic failure, bad input, is never retried: tests/endings.rs.)
 #[test]
-fn a_stage_that_keeps_failing_makes_run_exit_non_zero_with_the_reason() {
+fn a_stage_that_keeps_crashing_makes_run_exit_non_zero_with_the_reason() {
     let dir = tempfile::tempdir().unwrap();
-    // a malformed line in the middle of the IMU file: the source fails every time
-    let mut imu = String::new();
-    for i in 0..200 {
-        imu += &format!("{} 0 0 0 0 0 0\n", 100.0 + i as f64 * 0.005);
-    }
-    imu += "101.0 0 0 zero 0 0 0\n";
-    std::fs::write(dir.path().join("imu.txt"), imu).unwrap();
     let file = dir.path().join("fail.toml");
-    std::fs::write(
-        &file,
-        format!(
-            r#"[pipeline]
-name = "{}"
-max_restarts = 2
-restart_backoff_ms = 50
-
-[stages.src]
-kind = "kfgins_source"
-outputs = {{ imu = "imu" }}
-imu_file = "imu.txt"
-
-[stages.sink]
-kind = "stats_sink"
-inputs = {{ imu = "imu" }}
-"#,
-            unique("fail")
-        ),
-    )
-    .unwrap();
+    // 60 s of data: only the restart budget ends it
+    let text = chain(&unique("fail")).replace(&format!("count = {COUNT}"), "count = 60000");
+    std::fs::write(&file, text).unwrap();
     let out = dir.path().join("out");
-    let o = run(&file, &out);
-    let text = show(&o);
-    assert_eq!(o.status.code(), Some(1), "{text}");
-    assert!(text.contains("stage `src` cannot be kept alive"), "{text}");
+    let mut run = spawn(&file, &out);
+    let mut killed = Vec::new();
+    let t0 = Instant::now();
+    // max_restarts = 2: the third kill -9 of `b` exhausts the budget
+    while killed.len() < 3 {
+        assert!(t0.elapsed() < Duration::from_secs(60), "b not restarted");
+        if run.try_wait().unwrap().is_some() {
+            break;
+        }
+        let fresh = stage_pids("b", &file)
+            .into_iter()
+            .find(|p| !killed.contains(p));
+        if let Some(p) = fresh {
+            std::thread::sleep(Duration::from_millis(300));
+            // SAFETY: kill(2) on our own pipeline's stage
+            unsafe { libc::kill(p as i32, libc::SIGKILL) };
+            killed.push(p);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(killed.len(), 3, "b was restarted after each crash");
+    let status = wait_bounded(
+        &mut run,
+        Duration::from_secs(60),
+        "no exit after the crashes",
+    );
+    let text = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
+    assert_eq!(status.code(), Some(1), "{text}");
+    assert!(text.contains("stage `b` cannot be kept alive"), "{text}");
     assert!(text.contains("max_restarts = 2"), "{text}");
-    assert!(
-        text.contains("imu.txt:201: column 4"),
-        "the stage's own error is logged: {text}"
+    assert_eq!(
+        text.matches("stage crashed; restart scheduled").count(),
+        2,
+        "{text}"
     );
     let s = summary(&out);
     assert_eq!(s["ok"], false);
-    assert_eq!(u(stage(&s, "src"), "restarts"), 2);
+    assert_eq!(s["ending"], "failed");
+    assert_eq!(u(stage(&s, "b"), "restarts"), 2);
 }
 
 /// The same failing source in `transport = "inproc"` (stages as threads):

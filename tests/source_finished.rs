@@ -2,7 +2,7 @@
 //! inputs end (END_OF_STREAM travels stage to stage), for both transports;
 //! and on SIGINT/SIGTERM the supervisor stops the sources first, lets
 //! END_OF_STREAM drain every stage downstream (nothing in flight is lost),
-//! prints the summary and exits 0.
+//! prints the summary and ends `stopped` (exit 128 + the signal).
 
 mod common;
 use common::*;
@@ -89,12 +89,15 @@ fn stop_with(transport: &str, sig: i32) {
     );
     let stdout = std::fs::read_to_string(out.join("run.stdout")).unwrap();
     let stderr = std::fs::read_to_string(out.join("run.stderr")).unwrap();
-    assert!(
-        status.success(),
-        "{transport}: exit 0 after signal: {status:?}\n{stdout}\n{stderr}"
+    assert_eq!(
+        status.code(),
+        Some(128 + sig),
+        "{transport}: exit 128 + signal after the signal: {status:?}\n{stdout}\n{stderr}"
     );
     assert!(stdout.contains("msgs_in"), "summary printed: {stdout}");
     let s = summary(&out);
+    assert_eq!(s["ending"], "stopped", "{transport}: {s}");
+    assert_eq!(s["ok"], false, "{transport}: {s}");
     let published = u(stage(&s, "src"), "msgs_out");
     assert!(published > 500, "{transport}: the source ran: {s}");
     assert_eq!(
@@ -123,12 +126,12 @@ fn stop_with(transport: &str, sig: i32) {
 }
 
 #[test]
-fn sigterm_stops_sources_first_drains_and_exits_zero_shm() {
+fn sigterm_stops_sources_first_drains_and_ends_stopped_shm() {
     stop_with("shm", libc::SIGTERM);
 }
 
 #[test]
-fn sigint_stops_sources_first_drains_and_exits_zero_inproc() {
+fn sigint_stops_sources_first_drains_and_ends_stopped_inproc() {
     stop_with("inproc", libc::SIGINT);
 }
 
@@ -143,7 +146,7 @@ fn a_second_run_of_the_same_pipeline_is_refused() {
     // SAFETY: kill(2) on our own child
     unsafe { libc::kill(first.id() as i32, libc::SIGTERM) };
     let st = first.wait().unwrap();
-    assert!(st.success(), "{st:?}");
+    assert_eq!(st.code(), Some(128 + libc::SIGTERM), "{st:?}");
     assert!(!o.status.success(), "{}", show(&o));
     assert!(show(&o).contains("is already running"), "{}", show(&o));
 }
@@ -181,10 +184,10 @@ fn wait_exit(
 }
 
 /// SIGTERM while the supervisor is still starting stages: the stages not yet
-/// started are not started, the rest drain, exit 0 (this used to loop
-/// forever: never-started stages never counted as done).
+/// started are not started, the rest drain, the run ends stopped (this used
+/// to loop forever: never-started stages never counted as done).
 #[test]
-fn sigterm_during_start_exits_zero() {
+fn sigterm_during_start_ends_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("p.toml");
     std::fs::write(
@@ -198,9 +201,14 @@ fn sigterm_during_start_exits_zero() {
     // SAFETY: kill(2) on our own child
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
     let (status, log) = wait_exit(&mut child, &out);
-    assert!(status.success(), "{status:?}\n{log}");
+    assert_eq!(
+        status.code(),
+        Some(128 + libc::SIGTERM),
+        "{status:?}\n{log}"
+    );
     assert!(!log.contains("drain timeout"), "{log}");
     let s = summary(&out);
+    assert_eq!(s["ending"], "stopped", "{s}");
     for st in s["stages"].as_array().unwrap() {
         assert_eq!(u(st, "gaps"), 0, "{st}");
     }
@@ -210,7 +218,7 @@ fn sigterm_during_start_exits_zero() {
 /// start-up race reproduced with injected faults: `mid` starts 1.5 s late and
 /// `src` publishes without the ready handshake): the supervisor does not sit out its 15 s drain timeout;
 /// it sees that the stage's upstream finished and that it makes no progress,
-/// stops it at once (it drains and ends), and exits 0.
+/// stops it at once (it drains and ends), and the run ends stopped.
 #[test]
 fn sigterm_with_a_lost_end_of_stream_drains_without_the_drain_timeout() {
     let dir = tempfile::tempdir().unwrap();
@@ -246,7 +254,11 @@ fn sigterm_with_a_lost_end_of_stream_drains_without_the_drain_timeout() {
     // SAFETY: kill(2) on our own child
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
     let (status, log) = wait_exit(&mut child, &out);
-    assert!(status.success(), "{status:?}\n{log}");
+    assert_eq!(
+        status.code(),
+        Some(128 + libc::SIGTERM),
+        "{status:?}\n{log}"
+    );
     assert!(
         log.contains("upstream finished but no END_OF_STREAM arrived; SIGTERM"),
         "{log}"

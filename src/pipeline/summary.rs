@@ -39,19 +39,36 @@ pub fn table(reports: &[StageReport]) -> String {
     s
 }
 
-/// Write `summary.json` (the reports) into `dir`.
+/// How the run ended, for `summary.json`.
+#[derive(Debug, Clone)]
+pub struct Ending<'a> {
+    /// `finished`, `stopped` or `failed`.
+    pub ending: &'a str,
+    /// The signal that stopped the run (`SIGINT`, `SIGTERM`), if any.
+    pub signal: Option<&'a str>,
+    /// Why it failed (or which stage was stopped).
+    pub reason: Option<&'a str>,
+    pub wall_s: f64,
+}
+
+/// Write `summary.json` (the run's ending and the reports) into `dir`:
+/// `ok` is true only for a run that `finished`.
 pub fn write_json(
     dir: &std::path::Path,
     pipeline: &str,
     transport: &str,
     reports: &[StageReport],
-    ok: bool,
+    ending: &Ending<'_>,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let v = serde_json::json!({
         "pipeline": pipeline,
         "transport": transport,
-        "ok": ok,
+        "ok": ending.ending == "finished",
+        "ending": ending.ending,
+        "signal": ending.signal,
+        "reason": ending.reason,
+        "wall_s": ending.wall_s,
         "stages": reports,
     });
     let path = dir.join("summary.json");

@@ -13,6 +13,7 @@ use crate::io::kfgins::{
 use crate::msg::{FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, SmoothedState};
 use crate::nav::engine::{Engine, FilterSink};
 use crate::nav::smoother::NavSmoother;
+use crate::stages::partial::PartialFile;
 
 /// Writers of the output files, fed by the filter and the smoother.
 struct Outputs {
@@ -23,6 +24,8 @@ struct Outputs {
     smoother: Option<NavSmoother>,
     epochs: u64,
     first_err: Option<anyhow::Error>,
+    /// The files, written as `.partial` and renamed by a successful finish.
+    parts: Vec<PartialFile>,
 }
 
 fn write_smoothed(w: &mut Option<NavWriter>, err: &mut Option<anyhow::Error>, s: &SmoothedState) {
@@ -40,26 +43,30 @@ impl Outputs {
         out_dir: &Path,
         smoother: Option<NavSmoother>,
     ) -> anyhow::Result<(Self, Vec<PathBuf>)> {
-        let mut files = vec![
-            out_dir.join(FILTER_NAV),
-            out_dir.join(STD_FILE),
-            out_dir.join(IMU_ERR_FILE),
-        ];
+        let mut parts = Vec::new();
+        let mut file = |name: &str| -> anyhow::Result<PathBuf> {
+            let f = PartialFile::new(out_dir.join(name))?;
+            let p = f.path().to_path_buf();
+            parts.push(f);
+            Ok(p)
+        };
+        let filter_nav = NavWriter::create(file(FILTER_NAV)?, cfg.gps_week)?;
+        let std = StdWriter::create(file(STD_FILE)?)?;
+        let imu_err = ImuErrWriter::create(file(IMU_ERR_FILE)?)?;
         let smoothed_nav = match smoother {
-            Some(_) => {
-                files.push(out_dir.join(SMOOTHED_NAV));
-                Some(NavWriter::create(out_dir.join(SMOOTHED_NAV), cfg.gps_week)?)
-            }
+            Some(_) => Some(NavWriter::create(file(SMOOTHED_NAV)?, cfg.gps_week)?),
             None => None,
         };
+        let files = parts.iter().map(|f| f.final_path().to_path_buf()).collect();
         let out = Outputs {
-            filter_nav: NavWriter::create(out_dir.join(FILTER_NAV), cfg.gps_week)?,
+            filter_nav,
             smoothed_nav,
-            std: StdWriter::create(out_dir.join(STD_FILE))?,
-            imu_err: ImuErrWriter::create(out_dir.join(IMU_ERR_FILE))?,
+            std,
+            imu_err,
             smoother,
             epochs: 0,
             first_err: None,
+            parts,
         };
         Ok((out, files))
     }
@@ -89,6 +96,9 @@ impl Outputs {
         }
         rep.filter_rows = self.filter_nav.rows();
         rep.epochs = self.epochs;
+        for f in &mut self.parts {
+            f.commit()?;
+        }
         Ok(())
     }
 }

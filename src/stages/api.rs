@@ -204,6 +204,39 @@ impl SettingError {
     }
 }
 
+/// Why a stage failed, for the supervisor's restart policy. A
+/// deterministic failure (bad input data, bad configuration) would happen
+/// again on every restart: the run stops at once with its message. Anything
+/// else (a crash, a signal, an I/O hiccup) is transient and retried.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum StageError {
+    /// Bad input or configuration; `message` names the file and line (or
+    /// offset) and what was expected.
+    #[error("{0}")]
+    Deterministic(String),
+}
+
+impl StageError {
+    /// A deterministic failure as an `anyhow::Error`.
+    pub fn deterministic(message: impl Into<String>) -> anyhow::Error {
+        StageError::Deterministic(message.into()).into()
+    }
+}
+
+/// Whether `e` is a deterministic failure: a [`StageError::Deterministic`],
+/// a [`SettingError`], or a malformed line of a KF-GINS file, anywhere in
+/// its chain of causes.
+pub fn is_deterministic(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<StageError>().is_some()
+            || c.downcast_ref::<SettingError>().is_some()
+            || matches!(
+                c.downcast_ref::<crate::io::kfgins::KfginsError>(),
+                Some(crate::io::kfgins::KfginsError::Line { .. })
+            )
+    })
+}
+
 /// Reject settings keys not in `allowed` (builders call this first).
 pub fn check_keys(settings: &toml::Table, allowed: &[&str]) -> Result<(), SettingError> {
     for k in settings.keys() {

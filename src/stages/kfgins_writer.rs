@@ -4,12 +4,15 @@
 //! Inputs (all optional, at least one connected): `nav` (nav.filter →
 //! `nav_file`), `smoothed` (nav.smoothed → `smoothed_file`), `epoch`
 //! (filter.epoch → `std_file` and `imu_err_file`). Files are relative to the
-//! context's `out_dir`.
+//! context's `out_dir`. Each is written as `<file>.partial` and renamed to
+//! `<file>` once every connected input delivered END_OF_STREAM
+//! (`stages::partial`).
 //!
 //! Settings: `nav_file` (default `railnav_filter.nav`), `smoothed_file`
 //! (`railnav_smoothed.nav`), `std_file` (`railnav_std.txt`), `imu_err_file`
 //! (`railnav_imu_err.txt`), `gps_week` (0).
 
+use super::partial::PartialFile;
 use crate::io::kfgins::{output_names, ImuErrWriter, NavWriter, StdWriter};
 use crate::msg::{MsgKind, MsgRef};
 use crate::stages::api::{EosTracker, Output, PortSpec, Role, Stage, StageContext, StageSpec};
@@ -41,6 +44,8 @@ pub struct KfginsWriter {
     smoothed: Option<NavWriter>,
     std: Option<StdWriter>,
     imu_err: Option<ImuErrWriter>,
+    /// The files, written as `.partial` and renamed once every input ended.
+    outs: Vec<PartialFile>,
     eos: EosTracker,
     done: bool,
 }
@@ -77,9 +82,16 @@ impl KfginsWriter {
         let dir = &ctx.out_dir;
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+        let mut outs = Vec::new();
+        let mut file = |key: &str, default: &str| -> anyhow::Result<std::path::PathBuf> {
+            let f = PartialFile::new(dir.join(name(settings, key, default)?))?;
+            let p = f.path().to_path_buf();
+            outs.push(f);
+            Ok(p)
+        };
         let nav = if conn(0) {
             Some(NavWriter::create(
-                dir.join(name(settings, "nav_file", output_names::FILTER_NAV)?),
+                file("nav_file", output_names::FILTER_NAV)?,
                 week,
             )?)
         } else {
@@ -87,7 +99,7 @@ impl KfginsWriter {
         };
         let smoothed = if conn(1) {
             Some(NavWriter::create(
-                dir.join(name(settings, "smoothed_file", output_names::SMOOTHED_NAV)?),
+                file("smoothed_file", output_names::SMOOTHED_NAV)?,
                 week,
             )?)
         } else {
@@ -95,16 +107,14 @@ impl KfginsWriter {
         };
         let (std, imu_err) = if conn(2) {
             (
-                Some(StdWriter::create(dir.join(name(
-                    settings,
+                Some(StdWriter::create(file(
                     "std_file",
                     output_names::STD_FILE,
-                )?))?),
-                Some(ImuErrWriter::create(dir.join(name(
-                    settings,
+                )?)?),
+                Some(ImuErrWriter::create(file(
                     "imu_err_file",
                     output_names::IMU_ERR_FILE,
-                )?))?),
+                )?)?),
             )
         } else {
             (None, None)
@@ -114,6 +124,7 @@ impl KfginsWriter {
             smoothed,
             std,
             imu_err,
+            outs,
             eos: EosTracker::new(&SPEC, &ctx.inputs_connected),
             done: false,
         })
@@ -174,6 +185,9 @@ impl Stage for KfginsWriter {
         self.eos.end(input);
         if self.eos.all_ended() && !self.done {
             self.flush()?;
+            for f in &mut self.outs {
+                f.commit()?;
+            }
             self.done = true;
         }
         Ok(())

@@ -11,6 +11,7 @@ pub mod kfgins_writer;
 pub mod mcap_replay;
 pub mod mech;
 pub mod monitor;
+pub mod partial;
 pub mod passthrough;
 pub mod pattern_source;
 pub mod recorder;
@@ -127,11 +128,20 @@ pub fn build(
 /// `config = "path/to/config.yaml"`: a KF-GINS YAML (or railnav TOML) config,
 /// resolved relative to the pipeline file and converted to SI by
 /// [`crate::io::config`]. Without `config`, the table itself is a
-/// [`crate::nav::config::FilterConfig`] in SI keys.
+/// [`crate::nav::config::FilterConfig`] in SI keys. An empty table is an
+/// error, not the defaults: a filter on default noise figures runs, but on
+/// nothing the survey's sensors promise.
 pub fn nav_config(
     settings: &toml::Table,
     ctx: &StageContext,
 ) -> anyhow::Result<crate::nav::config::FilterConfig> {
+    if settings.is_empty() {
+        return Err(api::SettingError::new(
+            "config",
+            "missing: mech and filter have no default navigation settings; set `config = \"path/to/config.yaml\"` (a KF-GINS YAML or railnav TOML config, the same for both) or give the settings in SI keys",
+        )
+        .into());
+    }
     if let Some(v) = settings.get("config") {
         let rel = v
             .as_str()

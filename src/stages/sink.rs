@@ -42,7 +42,10 @@ enum Format {
 pub struct FileSink {
     format: Format,
     files: Vec<std::io::BufWriter<std::fs::File>>,
+    /// Where each input is being written (its `.partial` name).
     paths: Vec<PathBuf>,
+    /// Each input's file, renamed to its final name at its END_OF_STREAM.
+    outs: Vec<super::partial::PartialFile>,
     ended: Vec<bool>,
     counts: Vec<u64>,
 }
@@ -76,11 +79,14 @@ impl FileSink {
         let ext = if format == Format::Bin { "bin" } else { "csv" };
         let mut files = Vec::new();
         let mut paths = Vec::new();
+        let mut outs = Vec::new();
         for p in &ctx.inputs {
             let path = out_path(ctx, settings, &p.name, ext)?;
             if let Some(d) = path.parent() {
                 std::fs::create_dir_all(d).map_err(|e| anyhow::anyhow!("{}: {e}", d.display()))?;
             }
+            let out = super::partial::PartialFile::new(path)?;
+            let path = out.path().to_path_buf();
             let f = std::fs::File::create(&path)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             let mut w = std::io::BufWriter::with_capacity(1 << 16, f);
@@ -89,6 +95,7 @@ impl FileSink {
             }
             files.push(w);
             paths.push(path);
+            outs.push(out);
         }
         Ok(Self {
             format,
@@ -96,6 +103,7 @@ impl FileSink {
             counts: vec![0; files.len()],
             files,
             paths,
+            outs,
         })
     }
 }
@@ -203,7 +211,7 @@ impl Stage for FileSink {
         self.files[input]
             .flush()
             .map_err(|e| anyhow::anyhow!("{}: {e}", self.paths[input].display()))?;
-        Ok(())
+        self.outs[input].commit()
     }
 
     fn on_tick(&mut self, _now_s: f64, _out: &mut dyn Output) -> anyhow::Result<()> {
@@ -216,10 +224,10 @@ impl Stage for FileSink {
 
     fn summary(&self) -> String {
         let parts: Vec<String> = self
-            .paths
+            .outs
             .iter()
             .zip(&self.counts)
-            .map(|(p, c)| format!("{c} -> {}", p.display()))
+            .map(|(p, c)| format!("{c} -> {}", p.final_path().display()))
             .collect();
         parts.join("; ")
     }

@@ -4,6 +4,7 @@
 use std::time::{Duration, Instant};
 
 use super::slots::{State, Supervisor};
+use super::{errors, STAGE_EXIT_DETERMINISTIC, STAGE_EXIT_STOPPED};
 use crate::msg::stage_state;
 use crate::transport::counters::stage_name;
 use crate::transport::shm;
@@ -48,6 +49,47 @@ impl Supervisor<'_> {
         }
     }
 
+    /// Stage `i` was stopped by a signal (it drained and ended). Not by the
+    /// supervisor: someone stopped the run from outside, which then ends
+    /// `stopped`.
+    fn reap_stopped(&mut self, i: usize, pid: u32, stopping: bool, now: Instant) {
+        let name = self.p.stages[i].name.as_str();
+        let slot = &mut self.slots[i];
+        slot.state = State::Done;
+        slot.ended = Some(now);
+        if stopping || slot.term_sent.is_some() {
+            tracing::info!(stage = name, pid, "stage stop (stopped by the supervisor)");
+            slot.exit = "stopped".into();
+        } else {
+            tracing::warn!(
+                stage = name,
+                pid,
+                "stage stopped by a signal from outside the supervisor: the run ends stopped"
+            );
+            slot.exit = "stopped (signal from outside)".into();
+            self.stopped_stage.get_or_insert_with(|| name.to_string());
+        }
+    }
+
+    /// Stage `i` failed deterministically (bad input or config): the run
+    /// fails at once with its message, no restart.
+    fn reap_deterministic(&mut self, i: usize, pid: u32, now: Instant) -> String {
+        let name = self.p.stages[i].name.clone();
+        let message = errors::take(&self.p.name, &name)
+            .unwrap_or_else(|| format!("exit code {STAGE_EXIT_DETERMINISTIC}"));
+        tracing::error!(
+            stage = name.as_str(),
+            pid,
+            error = message.as_str(),
+            "stage failed deterministically (bad input or config): not restarted, the run stops"
+        );
+        let slot = &mut self.slots[i];
+        slot.state = State::Failed;
+        slot.ended = Some(now);
+        slot.exit = format!("failed: {message}");
+        format!("stage `{name}` failed (deterministic, not retried): {message}")
+    }
+
     /// Reap exited children; returns Some(reason) when the run must fail.
     pub(super) fn reap(&mut self, stopping: bool) -> Option<String> {
         let now = Instant::now();
@@ -74,6 +116,17 @@ impl Supervisor<'_> {
                 slot.exit = "finished".into();
                 continue;
             }
+            match status.code() {
+                Some(STAGE_EXIT_STOPPED) => {
+                    self.reap_stopped(i, pid, stopping, now);
+                    continue;
+                }
+                Some(STAGE_EXIT_DETERMINISTIC) => {
+                    return Some(self.reap_deterministic(i, pid, now))
+                }
+                _ => {}
+            }
+            let slot = &mut self.slots[i];
             let why = match (
                 status.code(),
                 std::os::unix::process::ExitStatusExt::signal(&status),

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use super::slots::{State, Supervisor};
-use super::RunOutcome;
+use super::{RunEnding, RunOutcome};
 use crate::stages::api::Role;
 
 /// How a requested stop is going: SIGTERM to the sources at `since`, then
@@ -21,28 +21,31 @@ struct Stopping {
 impl Supervisor<'_> {
     pub(super) fn run(mut self, stop: &AtomicBool) -> anyhow::Result<RunOutcome> {
         let order = self.p.start_order();
-        if let Some(r) = self.start_all(&order, stop)? {
-            self.kill_all();
-            let reports = self.reports();
-            return Ok(RunOutcome {
-                ok: false,
-                reason: Some(r),
-                reports,
-            });
-        }
-        self.log_started(stop);
-        let failure = self.supervise(&order, stop)?;
-        if failure.is_some() {
-            self.kill_all();
-        }
+        let failure = match self.start_all(&order, stop)? {
+            Some(r) => Some(r),
+            None => {
+                self.log_started(stop);
+                self.supervise(&order, stop)?
+            }
+        };
         self.drain_health();
+        if failure.is_some() {
+            self.kill_all_after_failure();
+        }
         let _ = &self.node;
         let reports = self.reports();
-        Ok(RunOutcome {
-            ok: failure.is_none(),
-            reason: failure,
-            reports,
-        })
+        let (ending, reason) = match failure {
+            Some(r) => (RunEnding::Failed, Some(r)),
+            None if stop.load(Ordering::Relaxed) => (RunEnding::Stopped, None),
+            None => match self.stopped_stage.take() {
+                Some(s) => (
+                    RunEnding::Stopped,
+                    Some(format!("stage `{s}` was stopped by a signal")),
+                ),
+                None => (RunEnding::Finished, None),
+            },
+        };
+        Ok(RunOutcome::new(ending, reason, reports))
     }
 
     /// Start the stages in `order`, each READY before the next; the reason
@@ -115,7 +118,9 @@ impl Supervisor<'_> {
             std::thread::sleep(Duration::from_millis(10));
             self.drain_health();
             progress.update(self);
-            if stop.load(Ordering::Relaxed) && stopping.since.is_none() {
+            // a stage stopped from outside stops the whole run
+            let stop_asked = stop.load(Ordering::Relaxed) || self.stopped_stage.is_some();
+            if stop_asked && stopping.since.is_none() {
                 self.begin_stop(stopping);
             }
             if self.escalate_stop(stopping, order) {

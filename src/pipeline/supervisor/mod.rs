@@ -9,12 +9,17 @@
 //!   crashed (or hung) stage with exponential backoff after removing its dead
 //!   node, and gives up (exit non-zero, with the reason) when a stage exceeds
 //!   `max_restarts`;
+//! - a stage that fails deterministically (bad input, bad config: it exits
+//!   [`STAGE_EXIT_DETERMINISTIC`]) fails the run at once, with its message,
+//!   and is never restarted;
 //! - on SIGINT/SIGTERM: SIGTERM to the sources first; END_OF_STREAM then
 //!   drains every stage downstream; stragglers get SIGTERM, then SIGKILL;
-//!   exit 0;
-//! - at the end prints a per-stage summary and writes `<out>/summary.json`.
+//!   the run ends `stopped` (exit 128 + signal);
+//! - at the end prints a per-stage summary and writes `<out>/summary.json`
+//!   with the run's ending (`finished`, `stopped`, `failed`).
 
 mod display;
+mod errors;
 mod health;
 mod lifecycle;
 mod progress;
@@ -22,20 +27,71 @@ mod reports;
 mod slots;
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use super::model::{Pipeline, PipelineError, StageReport, TransportKind};
 use super::summary;
+use crate::stages::api::is_deterministic;
+use crate::transport::driver::Ending;
 use crate::transport::shm;
+
+/// `railnav stage` exit code: the stage was stopped by a signal (it drained
+/// and sent END_OF_STREAM, but its outputs end where it stopped).
+pub const STAGE_EXIT_STOPPED: i32 = 3;
+/// `railnav stage` exit code: a deterministic failure (bad input or config);
+/// its message is in the run directory's `<stage>.error`. Never retried.
+pub const STAGE_EXIT_DETERMINISTIC: i32 = 4;
+/// `railnav run` exit code of a failed run. A finished run exits 0, a run
+/// stopped by a signal 128 + the signal (130 SIGINT, 143 SIGTERM).
+pub const EXIT_FAILED: i32 = 1;
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunEnding {
+    /// Every stage finished: the sources ran out and every stream ended.
+    Finished,
+    /// Stopped by a signal (to the supervisor, or to a stage): the outputs
+    /// are complete up to where the sources stopped.
+    Stopped,
+    /// A stage failed (deterministic error, or out of restarts, or stalled).
+    Failed,
+}
+
+impl RunEnding {
+    pub fn name(self) -> &'static str {
+        match self {
+            RunEnding::Finished => "finished",
+            RunEnding::Stopped => "stopped",
+            RunEnding::Failed => "failed",
+        }
+    }
+}
 
 /// Result of a supervised run.
 #[derive(Debug)]
 pub struct RunOutcome {
+    /// True only for [`RunEnding::Finished`].
     pub ok: bool,
+    pub ending: RunEnding,
     pub reason: Option<String>,
     pub reports: Vec<StageReport>,
+}
+
+impl RunOutcome {
+    pub(crate) fn new(
+        ending: RunEnding,
+        reason: Option<String>,
+        reports: Vec<StageReport>,
+    ) -> Self {
+        Self {
+            ok: ending == RunEnding::Finished,
+            ending,
+            reason,
+            reports,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -60,13 +116,26 @@ impl RunOptions {
     }
 }
 
-/// Set by SIGINT/SIGTERM in the supervisor.
-fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+/// Set by SIGINT/SIGTERM in the supervisor, with the number of the signal.
+fn stop_flag() -> anyhow::Result<(Arc<AtomicBool>, Arc<AtomicUsize>)> {
     let flag = Arc::new(AtomicBool::new(false));
+    let which = Arc::new(AtomicUsize::new(0));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_usize(sig, which.clone(), sig as usize)?;
         signal_hook::flag::register(sig, flag.clone())?;
     }
-    Ok(flag)
+    Ok((flag, which))
+}
+
+/// The exit code of `railnav run` for `ending`; `signal` is the signal that
+/// stopped the supervisor (0: none, a stage was stopped from outside).
+pub fn exit_code(ending: RunEnding, signal: usize) -> i32 {
+    match ending {
+        RunEnding::Finished => 0,
+        RunEnding::Failed => EXIT_FAILED,
+        RunEnding::Stopped if signal > 0 => 128 + signal as i32,
+        RunEnding::Stopped => 128 + libc::SIGTERM,
+    }
 }
 
 /// `railnav run`: the whole run, printing the summary. Returns the process exit code.
@@ -81,24 +150,44 @@ pub fn run_cli(path: &Path, out: Option<PathBuf>) -> anyhow::Result<i32> {
         let file = path.to_path_buf();
         return Err(PipelineError { file, problems }.into());
     }
-    let stop = stop_flag()?;
+    let (stop, signal) = stop_flag()?;
     let opts = RunOptions::new(out_dir.clone())?;
     let t0 = Instant::now();
     let outcome = run(&p, &opts, &stop)?;
     let transport = p.transport.name();
-    summary::write_json(&out_dir, &p.name, transport, &outcome.reports, outcome.ok)?;
+    let signal = signal.load(Ordering::Relaxed);
+    let ending = summary::Ending {
+        ending: outcome.ending.name(),
+        signal: signal_name(signal),
+        reason: outcome.reason.as_deref(),
+        wall_s: t0.elapsed().as_secs_f64(),
+    };
+    summary::write_json(&out_dir, &p.name, transport, &outcome.reports, &ending)?;
     println!(
         "pipeline `{}` ({transport}) {} in {:.2} s; outputs in {}",
         p.name,
-        if outcome.ok { "finished" } else { "FAILED" },
-        t0.elapsed().as_secs_f64(),
+        match outcome.ending {
+            RunEnding::Finished => "finished".to_string(),
+            RunEnding::Stopped => format!("STOPPED ({})", ending.signal.unwrap_or("a stage")),
+            RunEnding::Failed => "FAILED".to_string(),
+        },
+        ending.wall_s,
         out_dir.display()
     );
     print!("{}", summary::table(&outcome.reports));
     if let Some(r) = &outcome.reason {
         eprintln!("railnav: error: {r}");
     }
-    Ok(if outcome.ok { 0 } else { 1 })
+    Ok(exit_code(outcome.ending, signal))
+}
+
+fn signal_name(sig: usize) -> Option<&'static str> {
+    match sig as i32 {
+        0 => None,
+        libc::SIGINT => Some("SIGINT"),
+        libc::SIGTERM => Some("SIGTERM"),
+        _ => Some("signal"),
+    }
 }
 
 /// Run a validated pipeline until it ends, is stopped, or fails.
@@ -107,11 +196,12 @@ pub fn run(p: &Pipeline, opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result
         TransportKind::Inproc => {
             let reports =
                 crate::transport::inproc::run_pipeline(p, &opts.out_dir, stop, opts.drain_timeout)?;
-            Ok(RunOutcome {
-                ok: true,
-                reason: None,
-                reports,
-            })
+            let ending = if stop.load(Ordering::Relaxed) {
+                RunEnding::Stopped
+            } else {
+                RunEnding::Finished
+            };
+            Ok(RunOutcome::new(ending, None, reports))
         }
         TransportKind::Shm => slots::Supervisor::new(p, opts)?.run(stop),
     }
@@ -128,9 +218,21 @@ pub fn stage_cli(
     let p = Pipeline::load(pipeline, false)?;
     let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&p.name));
     shm::install_stop_signals()?;
-    let ending = shm::run_stage(&p, name, &out_dir, restarts)?;
+    let ending = match shm::run_stage(&p, name, &out_dir, restarts) {
+        Ok(ending) => ending,
+        Err(e) if is_deterministic(&e) => {
+            let message = format!("{e:#}");
+            eprintln!("railnav: error: {message}");
+            errors::write(&p.name, name, &message);
+            return Ok(STAGE_EXIT_DETERMINISTIC);
+        }
+        Err(e) => return Err(e),
+    };
     tracing::debug!(stage = name, ?ending, "stage process exits");
-    Ok(0)
+    Ok(match ending {
+        Ending::Finished => 0,
+        Ending::Stopped => STAGE_EXIT_STOPPED,
+    })
 }
 
 impl Pipeline {

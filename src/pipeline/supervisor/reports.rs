@@ -2,7 +2,7 @@
 
 use std::collections::HashMap;
 
-use super::slots::Supervisor;
+use super::slots::{State, Supervisor};
 use crate::pipeline::model::StageReport;
 
 impl Supervisor<'_> {
@@ -63,7 +63,7 @@ impl Supervisor<'_> {
                     restarts: s.restarts,
                     wall_s: wall,
                     ending: if s.exit.is_empty() {
-                        format!("{:?}", s.state)
+                        state_name(s.state).to_string()
                     } else {
                         s.exit.clone()
                     },
@@ -73,5 +73,17 @@ impl Supervisor<'_> {
         (0..self.slots.len())
             .filter_map(|i| by_order.remove(&i))
             .collect()
+    }
+}
+
+/// A slot's state in a report, for a stage that has no exit line yet.
+fn state_name(s: State) -> &'static str {
+    match s {
+        State::NotStarted => "not started",
+        State::Starting => "starting",
+        State::Running => "running",
+        State::RestartAt(_) => "awaiting restart",
+        State::Done => "done",
+        State::Failed => "failed",
     }
 }

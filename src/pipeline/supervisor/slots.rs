@@ -50,6 +50,9 @@ pub(super) struct Supervisor<'a> {
     pub(super) health: iceoryx2::port::subscriber::Subscriber<ipc::Service, Health, ()>,
     pub(super) _health_ch: shm::ShmChannel<Health>,
     pub(super) slots: Vec<Slot>,
+    /// A stage stopped by a signal that did not come from the supervisor:
+    /// the run then ends `stopped`, not `finished`.
+    pub(super) stopped_stage: Option<String>,
 }
 
 impl<'a> Supervisor<'a> {
@@ -110,6 +113,7 @@ impl<'a> Supervisor<'a> {
             health,
             _health_ch: ch,
             slots,
+            stopped_stage: None,
         })
     }
 
@@ -161,6 +165,26 @@ impl<'a> Supervisor<'a> {
                 libc::kill(c.id() as i32, sig);
             }
         }
+    }
+
+    /// After a failure: every stage not yet ended is killed; its report
+    /// says so (never "Running" for a stage that no longer runs).
+    pub(super) fn kill_all_after_failure(&mut self) {
+        let now = Instant::now();
+        for s in self.slots.iter_mut() {
+            let what = match s.state {
+                State::Done | State::Failed => continue,
+                State::NotStarted => "not started (run failed)",
+                State::RestartAt(_) => "awaiting restart (run failed)",
+                State::Starting | State::Running => "killed (run failed)",
+            };
+            s.exit = what.into();
+            s.state = State::Done;
+            if s.first_start.is_some() {
+                s.ended = Some(now);
+            }
+        }
+        self.kill_all();
     }
 
     pub(super) fn kill_all(&mut self) {

@@ -80,6 +80,14 @@ pub const SPEC: StageSpec = StageSpec {
     role: Role::Transform,
 };
 
+/// A smoothed sample faster than this (540 km/h: no rail survey) is a
+/// diverged solution: counted as implausible and not gridded.
+pub const MAX_PLAUSIBLE_SPEED_MPS: f64 = 150.0;
+/// A travelled distance between two samples longer than this (a gap in the
+/// data) restarts the pass instead of filling the grid across it; with the
+/// speed bound it caps the grid points, hence the reports, per input sample.
+pub const MAX_STEP_M: f64 = 1000.0;
+
 const IN_SMOOTHED: usize = 0;
 const IN_TRUTH: usize = 1;
 const OUT_ACCURACY: usize = 0;
@@ -208,6 +216,9 @@ pub struct MonitorStage {
     samples: u64,
     stopped: u64,
     invalid: u64,
+    /// Samples at an implausible speed, or after a step longer than
+    /// [`MAX_STEP_M`] (the pass restarts): counted, never gridded.
+    implausible: u64,
     reference_misses: u64,
     grid_points: u64,
     reports: u64,
@@ -320,6 +331,7 @@ impl MonitorStage {
             samples: 0,
             stopped: 0,
             invalid: 0,
+            implausible: 0,
             reference_misses: 0,
             grid_points: 0,
             reports: 0,
@@ -511,13 +523,13 @@ impl Stage for MonitorStage {
     }
 
     fn rejected(&self) -> u64 {
-        self.invalid
+        self.invalid + self.implausible
     }
 
     fn summary(&self) -> String {
         format!(
-            "monitor: {} samples ({} stopped, {} invalid, {} without reference), {} grid points, {} reports ({} exceeding), {} irregularity events",
-            self.samples, self.stopped, self.invalid, self.reference_misses, self.grid_points, self.reports, self.exceeding_reports, self.events
+            "monitor: {} samples ({} stopped, {} invalid, {} implausible, {} without reference), {} grid points, {} reports ({} exceeding), {} irregularity events",
+            self.samples, self.stopped, self.invalid, self.implausible, self.reference_misses, self.grid_points, self.reports, self.exceeding_reports, self.events
         )
     }
 }

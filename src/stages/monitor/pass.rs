@@ -43,6 +43,15 @@ impl MonitorStage {
             self.stopped += 1;
             return;
         }
+        if !(sp <= MAX_PLAUSIBLE_SPEED_MPS) {
+            // a diverged solution: no grid points from it (each would be a
+            // report), and the window it would break starts again
+            self.implausible += 1;
+            if self.prev.is_some() {
+                self.clear_pass(out);
+            }
+            return;
+        }
         let psi = travel_heading_rad(&v);
         self.follow_direction(psi, out);
         let t = nav.header.t_s;
@@ -51,10 +60,18 @@ impl MonitorStage {
         let contact = contact_point_ned(&p, &nav.att_rpy_rad, &self.s.lever_arm_m);
         let (err, chain_ref) = self.reference_error(t, &p, &contact, psi);
         let std = track_frame_std(psi, &nav.pos_std_ned_m);
-        let dist = match self.prev {
+        let mut dist = match self.prev {
             None => self.dist_m,
             Some((tp, dp, _)) => dp + 0.5 * (sp + self.prev_speed) * (t - tp).max(0.0),
         };
+        if let Some((_, dp, _)) = self.prev {
+            if dist - dp > MAX_STEP_M {
+                // a gap in the data: the windows do not bridge it
+                self.implausible += 1;
+                self.clear_pass(out);
+                dist = self.dist_m;
+            }
+        }
         let vals = GridVals {
             err,
             std,

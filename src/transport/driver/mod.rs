@@ -80,6 +80,14 @@ const ROUND: usize = 64;
 /// called again at once (it has a backlog); otherwise the loop sleeps.
 const SOURCE_BACKLOG: usize = 64;
 
+/// After a stop request a stage takes input for at most this long (its final
+/// pass); then it ends, and what is still queued is counted as abandoned.
+pub const STOP_BOUND: Duration = Duration::from_secs(2);
+/// At most this many queued messages per input are taken off and counted
+/// when the stop bound ends a final pass (a publisher still sending cannot
+/// keep the stage alive).
+const MAX_ABANDON_COUNT: u64 = 1 << 20;
+
 /// How the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Ending {
@@ -163,6 +171,7 @@ pub fn run_loop<'p>(
             break Ending::Stopped;
         }
     };
+    lp.abandon_queued(cfg, inputs)?;
     finish(cfg, stage, outs, health, lp, ending)
 }
 
@@ -215,6 +224,10 @@ struct LoopState {
     busy: bool,
     /// A stop was requested: one last pass over what is queued, then end.
     final_pass: bool,
+    /// When the stop was seen + [`STOP_BOUND`]: no input is taken after it.
+    stop_deadline: Option<Instant>,
+    /// Messages left queued when the stop bound ended the final pass.
+    abandoned: u64,
 }
 
 impl LoopState {
@@ -239,7 +252,51 @@ impl LoopState {
             silence_logged: false,
             busy: false,
             final_pass: false,
+            stop_deadline: None,
+            abandoned: 0,
         }
+    }
+
+    /// True once a stop was requested more than [`STOP_BOUND`] ago (one
+    /// relaxed load per message until a stop is requested).
+    #[inline]
+    fn past_stop_bound(&mut self, cfg: &LoopConfig<'_>) -> bool {
+        if !cfg.stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        let deadline = *self
+            .stop_deadline
+            .get_or_insert_with(|| Instant::now() + STOP_BOUND);
+        Instant::now() >= deadline
+    }
+
+    /// After a final pass cut short by the stop bound: take what is still
+    /// queued off the inputs without processing it, count it and log it.
+    fn abandon_queued(
+        &mut self,
+        cfg: &LoopConfig<'_>,
+        inputs: &mut [Option<Box<dyn InPort + '_>>],
+    ) -> anyhow::Result<()> {
+        if !self.stop_deadline.is_some_and(|d| Instant::now() >= d) {
+            return Ok(());
+        }
+        for (i, port) in inputs.iter_mut().enumerate() {
+            let Some(port) = port.as_mut() else { continue };
+            let mut n = 0u64;
+            while !self.ended[i] && n < MAX_ABANDON_COUNT && port.recv_one(&mut |_| {})? {
+                n += 1;
+            }
+            self.abandoned += n;
+        }
+        if self.abandoned > 0 {
+            tracing::warn!(
+                stage = cfg.name,
+                abandoned = self.abandoned,
+                bound_s = STOP_BOUND.as_secs_f64(),
+                "stop bound reached: queued input messages were not processed"
+            );
+        }
+        Ok(())
     }
 
     /// On a stop request a source stops at once (true); any other stage
@@ -250,6 +307,8 @@ impl LoopState {
                 return true;
             }
             self.final_pass = true;
+            self.stop_deadline
+                .get_or_insert_with(|| Instant::now() + STOP_BOUND);
         }
         false
     }
@@ -307,7 +366,7 @@ impl LoopState {
                 let Some(port) = inputs[i].as_mut() else {
                     continue;
                 };
-                let n = self.take_round(i, &mut **port, stage, outs)?;
+                let n = self.take_round(cfg, i, &mut **port, stage, outs)?;
                 if n == 0 {
                     continue;
                 }
@@ -333,13 +392,14 @@ impl LoopState {
     /// them); returns how many were taken.
     fn take_round(
         &mut self,
+        cfg: &LoopConfig<'_>,
         i: usize,
         port: &mut dyn InPort,
         stage: &mut dyn Stage,
         outs: &mut Outputs<'_, '_>,
     ) -> anyhow::Result<usize> {
         let mut n = 0usize;
-        while n < ROUND && !self.ended[i] && stage.accepts(i) {
+        while n < ROUND && !self.ended[i] && stage.accepts(i) && !self.past_stop_bound(cfg) {
             let mut res: anyhow::Result<()> = Ok(());
             let ended = &mut self.ended[i];
             let got = port.recv_one(&mut |m| match outs.counters.on_receive(i, m.header()) {
@@ -474,6 +534,7 @@ fn log_finished(
         msgs_out = outs.counters.total_out(),
         gaps = outs.counters.total_gaps(),
         undelivered = outs.counters.total_undelivered(),
+        abandoned_at_stop = lp.abandoned,
         wall_s = (wall_s * 1e3).round() / 1e3,
         "stage finished"
     );

@@ -53,7 +53,10 @@ pub fn run_stage_with(
     let ctx = p.context(si, out_dir, restarts);
     let mut stage = build(st, &ctx).map_err(|e| {
         let (line, key, msg) = p.describe_build_error(si, &e);
-        anyhow::anyhow!("{}:{line}: `{key}`: {msg}", p.path.display())
+        crate::stages::api::StageError::deterministic(format!(
+            "{}:{line}: `{key}`: {msg}",
+            p.path.display()
+        ))
     })?;
     let node = create_node(&node_name(&p.name, name))?;
     let stop: &'static AtomicBool = &STOP;
