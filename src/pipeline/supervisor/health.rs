@@ -49,17 +49,27 @@ impl Supervisor<'_> {
         }
     }
 
-    /// Stage `i` was stopped by a signal (it drained and ended). Not by the
-    /// supervisor: someone stopped the run from outside, which then ends
-    /// `stopped`.
+    /// Stage `i` was stopped by a signal (it drained and ended): by the
+    /// supervisor's stop; by the supervisor because its upstream finished
+    /// (its END_OF_STREAM was lost: its output is complete, `finished`); or
+    /// from outside, and the run then ends `stopped`.
     fn reap_stopped(&mut self, i: usize, pid: u32, stopping: bool, now: Instant) {
         let name = self.p.stages[i].name.as_str();
         let slot = &mut self.slots[i];
         slot.state = State::Done;
         slot.ended = Some(now);
-        if stopping || slot.term_sent.is_some() {
+        if stopping {
             tracing::info!(stage = name, pid, "stage stop (stopped by the supervisor)");
             slot.exit = "stopped".into();
+        } else if slot.term_sent.is_some() {
+            // ended by the supervisor because its upstream had finished (its
+            // END_OF_STREAM was lost): it had everything it would ever get
+            tracing::info!(
+                stage = name,
+                pid,
+                "stage stop (ended by the supervisor: its upstream finished)"
+            );
+            slot.exit = "finished".into();
         } else {
             tracing::warn!(
                 stage = name,
