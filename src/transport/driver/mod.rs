@@ -26,9 +26,11 @@ use crate::stages::api::{Role, Stage};
 
 mod outputs;
 mod spin_wait;
+#[cfg(test)]
+mod tests;
 mod wake;
 
-pub use outputs::Outputs;
+pub use outputs::{Outputs, MAX_PER_DATA_S};
 pub use wake::{final_spin_stats, wake_path, SpinStats, WakePath, N_WAKE_PATHS};
 
 use spin_wait::{precise_timer_slack, wait_or_spin, SpinState};
@@ -79,6 +81,17 @@ const ROUND: usize = 64;
 /// A source that published at least this many messages in one wake is
 /// called again at once (it has a backlog); otherwise the loop sleeps.
 const SOURCE_BACKLOG: usize = 64;
+
+thread_local! {
+    /// Messages the throttle dropped in the last loop this thread ran.
+    static FINAL_THROTTLED: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Messages the output throttle ([`outputs::MAX_PER_DATA_S`]) dropped in the
+/// last stage loop this thread ran.
+pub fn final_throttled() -> u64 {
+    FINAL_THROTTLED.with(|t| t.get())
+}
 
 /// After a stop request a stage takes input for at most this long (its final
 /// pass); then it ends, and what is still queued is counted as abandoned.
@@ -146,6 +159,7 @@ pub fn run_loop<'p>(
 ) -> anyhow::Result<Ending> {
     let t0 = Instant::now();
     let mut outs = Outputs::new(outputs, counters, cfg.name);
+    outs.throttle = cfg.role != Role::Source;
     resume_after_restart(cfg, stage, &mut outs)?;
     let mut lp = LoopState::new(cfg, inputs, t0);
     outs.counters.state = stage_state::RUNNING;
@@ -514,6 +528,7 @@ fn finish(
     if let Ok(mut g) = FINAL_SPIN_STATS.lock() {
         *g = Some(lp.spin.stats);
     }
+    FINAL_THROTTLED.with(|t| t.set(outs.throttled.iter().sum()));
     Ok(ending)
 }
 
@@ -535,6 +550,7 @@ fn log_finished(
         gaps = outs.counters.total_gaps(),
         undelivered = outs.counters.total_undelivered(),
         abandoned_at_stop = lp.abandoned,
+        throttled = outs.throttled.iter().sum::<u64>(),
         wall_s = (wall_s * 1e3).round() / 1e3,
         "stage finished"
     );

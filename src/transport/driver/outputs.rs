@@ -8,6 +8,21 @@ use crate::msg::MsgRef;
 use crate::stages::api::Output;
 use crate::transport::counters::Counters;
 
+/// A stage that is not a source may publish at most this many messages per
+/// second of data time (`Header.t_s`) on one output: 50× the fastest IMU
+/// rate railnav reads (2 kHz). Beyond it the messages are dropped, counted
+/// and logged (a stage on a diverged solution, say, gridding kilometres per
+/// sample): the pipeline downstream keeps its pace, and the stage its stop
+/// bound.
+pub const MAX_PER_DATA_S: u64 = 100_000;
+
+/// Messages of one output within the current second of data time.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct RateWindow {
+    t0: f64,
+    n: u64,
+}
+
 /// Outputs seen by the stage: stamps headers, counts, remembers errors.
 pub struct Outputs<'c, 'p> {
     pub ports: Vec<Option<Box<dyn OutPort + 'p>>>,
@@ -21,6 +36,12 @@ pub struct Outputs<'c, 'p> {
     /// (already published by the previous instance), and how many were.
     pub(super) resume_skip: [u64; crate::msg::MAX_PORTS],
     pub(super) resume_skipped: [u64; crate::msg::MAX_PORTS],
+    /// Apply [`MAX_PER_DATA_S`] (every stage but a source).
+    pub(super) throttle: bool,
+    pub(super) rate: [RateWindow; crate::msg::MAX_PORTS],
+    /// Messages dropped by the throttle, per output.
+    pub(super) throttled: [u64; crate::msg::MAX_PORTS],
+    throttle_alarm_at: Instant,
 }
 
 impl Output for Outputs<'_, '_> {
@@ -54,6 +75,11 @@ impl Output for Outputs<'_, '_> {
                     p.kind().name()
                 ));
             }
+            return;
+        }
+        if self.throttle && over_rate(&mut self.rate[port], msg.header().t_s) {
+            self.throttled[port] += 1;
+            self.throttle_alarm(port);
             return;
         }
         let kind = p.kind();
@@ -92,6 +118,25 @@ impl<'c, 'p> Outputs<'c, 'p> {
             alarms_suppressed: 0,
             resume_skip: [0; crate::msg::MAX_PORTS],
             resume_skipped: [0; crate::msg::MAX_PORTS],
+            throttle: false,
+            rate: [RateWindow::default(); crate::msg::MAX_PORTS],
+            throttled: [0; crate::msg::MAX_PORTS],
+            throttle_alarm_at: Instant::now(),
+        }
+    }
+
+    fn throttle_alarm(&mut self, port: usize) {
+        // at most once per second: no formatting per dropped message
+        let now = Instant::now();
+        if now >= self.throttle_alarm_at {
+            tracing::warn!(
+                stage = self.name,
+                port,
+                throttled_total = self.throttled[port],
+                max_per_data_s = MAX_PER_DATA_S,
+                "THROTTLED: the stage publishes faster than its data allows; messages dropped"
+            );
+            self.throttle_alarm_at = now + Duration::from_secs(1);
         }
     }
 
@@ -147,4 +192,17 @@ impl<'c, 'p> Outputs<'c, 'p> {
         }
         Ok(())
     }
+}
+
+/// Count a message at data time `t` into `w`; true when it is over
+/// [`MAX_PER_DATA_S`] in its second of data time.
+#[inline]
+fn over_rate(w: &mut RateWindow, t: f64) -> bool {
+    // a new window when t left [t0, t0 + 1 s) (also when time went back)
+    if !(t >= w.t0 && t - w.t0 < 1.0) {
+        w.t0 = t;
+        w.n = 0;
+    }
+    w.n += 1;
+    w.n > MAX_PER_DATA_S
 }
