@@ -157,39 +157,49 @@ impl Supervisor<'_> {
                 slot.exit = format!("stopped ({why})");
                 continue;
             }
-            let (removed, _) = shm::cleanup_dead_nodes();
-            if slot.restarts >= self.p.max_restarts {
-                tracing::error!(
-                    stage = name.as_str(),
-                    pid,
-                    reason = why.as_str(),
-                    restarts = slot.restarts,
-                    "stage failed: restart budget exhausted"
-                );
-                slot.state = State::Failed;
-                slot.ended = Some(now);
-                slot.exit = format!("failed: {why}");
-                return Some(format!(
-                    "stage `{name}` cannot be kept alive: {why} after {} restart(s) (max_restarts = {})",
-                    slot.restarts, self.p.max_restarts
-                ));
+            if let Some(r) = self.restart_or_fail(i, pid, &why, now) {
+                return Some(r);
             }
-            let backoff = Duration::from_millis(
-                self.p
-                    .restart_backoff_ms
-                    .saturating_mul(1 << slot.restarts.min(10)),
-            );
-            tracing::warn!(
-                stage = name.as_str(),
-                pid,
-                reason = why.as_str(),
-                dead_nodes_removed = removed,
-                backoff_ms = backoff.as_millis() as u64,
-                "stage crashed; restart scheduled"
-            );
-            slot.restarts += 1;
-            slot.state = State::RestartAt(now + backoff);
         }
+        None
+    }
+    /// A transient failure of stage `i`: schedule its restart with back-off,
+    /// or fail the run (the reason) when its restart budget is spent.
+    fn restart_or_fail(&mut self, i: usize, pid: u32, why: &str, now: Instant) -> Option<String> {
+        let name = self.p.stages[i].name.as_str();
+        let (removed, _) = shm::cleanup_dead_nodes();
+        let slot = &mut self.slots[i];
+        if slot.restarts >= self.p.max_restarts {
+            tracing::error!(
+                stage = name,
+                pid,
+                reason = why,
+                restarts = slot.restarts,
+                "stage failed: restart budget exhausted"
+            );
+            slot.state = State::Failed;
+            slot.ended = Some(now);
+            slot.exit = format!("failed: {why}");
+            return Some(format!(
+                "stage `{name}` cannot be kept alive: {why} after {} restart(s) (max_restarts = {})",
+                slot.restarts, self.p.max_restarts
+            ));
+        }
+        let backoff = Duration::from_millis(
+            self.p
+                .restart_backoff_ms
+                .saturating_mul(1 << slot.restarts.min(10)),
+        );
+        tracing::warn!(
+            stage = name,
+            pid,
+            reason = why,
+            dead_nodes_removed = removed,
+            backoff_ms = backoff.as_millis() as u64,
+            "stage crashed; restart scheduled"
+        );
+        slot.restarts += 1;
+        slot.state = State::RestartAt(now + backoff);
         None
     }
 }
