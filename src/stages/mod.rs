@@ -11,6 +11,7 @@ pub mod kfgins_writer;
 pub mod mcap_replay;
 pub mod mech;
 pub mod monitor;
+pub mod partial;
 pub mod passthrough;
 pub mod pattern_source;
 pub mod recorder;
@@ -197,7 +198,9 @@ pub fn filter_config_keys() -> Vec<String> {
 /// `config = "path/to/config.yaml"`: a KF-GINS YAML (or railnav TOML) config,
 /// resolved relative to the pipeline file and converted to SI by
 /// [`crate::io::config`]. Without `config`, the table itself is a
-/// [`crate::nav::config::FilterConfig`] in SI keys.
+/// [`crate::nav::config::FilterConfig`] in SI keys. An empty table is an
+/// error, not the defaults: a filter on default noise figures runs, but on
+/// nothing the survey's sensors promise.
 pub fn nav_config(
     settings: &toml::Table,
     ctx: &StageContext,
@@ -213,6 +216,13 @@ pub fn nav_config_file(
     crate::nav::config::FilterConfig,
     Option<crate::io::config::Config>,
 )> {
+    if settings.is_empty() {
+        return Err(api::SettingError::new(
+            "config",
+            "missing: mech and filter have no default navigation settings; set `config = \"path/to/config.yaml\"` (a KF-GINS YAML or railnav TOML config, the same for both) or give the settings in SI keys",
+        )
+        .into());
+    }
     if let Some(v) = settings.get("config") {
         let rel = v
             .as_str()

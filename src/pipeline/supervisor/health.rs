@@ -4,6 +4,7 @@
 use std::time::{Duration, Instant};
 
 use super::slots::{State, Supervisor};
+use super::{errors, STAGE_EXIT_DETERMINISTIC, STAGE_EXIT_STOPPED};
 use crate::msg::stage_state;
 use crate::transport::counters::stage_name;
 use crate::transport::shm;
@@ -48,6 +49,57 @@ impl Supervisor<'_> {
         }
     }
 
+    /// Stage `i` was stopped by a signal (it drained and ended): by the
+    /// supervisor's stop; by the supervisor because its upstream finished
+    /// (its END_OF_STREAM was lost: its output is complete, `finished`); or
+    /// from outside, and the run then ends `stopped`.
+    fn reap_stopped(&mut self, i: usize, pid: u32, stopping: bool, now: Instant) {
+        let name = self.p.stages[i].name.as_str();
+        let slot = &mut self.slots[i];
+        slot.state = State::Done;
+        slot.ended = Some(now);
+        if stopping {
+            tracing::info!(stage = name, pid, "stage stop (stopped by the supervisor)");
+            slot.exit = "stopped".into();
+        } else if slot.term_sent.is_some() {
+            // ended by the supervisor because its upstream had finished (its
+            // END_OF_STREAM was lost): it had everything it would ever get
+            tracing::info!(
+                stage = name,
+                pid,
+                "stage stop (ended by the supervisor: its upstream finished)"
+            );
+            slot.exit = "finished".into();
+        } else {
+            tracing::warn!(
+                stage = name,
+                pid,
+                "stage stopped by a signal from outside the supervisor: the run ends stopped"
+            );
+            slot.exit = "stopped (signal from outside)".into();
+            self.stopped_stage.get_or_insert_with(|| name.to_string());
+        }
+    }
+
+    /// Stage `i` failed deterministically (bad input or config): the run
+    /// fails at once with its message, no restart.
+    fn reap_deterministic(&mut self, i: usize, pid: u32, now: Instant) -> String {
+        let name = self.p.stages[i].name.clone();
+        let message = errors::take(&self.p.name, &name)
+            .unwrap_or_else(|| format!("exit code {STAGE_EXIT_DETERMINISTIC}"));
+        tracing::error!(
+            stage = name.as_str(),
+            pid,
+            error = message.as_str(),
+            "stage failed deterministically (bad input or config): not restarted, the run stops"
+        );
+        let slot = &mut self.slots[i];
+        slot.state = State::Failed;
+        slot.ended = Some(now);
+        slot.exit = format!("failed: {message}");
+        format!("stage `{name}` failed (deterministic, not retried): {message}")
+    }
+
     /// Reap exited children; returns Some(reason) when the run must fail.
     pub(super) fn reap(&mut self, stopping: bool) -> Option<String> {
         let now = Instant::now();
@@ -74,6 +126,17 @@ impl Supervisor<'_> {
                 slot.exit = "finished".into();
                 continue;
             }
+            match status.code() {
+                Some(STAGE_EXIT_STOPPED) => {
+                    self.reap_stopped(i, pid, stopping, now);
+                    continue;
+                }
+                Some(STAGE_EXIT_DETERMINISTIC) => {
+                    return Some(self.reap_deterministic(i, pid, now))
+                }
+                _ => {}
+            }
+            let slot = &mut self.slots[i];
             let why = match (
                 status.code(),
                 std::os::unix::process::ExitStatusExt::signal(&status),
@@ -94,39 +157,49 @@ impl Supervisor<'_> {
                 slot.exit = format!("stopped ({why})");
                 continue;
             }
-            let (removed, _) = shm::cleanup_dead_nodes();
-            if slot.restarts >= self.p.max_restarts {
-                tracing::error!(
-                    stage = name.as_str(),
-                    pid,
-                    reason = why.as_str(),
-                    restarts = slot.restarts,
-                    "stage failed: restart budget exhausted"
-                );
-                slot.state = State::Failed;
-                slot.ended = Some(now);
-                slot.exit = format!("failed: {why}");
-                return Some(format!(
-                    "stage `{name}` cannot be kept alive: {why} after {} restart(s) (max_restarts = {})",
-                    slot.restarts, self.p.max_restarts
-                ));
+            if let Some(r) = self.restart_or_fail(i, pid, &why, now) {
+                return Some(r);
             }
-            let backoff = Duration::from_millis(
-                self.p
-                    .restart_backoff_ms
-                    .saturating_mul(1 << slot.restarts.min(10)),
-            );
-            tracing::warn!(
-                stage = name.as_str(),
-                pid,
-                reason = why.as_str(),
-                dead_nodes_removed = removed,
-                backoff_ms = backoff.as_millis() as u64,
-                "stage crashed; restart scheduled"
-            );
-            slot.restarts += 1;
-            slot.state = State::RestartAt(now + backoff);
         }
+        None
+    }
+    /// A transient failure of stage `i`: schedule its restart with back-off,
+    /// or fail the run (the reason) when its restart budget is spent.
+    fn restart_or_fail(&mut self, i: usize, pid: u32, why: &str, now: Instant) -> Option<String> {
+        let name = self.p.stages[i].name.as_str();
+        let (removed, _) = shm::cleanup_dead_nodes();
+        let slot = &mut self.slots[i];
+        if slot.restarts >= self.p.max_restarts {
+            tracing::error!(
+                stage = name,
+                pid,
+                reason = why,
+                restarts = slot.restarts,
+                "stage failed: restart budget exhausted"
+            );
+            slot.state = State::Failed;
+            slot.ended = Some(now);
+            slot.exit = format!("failed: {why}");
+            return Some(format!(
+                "stage `{name}` cannot be kept alive: {why} after {} restart(s) (max_restarts = {})",
+                slot.restarts, self.p.max_restarts
+            ));
+        }
+        let backoff = Duration::from_millis(
+            self.p
+                .restart_backoff_ms
+                .saturating_mul(1 << slot.restarts.min(10)),
+        );
+        tracing::warn!(
+            stage = name,
+            pid,
+            reason = why,
+            dead_nodes_removed = removed,
+            backoff_ms = backoff.as_millis() as u64,
+            "stage crashed; restart scheduled"
+        );
+        slot.restarts += 1;
+        slot.state = State::RestartAt(now + backoff);
         None
     }
 }

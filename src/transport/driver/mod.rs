@@ -26,9 +26,11 @@ use crate::stages::api::{Role, Stage};
 
 mod outputs;
 mod spin_wait;
+#[cfg(test)]
+mod tests;
 mod wake;
 
-pub use outputs::Outputs;
+pub use outputs::{Outputs, MAX_PER_DATA_S};
 pub use wake::{final_spin_stats, wake_path, SpinStats, WakePath, N_WAKE_PATHS};
 
 use spin_wait::{precise_timer_slack, wait_or_spin, SpinState};
@@ -79,6 +81,25 @@ const ROUND: usize = 64;
 /// A source that published at least this many messages in one wake is
 /// called again at once (it has a backlog); otherwise the loop sleeps.
 const SOURCE_BACKLOG: usize = 64;
+
+thread_local! {
+    /// Messages the throttle dropped in the last loop this thread ran.
+    static FINAL_THROTTLED: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Messages the output throttle ([`outputs::MAX_PER_DATA_S`]) dropped in the
+/// last stage loop this thread ran.
+pub fn final_throttled() -> u64 {
+    FINAL_THROTTLED.with(|t| t.get())
+}
+
+/// After a stop request a stage takes input for at most this long (its final
+/// pass); then it ends, and what is still queued is counted as abandoned.
+pub const STOP_BOUND: Duration = Duration::from_secs(2);
+/// At most this many queued messages per input are taken off and counted
+/// when the stop bound ends a final pass (a publisher still sending cannot
+/// keep the stage alive).
+const MAX_ABANDON_COUNT: u64 = 1 << 20;
 
 /// How the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -139,6 +160,7 @@ pub fn run_loop<'p>(
 ) -> anyhow::Result<Ending> {
     let t0 = Instant::now();
     let mut outs = Outputs::new(outputs, counters, cfg.name);
+    outs.throttle = cfg.role != Role::Source;
     resume_after_restart(cfg, stage, &mut outs)?;
     let mut lp = LoopState::new(cfg, inputs, t0);
     outs.counters.state = stage_state::RUNNING;
@@ -164,6 +186,7 @@ pub fn run_loop<'p>(
             break Ending::Stopped;
         }
     };
+    lp.abandon_queued(cfg, inputs)?;
     finish(cfg, stage, outs, health, lp, ending)
 }
 
@@ -216,6 +239,10 @@ struct LoopState {
     busy: bool,
     /// A stop was requested: one last pass over what is queued, then end.
     final_pass: bool,
+    /// When the stop was seen + [`STOP_BOUND`]: no input is taken after it.
+    stop_deadline: Option<Instant>,
+    /// Messages left queued when the stop bound ended the final pass.
+    abandoned: u64,
 }
 
 impl LoopState {
@@ -240,7 +267,51 @@ impl LoopState {
             silence_logged: false,
             busy: false,
             final_pass: false,
+            stop_deadline: None,
+            abandoned: 0,
         }
+    }
+
+    /// True once a stop was requested more than [`STOP_BOUND`] ago (one
+    /// relaxed load per message until a stop is requested).
+    #[inline]
+    fn past_stop_bound(&mut self, cfg: &LoopConfig<'_>) -> bool {
+        if !cfg.stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        let deadline = *self
+            .stop_deadline
+            .get_or_insert_with(|| Instant::now() + STOP_BOUND);
+        Instant::now() >= deadline
+    }
+
+    /// After a final pass cut short by the stop bound: take what is still
+    /// queued off the inputs without processing it, count it and log it.
+    fn abandon_queued(
+        &mut self,
+        cfg: &LoopConfig<'_>,
+        inputs: &mut [Option<Box<dyn InPort + '_>>],
+    ) -> anyhow::Result<()> {
+        if !self.stop_deadline.is_some_and(|d| Instant::now() >= d) {
+            return Ok(());
+        }
+        for (i, port) in inputs.iter_mut().enumerate() {
+            let Some(port) = port.as_mut() else { continue };
+            let mut n = 0u64;
+            while !self.ended[i] && n < MAX_ABANDON_COUNT && port.recv_one(&mut |_| {})? {
+                n += 1;
+            }
+            self.abandoned += n;
+        }
+        if self.abandoned > 0 {
+            tracing::warn!(
+                stage = cfg.name,
+                abandoned = self.abandoned,
+                bound_s = STOP_BOUND.as_secs_f64(),
+                "stop bound reached: queued input messages were not processed"
+            );
+        }
+        Ok(())
     }
 
     /// On a stop request a source stops at once (true); any other stage
@@ -251,6 +322,8 @@ impl LoopState {
                 return true;
             }
             self.final_pass = true;
+            self.stop_deadline
+                .get_or_insert_with(|| Instant::now() + STOP_BOUND);
         }
         false
     }
@@ -308,7 +381,7 @@ impl LoopState {
                 let Some(port) = inputs[i].as_mut() else {
                     continue;
                 };
-                let n = self.take_round(i, &mut **port, stage, outs)?;
+                let n = self.take_round(cfg, i, &mut **port, stage, outs)?;
                 if n == 0 {
                     continue;
                 }
@@ -334,13 +407,14 @@ impl LoopState {
     /// them); returns how many were taken.
     fn take_round(
         &mut self,
+        cfg: &LoopConfig<'_>,
         i: usize,
         port: &mut dyn InPort,
         stage: &mut dyn Stage,
         outs: &mut Outputs<'_, '_>,
     ) -> anyhow::Result<usize> {
         let mut n = 0usize;
-        while n < ROUND && !self.ended[i] && stage.accepts(i) {
+        while n < ROUND && !self.ended[i] && stage.accepts(i) && !self.past_stop_bound(cfg) {
             let mut res: anyhow::Result<()> = Ok(());
             let ended = &mut self.ended[i];
             let got = port.recv_one(&mut |m| match outs.counters.on_receive(i, m.header()) {
@@ -455,6 +529,7 @@ fn finish(
     if let Ok(mut g) = FINAL_SPIN_STATS.lock() {
         *g = Some(lp.spin.stats);
     }
+    FINAL_THROTTLED.with(|t| t.set(outs.throttled.iter().sum()));
     Ok(ending)
 }
 
@@ -475,6 +550,8 @@ fn log_finished(
         msgs_out = outs.counters.total_out(),
         gaps = outs.counters.total_gaps(),
         undelivered = outs.counters.total_undelivered(),
+        abandoned_at_stop = lp.abandoned,
+        throttled = outs.throttled.iter().sum::<u64>(),
         wall_s = (wall_s * 1e3).round() / 1e3,
         "stage finished"
     );
