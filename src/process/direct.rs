@@ -7,9 +7,7 @@ use std::path::{Path, PathBuf};
 use super::{output_dir, progress_bar, smoother_for, ProcessOptions, ProcessReport};
 use crate::io::config::Config;
 use crate::io::kfgins::output_names::{FILTER_NAV, IMU_ERR_FILE, SMOOTHED_NAV, STD_FILE};
-use crate::io::kfgins::{
-    last_time_of_file, GnssReader, ImuErrWriter, ImuReader, NavWriter, OdoReader, StdWriter,
-};
+use crate::io::kfgins::{last_time_of_file, ImuErrWriter, NavWriter, StdWriter};
 use crate::msg::{FilterEpoch, GnssFix, ImuSample, NavState, OdoSample, SmoothedState};
 use crate::nav::engine::{Engine, FilterSink};
 use crate::nav::smoother::NavSmoother;
@@ -148,7 +146,7 @@ pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<Pro
         engine: &mut engine,
         out: &mut out,
     };
-    rep.data_s = feed(cfg, &mut f, &mut rep, &pb)?;
+    rep.data_s = super::feed::feed(cfg, &mut f, &mut rep, &pb)?;
     out.finish(&mut rep)?;
     pb.finish_and_clear();
     rep.files = files;
@@ -158,12 +156,7 @@ pub fn process_direct(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<Pro
     Ok(rep)
 }
 
-/// What [`feed`] gives the records to.
-pub(super) trait Feed {
-    fn gnss(&mut self, fix: &GnssFix);
-    fn odo(&mut self, m: &OdoSample);
-    fn imu(&mut self, imu: &ImuSample) -> anyhow::Result<()>;
-}
+use super::feed::Feed;
 
 /// The forward filter, writing into the outputs.
 struct EngineFeed<'a> {
@@ -187,7 +180,7 @@ impl Feed for EngineFeed<'_> {
     }
 }
 
-/// Nothing: [`feed`] only counts (the pipeline path's summary counts).
+/// Nothing: [`super::feed::feed`] only counts (the pipeline path's summary counts).
 pub(super) struct CountOnly;
 
 impl Feed for CountOnly {
@@ -196,79 +189,4 @@ impl Feed for CountOnly {
     fn imu(&mut self, _: &ImuSample) -> anyhow::Result<()> {
         Ok(())
     }
-}
-
-/// Feed every input record in time order (each GNSS and odometer record
-/// with t <= t_imu before that IMU sample), as the `kfgins_files` stage
-/// publishes them; counts into `rep`. Returns the data time span processed, s.
-pub(super) fn feed<F: Feed>(
-    cfg: &Config,
-    f: &mut F,
-    rep: &mut ProcessReport,
-    pb: &indicatif::ProgressBar,
-) -> anyhow::Result<f64> {
-    let imu = ImuReader::open_with_len(&cfg.imu_path, cfg.imu_columns)?;
-    let mut gnss = GnssReader::open(&cfg.gnss_path)?.peekable();
-    let mut odo = match &cfg.odo_path {
-        Some(p) => Some(OdoReader::open(p)?.peekable()),
-        None => None,
-    };
-    let mut first_t: Option<f64> = None;
-    let mut last_t = cfg.start_time_s;
-    for rec in imu {
-        let r = rec?;
-        rep.imu_records += 1;
-        if cfg.end_time_s.is_some_and(|e| r.t_s > e) {
-            rep.imu_after_end += 1;
-            continue;
-        }
-        while let Some(g) = gnss.next_if(|g| g.as_ref().map_or(true, |g| g.t_s <= r.t_s)) {
-            let g = g?;
-            rep.gnss_records += 1;
-            let fix: GnssFix = g.to_msg();
-            f.gnss(&fix);
-        }
-        if let Some(o) = &mut odo {
-            while let Some(x) = o.next_if(|x| x.as_ref().map_or(true, |x| x.t_s <= r.t_s)) {
-                let x = x?;
-                rep.odo_records += 1;
-                let m: OdoSample = x.to_msg();
-                f.odo(&m);
-            }
-        }
-        if let Some(m) = r.odo_msg() {
-            if r.dt_s > 0.0 {
-                f.odo(&m);
-            }
-        }
-        f.imu(&r.to_msg())?;
-        if r.t_s >= cfg.start_time_s {
-            first_t.get_or_insert(r.t_s);
-            last_t = r.t_s;
-        }
-        if rep.imu_records % 4096 == 0 {
-            pb.set_position(((r.t_s - cfg.start_time_s).max(0.0) * 10.0) as u64);
-            pb.set_message(format!("{:.0} s", r.t_s - cfg.start_time_s));
-        }
-    }
-    rep.gnss_records += count_unused_gnss(gnss)?;
-    Ok(first_t.map_or(0.0, |f| last_t - f))
-}
-
-/// GNSS after the last IMU sample are not used: count them.
-fn count_unused_gnss<R, E: Into<anyhow::Error>>(
-    gnss: impl Iterator<Item = Result<R, E>>,
-) -> anyhow::Result<u64> {
-    let mut gnss_after = 0u64;
-    for g in gnss {
-        g.map_err(Into::into)?;
-        gnss_after += 1;
-    }
-    if gnss_after > 0 {
-        tracing::info!(
-            gnss_after,
-            "GNSS records after the last IMU sample (not used)"
-        );
-    }
-    Ok(gnss_after)
 }

@@ -20,6 +20,7 @@
 
 mod accuracy;
 mod direct;
+mod feed;
 mod pipeline;
 
 use crate::io::config::{Config, SmootherKind};
@@ -82,7 +83,20 @@ pub struct ProcessReport {
     /// IMU records after `endtime` (not processed).
     pub imu_after_end: u64,
     pub gnss_records: u64,
+    /// GNSS records after the last IMU record used (after `endtime`; in
+    /// `gnss_records`, not used).
+    pub gnss_after_end: u64,
+    /// GNSS records entirely outside the IMU file's span (lenient: skipped).
+    pub gnss_outside_span: u64,
     pub odo_records: u64,
+    /// Odometer records after the last IMU record used (not used).
+    pub odo_after_end: u64,
+    /// Odometer records entirely outside the IMU file's span (lenient: skipped).
+    pub odo_outside_span: u64,
+    /// The holes in the IMU time stamps and how they were handled.
+    pub gaps: crate::io::kfgins::GapStats,
+    /// Records skipped by `badinput: lenient`, by reason.
+    pub rejects: crate::io::kfgins::Rejects,
     pub epochs: u64,
     pub filter_rows: u64,
     pub smoothed_rows: u64,
@@ -163,10 +177,50 @@ fn output_dir(cfg: &Config, opts: &ProcessOptions) -> anyhow::Result<PathBuf> {
 /// Runs `railnav process` on a config file.
 pub fn process(config_path: &Path, opts: &ProcessOptions) -> anyhow::Result<ProcessReport> {
     let cfg = Config::load(config_path)?;
-    match opts.transport {
+    let rep = match opts.transport {
         Transport::Direct => process_direct(&cfg, opts),
         Transport::Inproc | Transport::Shm => process_pipeline(&cfg, opts),
-    }
+    }?;
+    write_summary(&cfg, opts, &rep)?;
+    Ok(rep)
+}
+
+/// Name of the run summary `railnav process` writes into the output directory.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// `summary.json`: every count of the inputs (records, IMU holes, records
+/// skipped or outside the IMU span) and of the outputs.
+fn write_summary(cfg: &Config, opts: &ProcessOptions, rep: &ProcessReport) -> anyhow::Result<()> {
+    let rejects: serde_json::Map<String, serde_json::Value> = rep
+        .rejects
+        .entries()
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v.into()))
+        .collect();
+    let v = serde_json::json!({
+        "config": cfg.source.display().to_string(),
+        "transport": format!("{:?}", opts.transport).to_lowercase(),
+        "badinput": cfg.bad_input.name(),
+        "imugapkind": cfg.imu_gaps.kind.name(),
+        "maxgap": cfg.imu_gaps.max_gap,
+        "imu_records": rep.imu_records,
+        "imu_after_end": rep.imu_after_end,
+        "imu_gaps": rep.gaps,
+        "gnss_records": rep.gnss_records,
+        "gnss_after_end": rep.gnss_after_end,
+        "gnss_outside_imu_span": rep.gnss_outside_span,
+        "odo_records": rep.odo_records,
+        "odo_after_end": rep.odo_after_end,
+        "odo_outside_imu_span": rep.odo_outside_span,
+        "skipped": rejects,
+        "skipped_total": rep.rejects.total(),
+        "epochs": rep.epochs,
+        "filter_rows": rep.filter_rows,
+        "smoothed_rows": rep.smoothed_rows,
+    });
+    let path = rep.out_dir.join(SUMMARY_FILE);
+    std::fs::write(&path, serde_json::to_string_pretty(&v)?)
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// `railnav process` command-line arguments.
@@ -205,6 +259,25 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
         "railnav process: {} IMU records ({} after endtime), {} GNSS, {} odometer, {} covariance epochs",
         rep.imu_records, rep.imu_after_end, rep.gnss_records, rep.odo_records, rep.epochs
     );
+    println!(
+        "  input: IMU {} | skipped (badinput) {} | outside the IMU span: GNSS {}, odometer {} | after endtime: GNSS {}, odometer {}",
+        rep.gaps,
+        rep.rejects,
+        rep.gnss_outside_span,
+        rep.odo_outside_span,
+        rep.gnss_after_end,
+        rep.odo_after_end
+    );
+    for e in &rep.gaps.first {
+        println!(
+            "    IMU hole at line {}: {:.3} s after t = {:.3} s, {} samples missing{}",
+            e.line,
+            e.length_s,
+            e.after_t_s,
+            e.missing,
+            if e.outage { " (outage)" } else { "" }
+        );
+    }
     println!(
         "  {:.1} s of data in {:.2} s wall ({:.0}x real time)",
         rep.data_s,

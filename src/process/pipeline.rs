@@ -5,7 +5,8 @@
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
-use super::direct::{feed, CountOnly};
+use super::direct::CountOnly;
+use super::feed::feed;
 use super::{output_dir, ProcessOptions, ProcessReport, Transport, FIXED_LAG_BLOCK_S};
 use crate::io::config::{Config, SmootherKind};
 use crate::io::kfgins::last_time_of_file;
@@ -115,7 +116,11 @@ fn ingest(cfg: &Config, s: &Shape) -> anyhow::Result<StageDecl> {
         .output("gnss", "gnss.raw")
         .setting("imu_file", abs(&cfg.imu_path)?)
         .setting("gnss_file", abs(&cfg.gnss_path)?)
-        .setting("imudatalen", cfg.imu_columns as i64);
+        .setting("imudatalen", cfg.imu_columns as i64)
+        .setting("imu_rate_hz", cfg.imu_rate_hz)
+        .setting("imugapkind", cfg.imu_gaps.kind.name())
+        .setting("maxgap", i64::from(cfg.imu_gaps.max_gap))
+        .setting("badinput", cfg.bad_input.name());
     if s.odo {
         d = d.output("odo", "odo.raw");
     }

@@ -10,14 +10,24 @@
 //!
 //! Settings: `imu_file` (required), `gnss_file` (required), `odo_file`,
 //! `imudatalen` (default 7), `end_time_s`, `batch` (IMU records per tick,
-//! default 4096). Relative paths resolve against the pipeline's directory.
+//! default 4096), `imu_rate_hz` (nominal IMU rate: holes in the IMU time
+//! stamps are detected against it; none: not detected), `imugapkind`
+//! (`lost` or `spanning`, default `lost`), `maxgap` (samples, default 5),
+//! `badinput` (`strict` or `lenient`, default `strict`). Relative paths
+//! resolve against the pipeline's directory.
+//!
+//! GNSS / odometer records before the first IMU record or after the last
+//! are outside the IMU span: refused (strict) or skipped and counted.
 
-use crate::io::kfgins::{GnssReader, GnssRecord, ImuReader, OdoReader, OdoRecord};
+use crate::io::kfgins::{
+    Aiding, BadInput, GapPolicy, GapStats, GnssLayout, GnssReader, ImuEnd, ImuGapKind, ImuReader,
+    ImuStream, OdoLayout, OdoReader, DEFAULT_MAX_GAP,
+};
 use crate::msg::{MsgKind, MsgRef};
+use crate::nav::engine::imu_status;
 use crate::stages::api::{
     check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
 };
-use std::iter::Peekable;
 
 pub const OUT_IMU: usize = 0;
 pub const OUT_GNSS: usize = 1;
@@ -37,9 +47,16 @@ pub const SPEC: StageSpec = StageSpec {
 };
 
 pub struct KfginsFiles {
-    imu: Option<ImuReader>,
-    gnss: Peekable<GnssReader>,
-    odo: Option<Peekable<OdoReader>>,
+    imu: Option<ImuStream>,
+    gnss: Aiding<GnssLayout>,
+    odo: Option<Aiding<OdoLayout>>,
+    first_imu: Option<ImuEnd>,
+    last_imu: Option<ImuEnd>,
+    /// The IMU holes (copied from the stream when it ends).
+    pub gaps: GapStats,
+    /// Records skipped by `badinput: lenient` (all files) and aiding
+    /// records outside the IMU span.
+    pub skipped: u64,
     end_time_s: Option<f64>,
     batch: usize,
     pub n_imu: u64,
@@ -69,8 +86,28 @@ impl KfginsFiles {
                 "imudatalen",
                 "end_time_s",
                 "batch",
+                "imu_rate_hz",
+                "imugapkind",
+                "maxgap",
+                "badinput",
             ],
         )?;
+        let policy = match setting::str(settings, "badinput")? {
+            None => BadInput::Strict,
+            Some(s) => BadInput::parse(s)
+                .ok_or_else(|| SettingError::new("badinput", "expected strict or lenient"))?,
+        };
+        let kind = match setting::str(settings, "imugapkind")? {
+            None => ImuGapKind::Lost,
+            Some(s) => ImuGapKind::parse(s)
+                .ok_or_else(|| SettingError::new("imugapkind", "expected lost or spanning"))?,
+        };
+        let max_gap = setting::u64(settings, "maxgap")?.unwrap_or(u64::from(DEFAULT_MAX_GAP));
+        let gap_policy = match setting::f64(settings, "imu_rate_hz")? {
+            None => None,
+            Some(r) if r > 0.0 => Some(GapPolicy::new(r, kind, max_gap.min(1_000_000) as u32)),
+            Some(_) => return Err(SettingError::new("imu_rate_hz", "expected > 0 Hz").into()),
+        };
         let path = |k: &str| -> anyhow::Result<Option<std::path::PathBuf>> {
             Ok(setting::str(settings, k)?.map(|p| ctx.base_dir.join(p)))
         };
@@ -80,23 +117,27 @@ impl KfginsFiles {
             .ok_or_else(|| SettingError::new("gnss_file", "missing (expected a path)"))?;
         let len = setting::u64(settings, "imudatalen")?.unwrap_or(7) as usize;
         let imu = ImuReader::open_with_len(&imu_path, len)
-            .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
+            .map_err(|e| SettingError::new("imu_file", e.to_string()))?
+            .with_policy(policy);
         let gnss = GnssReader::open(&gnss_path)
-            .map_err(|e| SettingError::new("gnss_file", e.to_string()))?
-            .peekable();
+            .map_err(|e| SettingError::new("gnss_file", e.to_string()))?;
         let odo = match path("odo_file")? {
-            Some(p) => Some(
-                OdoReader::open(&p)
-                    .map_err(|e| SettingError::new("odo_file", e.to_string()))?
-                    .peekable(),
-            ),
+            Some(p) => Some(Aiding::new(
+                OdoReader::open(&p).map_err(|e| SettingError::new("odo_file", e.to_string()))?,
+                policy,
+                "odometer",
+            )),
             None => None,
         };
         let batch = setting::u64(settings, "batch")?.unwrap_or(4096).max(1) as usize;
         Ok(Self {
-            imu: Some(imu),
-            gnss,
+            imu: Some(ImuStream::new(imu, gap_policy)),
+            gnss: Aiding::new(gnss, policy, "GNSS"),
             odo,
+            first_imu: None,
+            last_imu: None,
+            gaps: GapStats::default(),
+            skipped: 0,
             end_time_s: setting::f64(settings, "end_time_s")?,
             batch,
             n_imu: 0,
@@ -109,17 +150,18 @@ impl KfginsFiles {
     }
 
     fn finish_files(&mut self) -> anyhow::Result<()> {
-        for g in self.gnss.by_ref() {
-            g?;
-            self.aux_after_last_imu += 1;
-        }
+        self.gnss.finish(self.last_imu)?;
+        self.aux_after_last_imu += self.gnss.after_end + self.gnss.outside_span;
+        self.skipped += self.gnss.outside_span + self.gnss.reader().rejects().total();
         if let Some(o) = &mut self.odo {
-            for x in o.by_ref() {
-                x?;
-                self.aux_after_last_imu += 1;
-            }
+            o.finish(self.last_imu)?;
+            self.aux_after_last_imu += o.after_end + o.outside_span;
+            self.skipped += o.outside_span + o.reader().rejects().total();
         }
-        self.imu = None;
+        if let Some(imu) = self.imu.take() {
+            self.gaps = imu.gaps().clone();
+            self.skipped += imu.reader().rejects().total();
+        }
         self.done = true;
         Ok(())
     }
@@ -135,22 +177,23 @@ impl Stage for KfginsFiles {
                 return self.finish_files();
             };
             let r = r?;
+            let end = ImuEnd {
+                t_s: r.t_s,
+                line: imu.reader().line_no(),
+            };
+            let first = *self.first_imu.get_or_insert(end);
+            self.last_imu = Some(end);
             if self.end_time_s.is_some_and(|e| r.t_s > e) {
-                self.imu_after_end += 1;
+                self.imu_after_end += u64::from(r.status & imu_status::BRIDGED == 0);
                 continue;
             }
-            while let Some(g) = self
-                .gnss
-                .next_if(|g| g.as_ref().map_or(true, |g: &GnssRecord| g.t_s <= r.t_s))
-            {
+            while let Some(g) = self.gnss.next_until(r.t_s, first) {
                 let fix = g?.to_msg();
                 out.publish(OUT_GNSS, MsgRef::Gnss(&fix));
                 self.n_gnss += 1;
             }
             if let Some(o) = &mut self.odo {
-                while let Some(x) =
-                    o.next_if(|x| x.as_ref().map_or(true, |x: &OdoRecord| x.t_s <= r.t_s))
-                {
+                while let Some(x) = o.next_until(r.t_s, first) {
                     let m = x?.to_msg();
                     out.publish(OUT_ODO, MsgRef::Odo(&m));
                     self.n_odo += 1;
@@ -173,10 +216,21 @@ impl Stage for KfginsFiles {
         self.done
     }
 
+    /// Records skipped (`badinput: lenient`, outside the IMU span).
+    fn rejected(&self) -> u64 {
+        self.skipped
+    }
+
     fn summary(&self) -> String {
         format!(
-            "imu {} gnss {} odo {} | imu after endtime {} | gnss/odo after the last imu {}",
-            self.n_imu, self.n_gnss, self.n_odo, self.imu_after_end, self.aux_after_last_imu
+            "imu {} gnss {} odo {} | imu after endtime {} | gnss/odo after the last imu {} | imu {} | skipped {}",
+            self.n_imu,
+            self.n_gnss,
+            self.n_odo,
+            self.imu_after_end,
+            self.aux_after_last_imu,
+            self.gaps,
+            self.skipped
         )
     }
 }

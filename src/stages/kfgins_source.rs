@@ -6,7 +6,10 @@
 //! default 7), `gps_week` (t_s = week·604800 + seconds of week; default: no
 //! week, t_s = seconds of week), `batch` (records per wake, default 1024),
 //! `realtime` (pace to the file's time, default false = as fast as the
-//! channels accept).
+//! channels accept), `imu_rate_hz` (nominal rate: holes in the IMU time
+//! stamps are detected against it and handled as `imugapkind` says, `lost`
+//! or `spanning`, with `maxgap` samples the longest non-outage; none: not
+//! detected), `badinput` (`strict` or `lenient`).
 //!
 //! File layouts (KF-GINS): IMU `t dθx dθy dθz [rad] dvx dvy dvz [m/s] [odo m/s]`,
 //! GNSS `t lat lon [deg] h [m] σN σE σD [m]` (7 columns) or with velocity
@@ -17,7 +20,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::io::kfgins::{GnssReader, ImuReader};
+use crate::io::kfgins::{
+    BadInput, GapPolicy, GnssReader, ImuGapKind, ImuReader, ImuStream, DEFAULT_MAX_GAP,
+};
 use crate::msg::*;
 use crate::stages::api::{
     check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
@@ -42,7 +47,7 @@ pub const SPEC: StageSpec = StageSpec {
 const WEEK_S: f64 = 604_800.0;
 
 pub struct KfginsSource {
-    imu: ImuReader,
+    imu: ImuStream,
     gnss: Option<GnssReader>,
     week_s: f64,
     batch: usize,
@@ -69,8 +74,28 @@ impl KfginsSource {
                 "gps_week",
                 "batch",
                 "realtime",
+                "imu_rate_hz",
+                "imugapkind",
+                "maxgap",
+                "badinput",
             ],
         )?;
+        let policy = match setting::str(settings, "badinput")? {
+            None => BadInput::Strict,
+            Some(s) => BadInput::parse(s)
+                .ok_or_else(|| SettingError::new("badinput", "expected strict or lenient"))?,
+        };
+        let kind = match setting::str(settings, "imugapkind")? {
+            None => ImuGapKind::Lost,
+            Some(s) => ImuGapKind::parse(s)
+                .ok_or_else(|| SettingError::new("imugapkind", "expected lost or spanning"))?,
+        };
+        let max_gap = setting::u64(settings, "maxgap")?.unwrap_or(u64::from(DEFAULT_MAX_GAP));
+        let gap_policy = match setting::f64(settings, "imu_rate_hz")? {
+            None => None,
+            Some(r) if r > 0.0 => Some(GapPolicy::new(r, kind, max_gap.min(1_000_000) as u32)),
+            Some(_) => return Err(SettingError::new("imu_rate_hz", "expected > 0 Hz").into()),
+        };
         let resolve = |p: &str| -> PathBuf {
             let p = Path::new(p);
             if p.is_absolute() {
@@ -89,11 +114,14 @@ impl KfginsSource {
         }
         let imu_path = resolve(setting::req_str(settings, "imu_file")?);
         let imu = ImuReader::open_with_len(&imu_path, imudatalen)
-            .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
+            .map_err(|e| SettingError::new("imu_file", e.to_string()))?
+            .with_policy(policy);
+        let imu = ImuStream::new(imu, gap_policy);
         let gnss = match setting::str(settings, "gnss_file")? {
             Some(g) => Some(
                 GnssReader::open(resolve(g))
-                    .map_err(|e| SettingError::new("gnss_file", e.to_string()))?,
+                    .map_err(|e| SettingError::new("gnss_file", e.to_string()))?
+                    .with_policy(policy),
             ),
             None => None,
         };
@@ -247,8 +275,20 @@ impl Stage for KfginsSource {
             }
         }
     }
+    /// Records skipped by `badinput: lenient`.
+    fn rejected(&self) -> u64 {
+        self.imu.reader().rejects().total() + self.gnss.as_ref().map_or(0, |g| g.rejects().total())
+    }
+
     fn summary(&self) -> String {
-        format!("imu {} gnss {} odo {}", self.n_imu, self.n_gnss, self.n_odo)
+        format!(
+            "imu {} gnss {} odo {} | imu {} | skipped {}",
+            self.n_imu,
+            self.n_gnss,
+            self.n_odo,
+            self.imu.gaps(),
+            self.rejected()
+        )
     }
 }
 

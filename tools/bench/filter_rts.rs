@@ -165,6 +165,7 @@ fn synthesize(hours: f64, rate_hz: f64) -> (Vec<ImuRecord>, Vec<GnssRecord>, [f6
             dvel_mps: [f[0] * dt, f[1] * dt, f[2] * dt],
             dt_s: if k == 0 { 0.0 } else { dt },
             odo_speed_mps: None,
+            status: 0,
         });
         if k % (rate_hz as usize) == 0 {
             gnss.push(GnssRecord {

@@ -72,6 +72,8 @@ fields_of_scalars!(
     crate::nav::config::GnssCorrModel,
     SmootherKind,
     AlignKind,
+    crate::io::kfgins::BadInput,
+    crate::io::kfgins::ImuGapKind,
 );
 
 impl Scalar for f64 {
@@ -202,6 +204,16 @@ impl Named for crate::nav::config::GnssCorrModel {
         ("cross_track", Self::CrossTrack),
         ("adaptive", Self::Adaptive),
     ];
+}
+
+impl Named for crate::io::kfgins::BadInput {
+    const NAMES: &'static [(&'static str, Self)] =
+        &[("strict", Self::Strict), ("lenient", Self::Lenient)];
+}
+
+impl Named for crate::io::kfgins::ImuGapKind {
+    const NAMES: &'static [(&'static str, Self)] =
+        &[("lost", Self::Lost), ("spanning", Self::Spanning)];
 }
 
 /// Smoother used by `railnav process`.

@@ -10,6 +10,7 @@
 use super::doc::Doc;
 use super::field::{AlignKind, Field, Pair, SmootherKind};
 use super::ConfigError;
+use crate::io::kfgins::{BadInput, ImuGapKind, DEFAULT_MAX_GAP};
 use crate::nav::config::{
     GnssCorrModel, NavMode, DEFAULT_GNSS_CORR_FRAC, DEFAULT_GNSS_CORR_TIME_S, DEFAULT_NHC_RATE_HZ,
     DEFAULT_NHC_STD_MPS,
@@ -118,6 +119,17 @@ declare_keys! {
     imu_columns: f64 = None => "imudatalen", "imu.columns", "columns";
     /// IMU data rate.
     imu_rate_hz: f64 = None => "imudatarate", "imu.rate_hz", "Hz";
+    /// What an IMU record after a hole in the time stamps holds: `lost`
+    /// (increments over one sample interval, as KF-GINS: the hole is bridged
+    /// from the neighbouring samples' rates) or `spanning` (increments over
+    /// the whole hole, integrated over the record's true interval).
+    imu_gap_kind: ImuGapKind = Some(ImuGapKind::Lost) => "imugapkind", "imu.gap_kind", "";
+    /// Longest IMU hole that is not an outage (an integer >= 0); a longer
+    /// one is reported as an outage and its unknown motion adds process noise.
+    imu_max_gap: f64 = Some(DEFAULT_MAX_GAP as f64) => "maxgap", "imu.max_gap", "samples";
+    /// Bad input records: `strict` stops with the file, line, column and
+    /// what was expected; `lenient` skips them, counted by reason.
+    bad_input: BadInput = Some(BadInput::Strict) => "badinput", "files.bad_input", "";
     /// Start of processing.
     start_time_s: f64 = None => "starttime", "time.start_s", "s of week";
     /// End of processing (-1 = to the end of the IMU file).
@@ -283,6 +295,12 @@ impl Keys {
         check(rate > 0.0, "imudatarate", || {
             format!("must be > 0 Hz, got {rate}")
         })?;
+        let g = self.imu_max_gap;
+        check(
+            g.fract() == 0.0 && (0.0..=1e6).contains(&g),
+            "maxgap",
+            || format!("expected an integer number of samples in 0..=1000000, got {g}"),
+        )?;
         let (start, end) = (self.start_time_s, self.end_time_s);
         check(end < 0.0 || end >= start, "endtime", || {
             format!("{end} s is before starttime {start} s (use -1 for the end of the file)")

@@ -53,6 +53,10 @@ pub struct Config {
     pub smoother: SmootherKind,
     /// Fixed-lag smoother lag, s.
     pub fixed_lag_s: f64,
+    /// How holes in the IMU time stamps are handled (`imugapkind`, `maxgap`).
+    pub imu_gaps: crate::io::kfgins::GapPolicy,
+    /// What the readers do with a bad record (`badinput`).
+    pub bad_input: crate::io::kfgins::BadInput,
     /// Every key as written (user units, defaults applied; paths resolved).
     pub keys: Keys,
 }
@@ -363,6 +367,12 @@ impl<'a> Doc<'a> {
             filter: keys.filter_config(keys.has_odo()),
             smoother: keys.smoother,
             fixed_lag_s: keys.fixed_lag_s,
+            imu_gaps: crate::io::kfgins::GapPolicy::new(
+                keys.imu_rate_hz,
+                keys.imu_gap_kind,
+                keys.imu_max_gap as u32,
+            ),
+            bad_input: keys.bad_input,
             keys,
         }
     }

@@ -28,10 +28,16 @@
 //! naming the file, the 1-based line number and what was expected. Readers
 //! reuse one line buffer, so they do not allocate per record.
 
+mod gaps;
+mod policy;
 mod readers;
+mod span;
 mod writers;
 
+pub use gaps::*;
+pub use policy::*;
 pub use readers::*;
+pub use span::*;
 pub use writers::*;
 
 use std::fmt;
@@ -64,11 +70,13 @@ pub enum KfginsError {
         #[source]
         source: std::io::Error,
     },
-    /// A line did not match the expected layout.
+    /// A line did not match the expected layout (or the file as a whole
+    /// broke a rule of the input policy: `reason` says which).
     #[error("{path}:{line}: {msg}")]
     Line {
         path: PathBuf,
         line: u64,
+        reason: Reason,
         msg: String,
     },
 }
@@ -78,6 +86,14 @@ impl KfginsError {
     pub fn line(&self) -> Option<u64> {
         match self {
             KfginsError::Line { line, .. } => Some(*line),
+            KfginsError::Io { .. } => None,
+        }
+    }
+
+    /// Why a line was refused, for line errors.
+    pub fn reason(&self) -> Option<Reason> {
+        match self {
+            KfginsError::Line { reason, .. } => Some(*reason),
             KfginsError::Io { .. } => None,
         }
     }
@@ -96,6 +112,8 @@ pub struct ImuRecord {
     pub dt_s: f64,
     /// Odometer forward speed (8th column when `imudatalen` >= 8), m/s.
     pub odo_speed_mps: Option<f64>,
+    /// [`crate::nav::engine::imu_status`] bits (0: as read from the file).
+    pub status: u32,
 }
 
 /// One GNSS record, SI units.
@@ -134,8 +152,11 @@ pub struct NavRecord {
 pub struct LineSource {
     path: PathBuf,
     reader: Box<dyn BufRead + Send>,
-    buf: String,
+    bytes: Vec<u8>,
     line_no: u64,
+    /// Byte offset of the current line's first byte in the file.
+    line_start: u64,
+    next_start: u64,
     vals: [f64; MAX_COLUMNS],
 }
 
@@ -169,18 +190,57 @@ impl LineSource {
         Self {
             path: path.to_path_buf(),
             reader,
-            buf: String::with_capacity(256),
+            bytes: Vec::with_capacity(256),
             line_no: 0,
+            line_start: 0,
+            next_start: 0,
             vals: [0.0; MAX_COLUMNS],
         }
     }
 
-    fn err(&self, msg: String) -> KfginsError {
+    /// The error for the current line.
+    pub(crate) fn err(&self, reason: Reason, msg: String) -> KfginsError {
         KfginsError::Line {
             path: self.path.clone(),
             line: self.line_no,
+            reason,
             msg,
         }
+    }
+
+    /// Reads one line (at most [`MAX_LINE_BYTES`] kept; the rest of a longer
+    /// line is skipped). Returns (bytes read, line was cut), 0 at the end.
+    fn read_raw_line(&mut self) -> Result<(usize, bool), KfginsError> {
+        self.bytes.clear();
+        let mut total = 0usize;
+        loop {
+            let buf = match self.reader.fill_buf() {
+                Ok(b) => b,
+                Err(e) => {
+                    let path = self.path.clone();
+                    return Err(KfginsError::Io {
+                        path,
+                        what: "read error",
+                        source: e,
+                    });
+                }
+            };
+            if buf.is_empty() {
+                break;
+            }
+            let (take, done) = match buf.iter().position(|b| *b == b'\n') {
+                Some(i) => (i + 1, true),
+                None => (buf.len(), false),
+            };
+            let room = (MAX_LINE_BYTES + 1).saturating_sub(self.bytes.len());
+            self.bytes.extend_from_slice(&buf[..take.min(room)]);
+            self.reader.consume(take);
+            total += take;
+            if done {
+                break;
+            }
+        }
+        Ok((total, total > self.bytes.len()))
     }
 
     /// Reads the next data line and parses its numbers into `self.vals`.
@@ -188,60 +248,89 @@ impl LineSource {
     /// column meaning for error messages (index beyond: "column N").
     fn next_line(&mut self, names: &[&str]) -> Option<Result<usize, KfginsError>> {
         loop {
-            self.buf.clear();
-            match self.reader.read_line(&mut self.buf) {
-                Ok(0) => return None,
-                Ok(_) => {}
-                Err(e) => {
-                    return Some(Err(KfginsError::Io {
-                        path: self.path.clone(),
-                        what: "read error",
-                        source: e,
-                    }))
-                }
-            }
+            let (n_read, cut) = match self.read_raw_line() {
+                Ok((0, _)) => return None,
+                Ok(x) => x,
+                Err(e) => return Some(Err(e)),
+            };
             self.line_no += 1;
-            let s = self
-                .buf
-                .trim_matches(|c: char| c.is_whitespace() || c == '\u{feff}');
+            self.line_start = self.next_start;
+            self.next_start += n_read as u64;
+            if cut {
+                let msg = format!(
+                    "byte offset {}: a line of {n_read} bytes (expected at most {MAX_LINE_BYTES})",
+                    self.line_start
+                );
+                return Some(Err(self.err(Reason::TooLong, msg)));
+            }
+            let has_end = self.bytes.last() == Some(&b'\n');
+            let text = match std::str::from_utf8(&self.bytes) {
+                Ok(t) => t,
+                Err(e) => {
+                    let at = e.valid_up_to();
+                    let msg = format!(
+                        "byte offset {} (column byte {}): not UTF-8 text (expected numbers separated by commas, spaces or tabs)",
+                        self.line_start + at as u64,
+                        at + 1
+                    );
+                    return Some(Err(self.err(Reason::Encoding, msg)));
+                }
+            };
+            let s = text.trim_matches(|c: char| c.is_whitespace() || c == '\u{feff}');
             if s.is_empty() || s.starts_with('#') || s.starts_with('%') || s.starts_with("//") {
                 continue;
             }
-            let mut n = 0usize;
-            for tok in s.split(is_sep).filter(|t| !t.is_empty()) {
-                if n >= MAX_COLUMNS {
-                    let msg = format!(
-                        "too many columns (more than {MAX_COLUMNS}); expected {}",
-                        names.len()
-                    );
-                    return Some(Err(self.err(msg)));
-                }
-                match tok.parse::<f64>() {
-                    Ok(v) if v.is_finite() => self.vals[n] = v,
-                    Ok(_) => {
-                        let msg = format!(
-                            "column {} ({}): '{}' is not a finite number",
-                            n + 1,
-                            names.get(n).copied().unwrap_or("extra column"),
-                            tok
-                        );
-                        return Some(Err(self.err(msg)));
-                    }
-                    Err(_) => {
-                        let msg = format!(
-                            "column {} ({}): cannot parse '{}' as a number",
-                            n + 1,
-                            names.get(n).copied().unwrap_or("extra column"),
-                            tok
-                        );
-                        return Some(Err(self.err(msg)));
-                    }
-                }
-                n += 1;
+            if !has_end {
+                let msg = format!(
+                    "the file ends inside this line, without a line end (a truncated file? expected a line end after '{}')",
+                    echo(s)
+                );
+                return Some(Err(self.err(Reason::NoLineEnd, msg)));
             }
-            return Some(Ok(n));
+            return Some(parse_numbers(s, names, &mut self.vals).map_err(|(r, m)| self.err(r, m)));
         }
     }
+}
+
+/// The numbers of one line into `vals`: their count, or the reason and the
+/// message naming the column and what was expected.
+fn parse_numbers(
+    s: &str,
+    names: &[&str],
+    vals: &mut [f64; MAX_COLUMNS],
+) -> Result<usize, (Reason, String)> {
+    let mut n = 0usize;
+    for tok in s.split(is_sep).filter(|t| !t.is_empty()) {
+        if n >= MAX_COLUMNS {
+            let msg = format!(
+                "too many columns (more than {MAX_COLUMNS}); expected {}",
+                names.len()
+            );
+            return Err((Reason::Columns, msg));
+        }
+        let name = names.get(n).copied().unwrap_or("extra column");
+        match tok.parse::<f64>() {
+            Ok(v) if v.is_finite() => vals[n] = v,
+            Ok(_) => {
+                let msg = format!(
+                    "column {} ({name}): '{}' is not a finite number",
+                    n + 1,
+                    echo(tok)
+                );
+                return Err((Reason::NonFinite, msg));
+            }
+            Err(_) => {
+                let msg = format!(
+                    "column {} ({name}): cannot parse '{}' as a number",
+                    n + 1,
+                    echo(tok)
+                );
+                return Err((Reason::Number, msg));
+            }
+        }
+        n += 1;
+    }
+    Ok(n)
 }
 
 /// One text layout: the column names its messages use, and how the numbers
@@ -251,18 +340,26 @@ pub trait Layout {
     type Record;
     /// Column meanings for error messages while parsing a line.
     const NAMES: &'static [&'static str];
+    /// What a file of this layout holds, for the empty-file message; `None`
+    /// for a layout whose file may be empty (an output read back).
+    const REQUIRED: Option<&'static str>;
     /// The record from the `n` numbers of the current line (`src.vals`).
     #[doc(hidden)]
     fn record(&mut self, src: &LineSource, n: usize) -> Result<Self::Record, KfginsError>;
 }
 
 /// Streaming reader of one KF-GINS text layout ([`ImuReader`],
-/// [`GnssReader`], [`OdoReader`], [`NavReader`]). After the first error it
-/// returns `None`: one bad line ends the file, with its message.
+/// [`GnssReader`], [`OdoReader`], [`NavReader`]). Strict (the default):
+/// after the first error it returns `None`, one bad line ends the file with
+/// its message. Lenient ([`TextReader::with_policy`]): a bad line is
+/// skipped and counted in [`TextReader::rejects`]; read errors still stop.
 #[derive(Debug)]
 pub struct TextReader<L> {
     src: LineSource,
     layout: L,
+    policy: BadInput,
+    rejects: Rejects,
+    records: u64,
     failed: bool,
 }
 
@@ -271,28 +368,89 @@ impl<L: Layout> TextReader<L> {
         Self {
             src,
             layout,
+            policy: BadInput::Strict,
+            rejects: Rejects::default(),
+            records: 0,
             failed: false,
         }
+    }
+
+    /// The same reader with the bad-input policy `policy`.
+    pub fn with_policy(mut self, policy: BadInput) -> Self {
+        self.policy = policy;
+        self
     }
 
     /// Line number (1-based) of the record returned last.
     pub fn line_no(&self) -> u64 {
         self.src.line_no
     }
+
+    /// The file this reader reads (as given).
+    pub fn path(&self) -> &Path {
+        &self.src.path
+    }
+
+    /// Records skipped by the lenient policy, by reason.
+    pub fn rejects(&self) -> &Rejects {
+        &self.rejects
+    }
+
+    /// Under the lenient policy: counts `e` (logging the first few of its
+    /// reason) and returns None; under the strict policy returns it.
+    fn lenient_skip(&mut self, e: KfginsError) -> Option<KfginsError> {
+        let Some(reason) = e.reason() else {
+            return Some(e);
+        };
+        if self.policy == BadInput::Strict {
+            return Some(e);
+        }
+        if self.rejects.add(reason) <= LOG_FIRST {
+            tracing::warn!("skipped (badinput: lenient): {e}");
+        }
+        None
+    }
+
+    /// At the end of the file: a file without data lines is refused.
+    fn at_end(&mut self) -> Option<KfginsError> {
+        let what = L::REQUIRED?;
+        if self.records > 0 {
+            return None;
+        }
+        let e = self.src.err(
+            Reason::Empty,
+            format!("no data lines (expected {what}, one record per line)"),
+        );
+        self.lenient_skip(e)
+    }
 }
 
 impl<L: Layout> Iterator for TextReader<L> {
     type Item = Result<L::Record, KfginsError>;
     fn next(&mut self) -> Option<Self::Item> {
-        if self.failed {
-            return None;
+        while !self.failed {
+            let r = match self.src.next_line(L::NAMES) {
+                None => {
+                    self.failed = true;
+                    return self.at_end().map(Err);
+                }
+                Some(Ok(n)) => self.layout.record(&self.src, n),
+                Some(Err(e)) => Err(e),
+            };
+            match r {
+                Ok(rec) => {
+                    self.records += 1;
+                    return Some(Ok(rec));
+                }
+                Err(e) => {
+                    if let Some(e) = self.lenient_skip(e) {
+                        self.failed = true;
+                        return Some(Err(e));
+                    }
+                }
+            }
         }
-        let r = match self.src.next_line(L::NAMES)? {
-            Ok(n) => self.layout.record(&self.src, n),
-            Err(e) => Err(e),
-        };
-        self.failed = r.is_err();
-        Some(r)
+        None
     }
 }
 
@@ -310,8 +468,8 @@ impl Clock {
             None => 0.0,
             Some(p) if t_s > p => t_s - p,
             Some(p) => {
-                return Err(src.err(format!(
-                    "time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
+                return Err(src.err(Reason::Time, format!(
+                    "column 1 (t s): time {t_s} s is not after the previous record's {p} s (expected strictly increasing time)"
                 )))
             }
         };
@@ -333,7 +491,7 @@ impl ImuRecord {
             dtheta_rad: self.dtheta_rad,
             dvel_mps: self.dvel_mps,
             dt_s: self.dt_s,
-            status: 0,
+            status: self.status,
             _pad: 0,
         }
     }

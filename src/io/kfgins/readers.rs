@@ -39,6 +39,7 @@ impl TextReader<ImuLayout> {
             return Err(KfginsError::Line {
                 path: path.to_path_buf(),
                 line: 0,
+                reason: Reason::Setting,
                 msg: format!("imudatalen must be in 7..={MAX_COLUMNS}, got {imudatalen}"),
             });
         }
@@ -70,6 +71,8 @@ impl TextReader<ImuLayout> {
 impl Layout for ImuLayout {
     type Record = ImuRecord;
     const NAMES: &'static [&'static str] = &IMU_NAMES;
+    const REQUIRED: Option<&'static str> =
+        Some("IMU increments: t s, dθx dθy dθz rad, dvx dvy dvz m/s");
 
     fn record(&mut self, src: &LineSource, n: usize) -> Result<ImuRecord, KfginsError> {
         if n < self.min_cols {
@@ -83,7 +86,7 @@ impl Layout for ImuLayout {
                     self.min_cols
                 )
             };
-            return Err(src.err(msg));
+            return Err(src.err(Reason::Columns, msg));
         }
         let v = &src.vals;
         let t_s = v[0];
@@ -94,6 +97,7 @@ impl Layout for ImuLayout {
             dvel_mps: [v[4], v[5], v[6]],
             dt_s,
             odo_speed_mps: if self.min_cols >= 8 { Some(v[7]) } else { None },
+            status: 0,
         })
     }
 }
@@ -129,15 +133,19 @@ fn check_latlon(
     lon_deg: f64,
 ) -> Result<(), KfginsError> {
     if !(-90.0..=90.0).contains(&lat_deg) {
-        return Err(src.err(format!(
-            "column {col} (lat deg): {lat_deg} is outside [-90, 90] (expected degrees)"
-        )));
+        return Err(src.err(
+            Reason::Range,
+            format!("column {col} (lat deg): {lat_deg} is outside [-90, 90] (expected degrees)"),
+        ));
     }
     if !(-360.0..=360.0).contains(&lon_deg) {
-        return Err(src.err(format!(
-            "column {} (lon deg): {lon_deg} is outside [-360, 360] (expected degrees)",
-            col + 1
-        )));
+        return Err(src.err(
+            Reason::Range,
+            format!(
+                "column {} (lon deg): {lon_deg} is outside [-360, 360] (expected degrees)",
+                col + 1
+            ),
+        ));
     }
     Ok(())
 }
@@ -171,13 +179,17 @@ impl TextReader<GnssLayout> {
 impl Layout for GnssLayout {
     type Record = GnssRecord;
     const NAMES: &'static [&'static str] = &GNSS_PARSE_NAMES;
+    const REQUIRED: Option<&'static str> = Some("GNSS fixes: t s, lat lon deg, h m, σN σE σD m");
 
     fn record(&mut self, src: &LineSource, n: usize) -> Result<GnssRecord, KfginsError> {
         if n != 7 && n != 13 {
-            return Err(src.err(format!(
-                "expected 7 columns (t s, lat lon deg, h m, σN σE σD m) or 13 columns \
+            return Err(src.err(
+                Reason::Columns,
+                format!(
+                    "expected 7 columns (t s, lat lon deg, h m, σN σE σD m) or 13 columns \
                  (t, lat, lon, h, vN vE vD m/s, σN σE σD m, σvN σvE σvD m/s), found {n}"
-            )));
+                ),
+            ));
         }
         let v = &src.vals;
         check_latlon(src, 2, v[1], v[2])?;
@@ -193,12 +205,15 @@ impl Layout for GnssLayout {
         };
         for &c in std_cols {
             if v[c] <= 0.0 {
-                return Err(src.err(format!(
-                    "column {} ({}): std {} must be positive",
-                    c + 1,
-                    names[c],
-                    v[c]
-                )));
+                return Err(src.err(
+                    Reason::Range,
+                    format!(
+                        "column {} ({}): std {} must be positive",
+                        c + 1,
+                        names[c],
+                        v[c]
+                    ),
+                ));
             }
         }
         let t_s = v[0];
@@ -256,10 +271,11 @@ impl TextReader<OdoLayout> {
 impl Layout for OdoLayout {
     type Record = OdoRecord;
     const NAMES: &'static [&'static str] = &ODO_NAMES;
+    const REQUIRED: Option<&'static str> = Some("odometer records: t s, ddist m, speed m/s");
 
     fn record(&mut self, src: &LineSource, n: usize) -> Result<OdoRecord, KfginsError> {
         if n != 2 && n != 3 {
-            return Err(src.err(format!(
+            return Err(src.err(Reason::Columns, format!(
                 "expected 3 columns (t s, ddist m, speed m/s) or 2 columns (t s, speed m/s), found {n}"
             )));
         }
@@ -353,19 +369,21 @@ impl TextReader<NavLayout> {
 impl Layout for NavLayout {
     type Record = NavRecord;
     const NAMES: &'static [&'static str] = &NAV_NAMES;
+    const REQUIRED: Option<&'static str> = None;
 
     fn record(&mut self, src: &LineSource, n: usize) -> Result<NavRecord, KfginsError> {
         if n != 11 {
-            return Err(src.err(format!(
+            return Err(src.err(Reason::Columns, format!(
                 "expected 11 columns (week, sow s, lat lon deg, h m, vN vE vD m/s, roll pitch yaw deg), found {n}"
             )));
         }
         let v = &src.vals;
         let w = v[0];
         if w < 0.0 || w.fract() != 0.0 || w > u32::MAX as f64 {
-            return Err(src.err(format!(
-                "column 1 (week): {w} is not a non-negative integer GPS week"
-            )));
+            return Err(src.err(
+                Reason::Range,
+                format!("column 1 (week): {w} is not a non-negative integer GPS week"),
+            ));
         }
         check_latlon(src, 3, v[2], v[3])?;
         Ok(NavRecord {

@@ -193,6 +193,9 @@ impl MechCore {
         };
         let m = out;
         m.header.flags = flags;
+        if raw.status & super::imu_status::OUTAGE != 0 {
+            m.header.flags |= msg::flags::AFTER_GAP;
+        }
         if cur.dt_s > 0.0 {
             for i in 0..3 {
                 m.omega_ib_b_radps[i] = cur.dtheta[i] / cur.dt_s;

@@ -36,6 +36,16 @@ mod filter;
 mod mech_core;
 mod ring;
 
+/// [`crate::msg::ImuSample::status`] bits of the samples a source inserted
+/// into a hole of the IMU time stamps.
+pub mod imu_status {
+    /// Interpolated from the neighbouring samples' rates (no measurement).
+    pub const BRIDGED: u32 = 1 << 0;
+    /// Inside an outage (a hole longer than the source's `maxgap`): the
+    /// filter adds the process noise of the unknown motion.
+    pub const OUTAGE: u32 = 1 << 1;
+}
+
 pub use filter::{FilterCore, FilterStats, StepResult};
 pub use mech_core::MechCore;
 pub use ring::{Ring, MEAS_QUEUE};
@@ -206,7 +216,10 @@ impl Engine {
             self.mech.skipped_before_start,
             self.mech.dropped_nonincreasing,
             self.mech.gaps
-        )
+        ) + &match self.filter.stats.outage_samples {
+            0 => String::new(),
+            n => format!(" | IMU outage: {n} samples propagated with the unknown-motion noise"),
+        }
     }
 }
 

@@ -28,6 +28,8 @@ pub struct FilterStats {
     pub corrections_sent: u64,
     /// Measurement queue overflow (should be 0; back-pressure prevents it).
     pub queue_overflow: u64,
+    /// Samples propagated with the unknown-motion noise of an IMU outage.
+    pub outage_samples: u64,
 }
 
 /// The error-state filter driven by nav.ins messages and measurements.
@@ -220,6 +222,9 @@ impl FilterCore {
         }
         let s = self.next_sample(nav, pva_k)?;
         let gnss = self.propagate_to(&s, sink);
+        if nav.header.flags & msg::flags::AFTER_GAP != 0 {
+            self.unknown_motion(s.dt);
+        }
         self.take_odometer(s.t_k);
         let still = self.zupt_det.add(
             s.dt,
@@ -590,6 +595,20 @@ impl FilterCore {
         self.start_interval(&self.nominal.pva.clone());
     }
 
+    /// A sample inside or after a hole in the IMU data (an outage bridged
+    /// from the neighbouring rates, or one long interval): the motion over
+    /// its `dt` is not measured, so its process noise is that of the
+    /// unknown motion ([`OUTAGE_ACC_STD_MPS_SQRT_S`], [`OUTAGE_RATE_STD_RAD_SQRT_S`]).
+    fn unknown_motion(&mut self, dt: f64) {
+        let qv = OUTAGE_ACC_STD_MPS_SQRT_S * OUTAGE_ACC_STD_MPS_SQRT_S * dt;
+        let qp = OUTAGE_RATE_STD_RAD_SQRT_S * OUTAGE_RATE_STD_RAD_SQRT_S * dt;
+        for i in 0..3 {
+            self.acc.q_v[(i, i)] += qv;
+            self.acc.q_phi[(i, i)] += qp;
+        }
+        self.stats.outage_samples += 1;
+    }
+
     fn acc_dt_prev(&self) -> f64 {
         self.acc.dt_s
     }
@@ -636,6 +655,12 @@ impl FilterCore {
         (&self.ekf.x, &self.ekf.p)
     }
 }
+
+/// Density of the specific-force error of samples inside an IMU outage
+/// (the rates bridged across it are interpolated, not measured), m/s/√s.
+pub const OUTAGE_ACC_STD_MPS_SQRT_S: f64 = 0.6;
+/// Density of the angular-rate error of samples inside an IMU outage, rad/√s.
+pub const OUTAGE_RATE_STD_RAD_SQRT_S: f64 = 0.002;
 
 /// Sample k as [`FilterCore::step_nav_into`] works on it.
 struct Sample {
