@@ -92,22 +92,7 @@ impl KfginsFiles {
                 "badinput",
             ],
         )?;
-        let policy = match setting::str(settings, "badinput")? {
-            None => BadInput::Strict,
-            Some(s) => BadInput::parse(s)
-                .ok_or_else(|| SettingError::new("badinput", "expected strict or lenient"))?,
-        };
-        let kind = match setting::str(settings, "imugapkind")? {
-            None => ImuGapKind::Lost,
-            Some(s) => ImuGapKind::parse(s)
-                .ok_or_else(|| SettingError::new("imugapkind", "expected lost or spanning"))?,
-        };
-        let max_gap = setting::u64(settings, "maxgap")?.unwrap_or(u64::from(DEFAULT_MAX_GAP));
-        let gap_policy = match setting::f64(settings, "imu_rate_hz")? {
-            None => None,
-            Some(r) if r > 0.0 => Some(GapPolicy::new(r, kind, max_gap.min(1_000_000) as u32)),
-            Some(_) => return Err(SettingError::new("imu_rate_hz", "expected > 0 Hz").into()),
-        };
+        let (policy, gap_policy) = input_policy(settings)?;
         let path = |k: &str| -> anyhow::Result<Option<std::path::PathBuf>> {
             Ok(setting::str(settings, k)?.map(|p| ctx.base_dir.join(p)))
         };
@@ -165,6 +150,31 @@ impl KfginsFiles {
         self.done = true;
         Ok(())
     }
+}
+
+/// The `badinput`, `imu_rate_hz`, `imugapkind` and `maxgap` settings of a
+/// file source: its bad-input policy and how it handles IMU holes (none
+/// without `imu_rate_hz`).
+pub(crate) fn input_policy(
+    settings: &toml::Table,
+) -> anyhow::Result<(BadInput, Option<GapPolicy>)> {
+    let policy = match setting::str(settings, "badinput")? {
+        None => BadInput::Strict,
+        Some(s) => BadInput::parse(s)
+            .ok_or_else(|| SettingError::new("badinput", "expected strict or lenient"))?,
+    };
+    let kind = match setting::str(settings, "imugapkind")? {
+        None => ImuGapKind::Lost,
+        Some(s) => ImuGapKind::parse(s)
+            .ok_or_else(|| SettingError::new("imugapkind", "expected lost or spanning"))?,
+    };
+    let max_gap = setting::u64(settings, "maxgap")?.unwrap_or(u64::from(DEFAULT_MAX_GAP));
+    let gaps = match setting::f64(settings, "imu_rate_hz")? {
+        None => None,
+        Some(r) if r > 0.0 => Some(GapPolicy::new(r, kind, max_gap.min(1_000_000) as u32)),
+        Some(_) => return Err(SettingError::new("imu_rate_hz", "expected > 0 Hz").into()),
+    };
+    Ok((policy, gaps))
 }
 
 impl Stage for KfginsFiles {

@@ -20,13 +20,12 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::io::kfgins::{
-    BadInput, GapPolicy, GnssReader, ImuGapKind, ImuReader, ImuStream, DEFAULT_MAX_GAP,
-};
+use crate::io::kfgins::{GnssReader, ImuReader, ImuStream};
 use crate::msg::*;
 use crate::stages::api::{
     check_keys, setting, Output, PortSpec, Role, SettingError, Stage, StageContext, StageSpec,
 };
+use crate::stages::kfgins_files::input_policy;
 
 pub const OUT_IMU: usize = 0;
 pub const OUT_GNSS: usize = 1;
@@ -80,22 +79,7 @@ impl KfginsSource {
                 "badinput",
             ],
         )?;
-        let policy = match setting::str(settings, "badinput")? {
-            None => BadInput::Strict,
-            Some(s) => BadInput::parse(s)
-                .ok_or_else(|| SettingError::new("badinput", "expected strict or lenient"))?,
-        };
-        let kind = match setting::str(settings, "imugapkind")? {
-            None => ImuGapKind::Lost,
-            Some(s) => ImuGapKind::parse(s)
-                .ok_or_else(|| SettingError::new("imugapkind", "expected lost or spanning"))?,
-        };
-        let max_gap = setting::u64(settings, "maxgap")?.unwrap_or(u64::from(DEFAULT_MAX_GAP));
-        let gap_policy = match setting::f64(settings, "imu_rate_hz")? {
-            None => None,
-            Some(r) if r > 0.0 => Some(GapPolicy::new(r, kind, max_gap.min(1_000_000) as u32)),
-            Some(_) => return Err(SettingError::new("imu_rate_hz", "expected > 0 Hz").into()),
-        };
+        let (policy, gap_policy) = input_policy(settings)?;
         let resolve = |p: &str| -> PathBuf {
             let p = Path::new(p);
             if p.is_absolute() {
