@@ -15,11 +15,12 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::io::kfgins::{GnssReader, ImuReader, OdoReader};
+use crate::io::kfgins::{GnssReader, ImuReader, ImuStream, OdoReader};
 use crate::msg::*;
 use crate::stages::api::{
     DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
+use crate::stages::kfgins_files::input_policy;
 
 pub const OUT_IMU: usize = 0;
 pub const OUT_GNSS: usize = 1;
@@ -88,6 +89,34 @@ const SETTINGS: &[Setting] = &[
         "",
         "pace to the file's time (always on in a live pipeline)",
     ),
+    Setting::new(
+        "imu_rate_hz",
+        Ty::Number,
+        DefaultIs::Unset("holes in the IMU time stamps are not detected"),
+        "Hz",
+        "nominal IMU rate: holes in the IMU time stamps are detected against it",
+    ),
+    Setting::new(
+        "imugapkind",
+        Ty::Str,
+        DefaultIs::Str("lost"),
+        "",
+        "`lost` (a hole is lost motion: bridged up to `maxgap`) or `spanning` (the next record covers the hole)",
+    ),
+    Setting::new(
+        "maxgap",
+        Ty::Count,
+        DefaultIs::Count(5),
+        "samples",
+        "longest hole bridged from the neighbouring rates; longer: a reported outage",
+    ),
+    Setting::new(
+        "badinput",
+        Ty::Str,
+        DefaultIs::Str("strict"),
+        "",
+        "`strict` (stop at the first bad record) or `lenient` (skip it, count it by reason)",
+    ),
 ];
 
 const WEEK_S: f64 = 604_800.0;
@@ -99,7 +128,7 @@ const WEEK_REQUIRED: &str = "required: the GPS week of the files' seconds of wee
      continuous GPS seconds";
 
 pub struct KfginsSource {
-    imu: ImuReader,
+    imu: ImuStream,
     gnss: Option<GnssReader>,
     odo: Option<OdoReader>,
     week_s: f64,
@@ -121,6 +150,7 @@ pub struct KfginsSource {
 impl KfginsSource {
     pub fn new(settings: &toml::Table, ctx: &StageContext) -> anyhow::Result<Self> {
         let st = SPEC.read(settings)?;
+        let (policy, gap_policy) = input_policy(settings)?;
         let resolve = |p: &str| -> PathBuf {
             let p = Path::new(p);
             if p.is_absolute() {
@@ -139,11 +169,14 @@ impl KfginsSource {
         }
         let imu_path = resolve(st.req_str("imu_file")?);
         let imu = ImuReader::open_with_len(&imu_path, imudatalen)
-            .map_err(|e| SettingError::new("imu_file", e.to_string()))?;
+            .map_err(|e| SettingError::new("imu_file", e.to_string()))?
+            .with_policy(policy);
+        let imu = ImuStream::new(imu, gap_policy);
         let gnss = match st.str("gnss_file")? {
             Some(g) => Some(
                 GnssReader::open(resolve(g))
-                    .map_err(|e| SettingError::new("gnss_file", e.to_string()))?,
+                    .map_err(|e| SettingError::new("gnss_file", e.to_string()))?
+                    .with_policy(policy),
             ),
             None => None,
         };
@@ -370,8 +403,20 @@ impl Stage for KfginsSource {
         }
         Ok(())
     }
+    /// Records skipped by `badinput: lenient`.
+    fn rejected(&self) -> u64 {
+        self.imu.reader().rejects().total() + self.gnss.as_ref().map_or(0, |g| g.rejects().total())
+    }
+
     fn summary(&self) -> String {
-        format!("imu {} gnss {} odo {}", self.n_imu, self.n_gnss, self.n_odo)
+        format!(
+            "imu {} gnss {} odo {} | imu {} | skipped {}",
+            self.n_imu,
+            self.n_gnss,
+            self.n_odo,
+            self.imu.gaps(),
+            self.rejected()
+        )
     }
 }
 
