@@ -44,6 +44,7 @@ restart_backoff_ms = 50
 kind = "kfgins_source"
 outputs = {{ imu = "imu" }}
 imu_file = "imu.txt"
+gps_week = 0
 
 [stages.mid]
 kind = "passthrough"

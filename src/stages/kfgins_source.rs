@@ -556,6 +556,7 @@ mod tests {
         set.insert("imu_file".into(), "imu.txt".into());
         set.insert("gnss_file".into(), "gnss.txt".into());
         set.insert("odo_file".into(), "odo.txt".into());
+        set.insert("gps_week".into(), 0.into());
         let c = StageContext {
             outputs_connected: vec![true, true, true],
             ..ctx(d.path())
