@@ -24,8 +24,9 @@ run_pair() { # label, command args... (OUT replaced by the output dir)
     local bin=$base; [ $who = new ] && bin=$new
     local out="$work/$label/$who"; rm -rf "$out"; mkdir -p "$out"
     "$bin" "${@//OUT/$out}" >"$work/$label/$who.log" 2>&1 || { echo "FAILED     $label ($who): see $work/$label/$who.log"; fail=1; }
-    # the pipeline file `process` generates for a transport run is named after its pid
-    rm -f "$out/railnav_process_pipeline.toml"
+    # the pipeline file `process` generates for a transport run is named after its pid;
+    # process's summary.json holds wall-clock figures (its counts are in the logs)
+    rm -f "$out/railnav_process_pipeline.toml" "$out/summary.json"
   done
 }
 run_both() { run_pair "$@"; same "$1" "$work/$1/base" "$work/$1/new"; }
@@ -35,22 +36,20 @@ for t in direct inproc shm; do
   run_both "process-sample-$t" process "$root/data/sample/config.yaml" --transport $t --out OUT
 done
 run_both "process-sim-s1" process "$survey/config.yaml" --out OUT
-# the demo, with every channel recorded
-# (own pipeline name, so that concurrent comparisons do not collide; filter.correction is
-# not recorded: a recorder on the feedback channel never sees its END_OF_STREAM)
+# the demo (it records every channel itself), under its own pipeline name so
+# that concurrent comparisons do not collide
 sed -e "s#\.\./data/sample#$root/data/sample#g" -e "s#^name = \"demo\"#name = \"cmp$$\"#" \
   "$root/pipelines/demo.toml" > "$work/demo_rec.toml"
-for ch in '"nav.ins"' '"nav.filter"' '"filter.epoch"' '"nav.smoothed"' 'accuracy' 'irregularity'; do
-  sed -i "s#^\[channels\.$ch\]\$#&\nrecord = true#" "$work/demo_rec.toml"
-done
 run_pair "run-demo" run "$work/demo_rec.toml" --out OUT
 for who in base new; do
   bin=$base; [ $who = new ] && bin=$new
-  f=$(find "$work/run-demo/$who" -name '*.mcap' | sort | head -1)
-  # every message, every column but publish_time_ns (wall clock), sorted: the recorder
-  # interleaves channels in arrival order, which the scheduling decides
-  [ -n "$f" ] && "$bin" mcap dump "$f" 2>/dev/null | grep -v '^#\|^channel\|^$' \
-    | awk -F, -v OFS=, '{$3=""; print}' | LC_ALL=C sort > "$work/run-demo/$who.dump"
+  # every message of every recording, every column but publish_time_ns (wall
+  # clock), sorted: a recorder interleaves channels in arrival order, which the
+  # scheduling decides
+  for f in $(find "$work/run-demo/$who" -name '*.mcap' | sort); do
+    "$bin" mcap dump "$f" 2>/dev/null | grep -v '^#\|^channel\|^$' \
+      | awk -F, -v OFS=, '{$3=""; print}'
+  done | LC_ALL=C sort > "$work/run-demo/$who.dump"
   # summary/timing files hold wall-clock figures: compare data outputs only
   find "$work/run-demo/$who" \( -name '*.mcap' -o -name 'summary.json' -o -name '*.log' \) -delete
 done
