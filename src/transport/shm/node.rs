@@ -22,9 +22,45 @@ pub fn quiet_iceoryx2_log() {
 pub fn iceoryx2_config() -> &'static Config {
     static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
     CONFIG.get_or_init(|| {
-        toml::from_str(include_str!("../../../config/iceoryx2.toml"))
+        install_global_config(ICEORYX2_TOML);
+        toml::from_str(ICEORYX2_TOML)
             .expect("config/iceoryx2.toml is a valid iceoryx2 configuration (tested)")
     })
+}
+
+const ICEORYX2_TOML: &str = include_str!("../../../config/iceoryx2.toml");
+
+/// Make the same configuration iceoryx2's process-wide one: a few of its
+/// paths (the clean-up of a dead node whose details are gone, the WaitSet)
+/// take the global config instead of the node's, and would otherwise search
+/// the file system for one and warn that none was found. iceoryx2 loads a
+/// global config only from a file, so the text goes through a file created
+/// new (never an existing one or a symlink), owner-only, and removed at once.
+fn install_global_config(text: &str) {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    let path = std::env::temp_dir().join(format!(
+        "railnav-iceoryx2-{}-{nanos}.toml",
+        std::process::id()
+    ));
+    let written = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&path)
+        .and_then(|mut f| f.write_all(text.as_bytes()));
+    if written.is_ok() {
+        if let Ok(fp) = FilePath::new(path.as_os_str().as_encoded_bytes()) {
+            if let Err(e) = Config::setup_global_config_from_file(&fp) {
+                tracing::debug!(error = ?e, "iceoryx2 global config not set from railnav's");
+            }
+        }
+    }
+    let _ = std::fs::remove_file(&path);
 }
 
 /// A node of railnav's iceoryx2 configuration ([`iceoryx2_config`]).
