@@ -115,6 +115,9 @@ declare_keys! {
     odo_path: Option<String> = None => "odopath", "files.odo", "path";
     /// Reference .nav (IMU centre) for accuracy figures (empty = none).
     truth_path: Option<String> = None => "truthpath", "files.truth", "path";
+    /// Bad input records: `strict` stops with the file, line, column and
+    /// what was expected; `lenient` skips them, counted by reason.
+    bad_input: BadInput = Some(BadInput::Strict) => "badinput", "files.bad_input", "";
     /// Columns of the IMU file (an integer in 7..=32; the first 7 are used).
     imu_columns: f64 = None => "imudatalen", "imu.columns", "columns";
     /// IMU data rate.
@@ -127,9 +130,6 @@ declare_keys! {
     /// Longest IMU hole that is not an outage (an integer >= 0); a longer
     /// one is reported as an outage and its unknown motion adds process noise.
     imu_max_gap: f64 = Some(DEFAULT_MAX_GAP as f64) => "maxgap", "imu.max_gap", "samples";
-    /// Bad input records: `strict` stops with the file, line, column and
-    /// what was expected; `lenient` skips them, counted by reason.
-    bad_input: BadInput = Some(BadInput::Strict) => "badinput", "files.bad_input", "";
     /// Start of processing.
     start_time_s: f64 = None => "starttime", "time.start_s", "s of week";
     /// End of processing (-1 = to the end of the IMU file).
