@@ -180,6 +180,9 @@ fn the_demo_feeds_the_odometer_and_equals_railnav_process_on_the_sample() {
     let text = demo
         .replace("name = \"demo\"", &format!("name = \"{}\"", unique("demo-eq")))
         .replace("../data/sample/", &format!("{r}/data/sample/"))
+        // `railnav process` works in seconds of week, as the files are: so
+        // does this copy (the shipped demo stamps continuous GPS seconds)
+        .replace("gps_week = 2345  #", "gps_week = 0  #")
         + "\n[stages.writer]\nkind = \"kfgins_writer\"\n\
            inputs = { nav = \"nav.filter\", epoch = \"filter.epoch\", smoothed = \"nav.smoothed\" }\n\
            gps_week = 2345\n";
