@@ -86,6 +86,15 @@ const SETTINGS: &[Setting] = &[
         "records",
         "IMU records per tick (at least 1)",
     ),
+    INPUT_POLICY_SETTINGS[0],
+    INPUT_POLICY_SETTINGS[1],
+    INPUT_POLICY_SETTINGS[2],
+    INPUT_POLICY_SETTINGS[3],
+];
+
+/// The input-policy settings both KF-GINS file sources declare (read by
+/// [`input_policy`]).
+pub(crate) const INPUT_POLICY_SETTINGS: [Setting; 4] = [
     Setting::new(
         "imu_rate_hz",
         Ty::Number,

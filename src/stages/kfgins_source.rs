@@ -20,7 +20,7 @@ use crate::msg::*;
 use crate::stages::api::{
     DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
-use crate::stages::kfgins_files::input_policy;
+use crate::stages::kfgins_files::{input_policy, INPUT_POLICY_SETTINGS};
 
 pub const OUT_IMU: usize = 0;
 pub const OUT_GNSS: usize = 1;
@@ -89,34 +89,10 @@ const SETTINGS: &[Setting] = &[
         "",
         "pace to the file's time (always on in a live pipeline)",
     ),
-    Setting::new(
-        "imu_rate_hz",
-        Ty::Number,
-        DefaultIs::Unset("holes in the IMU time stamps are not detected"),
-        "Hz",
-        "nominal IMU rate: holes in the IMU time stamps are detected against it",
-    ),
-    Setting::new(
-        "imugapkind",
-        Ty::Str,
-        DefaultIs::Str("lost"),
-        "",
-        "`lost` (a hole is lost motion: bridged up to `maxgap`) or `spanning` (the next record covers the hole)",
-    ),
-    Setting::new(
-        "maxgap",
-        Ty::Count,
-        DefaultIs::Count(5),
-        "samples",
-        "longest hole bridged from the neighbouring rates; longer: a reported outage",
-    ),
-    Setting::new(
-        "badinput",
-        Ty::Str,
-        DefaultIs::Str("strict"),
-        "",
-        "`strict` (stop at the first bad record) or `lenient` (skip it, count it by reason)",
-    ),
+    INPUT_POLICY_SETTINGS[0],
+    INPUT_POLICY_SETTINGS[1],
+    INPUT_POLICY_SETTINGS[2],
+    INPUT_POLICY_SETTINGS[3],
 ];
 
 const WEEK_S: f64 = 604_800.0;
