@@ -260,7 +260,7 @@ typedef struct railnav_irregularity_event {
     uint8_t _pad[6];
 } railnav_irregularity_event_t;
 
-/* Stage health / heartbeat. 368 bytes. */
+/* Stage health / heartbeat. 560 bytes. */
 typedef struct railnav_health {
     railnav_header_t header;
     uint8_t stage[32];  /* stage name, NUL-padded UTF-8 */
@@ -279,6 +279,19 @@ typedef struct railnav_health {
     uint64_t refused;   /* input messages refused by the channel checks, total */
     uint64_t throttled; /* output messages dropped by the rate throttle, total */
     double t_data_s;    /* data time reached: latest t_s applied or published, s */
+    /* timesync's clock model per clock stream (0 imu, 1 gnss, 2 odo); zero
+       for a stream without one and in every other stage's health */
+    double clock_offset_s[3];      /* fitted offset gnss - local at the newest mark, s */
+    double clock_drift_s_per_s[3]; /* fitted rate error, s/s (50 ppm = 50e-6) */
+    double clock_residual_s[3];    /* newest mark's residual against the model before it, s */
+    double clock_last_jump_s[3];   /* newest clock jump's size, s */
+    uint64_t clock_marks[3];       /* marks fitted since the start */
+    uint64_t clock_unmarked[3];    /* samples mapped before their marks arrived */
+    uint32_t clock_jumps[3];       /* clock jumps detected */
+    uint32_t clock_refused[3];     /* marks refused (local time not advancing) */
+    uint32_t clock_window_marks[3]; /* marks in the current fit window */
+    uint32_t clock_streams;        /* bit i: stream i has a clock model */
+    uint64_t clock_marks_unused;   /* marks for a clock no stream is declared on */
 } railnav_health_t;
 
 /* One event on a sensor clock (header.t_s) and in GNSS time. 48 bytes. */
@@ -302,7 +315,7 @@ _Static_assert(sizeof(railnav_correction_t) == 216, "railnav_correction_t size")
 _Static_assert(sizeof(railnav_smoothed_state_t) == 328, "railnav_smoothed_state_t size");
 _Static_assert(sizeof(railnav_accuracy_report_t) == 376, "railnav_accuracy_report_t size");
 _Static_assert(sizeof(railnav_irregularity_event_t) == 88, "railnav_irregularity_event_t size");
-_Static_assert(sizeof(railnav_health_t) == 368, "railnav_health_t size");
+_Static_assert(sizeof(railnav_health_t) == 560, "railnav_health_t size");
 _Static_assert(sizeof(railnav_time_mark_t) == 48, "railnav_time_mark_t size");
 #endif
 

@@ -57,11 +57,11 @@ fn decode_chunks(f: Format, bytes: &[u8], cuts: &[usize]) -> (Vec<Record>, Count
     let mut at = 0;
     for &c in cuts {
         let c = c.min(bytes.len()).max(at);
-        d.push(&bytes[at..c], &mut |r| out.push(*r));
+        d.push(&bytes[at..c], &mut |r, _| out.push(*r));
         at = c;
     }
-    d.push(&bytes[at..], &mut |r| out.push(*r));
-    d.finish(&mut |r| out.push(*r));
+    d.push(&bytes[at..], &mut |r, _| out.push(*r));
+    d.finish(&mut |r, _| out.push(*r));
     (out, *d.counts())
 }
 
@@ -489,8 +489,8 @@ fn parse_with(parser: &str, path: &Path) -> String {
             let bytes = std::fs::read(path).unwrap();
             let mut d: Box<dyn Decoder> = f.decoder();
             let mut n = 0;
-            d.push(&bytes, &mut |_| n += 1);
-            d.finish(&mut |_| n += 1);
+            d.push(&bytes, &mut |_, _| n += 1);
+            d.finish(&mut |_, _| n += 1);
             format!("records={n} {}", receiver::json::counts(d.counts()))
         }
     }

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use crate::io::receiver::{self, json, novatel, ubx, Format};
+use crate::io::receiver::{self, json, DecoderOptions, Format};
 
 /// Exit status of a decode whose stream lost data.
 pub const EXIT_LOST_DATA: i32 = 3;
@@ -30,50 +30,15 @@ pub struct DecodeArgs {
     /// (a code such as 58, or a name such as HG4930_AN01).
     #[arg(long)]
     pub imu_type: Option<String>,
-    /// UBX: seconds per tick of ESF sensor time tags.
-    #[arg(long, default_value_t = 1e-3)]
-    pub esf_tick_s: f64,
+    /// UBX: seconds per tick of ESF sensor time tags (default 0.001).
+    #[arg(long)]
+    pub esf_tick_s: Option<f64>,
 }
 
-fn decoder(a: &DecodeArgs) -> anyhow::Result<Box<dyn receiver::Decoder>> {
-    Ok(match a.format {
-        Format::Ubx => {
-            anyhow::ensure!(
-                a.esf_tick_s.is_finite() && a.esf_tick_s > 0.0,
-                "--esf-tick-s {}: expected a positive number of seconds",
-                a.esf_tick_s
-            );
-            Box::new(ubx::UbxDecoder::new(ubx::UbxOptions {
-                esf_tick_s: a.esf_tick_s,
-            }))
-        }
-        Format::Nmea => Box::new(receiver::nmea::NmeaDecoder::new()),
-        Format::Novatel => {
-            let imu_type = match &a.imu_type {
-                None => None,
-                Some(s) => Some(
-                    match s.parse::<u8>() {
-                        Ok(c) => novatel::logs::imu_scale(c).map(|s| s.code),
-                        Err(_) => novatel::logs::imu_scale_by_name(s).map(|s| s.code),
-                    }
-                    .with_context(|| {
-                        let names: Vec<_> = novatel::logs::IMU_SCALES
-                            .iter()
-                            .map(|s| format!("{} ({})", s.name, s.code))
-                            .collect();
-                        format!(
-                            "--imu-type {}: expected one of {}",
-                            crate::io::kfgins::echo(s),
-                            names.join(", ")
-                        )
-                    })?,
-                ),
-            };
-            Box::new(novatel::NovatelDecoder::new(novatel::NovatelOptions {
-                imu_type,
-            }))
-        }
-    })
+fn decoder(a: &DecodeArgs) -> anyhow::Result<Box<dyn receiver::Decoder + Send>> {
+    let options = DecoderOptions::parse(a.format, a.imu_type.as_deref(), a.esf_tick_s)
+        .map_err(|e| anyhow::anyhow!("--{}: {e}", e.key.replace('_', "-")))?;
+    Ok(a.format.decoder_with(&options))
 }
 
 /// Writes records as JSON lines, keeping the first write error.
@@ -117,12 +82,12 @@ pub fn run(a: &DecodeArgs) -> anyhow::Result<i32> {
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
             Err(e) => return Err(e).with_context(|| format!("{}: read failed", a.input.display())),
         };
-        d.push(&buf[..n], &mut |r| js.write(r));
+        d.push(&buf[..n], &mut |r, _| js.write(r));
         if js.err.is_some() {
             break;
         }
     }
-    d.finish(&mut |r| js.write(r));
+    d.finish(&mut |r, _| js.write(r));
     if let Some(e) = js.err {
         return Err(e.into());
     }

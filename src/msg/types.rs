@@ -506,6 +506,32 @@ pub struct Health {
     /// Data time the stage reached: the latest `t_s` it applied or
     /// published, s (NaN before the first message).
     pub t_data_s: f64,
+    /// The time-sync stage's clock model, per clock stream (index 0 imu,
+    /// 1 gnss, 2 odo; zero for a stream without a clock model and in every
+    /// other stage's health). The fitted offset gnss − local at the newest
+    /// mark, s.
+    pub clock_offset_s: [f64; 3],
+    /// The fitted rate error of the clock, s per s (50 ppm = 50e-6).
+    pub clock_drift_s_per_s: [f64; 3],
+    /// The newest mark's residual against the model before it, s.
+    pub clock_residual_s: [f64; 3],
+    /// The newest clock jump's size (observed minus predicted offset), s.
+    pub clock_last_jump_s: [f64; 3],
+    /// Marks fitted since the start.
+    pub clock_marks: [u64; 3],
+    /// Samples mapped before the marks they waited for arrived (the time
+    /// stream stalled or ended).
+    pub clock_unmarked: [u64; 3],
+    /// Clock jumps detected.
+    pub clock_jumps: [u32; 3],
+    /// Marks refused (local time not after the previous mark's).
+    pub clock_refused: [u32; 3],
+    /// Marks in the current fit window.
+    pub clock_window_marks: [u32; 3],
+    /// Bit i set: stream i has a clock model.
+    pub clock_streams: u32,
+    /// Marks for a clock no stream is declared on, total.
+    pub clock_marks_unused: u64,
 }
 
 msg_fields!(Health {
@@ -525,5 +551,16 @@ msg_fields!(Health {
     _pad2,
     refused,
     throttled,
-    t_data_s
+    t_data_s,
+    clock_offset_s,
+    clock_drift_s_per_s,
+    clock_residual_s,
+    clock_last_jump_s,
+    clock_marks,
+    clock_unmarked,
+    clock_jumps,
+    clock_refused,
+    clock_window_marks,
+    clock_streams,
+    clock_marks_unused
 });

@@ -14,7 +14,7 @@
 //! - sequence gaps, undelivered sends and heartbeats are counted and reported
 //!   by the runtime in `Health` messages.
 
-use crate::msg::{MsgKind, MsgRef};
+use crate::msg::{Health, MsgKind, MsgRef};
 
 pub mod settings;
 pub use settings::{
@@ -320,6 +320,10 @@ pub trait Stage: Send {
     fn rejected(&self) -> u64 {
         0
     }
+
+    /// The stage's own state in its health message (the time-sync stage's
+    /// clock model); called each time one is built. Default: nothing.
+    fn fill_health(&self, _h: &mut Health) {}
 
     /// One-line human summary, logged when the stage finishes.
     fn summary(&self) -> String {

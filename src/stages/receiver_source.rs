@@ -35,7 +35,9 @@
 
 use crate::io::kfgins::{BadInput, GapBridge, GapPolicy, GapStats, ImuRecord, GAP_FACTOR};
 use crate::io::link::{Endpoint, LinkReader};
-use crate::io::receiver::{Decoder, FixQuality, Format, ImuData, Record, TimeEventKind};
+use crate::io::receiver::{
+    Decoder, DecoderOptions, FixQuality, Format, ImuData, Record, TimeEventKind,
+};
 use crate::msg::*;
 use crate::stages::api::{
     DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageError,
@@ -81,6 +83,20 @@ const SETTINGS: &[Setting] = &[
         DefaultIs::Derived("the connected outputs"),
         "",
         "what the stream carries and is published: array of \"imu\", \"gnss\", \"time\" (each needs its output)",
+    ),
+    Setting::new(
+        "imu_type",
+        Ty::Str,
+        DefaultIs::Unset("the type the log carries (RAWIMUSX)"),
+        "",
+        "novatel: IMU type of RAWIMU/RAWIMUS logs, which do not carry it: a code (58) or name (HG4930_AN01)",
+    ),
+    Setting::new(
+        "esf_tick_s",
+        Ty::Number,
+        DefaultIs::Unset("0.001 (ms)"),
+        "s",
+        "ubx: seconds per tick of ESF-RAW/ESF-MEAS time tags",
     ),
     Setting::new(
         "end_on_disconnect",
@@ -139,7 +155,7 @@ struct Handler {
     pulse_gnss_t: Option<f64>,
     fix: Option<GnssFix>,
     last_fix_t: f64,
-    /// Stream bytes decoded so far (the position of what is decoded now).
+    /// Stream byte offset of the frame of the record being handled.
     pos: u64,
     tally: Tally,
     error: Option<String>,
@@ -157,6 +173,25 @@ fn quality(q: FixQuality) -> u8 {
 }
 
 impl Handler {
+    fn new(publish: [bool; 3], policy: BadInput, gaps: Option<GapPolicy>, name: &str) -> Self {
+        Handler {
+            publish,
+            policy,
+            nominal_dt_s: gaps.map(|g| g.nominal_dt_s),
+            bridge: GapBridge::new(gaps),
+            wraps: 0,
+            last_ticks: None,
+            last_imu_t: None,
+            pulse_gnss_t: None,
+            fix: None,
+            last_fix_t: f64::NEG_INFINITY,
+            pos: 0,
+            tally: Tally::default(),
+            error: None,
+            name: name.to_string(),
+        }
+    }
+
     /// A record that cannot be used: an error (strict) or a skip.
     fn bad(&mut self, what: &str) {
         if self.policy == BadInput::Strict && self.error.is_none() {
@@ -167,10 +202,12 @@ impl Handler {
         }
     }
 
-    fn on_record(&mut self, r: &Record, out: &mut dyn Output) {
+    /// A decoded record from the frame at stream byte `at`.
+    fn on_record(&mut self, r: &Record, at: u64, out: &mut dyn Output) {
         if self.error.is_some() {
             return;
         }
+        self.pos = at;
         match r {
             Record::Imu(i) if self.publish[OUT_IMU] => {
                 self.flush_fix(out);
@@ -335,6 +372,8 @@ impl ReceiverSource {
                 .map_err(|e: crate::io::receiver::UnknownFormat| {
                     SettingError::new("format", e.to_string())
                 })?;
+        let options = DecoderOptions::parse(format, st.str("imu_type")?, st.opt_f64("esf_tick_s")?)
+            .map_err(|e| SettingError::new(e.key, e.message))?;
         let connected = |p: usize| ctx.outputs_connected.get(p).copied().unwrap_or(false);
         let names = ["imu", "gnss", "time"];
         let publish = match st.value("sensors") {
@@ -388,24 +427,9 @@ impl ReceiverSource {
             end_on_disconnect: st.bool("end_on_disconnect")?,
             idle_end_s,
             link: None,
-            decoder: format.decoder(),
+            decoder: format.decoder_with(&options),
             buf: Box::new([0u8; BUF_BYTES]),
-            h: Handler {
-                publish,
-                policy,
-                nominal_dt_s: gaps.map(|g| g.nominal_dt_s),
-                bridge: GapBridge::new(gaps),
-                wraps: 0,
-                last_ticks: None,
-                last_imu_t: None,
-                pulse_gnss_t: None,
-                fix: None,
-                last_fix_t: f64::NEG_INFINITY,
-                pos: 0,
-                tally: Tally::default(),
-                error: None,
-                name: ctx.name.clone(),
-            },
+            h: Handler::new(publish, policy, gaps, &ctx.name),
             endpoint_file: ctx.out_dir.join(format!("{}.endpoint", ctx.name)),
             last_data_s: None,
             done: false,
@@ -433,7 +457,7 @@ impl ReceiverSource {
 
     fn finish(&mut self, out: &mut dyn Output) {
         let Self { decoder, h, .. } = self;
-        decoder.finish(&mut |r: &Record| h.on_record(r, out));
+        decoder.finish(&mut |r: &Record, at| h.on_record(r, at, out));
         h.flush_fix(out);
         self.done = true;
     }
@@ -464,8 +488,7 @@ impl Stage for ReceiverSource {
                 break;
             }
             total += n;
-            h.pos += n as u64;
-            decoder.push(&buf[..n], &mut |r: &Record| h.on_record(r, out));
+            decoder.push(&buf[..n], &mut |r: &Record, at| h.on_record(r, at, out));
             if let Some(e) = h.error.take() {
                 return Err(StageError::deterministic(e));
             }
@@ -538,5 +561,104 @@ impl Stage for ReceiverSource {
             t.backwards,
             self.h.bridge.gaps(),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::kfgins::ImuGapKind;
+    use crate::io::receiver::{ImuRecord as RxImu, SensorTime};
+
+    #[derive(Default)]
+    struct Count(usize);
+    impl Output for Count {
+        fn publish(&mut self, _port: usize, _msg: MsgRef<'_>) {
+            self.0 += 1;
+        }
+    }
+
+    fn sample(ticks: u32) -> Record {
+        Record::Imu(RxImu {
+            sensor_time: Some(SensorTime {
+                ticks,
+                tick_s: 1e-3,
+            }),
+            gps_time: None,
+            data: ImuData::Rates {
+                gyro_rad_s: [0.01, -0.02, 0.03],
+                accel_m_s2: [0.1, -0.2, -9.8],
+            },
+            imu_type: 0,
+            status: 0,
+        })
+    }
+
+    /// UBX ESF-RAW frames of samples at these ticks, and each frame's
+    /// stream offset, after `lead` bytes of garbage.
+    fn stream(ticks: &[u32], lead: usize) -> (Vec<u8>, Vec<u64>) {
+        let mut enc = Format::Ubx.encoder();
+        let mut bytes = vec![0x55u8; lead];
+        let mut at = Vec::new();
+        for &t in ticks {
+            at.push(bytes.len() as u64);
+            enc.encode(&sample(t), &mut bytes).unwrap();
+        }
+        (bytes, at)
+    }
+
+    fn handler(policy: BadInput) -> Handler {
+        let gaps = GapPolicy::new(200.0, ImuGapKind::Lost, 3);
+        Handler::new([true, false, false], policy, Some(gaps), "rx")
+    }
+
+    /// The whole stream in one push, as one read of a 64 KiB chunk gives it.
+    fn decode(h: &mut Handler, bytes: &[u8]) {
+        let mut d = Format::Ubx.decoder();
+        let mut out = Count::default();
+        d.push(bytes, &mut |r: &Record, at| h.on_record(r, at, &mut out));
+        d.finish(&mut |r: &Record, at| h.on_record(r, at, &mut out));
+    }
+
+    #[test]
+    fn a_gap_is_placed_at_the_exact_stream_byte_of_the_frame_after_it() {
+        // 200 Hz (5 ticks of 1 ms), samples 100..=109 missing (a 55 ms hole).
+        let ticks: Vec<u32> = (0..400)
+            .filter(|k| !(100..110).contains(k))
+            .map(|k| 5 * k)
+            .collect();
+        let (bytes, at) = stream(&ticks, 37);
+        assert!(bytes.len() > 10_000, "the hole is deep inside one chunk");
+        let mut h = handler(BadInput::Strict);
+        decode(&mut h, &bytes);
+        assert!(h.error.is_none(), "{:?}", h.error);
+        let g = h.bridge.gaps();
+        assert_eq!((g.gaps, g.outages), (1, 1));
+        assert_eq!(
+            g.first[0].line, at[100],
+            "the frame of the sample after the hole"
+        );
+        assert_eq!(g.first[0].missing, 10);
+    }
+
+    #[test]
+    fn a_strict_error_names_the_exact_stream_byte_of_the_bad_frame() {
+        // sample 250 goes back in time
+        let mut ticks: Vec<u32> = (0..400).map(|k| 5 * k).collect();
+        ticks[250] = ticks[249] - 1;
+        let (bytes, at) = stream(&ticks, 11);
+        let mut h = handler(BadInput::Strict);
+        decode(&mut h, &bytes);
+        let e = h.error.clone().expect("strict stops");
+        let want = format!("rx: stream byte {}: IMU time not after", at[250]);
+        assert!(e.starts_with(&want), "{e} (want {want})");
+        // lenient: skipped, counted, and the stream goes on
+        let mut h = handler(BadInput::Lenient);
+        decode(&mut h, &bytes);
+        assert!(h.error.is_none());
+        // the hole the skipped sample leaves is bridged, placed at the next
+        assert_eq!(h.tally.backwards, 1);
+        assert_eq!(h.bridge.gaps().first[0].line, at[251]);
+        assert_eq!(h.tally.imu, 400);
     }
 }

@@ -104,9 +104,9 @@ fn main() {
             let mut n = 0u64;
             let t0 = Instant::now();
             for chunk in bytes.chunks(64 * 1024) {
-                d.push(chunk, &mut |_| n += 1);
+                d.push(chunk, &mut |_, _| n += 1);
             }
-            d.finish(&mut |_| n += 1);
+            d.finish(&mut |_, _| n += 1);
             let dt = t0.elapsed().as_secs_f64();
             assert!(d.counts().clean(), "{name}: {:?}", d.counts());
             recs = n;

@@ -8,9 +8,9 @@ pub fn check(format: Format, data: &[u8]) {
     let run = |cut: usize| {
         let mut d = format.decoder();
         let mut out = Vec::new();
-        d.push(&data[..cut], &mut |r| out.push(*r));
-        d.push(&data[cut..], &mut |r| out.push(*r));
-        d.finish(&mut |r| out.push(*r));
+        d.push(&data[..cut], &mut |r, _| out.push(*r));
+        d.push(&data[cut..], &mut |r, _| out.push(*r));
+        d.finish(&mut |r, _| out.push(*r));
         (out, *d.counts())
     };
     let (whole, c) = run(data.len());

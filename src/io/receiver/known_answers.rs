@@ -14,8 +14,8 @@ fn hex(s: &str) -> Vec<u8> {
 pub(super) fn decode(f: Format, bytes: &[u8]) -> (Vec<Record>, Counts) {
     let mut d = f.decoder();
     let mut out = Vec::new();
-    d.push(bytes, &mut |r| out.push(*r));
-    d.finish(&mut |r| out.push(*r));
+    d.push(bytes, &mut |r, _| out.push(*r));
+    d.finish(&mut |r, _| out.push(*r));
     (out, *d.counts())
 }
 
@@ -156,9 +156,9 @@ fn ubx_resyncs_after_garbage_and_counts_bad_checksums_and_unknown_types() {
     let mut d = Format::Ubx.decoder();
     let mut n = 0;
     for b in &bytes {
-        d.push(std::slice::from_ref(b), &mut |_| n += 1);
+        d.push(std::slice::from_ref(b), &mut |_, _| n += 1);
     }
-    d.finish(&mut |_| n += 1);
+    d.finish(&mut |_, _| n += 1);
     assert_eq!((n, *d.counts()), (2, c));
 }
 

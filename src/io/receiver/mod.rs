@@ -4,7 +4,9 @@
 //! # The API
 //! - [`Format`] names a protocol; it parses from its TOML/CLI name (`ubx`,
 //!   `nmea`, `novatel`) and [`Format::decoder`] / [`Format::encoder`] give the
-//!   codec.
+//!   codec; [`Format::decoder_with`] takes [`DecoderOptions`] (NovAtel
+//!   `imu_type`, UBX `esf_tick_s`), read from the user's text in one place
+//!   ([`DecoderOptions::parse`]) for `railnav decode` and `receiver_source`.
 //! - A [`Decoder`] takes a byte stream in pieces of any size
 //!   ([`Decoder::push`]) and hands every decoded [`Record`] to a sink closure.
 //!   Frames split across pushes are reassembled. After garbage, a bad checksum
@@ -53,12 +55,14 @@ pub mod json;
 mod known_answers;
 pub mod nmea;
 pub mod novatel;
+pub mod options;
 #[cfg(test)]
 mod round_trip;
 pub mod time;
 pub mod ubx;
 
 pub use counts::{Counts, MsgKey, TypeCounts};
+pub use options::{DecoderOptions, OptionError};
 pub use time::GpsTime;
 
 use std::fmt;
@@ -88,15 +92,10 @@ impl Format {
         }
     }
 
-    /// A decoder for this format with its default options.
+    /// A decoder for this format with its default options
+    /// ([`Format::decoder_with`] takes others).
     pub fn decoder(self) -> Box<dyn Decoder + Send> {
-        match self {
-            Format::Ubx => Box::new(ubx::UbxDecoder::new(ubx::UbxOptions::default())),
-            Format::Nmea => Box::new(nmea::NmeaDecoder::new()),
-            Format::Novatel => Box::new(novatel::NovatelDecoder::new(
-                novatel::NovatelOptions::default(),
-            )),
-        }
+        self.decoder_with(&DecoderOptions::default())
     }
 
     /// An encoder for this format with its default options.
@@ -434,8 +433,11 @@ pub fn plausible(r: &Record) -> bool {
     }
 }
 
-/// Where decoded records go: called once per record, in stream order.
-pub type Sink<'a> = dyn FnMut(&Record) + 'a;
+/// Where decoded records go: called once per record, in stream order, with
+/// the stream byte offset of the first byte of the frame the record came
+/// from (counted from the first byte pushed; for a record gathered from
+/// several frames, the first of them).
+pub type Sink<'a> = dyn FnMut(&Record, u64) + 'a;
 
 /// A byte-stream decoder of one format.
 pub trait Decoder {

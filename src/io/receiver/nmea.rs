@@ -44,12 +44,15 @@ pub struct NmeaDecoder {
     in_garbage: bool,
     /// Current UTC date (days since 1970-01-01) and the last time of day.
     date: Option<(i64, f64)>,
-    /// A GGA waiting for its GST.
-    pending: Option<(f64, FixRecord)>,
+    /// A GGA waiting for its GST: its time of day, the fix, its stream
+    /// offset.
+    pending: Option<(f64, FixRecord, u64)>,
     /// The last GST: (time of day, σ north, east, up).
     gst: Option<(f64, [f64; 3])>,
     /// Time of the last dated sentence (for VTG, which has none).
     last_time: Option<GpsTime>,
+    /// Stream offset of the sentence being decoded.
+    frame_at: u64,
 }
 
 impl Default for NmeaDecoder {
@@ -68,6 +71,7 @@ impl NmeaDecoder {
             pending: None,
             gst: None,
             last_time: None,
+            frame_at: 0,
         }
     }
 
@@ -80,22 +84,28 @@ impl NmeaDecoder {
     }
 
     fn emit(&mut self, r: Record, sink: &mut Sink<'_>) {
+        self.emit_at(r, self.frame_at, sink);
+    }
+
+    fn emit_at(&mut self, r: Record, at: u64, sink: &mut Sink<'_>) {
         if super::plausible(&r) {
             self.counts.records += 1;
-            sink(&r);
+            sink(&r, at);
         } else {
             self.counts.malformed += 1;
         }
     }
 
     fn flush_pending(&mut self, sink: &mut Sink<'_>) {
-        if let Some((_, f)) = self.pending.take() {
-            self.emit(Record::Fix(f), sink);
+        if let Some((_, f, at)) = self.pending.take() {
+            self.emit_at(Record::Fix(f), at, sink);
         }
     }
 
     fn run(&mut self, sink: &mut Sink<'_>) -> usize {
         let buf = std::mem::take(&mut self.buf);
+        // Every byte pushed is counted, and the buffer holds the last ones.
+        let base = self.counts.bytes - buf.len() as u64;
         let mut pos = 0;
         while pos < buf.len() {
             let rest = &buf[pos..];
@@ -134,6 +144,7 @@ impl NmeaDecoder {
             if line.last() == Some(&b'\r') {
                 line = &line[..line.len() - 1];
             }
+            self.frame_at = base + pos as u64;
             self.sentence(line, end + 1, sink);
             pos += end + 1;
         }
@@ -274,7 +285,7 @@ impl NmeaDecoder {
                 if sigma.is_some() {
                     self.emit(Record::Fix(fix), sink);
                 } else {
-                    self.pending = Some((sod, fix));
+                    self.pending = Some((sod, fix, self.frame_at));
                 }
                 true
             }
@@ -289,9 +300,9 @@ impl NmeaDecoder {
                 let sod = seconds_of_day(&t);
                 let sig = [la as f64, lo as f64, al as f64];
                 match self.pending.take() {
-                    Some((ps, mut f)) if ps == sod => {
+                    Some((ps, mut f, at)) if ps == sod => {
                         f.sigma_neu_m = Some(sig);
-                        self.emit(Record::Fix(f), sink);
+                        self.emit_at(Record::Fix(f), at, sink);
                     }
                     other => {
                         self.pending = other;
@@ -326,7 +337,7 @@ impl NmeaDecoder {
                 true
             }
             ParseResult::VTG(v) => {
-                let pending_time = self.pending.as_ref().map(|(_, f)| f.time);
+                let pending_time = self.pending.as_ref().map(|(_, f, _)| f.time);
                 self.flush_pending(sink);
                 let (Some(sog), Some(cog), Some(time)) = (
                     v.speed_over_ground,
@@ -389,6 +400,7 @@ impl Decoder for NmeaDecoder {
         // A last sentence without its line end is still a sentence if its
         // checksum holds; otherwise it is truncated.
         if !self.buf.is_empty() {
+            self.frame_at = self.counts.bytes - self.buf.len() as u64;
             let line = std::mem::take(&mut self.buf);
             let trimmed: &[u8] = if line.last() == Some(&b'\r') {
                 &line[..line.len() - 1]

@@ -92,6 +92,8 @@ impl Default for UbxOptions {
 #[derive(Clone, Copy, Default)]
 struct ImuGather {
     tag: u32,
+    /// Stream offset of the frame of the first axis.
+    at: u64,
     mask: u8,
     gyro_deg_s: [f64; 3],
     accel_m_s2: [f64; 3],
@@ -107,6 +109,8 @@ pub struct UbxDecoder {
     /// Week of the last NAV-PVT or TIM-TP, for messages with a time of week
     /// only (NAV-COV).
     week: Option<u16>,
+    /// Stream offset of the frame being decoded.
+    frame_at: u64,
 }
 
 impl UbxDecoder {
@@ -118,6 +122,7 @@ impl UbxDecoder {
             in_garbage: false,
             gather: None,
             week: None,
+            frame_at: 0,
         }
     }
 
@@ -133,6 +138,8 @@ impl UbxDecoder {
     fn run(&mut self, sink: &mut Sink<'_>) -> usize {
         let mut pos = 0;
         let buf = std::mem::take(&mut self.buf);
+        // Every byte pushed is counted, and the buffer holds the last ones.
+        let base = self.counts.bytes - buf.len() as u64;
         loop {
             let rest = &buf[pos..];
             if rest.is_empty() {
@@ -175,6 +182,7 @@ impl UbxDecoder {
             self.in_garbage = false;
             self.counts.frames += 1;
             self.counts.frame_bytes += total as u64;
+            self.frame_at = base + pos as u64;
             self.frame(rest[2], rest[3], &rest[6..6 + len], sink);
             pos += total;
         }
@@ -183,9 +191,13 @@ impl UbxDecoder {
     }
 
     fn emit(&mut self, r: Record, sink: &mut Sink<'_>) {
+        self.emit_at(r, self.frame_at, sink);
+    }
+
+    fn emit_at(&mut self, r: Record, at: u64, sink: &mut Sink<'_>) {
         if super::plausible(&r) {
             self.counts.records += 1;
-            sink(&r);
+            sink(&r, at);
         } else {
             self.counts.malformed += 1;
         }
@@ -380,6 +392,7 @@ impl UbxDecoder {
                 }
                 *other = Some(ImuGather {
                     tag,
+                    at: self.frame_at,
                     ..ImuGather::default()
                 });
                 other.as_mut().expect("just set")
@@ -407,7 +420,7 @@ impl UbxDecoder {
                 imu_type: 0,
                 status: 0,
             };
-            self.emit(Record::Imu(r), sink);
+            self.emit_at(Record::Imu(r), g.at, sink);
         }
     }
 

@@ -104,6 +104,16 @@ impl ClockFit {
         }
     }
 
+    /// Local time of the newest fitted mark, s (−∞ before the first).
+    pub fn last_local_s(&self) -> f64 {
+        self.last_local
+    }
+
+    /// Marks in the current fit window.
+    pub fn window_marks(&self) -> usize {
+        self.len
+    }
+
     /// The current model (none before the first mark).
     pub fn model(&self) -> Option<ClockModel> {
         self.model

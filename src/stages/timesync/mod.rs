@@ -315,7 +315,7 @@ pub struct TimeSync {
     time_ended: bool,
     time_stalled: bool,
     /// Marks for a clock no stream is declared on.
-    pub marks_unused: u64,
+    marks_unused: u64,
     gnss_latency_s: Option<f64>,
     window_s: f64,
     max_lead_s: f64,
@@ -743,6 +743,26 @@ impl Stage for TimeSync {
         self.stats.iter().map(|s| s.late + s.duplicate).sum::<u64>() + self.forced
     }
 
+    fn fill_health(&self, h: &mut Health) {
+        for (i, c) in self.clocks.iter().enumerate() {
+            let Some(c) = c else { continue };
+            let f = &c.fit;
+            h.clock_streams |= 1 << i;
+            if let Some(m) = f.model() {
+                h.clock_offset_s[i] = m.offset_at(f.last_local_s());
+                h.clock_drift_s_per_s[i] = m.drift;
+            }
+            h.clock_residual_s[i] = f.last_residual_s;
+            h.clock_last_jump_s[i] = f.last_jump_s;
+            h.clock_marks[i] = f.marks;
+            h.clock_unmarked[i] = c.unmarked;
+            h.clock_jumps[i] = f.jumps.min(u32::MAX as u64) as u32;
+            h.clock_refused[i] = f.refused.min(u32::MAX as u64) as u32;
+            h.clock_window_marks[i] = f.window_marks() as u32;
+        }
+        h.clock_marks_unused = self.marks_unused;
+    }
+
     fn summary(&self) -> String {
         let n = ["imu", "gnss", "odo"];
         let mut s = format!(
@@ -762,15 +782,19 @@ impl Stage for TimeSync {
                         .model()
                         .map_or((f64::NAN, f64::NAN), |m| (m.offset_at(m.t_ref_s), m.drift));
                     s += &format!(
-                        " | clock: offset {off:.6} s drift {:.3} ppm marks {} jumps {} refused {} unmarked {}",
+                        " | clock: offset {off:.6} s drift {:.3} ppm marks {} jumps {} refused {} unmarked {} last residual {:.3e} s",
                         drift * 1e6,
                         c.fit.marks,
                         c.fit.jumps,
                         c.fit.refused,
-                        c.unmarked
+                        c.unmarked,
+                        c.fit.last_residual_s
                     );
                 }
             }
+        }
+        if self.marks_unused > 0 {
+            s += &format!("; marks for no declared clock {}", self.marks_unused);
         }
         s
     }

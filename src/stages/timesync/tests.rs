@@ -271,6 +271,56 @@ fn the_clock_model_maps_a_0_3_s_offset_and_50_ppm_drift_to_gnss_time_within_0_1_
 }
 
 #[test]
+fn health_carries_the_clock_state_offset_drift_marks_and_residual() {
+    let (_, s) = clock_run(0.0, None);
+    let mut h = Health::default();
+    s.fill_health(&mut h);
+    assert_eq!(h.clock_streams, 1, "only the imu stream has a clock");
+    // gnss = local/(1 + d) + 0.3: at the newest mark (gnss 129) the offset
+    // gnss − local is 129 − local_of(129); the rate error 1/(1 + d) − 1.
+    let want_off = 129.0 - local_of(129.0);
+    assert!((h.clock_offset_s[0] - want_off).abs() < 1e-6, "{h:?}");
+    let want_drift = 1.0 / (1.0 + 50e-6) - 1.0;
+    assert!((h.clock_drift_s_per_s[0] - want_drift).abs() < 1e-9);
+    assert_eq!(
+        (h.clock_marks[0], h.clock_jumps[0], h.clock_refused[0]),
+        (30, 0, 0)
+    );
+    assert_eq!(h.clock_window_marks[0], 30);
+    assert_eq!(h.clock_unmarked[0], 0);
+    // an exact linear clock: the newest residual is rounding only
+    assert!(
+        h.clock_residual_s[0].abs() < 1e-9,
+        "{}",
+        h.clock_residual_s[0]
+    );
+    assert_eq!(h.clock_marks_unused, 0);
+    // no other stream has a model: its entries stay zero
+    assert_eq!((h.clock_offset_s[1], h.clock_marks[2]), (0.0, 0));
+}
+
+#[test]
+fn health_reports_a_clock_jump_and_marks_for_an_undeclared_clock() {
+    let (_, s) = clock_run(0.0, Some(115.0));
+    let mut h = Health::default();
+    s.fill_health(&mut h);
+    assert_eq!(h.clock_jumps[0], 1);
+    assert!((h.clock_last_jump_s[0] + 1.0).abs() < 1e-3, "{h:?}");
+    // the window restarted at the jump's mark (gnss 115): 15 marks since
+    assert_eq!(h.clock_window_marks[0], 15);
+    let mut s = ts_clock();
+    let mut out = Rec::default();
+    let mut m = mark(200.0, 200.0);
+    m.clock = 2; // odo: no clock model declared
+    s.on_message(IN_TIME, MsgRef::TimeMark(&m), &mut out)
+        .unwrap();
+    let mut h = Health::default();
+    s.fill_health(&mut h);
+    assert_eq!(h.clock_marks_unused, 1);
+    assert!(s.summary().contains("marks for no declared clock 1"));
+}
+
+#[test]
 fn the_clock_mapping_does_not_depend_on_how_marks_and_samples_interleave() {
     let (a, _) = clock_run(0.0, None);
     let (b, _) = clock_run(5.0, None);

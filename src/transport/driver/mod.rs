@@ -533,7 +533,8 @@ impl LoopState {
         if now >= self.next_health {
             outs.counters.throttled = outs.throttled.iter().sum();
             self.log_refused(cfg, outs.counters);
-            let h = outs.counters.health(self.pid, stage.rejected(), wall_s());
+            let mut h = outs.counters.health(self.pid, stage.rejected(), wall_s());
+            stage.fill_health(&mut h);
             health.send(&h);
             self.next_health = now + cfg.health_period;
         }
@@ -554,7 +555,8 @@ fn finish(
     outs.send_eos(&cfg.feedback_outputs)?;
     outs.counters.state = stage_state::FINISHED;
     outs.counters.throttled = outs.throttled.iter().sum();
-    let h = outs.counters.health(lp.pid, stage.rejected(), wall_s());
+    let mut h = outs.counters.health(lp.pid, stage.rejected(), wall_s());
+    stage.fill_health(&mut h);
     health.send(&h);
     log_finished(cfg, stage, &outs, &lp, ending);
     outs.notify_all();

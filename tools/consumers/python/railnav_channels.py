@@ -279,6 +279,18 @@ class Health(ctypes.Structure):
         ("refused", c_uint64),  # input messages refused by the channel checks
         ("throttled", c_uint64),  # output messages dropped by the rate throttle
         ("t_data_s", c_double),  # data time reached (latest t_s applied or published)
+        # timesync's clock model per clock stream (0 imu, 1 gnss, 2 odo)
+        ("clock_offset_s", c_double * 3),  # fitted offset gnss - local, s
+        ("clock_drift_s_per_s", c_double * 3),  # fitted rate error, s/s
+        ("clock_residual_s", c_double * 3),  # newest mark's residual, s
+        ("clock_last_jump_s", c_double * 3),  # newest clock jump's size, s
+        ("clock_marks", c_uint64 * 3),  # marks fitted
+        ("clock_unmarked", c_uint64 * 3),  # samples mapped before their marks
+        ("clock_jumps", c_uint32 * 3),  # clock jumps detected
+        ("clock_refused", c_uint32 * 3),  # marks refused
+        ("clock_window_marks", c_uint32 * 3),  # marks in the current fit window
+        ("clock_streams", c_uint32),  # bit i: stream i has a clock model
+        ("clock_marks_unused", c_uint64),  # marks for an undeclared clock
     ]
 
     @staticmethod

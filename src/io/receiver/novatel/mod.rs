@@ -52,6 +52,8 @@ pub struct NovatelDecoder {
     buf: Vec<u8>,
     counts: Counts,
     in_garbage: bool,
+    /// Stream offset of the frame being decoded.
+    frame_at: u64,
 }
 
 /// What the bytes at the start of the buffer are.
@@ -77,6 +79,7 @@ impl NovatelDecoder {
             buf: Vec::with_capacity(2 * (MAX_BODY + LONG_HEADER_LEN + 4)),
             counts: Counts::default(),
             in_garbage: false,
+            frame_at: 0,
         }
     }
 
@@ -137,6 +140,8 @@ impl NovatelDecoder {
 
     fn run(&mut self, sink: &mut Sink<'_>) -> usize {
         let buf = std::mem::take(&mut self.buf);
+        // Every byte pushed is counted, and the buffer holds the last ones.
+        let base = self.counts.bytes - buf.len() as u64;
         let mut pos = 0;
         while pos < buf.len() {
             let rest = &buf[pos..];
@@ -178,6 +183,7 @@ impl NovatelDecoder {
                         continue;
                     }
                     self.good_frame(len);
+                    self.frame_at = base + pos as u64;
                     self.binary(frame, short, sink);
                     pos += len;
                 }
@@ -196,6 +202,7 @@ impl NovatelDecoder {
                         pos += d + 1;
                         continue;
                     }
+                    self.frame_at = base + pos as u64;
                     self.ascii(line, len, sink);
                     pos += len;
                 }
@@ -274,7 +281,7 @@ impl NovatelDecoder {
             Ok(r) if super::plausible(&r) => {
                 self.counts.decoded.add(MsgKey::new(name.as_bytes()));
                 self.counts.records += 1;
-                sink(&r);
+                sink(&r, self.frame_at);
             }
             Ok(_) => self.counts.malformed += 1,
             Err(NoRecord::NoSolution | NoRecord::UnknownImu) => {
@@ -298,6 +305,7 @@ impl Decoder for NovatelDecoder {
             return;
         }
         // An ASCII log without its line end is complete if its CRC holds.
+        self.frame_at = self.counts.bytes - self.buf.len() as u64;
         let line = std::mem::take(&mut self.buf);
         let trimmed: &[u8] = if line.last() == Some(&b'\r') {
             &line[..line.len() - 1]
