@@ -13,7 +13,7 @@
 
 use std::path::Path;
 
-use crate::stages::api::did_you_mean;
+use crate::stages::api::{check_keys, did_you_mean};
 
 /// One `--set stages.<stage>.<key>=<value>`.
 #[derive(Debug, Clone)]
@@ -146,21 +146,13 @@ pub fn apply_sets(path: &Path, text: &str, sets: &[SetArg]) -> Result<String, St
             .and_then(|k| k.as_str())
             .unwrap_or_default()
             .to_string();
-        let spec = crate::stages::spec(&kind)
+        let allowed = crate::stages::allowed_keys(&kind)
             .ok_or_else(|| format!("--set {}: stage `{}` has no known kind", s.text, s.stage))?;
-        let declared = crate::stages::api::names(spec.settings);
-        let nav = matches!(kind.as_str(), "mech" | "filter");
-        if !declared.contains(&s.key.as_str()) && !nav {
-            let hint = did_you_mean(&s.key, declared.iter().copied())
-                .map(|m| format!("; did you mean `{m}`?"))
-                .unwrap_or_default();
-            return Err(format!(
-                "--set {}: `{}` is not a setting of kind `{kind}` (expected one of: {}){hint}",
-                s.text,
-                s.key,
-                declared.join(", ")
-            ));
-        }
+        let allowed: Vec<&str> = allowed.iter().map(String::as_str).collect();
+        let mut one = toml::Table::new();
+        one.insert(s.key.clone(), toml::Value::Boolean(true));
+        check_keys(&one, &allowed)
+            .map_err(|e| format!("--set {}: stage `{}` (kind `{kind}`): {e}", s.text, s.stage))?;
         st.insert(&s.key, toml_edit::Item::Value(s.value.clone()));
     }
     Ok(doc.to_string())
@@ -226,7 +218,42 @@ window_s = 0.3
         )
         .unwrap_err();
         assert!(e.contains("did you mean `window_s`?"), "{e}");
+        assert!(
+            e.contains("setting `windw_s`: unknown key (expected one of:"),
+            "{e}"
+        );
         let e = SetArg::parse("ingest.window_s=1").unwrap_err();
         assert!(e.contains("expected stages.<stage>.<key>=<value>"), "{e}");
+    }
+
+    #[test]
+    fn a_set_on_mech_or_filter_takes_their_navigation_keys_and_refuses_others() {
+        let p = Path::new("x.toml");
+        let file = "[pipeline]\nname = \"p\"\n\n[stages.mech]\nkind = \"mech\"\nconfig = \"c.yaml\"\n\n[stages.filter]\nkind = \"filter\"\nconfig = \"c.yaml\"\n";
+        for ok in [
+            "stages.mech.arw_rad_sqrt_s=[1e-4, 1e-4, 1e-4]",
+            "stages.filter.ignore_sensors=[\"odo\"]",
+            "stages.filter.config=other.yaml",
+        ] {
+            apply_sets(p, file, &[SetArg::parse(ok).unwrap()]).unwrap();
+        }
+        let e = apply_sets(
+            p,
+            file,
+            &[SetArg::parse("stages.mech.arw_rad_sqrt=1").unwrap()],
+        )
+        .unwrap_err();
+        assert!(
+            e.contains("kind `mech`") && e.contains("did you mean `arw_rad_sqrt_s`?"),
+            "{e}"
+        );
+        // ignore_sensors is the filter's, not mech's
+        let e = apply_sets(
+            p,
+            file,
+            &[SetArg::parse("stages.mech.ignore_sensors=[]").unwrap()],
+        )
+        .unwrap_err();
+        assert!(e.contains("setting `ignore_sensors`: unknown key"), "{e}");
     }
 }

@@ -198,6 +198,31 @@ pub fn filter_config_keys() -> Vec<String> {
     }
 }
 
+/// The keys of an inline navigation config table: `config` and the
+/// [`filter_config_keys`].
+fn nav_keys() -> Vec<String> {
+    let mut keys: Vec<String> = NAV_SETTINGS.iter().map(|s| s.name.to_string()).collect();
+    keys.extend(filter_config_keys());
+    keys
+}
+
+/// Every key a stage of `kind` takes (`None` for an unknown kind): its
+/// declared settings, and for `mech` and `filter` the inline navigation
+/// config's keys too. The loader's key checks and `railnav run --set` use
+/// this list with [`api::check_keys`].
+pub fn allowed_keys(kind: &str) -> Option<Vec<String>> {
+    let spec = spec(kind)?;
+    let mut keys: Vec<String> = spec.settings.iter().map(|s| s.name.to_string()).collect();
+    if matches!(kind, "mech" | "filter") {
+        for k in nav_keys() {
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+    }
+    Some(keys)
+}
+
 /// Navigation settings of the `mech` and `filter` stages. Both stages of a
 /// pipeline must see the same settings, so the usual form is
 /// `config = "path/to/config.yaml"`: a KF-GINS YAML (or railnav TOML) config,
@@ -242,9 +267,8 @@ pub fn nav_config_file(
         let cfg = crate::io::config::Config::load(&path)?;
         Ok((cfg.filter, Some(cfg)))
     } else {
-        let known = filter_config_keys();
-        let mut allowed: Vec<&str> = NAV_SETTINGS.iter().map(|s| s.name).collect();
-        allowed.extend(known.iter().map(String::as_str));
+        let known = nav_keys();
+        let allowed: Vec<&str> = known.iter().map(String::as_str).collect();
         api::check_keys(settings, &allowed)?;
         let f = toml::Value::Table(settings.clone())
             .try_into()
