@@ -10,7 +10,10 @@
 //!   receiver in GNSS time. Rates (UBX) become increments over the sample
 //!   interval, the nominal one (`imu_rate_hz`; the stamps are quantized to
 //!   the tag resolution). `dt_s` is the nominal interval too, unless the
-//!   stamps show a hole.
+//!   stamps show a hole. With a nominal rate, the sample times are
+//!   recovered from the quantized tags by a line fit over the last stamps
+//!   ([`TickSmoother`]): the mechanization integrates over the stamped
+//!   interval, which a 1 ms tick makes 4, 5 or 6 ms at 200 Hz.
 //! - **Time marks:** the IMU samples on the receiver's time pulse, so the
 //!   first IMU sample after a time pulse message (UBX TIM-TP: the GNSS time
 //!   of the pulse) is the one taken at the pulse: the pair (its sensor time,
@@ -44,6 +47,7 @@ use crate::stages::api::{
     StageSpec, Ty,
 };
 use crate::stages::kfgins_files::{input_policy, INPUT_POLICY_SETTINGS};
+use crate::stages::timesync::ticks::TickSmoother;
 
 pub const OUT_IMU: usize = 0;
 pub const OUT_GNSS: usize = 1;
@@ -150,6 +154,9 @@ struct Handler {
     bridge: GapBridge,
     /// 32-bit tag wraps seen, and the last tag.
     wraps: u64,
+    /// The sample times recovered from the quantized tags (with a nominal
+    /// rate).
+    ticks: Option<TickSmoother>,
     last_ticks: Option<u32>,
     last_imu_t: Option<f64>,
     pulse_gnss_t: Option<f64>,
@@ -180,6 +187,7 @@ impl Handler {
             nominal_dt_s: gaps.map(|g| g.nominal_dt_s),
             bridge: GapBridge::new(gaps),
             wraps: 0,
+            ticks: None,
             last_ticks: None,
             last_imu_t: None,
             pulse_gnss_t: None,
@@ -279,7 +287,15 @@ impl Handler {
                 self.wraps += 1;
             }
             self.last_ticks = Some(st.ticks);
-            (self.wraps as f64 * 4_294_967_296.0 + st.ticks as f64) * st.tick_s
+            let stamp = (self.wraps as f64 * 4_294_967_296.0 + st.ticks as f64) * st.tick_s;
+            match (self.nominal_dt_s, self.last_imu_t) {
+                (Some(_), Some(prev)) if stamp <= prev => stamp,
+                (Some(n), _) => self
+                    .ticks
+                    .get_or_insert_with(|| TickSmoother::new(n, st.tick_s))
+                    .time(stamp),
+                (None, _) => stamp,
+            }
         } else if let Some(g) = i.gps_time {
             g.continuous_s()
         } else {
@@ -539,7 +555,7 @@ impl Stage for ReceiverSource {
             .as_ref()
             .map_or("not open".to_string(), |l| l.counts().to_string());
         format!(
-            "{} {} | link: {link} | decoder: frames {} records {} bad checksum {} resyncs {} skipped bytes {} malformed {} truncated {} no record {} unknown types {} | published imu {} gnss {} marks {} (velocities {}) | ignored {} unmatched {} untimed {} backwards {} | imu {}",
+            "{} {} | link: {link} | decoder: frames {} records {} bad checksum {} resyncs {} skipped bytes {} malformed {} truncated {} no record {} unknown types {} | published imu {} gnss {} marks {} (velocities {}) | ignored {} unmatched {} untimed {} backwards {} time-tag fit restarts {} | imu {}",
             self.decoder.format(),
             self.endpoint.text(),
             c.frames,
@@ -559,6 +575,7 @@ impl Stage for ReceiverSource {
             t.unmatched,
             t.untimed,
             t.backwards,
+            self.h.ticks.as_ref().map_or(0, |k| k.restarts()),
             self.h.bridge.gaps(),
         )
     }

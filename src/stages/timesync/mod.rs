@@ -69,6 +69,7 @@ pub const IN_ODO: usize = 2;
 pub const IN_TIME: usize = 3;
 
 pub mod clock;
+pub mod ticks;
 use clock::{ClockFit, ClockModel, MarkOutcome};
 
 /// Samples of one stream waiting for their clock's marks, at most.
