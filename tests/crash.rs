@@ -1,8 +1,10 @@
 //! Promises: `kill -9` of a middle stage during a live
 //! run -> the supervisor cleans up its dead iceoryx2 node and restarts it,
-//! output resumes to the end of the stream, and the lost messages are
-//! reported (sequence gaps / undelivered sends), not hidden. And: a stage
-//! that cannot be kept alive makes `railnav run` exit non-zero with the reason.
+//! output resumes to the end of the stream, and nothing is lost (the
+//! channel's history holds what was published while the stage was dead);
+//! without that history the lost messages are reported (sequence gaps), not
+//! hidden, and the run ends `finished_with_gaps`. And: a stage that cannot
+//! be kept alive makes `railnav run` exit non-zero with the reason.
 
 mod common;
 use common::*;
@@ -10,7 +12,8 @@ use std::time::{Duration, Instant};
 
 const COUNT: u64 = 6000;
 
-fn chain(name: &str) -> String {
+/// src → a → b → c → sink; `history` is that of channel `a` (b's input).
+fn chain(name: &str, history: usize) -> String {
     format!(
         r#"[pipeline]
 name = "{name}"
@@ -21,6 +24,7 @@ restart_backoff_ms = 100
 [channels.a]
 type = "imu"
 block_timeout_ms = 300
+history = {history}
 [channels.b]
 type = "imu"
 block_timeout_ms = 300
@@ -58,11 +62,12 @@ inputs = {{ c = "c" }}
     )
 }
 
-#[test]
-fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
+/// Kill -9 stage `b` of the chain 2.5 s into the run; the run's exit
+/// status, summary, the sink's count and last time.
+fn kill_b(history: usize) -> (std::process::ExitStatus, serde_json::Value, u64, u32) {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("crash.toml");
-    std::fs::write(&file, chain(&unique("crash"))).unwrap();
+    std::fs::write(&file, chain(&unique(&format!("crash{history}")), history)).unwrap();
     let out = dir.path().join("out");
     let mut run = spawn(&file, &out);
 
@@ -90,8 +95,6 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
         "pipeline did not finish after the crash",
     );
     let stderr = std::fs::read_to_string(out.join("run.stderr")).unwrap();
-    let stdout = std::fs::read_to_string(out.join("run.stdout")).unwrap();
-    assert!(status.success(), "{status:?}\n{stdout}\n{stderr}");
     assert!(
         stderr.contains("stage crashed; restart scheduled"),
         "{stderr}"
@@ -102,6 +105,7 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
     let b = stage(&s, "b");
     assert_eq!(u(b, "restarts"), 1, "{s}");
     assert_ne!(u(b, "pid"), victim as u64, "a new process");
+    assert_eq!(u(b, "resumed"), 1, "b rebuilt its state: {s}");
 
     // output resumed: the sink saw the stream up to its very last sample
     let st = sink_stats(&out);
@@ -112,31 +116,7 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
         (last_t - (COUNT - 1) as f64 * 0.005).abs() < 1e-9,
         "last sample reached the sink: {st}"
     );
-    let received = c["count"].as_u64().unwrap();
-
-    // nothing hidden: what the sink misses is reported as gaps or undelivered
-    let lost = COUNT - received;
-    let gaps: u64 = ["b", "c", "sink"]
-        .iter()
-        .map(|n| u(stage(&s, n), "gaps"))
-        .sum();
-    let undelivered: u64 = ["a", "b"]
-        .iter()
-        .map(|n| u(stage(&s, n), "undelivered"))
-        .sum();
-    eprintln!("lost {lost}, gaps {gaps}, undelivered {undelivered}\n{s}");
-    assert!(lost > 0, "a kill -9 loses the samples in flight: {s}");
-    // every lost message shows up exactly once as a sequence gap downstream
-    // of where it was lost (the restarted stage continues its counters and
-    // its output sequence numbers from its state file)
-    assert_eq!(
-        gaps, lost,
-        "loss must be reported exactly: gaps {gaps} undelivered {undelivered}\n{s}"
-    );
-    assert!(
-        u(stage(&s, "b"), "gaps") > 0,
-        "the restarted stage reports the gap on its input: {s}"
-    );
+    assert_eq!(c["non_increasing_t"], 0, "no sample twice: {st}");
     for n in ["a", "b", "c", "sink"] {
         assert_eq!(
             u(stage(&s, n), "missed"),
@@ -148,6 +128,49 @@ fn killed_middle_stage_is_restarted_output_resumes_and_the_gap_is_reported() {
     for n in ["src", "a", "c", "sink"] {
         assert_eq!(u(stage(&s, n), "restarts"), 0, "{n}");
     }
+    (status, s, c["count"].as_u64().unwrap(), victim)
+}
+
+#[test]
+fn killed_middle_stage_is_restarted_and_loses_nothing() {
+    let (status, s, received, _) = kill_b(1024);
+    assert!(status.success(), "{status:?}\n{s}");
+    assert_eq!(s["ending"], "finished", "{s}");
+    assert_eq!(received, COUNT, "every sample reached the sink once: {s}");
+    for st in s["stages"].as_array().unwrap() {
+        assert_eq!(u(st, "gaps"), 0, "{st}");
+    }
+}
+
+#[test]
+fn without_history_the_loss_of_a_killed_stage_is_counted_and_the_run_ends_with_gaps() {
+    let (status, s, received, _) = kill_b(0);
+    let lost = COUNT - received;
+    let gaps: u64 = ["b", "c", "sink"]
+        .iter()
+        .map(|n| u(stage(&s, n), "gaps"))
+        .sum();
+    eprintln!("lost {lost}, gaps {gaps}\n{s}");
+    assert!(
+        lost > 0,
+        "a kill -9 loses what was published meanwhile: {s}"
+    );
+    // every lost message shows up exactly once as a sequence gap downstream
+    // of where it was lost (the restarted stage continues its counters and
+    // its output sequence numbers from its state file)
+    assert_eq!(gaps, lost, "loss must be reported exactly: {s}");
+    assert!(
+        u(stage(&s, "b"), "gaps") > 0,
+        "the restarted stage reports the gap on its input: {s}"
+    );
+    // and the run does not claim plain success
+    assert_eq!(status.code(), Some(3), "{status:?}\n{s}");
+    assert_eq!(s["ending"], "finished_with_gaps", "{s}");
+    assert_eq!(s["ok"], false, "{s}");
+    assert!(
+        s["reason"].as_str().unwrap().contains("`b`: gaps"),
+        "the reason names the stage: {s}"
+    );
 }
 
 /// A transient failure (a crash) is retried with back-off; a stage killed
@@ -158,7 +181,7 @@ fn a_stage_that_keeps_crashing_makes_run_exit_non_zero_with_the_reason() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("fail.toml");
     // 60 s of data: only the restart budget ends it
-    let text = chain(&unique("fail")).replace(&format!("count = {COUNT}"), "count = 60000");
+    let text = chain(&unique("fail"), 1024).replace(&format!("count = {COUNT}"), "count = 60000");
     std::fs::write(&file, text).unwrap();
     let out = dir.path().join("out");
     let mut run = spawn(&file, &out);
@@ -307,12 +330,17 @@ inputs = {{ b = "b" }}
     )
     .unwrap();
     let out = dir.path().join("out");
-    let stderr = run_kill_expect_success(&file, &out, "b", 1500);
+    let mut run = spawn(&file, &out);
+    let status = kill_then_wait(&mut run, &file, "b", 1500);
+    let stderr = plain(&std::fs::read_to_string(out.join("run.stderr")).unwrap());
     assert!(
         stderr.contains("all its upstream stages finished; stopping it"),
         "{stderr}"
     );
     let s = summary(&out);
+    // the loss is not plain success
+    assert_eq!(status.code(), Some(3), "{status:?}\n{s}\n{stderr}");
+    assert_eq!(s["ending"], "finished_with_gaps", "{s}");
     let b = stage(&s, "b");
     assert_eq!(u(b, "restarts"), 1);
     let received = u(b, "msgs_in");
@@ -330,7 +358,7 @@ inputs = {{ b = "b" }}
 /// A restarted SOURCE resumes where its previous instance stopped: the
 /// messages it already published (its output sequence numbers, persisted in
 /// its state file) are regenerated and dropped, not sent again. The sink sees
-/// every sample at most once, in order; what died in flight is a counted gap.
+/// every sample exactly once, in order.
 #[test]
 fn killed_source_is_restarted_and_resumes_without_duplicates() {
     let dir = tempfile::tempdir().unwrap();
@@ -369,17 +397,13 @@ inputs = {{ x = "src" }}
     assert_eq!(x["ended"], true, "{st}");
     assert_eq!(x["non_increasing_t"], 0, "no sample twice: {st}");
     let received = x["count"].as_u64().unwrap();
-    let gaps = u(stage(&s, "sink"), "gaps");
-    // the source published each sample once over both lives (one less if
-    // the kill fell between stamping a sample and counting it)
-    let published = u(stage(&s, "src"), "msgs_out");
-    assert!(published == 4000 || published == 3999, "{s}");
-    assert_eq!(
-        received + gaps,
-        4000,
-        "every sample once, or a counted gap: {s}"
-    );
-    assert!(gaps <= 1, "at most the sample in flight at the kill: {s}");
+    // the source published each sample once over both lives (a sample it
+    // was killed in the middle of sending goes again under its number)
+    assert_eq!(u(stage(&s, "src"), "msgs_out"), 4000, "{s}");
+    assert_eq!(received, 4000, "every sample once: {s}");
+    assert_eq!(u(stage(&s, "sink"), "gaps"), 0, "{s}");
+    assert_eq!(s["ending"], "finished", "{s}");
+    assert_eq!(u(stage(&s, "src"), "resumed"), 1, "{s}");
     assert!(
         (x["last_t_s"].as_f64().unwrap() - 3999.0 * 0.005).abs() < 1e-9,
         "{st}"

@@ -20,7 +20,7 @@
 //! [channels.imu]           # optional: per-channel settings (defaults below)
 //! type = "imu"             # optional; required only when no fixed-kind port implies it
 //! buffer = 1024            # subscriber buffer, messages
-//! history = 0              # samples a late subscriber gets
+//! history = 1024           # messages kept for a (re)connecting subscriber (at most `buffer`)
 //! overflow = "block"       # "block" | "drop_oldest" | "drop_newest"
 //! record = false           # a recorder stage records it
 //! tap = true               # publish a copy on railnav/<name>/<channel>/tap for consumers

@@ -9,7 +9,7 @@
 
 use crate::msg::{flags, stage_state, Header, Health, MsgKind, LAYOUT_VERSION, MAX_PORTS};
 
-const MAGIC: u64 = 0x7261_696c_6e61_7602; // "railnav\x02"
+const MAGIC: u64 = 0x7261_696c_6e61_7603; // "railnav\x03"
 /// "No message seen yet" in [`Persisted::in_expected`].
 pub const NONE: u64 = u64::MAX;
 
@@ -32,6 +32,12 @@ pub struct Persisted {
     pub in_rejected: [u64; MAX_PORTS],
     /// Data time of the last message applied per input (NaN before the first).
     pub in_last_t: [f64; MAX_PORTS],
+    /// Restarts after which the stage rebuilt its state exactly from its
+    /// input journal ([`crate::transport::journal`]).
+    pub restarts_resumed: u64,
+    /// Restarts after which it could not (journal full or unreadable): its
+    /// outputs after that restart are not those of an unfaulted run.
+    pub restarts_state_lost: u64,
 }
 
 impl Persisted {
@@ -48,7 +54,23 @@ impl Persisted {
             health_seq: 0,
             in_rejected: [0; MAX_PORTS],
             in_last_t: [f64::NAN; MAX_PORTS],
+            restarts_resumed: 0,
+            restarts_state_lost: 0,
         }
+    }
+
+    /// The counters in the state file at `path`, as the stage left them
+    /// (the supervisor's view of a stage's resumes); None if there is no
+    /// valid one.
+    pub fn read(path: &std::path::Path) -> Option<Self> {
+        let b = std::fs::read(path).ok()?;
+        if b.len() != core::mem::size_of::<Self>() {
+            return None;
+        }
+        // SAFETY: Persisted is repr(C) of u64/f64 only (every bit pattern is
+        // valid); the length was checked; read_unaligned needs no alignment.
+        let p = unsafe { core::ptr::read_unaligned(b.as_ptr().cast::<Self>()) };
+        (p.magic == MAGIC).then_some(p)
     }
 }
 
@@ -87,6 +109,9 @@ pub struct Counters {
     pub eos_seen: [bool; MAX_PORTS],
     /// Output messages the rate throttle dropped (set by the stage loop).
     pub throttled: u64,
+    /// Every message applied, for an exact restart (transforms and sinks
+    /// under `shm`; None: not journaled).
+    pub journal: Option<super::journal::Journal>,
 }
 
 impl Counters {
@@ -106,6 +131,7 @@ impl Counters {
             last_t_out: [0.0; MAX_PORTS],
             eos_seen: [false; MAX_PORTS],
             throttled: 0,
+            journal: None,
         }
     }
 
@@ -179,11 +205,19 @@ impl Counters {
         }
     }
     #[inline]
-    fn pm(&mut self) -> &mut Persisted {
+    pub(crate) fn pm(&mut self) -> &mut Persisted {
         match &mut self.store {
             Store::Heap(b) => b,
             // SAFETY: as above; only this thread accesses it.
             Store::Mapped(p) => unsafe { &mut **p },
+        }
+    }
+
+    /// Journal `m`, received on input `i` and about to be applied.
+    #[inline]
+    pub fn journal(&mut self, i: usize, m: crate::msg::MsgRef<'_>) {
+        if let Some(j) = self.journal.as_mut() {
+            j.append(i, m);
         }
     }
 
@@ -226,12 +260,15 @@ impl Counters {
     }
 
     /// Stamp the runtime-owned header fields of a message about to be sent
-    /// on output `o`.
+    /// on output `o`. The sequence number is taken, not used up: only
+    /// [`Counters::on_sent`] (after the send) advances it, so a stage killed
+    /// between the two sends that number again when it restarts, and a
+    /// consumer that got it already drops the second as a duplicate; none
+    /// is lost.
     #[inline]
     pub fn stamp(&mut self, o: usize, kind: MsgKind, h: &mut Header) {
         let p = self.pm();
         h.seq = p.out_next_seq[o];
-        p.out_next_seq[o] += 1;
         h.layout = LAYOUT_VERSION;
         h.kind = kind as u16;
         h.flags &= !flags::END_OF_STREAM;
@@ -256,6 +293,7 @@ impl Counters {
     #[inline]
     pub fn on_sent(&mut self, o: usize, recipients: usize, expected: usize, eos: bool) -> bool {
         let p = self.pm();
+        p.out_next_seq[o] += 1;
         if !eos {
             p.out_published[o] += 1;
         }
@@ -443,5 +481,30 @@ mod tests {
         // a fresh run (restarts = 0) starts from zero
         let c = Counters::mapped(&path, "s", 1, 1, 0).unwrap();
         assert_eq!(c.p().in_received[0], 0);
+    }
+
+    #[test]
+    fn a_stage_killed_between_stamp_and_send_sends_that_number_again() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("s.state");
+        {
+            let mut c = Counters::mapped(&path, "s", 0, 1, 0).unwrap();
+            let mut h = Header::default();
+            c.stamp(0, MsgKind::Imu, &mut h);
+            c.on_sent(0, 1, 1, false);
+            c.stamp(0, MsgKind::Imu, &mut h);
+            assert_eq!(h.seq, 1);
+            // killed here: stamped, never sent
+        }
+        let mut c = Counters::mapped(&path, "s", 0, 1, 1).unwrap();
+        let mut h = Header::default();
+        c.stamp(0, MsgKind::Imu, &mut h);
+        assert_eq!(h.seq, 1, "the unsent number is used again, not skipped");
+        // and a consumer that did get it drops the repeat as a duplicate
+        let mut r = Counters::in_memory("r", 1, 0);
+        assert_eq!(r.on_receive(0, &hdr(0, 0)), Received::Data);
+        assert_eq!(r.on_receive(0, &hdr(1, 0)), Received::Data);
+        assert_eq!(r.on_receive(0, &hdr(1, 0)), Received::Duplicate);
+        assert_eq!(r.p().in_gap[0], 0);
     }
 }

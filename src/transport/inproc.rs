@@ -387,6 +387,8 @@ fn stage_report(
         throttled: 0,
         t_data_s: f64::NAN,
         restarts: 0,
+        resumed: 0,
+        state_lost: 0,
         wall_s: t0.elapsed().as_secs_f64(),
         ending: match ending {
             Ending::Finished => "finished".into(),

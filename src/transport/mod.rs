@@ -5,6 +5,7 @@
 pub mod counters;
 pub mod driver;
 pub mod inproc;
+pub mod journal;
 pub mod shm;
 pub mod spin;
 

@@ -19,6 +19,12 @@ use super::validation::{self, Resolution};
 use super::{Overflow, Pipeline, PipelineError, Problem, RunSettings, TransportKind};
 use crate::msg::MsgKind;
 
+/// Messages a channel's publisher keeps for a subscriber that (re)connects:
+/// a consumer restarted after a crash gets what was published while it was
+/// dead, up to this many (and at most its `buffer`); older ones are a
+/// counted gap. 1024 is 5 s of a 200 Hz IMU.
+pub const DEFAULT_HISTORY: usize = 1024;
+
 /// `[channels.NAME]`: the optional per-channel settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ChannelDecl {
@@ -44,7 +50,7 @@ impl ChannelDecl {
             name: name.into(),
             kind: None,
             buffer: 1024,
-            history: 0,
+            history: DEFAULT_HISTORY,
             overflow: Overflow::Block,
             record: false,
             tap: None,
@@ -59,6 +65,11 @@ impl ChannelDecl {
     }
     pub fn buffer(mut self, messages: usize) -> Self {
         self.buffer = messages;
+        self
+    }
+    /// Messages kept for a (re)connecting subscriber ([`DEFAULT_HISTORY`]).
+    pub fn history(mut self, messages: usize) -> Self {
+        self.history = messages;
         self
     }
     pub fn overflow(mut self, overflow: Overflow) -> Self {

@@ -27,6 +27,12 @@ pub struct StageReport {
     /// published), s; null before its first message.
     pub t_data_s: f64,
     pub restarts: u32,
+    /// Restarts after which the stage rebuilt its state exactly (its input
+    /// journal, or a source's position): its outputs equal an unfaulted run's.
+    pub resumed: u64,
+    /// Restarts after which it could not: its outputs after that restart
+    /// are not an unfaulted run's (the run ends `finished_with_gaps`).
+    pub state_lost: u64,
     pub wall_s: f64,
     /// "finished", "stopped", "failed: ..."
     pub ending: String,

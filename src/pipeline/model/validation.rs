@@ -406,7 +406,8 @@ pub fn channels(
             name: ch.clone(),
             kind,
             buffer: d.buffer,
-            history: d.history,
+            // (a subscriber never gets more history than its buffer holds)
+            history: d.history.min(d.buffer),
             overflow: d.overflow,
             record: d.record,
             tap: d.tap.unwrap_or(d.overflow != Overflow::DropOldest),

@@ -42,7 +42,7 @@ impl Supervisor<'_> {
                     RunEnding::Stopped,
                     Some(format!("stage `{s}` was stopped by a signal")),
                 ),
-                None => (RunEnding::Finished, None),
+                None => super::finished(&reports),
             },
         };
         Ok(RunOutcome::new(ending, reason, reports))

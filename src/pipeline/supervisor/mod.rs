@@ -46,12 +46,21 @@ pub const STAGE_EXIT_DETERMINISTIC: i32 = 4;
 /// `railnav run` exit code of a failed run. A finished run exits 0, a run
 /// stopped by a signal 128 + the signal (130 SIGINT, 143 SIGTERM).
 pub const EXIT_FAILED: i32 = 1;
+/// `railnav run` exit code of a run that finished, but whose outputs lack
+/// data or differ from an unfaulted run's after a restart (as `railnav
+/// decode` exits 3 when the stream lost data).
+pub const EXIT_FINISHED_WITH_GAPS: i32 = 3;
 
 /// How a run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RunEnding {
-    /// Every stage finished: the sources ran out and every stream ended.
+    /// Every stage finished: the sources ran out and every stream ended,
+    /// and nothing was lost (restarted stages resumed exactly).
     Finished,
+    /// Every stage finished, but messages were lost (sequence gaps, missed,
+    /// throttled) or a restarted stage could not rebuild its state: the
+    /// outputs carry a gap, counted per stage in the summary.
+    FinishedWithGaps,
     /// Stopped by a signal (to the supervisor, or to a stage): the outputs
     /// are complete up to where the sources stopped.
     Stopped,
@@ -63,9 +72,32 @@ impl RunEnding {
     pub fn name(self) -> &'static str {
         match self {
             RunEnding::Finished => "finished",
+            RunEnding::FinishedWithGaps => "finished_with_gaps",
             RunEnding::Stopped => "stopped",
             RunEnding::Failed => "failed",
         }
+    }
+}
+
+/// The ending of a run whose stages all finished: [`RunEnding::Finished`]
+/// only when no stage lost a message (gaps, missed, throttled) and every
+/// restart resumed exactly; else [`RunEnding::FinishedWithGaps`] with the
+/// stages that say why.
+pub fn finished(reports: &[crate::pipeline::model::StageReport]) -> (RunEnding, Option<String>) {
+    let why: Vec<String> = reports
+        .iter()
+        .filter(|r| r.gaps + r.missed + r.throttled + r.state_lost > 0)
+        .map(|r| {
+            format!(
+                "`{}`: gaps {}, missed {}, throttled {}, restarts without its state {}",
+                r.name, r.gaps, r.missed, r.throttled, r.state_lost
+            )
+        })
+        .collect();
+    if why.is_empty() {
+        (RunEnding::Finished, None)
+    } else {
+        (RunEnding::FinishedWithGaps, Some(why.join("; ")))
     }
 }
 
@@ -132,6 +164,7 @@ fn stop_flag() -> anyhow::Result<(Arc<AtomicBool>, Arc<AtomicUsize>)> {
 pub fn exit_code(ending: RunEnding, signal: usize) -> i32 {
     match ending {
         RunEnding::Finished => 0,
+        RunEnding::FinishedWithGaps => EXIT_FINISHED_WITH_GAPS,
         RunEnding::Failed => EXIT_FAILED,
         RunEnding::Stopped if signal > 0 => 128 + signal as i32,
         RunEnding::Stopped => 128 + libc::SIGTERM,
@@ -168,6 +201,7 @@ pub fn run_cli(path: &Path, out: Option<PathBuf>, sets: &[String]) -> anyhow::Re
         p.name,
         match outcome.ending {
             RunEnding::Finished => "finished".to_string(),
+            RunEnding::FinishedWithGaps => "FINISHED WITH GAPS".to_string(),
             RunEnding::Stopped => format!("STOPPED ({})", ending.signal.unwrap_or("a stage")),
             RunEnding::Failed => "FAILED".to_string(),
         },
@@ -196,12 +230,12 @@ pub fn run(p: &Pipeline, opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result
         TransportKind::Inproc => {
             let reports =
                 crate::transport::inproc::run_pipeline(p, &opts.out_dir, stop, opts.drain_timeout)?;
-            let ending = if stop.load(Ordering::Relaxed) {
-                RunEnding::Stopped
+            let (ending, reason) = if stop.load(Ordering::Relaxed) {
+                (RunEnding::Stopped, None)
             } else {
-                RunEnding::Finished
+                finished(&reports)
             };
-            Ok(RunOutcome::new(ending, None, reports))
+            Ok(RunOutcome::new(ending, reason, reports))
         }
         TransportKind::Shm => slots::Supervisor::new(p, opts)?.run(stop),
     }

@@ -4,6 +4,7 @@ use std::collections::HashMap;
 
 use super::slots::{State, Supervisor};
 use crate::pipeline::model::StageReport;
+use crate::transport::counters::Persisted;
 
 impl Supervisor<'_> {
     /// Whether stage `i` has a forward input on a `drop_newest` channel.
@@ -40,9 +41,18 @@ impl Supervisor<'_> {
 
     pub(super) fn reports(&self) -> Vec<StageReport> {
         let mut by_order: HashMap<usize, StageReport> = HashMap::new();
+        let run_dir = crate::transport::shm::private_run_dir(&self.p.name).ok();
         for (i, s) in self.slots.iter().enumerate() {
             let st = &self.p.stages[i];
             let h = s.last_health.unwrap_or_default();
+            // what the stage's restarts rebuilt, from its state file
+            let state = run_dir
+                .as_ref()
+                .filter(|_| s.restarts > 0)
+                .and_then(|d| Persisted::read(&d.join(format!("{}.state", st.name))));
+            let (resumed, state_lost) = state
+                .map(|p| (p.restarts_resumed, p.restarts_state_lost))
+                .unwrap_or((0, 0));
             let wall = match (s.first_start, s.ended) {
                 (Some(a), Some(b)) => b.duration_since(a).as_secs_f64(),
                 (Some(a), None) => a.elapsed().as_secs_f64(),
@@ -68,6 +78,8 @@ impl Supervisor<'_> {
                         f64::NAN
                     },
                     restarts: s.restarts,
+                    resumed,
+                    state_lost,
                     wall_s: wall,
                     ending: if s.exit.is_empty() {
                         state_name(s.state).to_string()

@@ -25,6 +25,7 @@ use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
 use crate::stages::api::{Role, Stage};
 
 mod outputs;
+mod replay;
 mod spin_wait;
 #[cfg(test)]
 mod tests;
@@ -169,6 +170,7 @@ pub fn run_loop<'p>(
     outs.throttle = cfg.role != Role::Source;
     resume_after_restart(cfg, stage, &mut outs)?;
     let mut lp = LoopState::new(cfg, inputs, t0);
+    replay::rebuild_after_restart(cfg, stage, &mut outs, &mut lp, health)?;
     outs.counters.state = stage_state::RUNNING;
     let ending = loop {
         if lp.stop_now(cfg) {
@@ -203,9 +205,15 @@ fn resume_after_restart(
     stage: &mut dyn Stage,
     outs: &mut Outputs<'_, '_>,
 ) -> anyhow::Result<()> {
-    if !(cfg.role == Role::Source && outs.counters.restarts > 0 && stage.resumable()) {
+    if !(cfg.role == Role::Source && outs.counters.restarts > 0) {
         return Ok(());
     }
+    if !stage.resumable() {
+        // a live sensor: what it sent while dead is gone
+        outs.counters.pm().restarts_state_lost += 1;
+        return Ok(());
+    }
+    outs.counters.pm().restarts_resumed += 1;
     let next = outs.counters.p().out_next_seq;
     let n = outs.ports.len().min(crate::msg::MAX_PORTS);
     let mut left = next;
@@ -427,8 +435,12 @@ impl LoopState {
             let mut res: anyhow::Result<()> = Ok(());
             let ended = &mut self.ended[i];
             let got = port.recv_one(&mut |m| match outs.counters.on_receive(i, m.header()) {
-                Received::Data => res = stage.on_message(i, m, &mut *outs),
+                Received::Data => {
+                    outs.counters.journal(i, m);
+                    res = stage.on_message(i, m, &mut *outs);
+                }
                 Received::EndOfStream => {
+                    outs.counters.journal(i, m);
                     *ended = true;
                     res = stage.on_end_of_stream(i, &mut *outs);
                 }

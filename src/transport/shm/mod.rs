@@ -8,7 +8,7 @@
 //!
 //! | service | pattern | payload | settings |
 //! |---|---|---|---|
-//! | `railnav/P/<channel>` | publish-subscribe | the channel's struct (`type_name` e.g. `railnav.ImuSample.v1`) | from `[channels.<channel>]`: `subscriber_max_buffer_size = buffer` (default 1024), `history_size = history` (default 0), `enable_safe_overflow = (overflow == "drop_oldest")`, `max_publishers = 2`, `max_subscribers = consumers + 1` (block / drop_newest) or `consumers + 8` (drop_oldest), `max_nodes = 64` |
+//! | `railnav/P/<channel>` | publish-subscribe | the channel's struct (`type_name` e.g. `railnav.ImuSample.v1`) | from `[channels.<channel>]`: `subscriber_max_buffer_size = buffer` (default 1024), `history_size = history` (default 1024, at most `buffer`), `enable_safe_overflow = (overflow == "drop_oldest")`, `max_publishers = 2`, `max_subscribers = consumers + 1` (block / drop_newest) or `consumers + 8` (drop_oldest), `max_nodes = 64` |
 //! | `railnav/P/<channel>` | event | – | `max_notifiers = 4`, `max_listeners = 16`, `max_nodes = 64`, `event_id_max_value = 7`, `notifier_created_event = 1`, `notifier_dropped_event = 2`, `notifier_dead_event = 3`, no deadline. Data events use id 0. |
 //! | `railnav/P/<channel>/tap` | publish-subscribe | same struct | `subscriber_max_buffer_size = buffer`, `history_size = 0`, `enable_safe_overflow = true`, `max_publishers = 2`, `max_subscribers = 8`, `max_nodes = 64` |
 //! | `railnav/P/<channel>/ready` | event | – | `max_notifiers = 32`, `max_listeners = 4`, `max_nodes = 64`, `event_id_max_value = 63`, no deadline. Pipeline consumers notify their consumer index (the ready handshake, below). |

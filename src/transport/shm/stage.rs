@@ -18,8 +18,10 @@ use super::ready::{consume_events, ready_handshake, HandshakeRules, ReadyAck, Re
 use super::*;
 use crate::msg::{stage_state, Health};
 use crate::pipeline::model::Pipeline;
+use crate::stages::api::Role;
 use crate::transport::counters::Counters;
 use crate::transport::driver::{self, Ending, HealthPort, InPort, LoopConfig, OutPort};
+use crate::transport::journal::Journal;
 
 /// Run stage `name` of `p` in this process until it finishes or is stopped.
 pub fn run_stage(
@@ -120,6 +122,10 @@ pub fn run_stage_with(
         &mut health,
     )?;
     drop(guards);
+    // the stage ended: no restart will need its journal
+    if let Some(j) = counters.journal.take() {
+        j.remove();
+    }
     Ok(ending)
 }
 
@@ -127,13 +133,23 @@ pub fn run_stage_with(
 /// directory (the supervisor reads them; a restart resumes from them).
 fn state_counters(p: &Pipeline, si: usize, restarts: u32) -> anyhow::Result<Counters> {
     let st = &p.stages[si];
-    Counters::mapped(
-        &private_run_dir(&p.name)?.join(format!("{}.state", st.name)),
+    let dir = private_run_dir(&p.name)?;
+    let mut c = Counters::mapped(
+        &dir.join(format!("{}.state", st.name)),
         &st.name,
         st.inputs.len(),
         st.outputs.len(),
         restarts,
-    )
+    )?;
+    // a transform or sink journals what it applies, to resume exactly
+    if st.role != Role::Source {
+        c.journal = Some(Journal::open(
+            &dir.join(format!("{}.journal", st.name)),
+            restarts,
+            crate::transport::journal::DEFAULT_CAPACITY,
+        )?);
+    }
+    Ok(c)
 }
 
 /// The stage loop's settings for stage `si`.
