@@ -213,6 +213,13 @@ impl Counters {
         }
     }
 
+    /// The restarted stage resumed exactly: its outputs continue the killed
+    /// instance's stream, so they do not carry `flags::RESTARTED`.
+    pub fn resumed_exactly(&mut self) {
+        self.pm().restarts_resumed += 1;
+        self.restarted_pending = [false; MAX_PORTS];
+    }
+
     /// Journal `m`, received on input `i` and about to be applied.
     #[inline]
     pub fn journal(&mut self, i: usize, m: crate::msg::MsgRef<'_>) {

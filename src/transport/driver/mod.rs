@@ -67,6 +67,12 @@ pub trait OutPort {
     fn expected(&self) -> usize;
     /// Wake the consumers (after a batch of sends).
     fn notify(&mut self) {}
+    /// Connect a subscriber that appeared since the last send (a restarted
+    /// consumer) and hand it the channel's history now, not at the next
+    /// send: a publisher that waits on that very consumer (mech waiting for
+    /// the restarted filter's correction) would never send again. Called
+    /// on every wake; cheap when nothing changed.
+    fn connect_new_subscribers(&mut self) {}
     /// Ready handshake (shm): connect our side to every consumer and ask them
     /// to confirm that theirs is attached. No-op where connections exist
     /// before the first send (inproc).
@@ -213,7 +219,7 @@ fn resume_after_restart(
         outs.counters.pm().restarts_state_lost += 1;
         return Ok(());
     }
-    outs.counters.pm().restarts_resumed += 1;
+    outs.counters.resumed_exactly();
     let next = outs.counters.p().out_next_seq;
     let n = outs.ports.len().min(crate::msg::MAX_PORTS);
     let mut left = next;
@@ -484,6 +490,7 @@ impl LoopState {
         outs: &mut Outputs<'_, '_>,
     ) -> anyhow::Result<()> {
         let now_s = self.t0.elapsed().as_secs_f64();
+        outs.connect_new_subscribers();
         stage.on_tick(now_s, outs)?;
         if let Some(e) = outs.error.take() {
             return Err(e);

@@ -160,6 +160,12 @@ impl<'c, 'p> Outputs<'c, 'p> {
         }
     }
 
+    pub(super) fn connect_new_subscribers(&mut self) {
+        for p in self.ports.iter_mut().flatten() {
+            p.connect_new_subscribers();
+        }
+    }
+
     pub(super) fn notify_all(&mut self) {
         for p in self.ports.iter_mut().flatten() {
             p.notify();

@@ -109,8 +109,13 @@ pub(super) fn rebuild_after_restart(
         outs.resume_skip = [0; MAX_PORTS];
         p.restarts_state_lost += 1;
         journal.poison();
+        tracing::warn!(
+            stage = cfg.name,
+            missing = left,
+            "restarted stage: the replay made fewer outputs than the killed instance had sent (not deterministic in its inputs): counted as state_lost"
+        );
     } else {
-        p.restarts_resumed += 1;
+        outs.counters.resumed_exactly();
     }
     tracing::warn!(
         stage = cfg.name,

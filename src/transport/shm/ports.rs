@@ -368,6 +368,8 @@ pub(super) struct ShmOut<T: Message> {
     expected: usize,
     dirty: bool,
     last_notify: Instant,
+    /// Subscribers seen at the last [`OutPort::connect_new_subscribers`].
+    last_subscribers: usize,
 }
 
 /// Minimum interval between two notifications of one output during a burst.
@@ -389,6 +391,7 @@ impl<T: Message> ShmOut<T> {
             expected,
             dirty: false,
             last_notify: Instant::now() - NOTIFY_MIN_GAP,
+            last_subscribers: usize::MAX,
         }
     }
 
@@ -430,6 +433,21 @@ impl<T: Message> OutPort for ShmOut<T> {
     }
     fn expected(&self) -> usize {
         self.expected
+    }
+    fn connect_new_subscribers(&mut self) {
+        let Some(r) = self.receivers.as_mut() else {
+            return;
+        };
+        let n = r.channel.pubsub.dynamic_config().number_of_subscribers();
+        if n == self.last_subscribers {
+            return;
+        }
+        self.last_subscribers = n;
+        r.refresh();
+        // a failed connection (a dead subscriber not yet removed) is
+        // retried on the next send, which reports it
+        let _ = self.main.publisher.update_connections();
+        self.notify_now();
     }
     fn probe_ready(&mut self) -> anyhow::Result<()> {
         if let Some(r) = self.receivers.as_mut() {
