@@ -243,7 +243,8 @@ fn sigterm_with_a_lost_end_of_stream_drains_without_the_drain_timeout() {
 
 /// A lossy channel (`overflow = "drop_newest"`, 4 messages) in front of a
 /// slow stage: messages are dropped, and every one is counted, and the stream
-/// still ends by itself on both transports. inproc never drops
+/// still ends by itself on both transports; the run ends
+/// `finished_with_gaps` (exit 3), never plain success. inproc never drops
 /// END_OF_STREAM; over shm iceoryx2 may discard it on the full buffer
 /// (the publisher is not told), and the supervisor then ends the stage.
 #[test]
@@ -288,8 +289,11 @@ inputs = {{ nav = "nav" }}
         .unwrap();
         let out = dir.path().join("out");
         let o = run(&file, &out);
-        assert!(o.status.success(), "{transport}: {}", show(&o));
+        // the stream ended, but with a loss: not plain success
+        assert_eq!(o.status.code(), Some(3), "{transport}: {}", show(&o));
         let s = summary(&out);
+        assert_eq!(s["ending"], "finished_with_gaps", "{transport}: {s}");
+        assert_eq!(s["ok"], false, "{transport}: {s}");
         for st in s["stages"].as_array().unwrap() {
             assert_eq!(st["ending"], "finished", "{transport}: {st}");
         }

@@ -30,6 +30,8 @@ from test_live import BIN  # noqa: E402
 
 COUNT = 4000
 BUFFER = 256
+# the pipeline's channel history: its default (1024), at most the buffer
+HISTORY = min(1024, BUFFER)
 
 
 def pipeline_text(name):
@@ -201,7 +203,7 @@ def test_a_publisher_held_before_the_start_makes_the_run_refuse_to_start(tmp_pat
         node.service_builder(iox2.ServiceName.new(f"railnav/{name}/imu"))
         .publish_subscribe(rc.ImuSample)
         .subscriber_max_buffer_size(BUFFER)
-        .history_size(0)
+        .history_size(HISTORY)
         .enable_safe_overflow(False)
         .max_publishers(1)
         .max_subscribers(1)
