@@ -27,7 +27,7 @@ DIR=$(mktemp -d /tmp/railnav-demosoak.XXXXXX)
 NAME="demosoak$$"
 pipeline() { # NAME RATE
   sed -e "s/name = \"demo\"/name = \"$1\"/" \
-      -e 's/max_restarts = 3/max_restarts = 1000\nrestart_backoff_ms = 100/' \
+      -e 's/max_restarts = 3/max_restarts = 100\nrestart_backoff_ms = 100/' \
       -e "s/gps_week = 2345/gps_week = 2345\nrate = \"$2\"/" \
       -e "s#\.\./data/sample/config.yaml#$SURVEY/config.yaml#" \
       -e "s#\.\./data/sample/#$SURVEY/#" \
