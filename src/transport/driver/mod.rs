@@ -25,6 +25,7 @@ use crate::msg::{stage_state, Header, Health, MsgKind, MsgRef};
 use crate::stages::api::{Role, Stage};
 
 mod outputs;
+mod replay;
 mod spin_wait;
 #[cfg(test)]
 mod tests;
@@ -66,6 +67,12 @@ pub trait OutPort {
     fn expected(&self) -> usize;
     /// Wake the consumers (after a batch of sends).
     fn notify(&mut self) {}
+    /// Connect a subscriber that appeared since the last send (a restarted
+    /// consumer) and hand it the channel's history now, not at the next
+    /// send: a publisher that waits on that very consumer (mech waiting for
+    /// the restarted filter's correction) would never send again. Called
+    /// on every wake; cheap when nothing changed.
+    fn connect_new_subscribers(&mut self) {}
     /// Ready handshake (shm): connect our side to every consumer and ask them
     /// to confirm that theirs is attached. No-op where connections exist
     /// before the first send (inproc).
@@ -169,6 +176,7 @@ pub fn run_loop<'p>(
     outs.throttle = cfg.role != Role::Source;
     resume_after_restart(cfg, stage, &mut outs)?;
     let mut lp = LoopState::new(cfg, inputs, t0);
+    replay::rebuild_after_restart(cfg, stage, inputs, &mut outs, &mut lp, health)?;
     outs.counters.state = stage_state::RUNNING;
     let ending = loop {
         if lp.stop_now(cfg) {
@@ -203,9 +211,15 @@ fn resume_after_restart(
     stage: &mut dyn Stage,
     outs: &mut Outputs<'_, '_>,
 ) -> anyhow::Result<()> {
-    if !(cfg.role == Role::Source && outs.counters.restarts > 0 && stage.resumable()) {
+    if !(cfg.role == Role::Source && outs.counters.restarts > 0) {
         return Ok(());
     }
+    if !stage.resumable() {
+        // a live sensor: what it sent while dead is gone
+        outs.counters.pm().restarts_state_lost += 1;
+        return Ok(());
+    }
+    outs.counters.resumed_exactly();
     let next = outs.counters.p().out_next_seq;
     let n = outs.ports.len().min(crate::msg::MAX_PORTS);
     let mut left = next;
@@ -427,8 +441,12 @@ impl LoopState {
             let mut res: anyhow::Result<()> = Ok(());
             let ended = &mut self.ended[i];
             let got = port.recv_one(&mut |m| match outs.counters.on_receive(i, m.header()) {
-                Received::Data => res = stage.on_message(i, m, &mut *outs),
+                Received::Data => {
+                    outs.counters.journal(i, m);
+                    res = stage.on_message(i, m, &mut *outs);
+                }
                 Received::EndOfStream => {
+                    outs.counters.journal(i, m);
                     *ended = true;
                     res = stage.on_end_of_stream(i, &mut *outs);
                 }
@@ -472,6 +490,7 @@ impl LoopState {
         outs: &mut Outputs<'_, '_>,
     ) -> anyhow::Result<()> {
         let now_s = self.t0.elapsed().as_secs_f64();
+        outs.connect_new_subscribers();
         stage.on_tick(now_s, outs)?;
         if let Some(e) = outs.error.take() {
             return Err(e);
