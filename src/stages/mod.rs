@@ -5,6 +5,7 @@
 //! kind adds its `SPEC` to [`SPECS`] and one arm to [`build`].
 pub mod api;
 pub mod filter;
+pub mod foxglove_server;
 pub mod kfgins_files;
 pub mod kfgins_source;
 pub mod kfgins_writer;
@@ -40,6 +41,7 @@ pub const SPECS: &[StageSpec] = &[
     monitor::SPEC,
     kfgins_writer::SPEC,
     recorder::SPEC,
+    foxglove_server::SPEC,
     sink::FILE_SINK,
     sink::STATS_SINK,
     passthrough::SPEC,
@@ -149,6 +151,9 @@ pub fn build(
         "kfgins_source" => Ok(Box::new(kfgins_source::KfginsSource::new(settings, ctx)?)),
         "pattern_source" => Ok(Box::new(pattern_source::PatternSource::new(settings, ctx)?)),
         "recorder" => Ok(Box::new(recorder::Recorder::new(settings, ctx)?)),
+        "foxglove_server" => Ok(Box::new(foxglove_server::FoxgloveServer::new(
+            settings, ctx,
+        )?)),
         "mcap_replay" => Ok(Box::new(mcap_replay::McapReplay::new(settings, ctx)?)),
         "mech" => Ok(Box::new(mech::MechStage::new(
             &nav_config(settings, ctx)?,

@@ -71,7 +71,7 @@ fn base(kind: &str, dir: &Path) -> (toml::Table, StageContext) {
             ctx.outputs = imu();
             ctx.outputs_connected = vec![true];
         }
-        "recorder" | "file_sink" | "stats_sink" => {
+        "recorder" | "file_sink" | "stats_sink" | "foxglove_server" => {
             ctx.inputs = imu();
             ctx.inputs_connected = vec![true];
         }

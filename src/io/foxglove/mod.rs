@@ -13,6 +13,7 @@
 //! `mcap_replay`, `railnav mcap` and the C reader use.
 
 pub mod proto;
+pub mod server;
 pub mod wkt;
 
 use crate::msg::{MsgKind, MsgRef};
