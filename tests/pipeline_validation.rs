@@ -382,7 +382,7 @@ fn all_problems_are_reported_at_once() {
 
 #[test]
 fn the_shipped_pipelines_are_valid() {
-    for f in ["pipelines/demo.toml"] {
+    for f in ["pipelines/demo.toml", "pipelines/live-view.toml"] {
         let p = Pipeline::load(Path::new(f), true).unwrap_or_else(|e| panic!("{e}"));
         assert!(!p.stages.is_empty());
     }

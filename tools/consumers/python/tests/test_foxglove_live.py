@@ -1,7 +1,7 @@
 """The `foxglove_server` stage seen from clients written without railnav code.
 
-Runs pipelines/demo.toml (renamed, data paths made absolute) with a
-`foxglove_server` stage added, and checks:
+Runs pipelines/live-view.toml (the demo chain with a `foxglove_server`
+stage; renamed, data paths made absolute, port 0) and checks:
 - a client built on the `websockets` package, speaking the Foxglove WebSocket
   protocol (subprotocol `foxglove.websocket.v1`: serverInfo, advertise,
   subscribe, binary messageData opcode 1), subscribes to `/nav.filter`,
@@ -9,6 +9,10 @@ Runs pipelines/demo.toml (renamed, data paths made absolute) with a
   every decoded message equals the recorder's raw message of the same
   sequence number bit for bit; SIGTERM then ends the run `stopped` (143)
   within the drain bound, and the viewer is in `<out>/live.viewers.json`;
+- tools/foxglove/railnav-layout.json has the structure of a Foxglove layout
+  (configById, a layout tree whose leaves are exactly its panels, Map, Plot
+  and RawMessages configs), and every topic and first field its message
+  paths name is advertised by the running server;
 - a viewer that subscribes to everything and then stops reading leaves the
   pipeline's outputs byte-identical to a run without viewers, and its drops
   are counted (> 0) in live.viewers.json and in the stage's WARN line;
@@ -41,12 +45,7 @@ ROOT = HERE.parents[3]
 SUBPROTOCOL = "foxglove.websocket.v1"
 # 2024-12-19 00:00:00 UTC and the day after, Unix ns
 DAY = (1_734_566_400_000_000_000, 1_734_652_800_000_000_000)
-SERVER = """
-[stages.live]
-kind = "foxglove_server"
-bind = "{bind}"
-inputs = {{ nav = "nav.filter", gnss = "gnss", smoothed = "nav.smoothed", accuracy = "accuracy", irregularity = "irregularity", imu = "imu" }}
-"""
+LAYOUT = ROOT / "tools" / "foxglove" / "railnav-layout.json"
 
 
 def railnav_bin():
@@ -62,15 +61,29 @@ def railnav_bin():
 BIN = railnav_bin()
 
 
-def pipeline(tmp, tag, rate=None, server=True, bind="127.0.0.1:0"):
-    """The demo as pipeline `tag` (+ a foxglove_server), written under tmp."""
-    text = (ROOT / "pipelines" / "demo.toml").read_text()
-    text = text.replace('name = "demo"', f'name = "pyfox{tag}{os.getpid()}"')
+RECORD_NAV = """
+[stages.rec]
+kind = "recorder"
+file = "nav.mcap"
+inputs = { nav = "nav.filter" }
+"""
+
+
+def pipeline(tmp, tag, rate=None, server=True, bind="127.0.0.1:0", record=False):
+    """pipelines/live-view.toml as pipeline `tag`, written under tmp: data
+    paths absolute, `rate` (None: as fast as it goes), `bind`, without the
+    live stage when not `server`, with nav.filter recorded (<out>/nav.mcap)
+    when `record`."""
+    text = (ROOT / "pipelines" / "live-view.toml").read_text()
+    text = text.replace('name = "live-view"', f'name = "pyfox{tag}{os.getpid()}"')
     text = text.replace("../data/sample/", f"{ROOT}/data/sample/")
-    if rate:
-        text = text.replace("gps_week = 2345", f'gps_week = 2345\nrate = "{rate}"')
-    if server:
-        text += SERVER.format(bind=bind)
+    text = text.replace('rate = "1x"', f'rate = "{rate}"' if rate else "")
+    assert 'bind = "127.0.0.1:8765"' in text
+    text = text.replace('bind = "127.0.0.1:8765"', f'bind = "{bind}"')
+    if not server:
+        text = text.split("# The live view")[0]
+    if record:
+        text += RECORD_NAV
     p = tmp / f"{tag}.toml"
     p.write_text(text)
     return p
@@ -129,6 +142,67 @@ def hello(ws):
     return info, {c["topic"]: c for c in adv["channels"]}
 
 
+PANEL_KEYS = {
+    "Map": {"customTileUrl", "disabledTopics", "followTopic", "layer", "topicColors"},
+    "Plot": {"paths", "xAxisVal"},
+    "RawMessages": {"diffEnabled", "diffMethod", "diffTopicPath", "showFullMessageForDiff",
+                    "topicPath"},
+}
+
+
+def leaves(node):
+    if isinstance(node, str):
+        return [node]
+    assert set(node) <= {"direction", "first", "second", "splitPercentage"}, node
+    assert node["direction"] in ("row", "column"), node
+    return leaves(node["first"]) + leaves(node["second"])
+
+
+def check_path(path, chans):
+    """A message path `/topic{filter}.field[...]...` names an advertised
+    topic (the longest match, as Foxglove resolves it) and a field of it."""
+    topics = [t for t in chans if path == t or (path.startswith(t) and path[len(t)] in ".{[")]
+    assert topics, f"{path}: no advertised topic"
+    topic = max(topics, key=len)
+    rest = path[len(topic):]
+    fields = decoder(chans[topic]).DESCRIPTOR.fields_by_name
+    if rest.startswith("{"):
+        flt, rest = rest[1:].split("}", 1)
+        assert flt.split("==")[0] in fields, (path, flt)
+    if rest:
+        assert rest[0] == ".", path
+        name = rest[1:].split(".")[0].split("[")[0]
+        assert name in fields, (path, name, sorted(fields))
+    return topic
+
+
+def check_layout(chans):
+    layout = json.loads(LAYOUT.read_text())
+    assert {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"} <= set(layout)
+    panels = layout["configById"]
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
+    kinds = {p.split("!")[0] for p in panels}
+    assert kinds == set(PANEL_KEYS), kinds
+    plotted = []
+    for pid, cfg in panels.items():
+        kind = pid.split("!")[0]
+        assert PANEL_KEYS[kind] <= set(cfg), (pid, sorted(cfg))
+        if kind == "Map":
+            assert chans[cfg["followTopic"]]["schemaName"] == "foxglove.LocationFix"
+            for t in cfg["topicColors"]:
+                assert chans[t]["schemaName"] == "foxglove.LocationFix", t
+        elif kind == "Plot":
+            assert cfg["xAxisVal"] in ("timestamp", "index", "custom", "currentCustom")
+            for p in cfg["paths"]:
+                assert {"value", "enabled", "timestampMethod"} <= set(p), p
+                plotted.append(check_path(p["value"], chans))
+            if cfg["xAxisVal"] == "custom":
+                check_path(cfg["xAxisPath"]["value"], chans)
+        else:
+            check_path(cfg["topicPath"], chans)
+    assert {"/accuracy", "/irregularity", "/nav.filter"} <= set(plotted), plotted
+
+
 def raw_nav_by_seq(path):
     """{seq: (lat, lon, h) raw f64 bytes} of the recorder's raw nav.filter."""
     out = {}
@@ -140,7 +214,7 @@ def raw_nav_by_seq(path):
 
 
 def test_a_websockets_client_subscribes_to_nav_filter_and_decodes_protobuf(tmp_path):
-    run = Run(pipeline(tmp_path, "ws", rate="4x"), tmp_path / "out")
+    run = Run(pipeline(tmp_path, "ws", rate="4x", record=True), tmp_path / "out")
     try:
         url = run.url()
         assert url.startswith("ws://127.0.0.1:"), url
@@ -151,6 +225,7 @@ def test_a_websockets_client_subscribes_to_nav_filter_and_decodes_protobuf(tmp_p
             for t in ["/nav.filter", "/nav.filter/fix", "/nav.filter/pose", "/gnss/fix",
                       "/accuracy", "/irregularity", "/nav.smoothed/pose"]:
                 assert t in chans, sorted(chans)
+            check_layout(chans)
             nav = chans["/nav.filter"]
             assert nav["schemaName"] == "railnav.NavState" and nav["encoding"] == "protobuf"
             Nav = decoder(nav)
@@ -231,7 +306,7 @@ def outputs(out):
 
 
 def test_a_viewer_that_stops_reading_leaves_outputs_identical_and_its_drops_counted(tmp_path):
-    plain = Run(pipeline(tmp_path, "plain", rate="20x"), tmp_path / "plain")
+    plain = Run(pipeline(tmp_path, "plain", rate="20x", server=False), tmp_path / "plain")
     assert plain.finish() == 0, "".join(plain.log[-40:])
 
     run = Run(pipeline(tmp_path, "stall", rate="20x"), tmp_path / "stall")
