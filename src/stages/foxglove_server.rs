@@ -153,6 +153,11 @@ impl FoxgloveServer {
         self.channels.iter().map(|c| c.topic.as_str()).collect()
     }
 
+    /// Viewers subscribed to at least one topic (0 before the server started).
+    pub fn viewers_subscribed(&self) -> usize {
+        self.server.as_ref().map_or(0, |s| s.subscribed_viewers())
+    }
+
     fn start(&mut self) -> Result<()> {
         if self.server.is_some() || self.done.is_some() {
             return Ok(());

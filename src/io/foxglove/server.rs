@@ -228,6 +228,14 @@ impl WsServer {
             .any(|(v, _)| v.subs[channel].load(Ordering::Relaxed) != NONE)
     }
 
+    /// How many registered viewers are subscribed to at least one channel.
+    pub fn subscribed_viewers(&self) -> usize {
+        self.viewers
+            .iter()
+            .filter(|(v, _)| v.subs.iter().any(|s| s.load(Ordering::Relaxed) != NONE))
+            .count()
+    }
+
     /// Sends `data` on channel `channel` to every subscribed viewer, never
     /// blocking: one copy of `data`, one push per viewer.
     pub fn publish(&mut self, channel: usize, log_time_ns: u64, data: &[u8]) {
