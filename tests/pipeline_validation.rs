@@ -477,7 +477,7 @@ fn docs_list_every_stage_kind_as_the_registry_has_it() {
         assert!(railnav::stages::spec(k).is_some(), "{k}");
         assert!(table.contains(&format!("| `{k}` |")), "{k}");
     }
-    assert_eq!(railnav::stages::kinds().len(), 16);
+    assert_eq!(railnav::stages::kinds().len(), 17);
 }
 
 #[test]
