@@ -5,6 +5,10 @@
 //! navigation and GNSS channels `/C/fix` (`foxglove.LocationFix`) and
 //! `/C/pose` (`foxglove.PoseInFrame`) ([`crate::io::foxglove`]).
 //!
+//! The `/C/pose` frame `enu` has its origin at the first position the
+//! server encoded (the first one a viewer subscribed to), shared by all
+//! viewers.
+//!
 //! It binds `127.0.0.1:8765` unless `bind` says otherwise; the bound address
 //! is logged and written to `<out>/<stage>.endpoint` (`ws://HOST:PORT`).
 //! A message is encoded only for the twins some viewer subscribed to, and
@@ -245,11 +249,13 @@ impl Stage for FoxgloveServer {
         let Some(srv) = self.server.as_mut() else {
             return Ok(());
         };
-        let log_time = gps_to_unix_ns(msg.header().t_s).map_or(0, |(ns, _)| ns);
+        let mut log_time = None;
         for (ch, s) in self.served.iter().enumerate() {
             if s.input != input || !srv.wanted(ch) {
                 continue;
             }
+            let log_time = *log_time
+                .get_or_insert_with(|| gps_to_unix_ns(msg.header().t_s).map_or(0, |(ns, _)| ns));
             if self.encoders[input].encode(s.which, msg, log_time, &mut self.scratch) {
                 srv.publish(ch, log_time, &self.scratch);
             }

@@ -393,8 +393,9 @@ fn accept_loop(
 
 /// The WebSocket handshake: the client must offer `foxglove.websocket.v1`.
 fn handshake(stream: TcpStream) -> Result<WebSocket<TcpStream>> {
-    stream.set_read_timeout(Some(Duration::from_secs(5)))?;
-    stream.set_write_timeout(Some(Duration::from_secs(5)))?;
+    // bounds a shutdown's wait on a peer that connected but never finishes
+    stream.set_read_timeout(Some(Duration::from_secs(2)))?;
+    stream.set_write_timeout(Some(Duration::from_secs(2)))?;
     let pick = |req: &Request, mut resp: Response| -> Result<Response, ErrorResponse> {
         let offered = req
             .headers()
