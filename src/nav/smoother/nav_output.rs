@@ -286,7 +286,9 @@ impl NavSmoother {
         if matches!(self.kind, NavSmootherKind::Rts)
             && self.rts.as_ref().is_some_and(|r| r.has_cov())
         {
-            self.predictor = Some(RelativePredictor::new(scale_m, 256));
+            self.predictor = Some(
+                RelativePredictor::new(scale_m, 256).with_grid(super::relative::DEFAULT_GRID_M),
+            );
         }
         self
     }

@@ -45,6 +45,11 @@
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
+/// The grid the measured σ1/ADEV resample each pass on (the default
+/// `spacing_m` of `metrics::accuracy`, the sleeper spacing), m: the
+/// prediction takes its pairs on the same grid ([`RelativePredictor::with_grid`]).
+pub const DEFAULT_GRID_M: f64 = 0.625;
+
 /// Track axes of the prediction: 0 lateral, 1 vertical.
 pub const AXES: [&str; 2] = ["lateral", "vertical"];
 
@@ -120,6 +125,10 @@ pub struct RelativePredictor<const N: usize> {
     adev_n: usize,
     last_dist_m: f64,
     last_heading_rad: f64,
+    /// Sampling grid along the track, m (0: every epoch), and the grid cell
+    /// of the last epoch taken.
+    grid_m: f64,
+    last_cell: Option<i64>,
 }
 
 impl<const N: usize> RelativePredictor<N> {
@@ -139,7 +148,20 @@ impl<const N: usize> RelativePredictor<N> {
             adev_n: 0,
             last_dist_m: f64::NAN,
             last_heading_rad: f64::NAN,
+            grid_m: 0.0,
+            last_cell: None,
         }
+    }
+
+    /// Takes one epoch per `grid_m` of travel (the first epoch of each grid
+    /// cell, counted back), as the measured statistics resample each pass on
+    /// a uniform distance grid: without it every epoch is a pair end, and the
+    /// epochs where the trolley stands or crawls (many epochs, no travel, a
+    /// heading of travel that is noise) weigh as much as the whole rest of
+    /// the pass. The chain of gains still runs through every epoch.
+    pub fn with_grid(mut self, grid_m: f64) -> Self {
+        self.grid_m = grid_m;
+        self
     }
 
     /// The next epoch back in time: its travelled distance (non-increasing
@@ -155,27 +177,37 @@ impl<const N: usize> RelativePredictor<N> {
         p_smoothed: &SMatrix<f64, N, N>,
         gain_next: Option<&SMatrix<f64, N, N>>,
     ) {
-        let h = projections::<N>(heading_rad);
+        match gain_next {
+            // carry every pending vector back to this epoch: u ← A_k u
+            Some(a) => {
+                for p in self.pending.iter_mut() {
+                    for ax in 0..2 {
+                        p.u[ax] = a * p.u[ax];
+                    }
+                }
+                for ax in 0..2 {
+                    self.cur.u[ax] = a * self.cur.u[ax];
+                    if let Some(pr) = &mut self.prev {
+                        pr.u[ax] = a * pr.u[ax];
+                    }
+                }
+            }
+            None => self.restart(),
+        }
+        if self.grid_m > 0.0 {
+            let cell = (dist_m / self.grid_m).floor() as i64;
+            if self.last_cell == Some(cell) {
+                return;
+            }
+            self.last_cell = Some(cell);
+        }
         // a reversal of travel ends a pass: no pair or cluster spans it
         let turn = (heading_rad - self.last_heading_rad).cos() < 0.0;
         self.last_heading_rad = heading_rad;
-        let Some(a) = gain_next.filter(|_| !turn) else {
+        if turn {
             self.restart();
-            self.push_epoch(dist_m, &h, p_smoothed);
-            return;
-        };
-        // carry every pending vector back to this epoch: u ← A_k u
-        for p in self.pending.iter_mut() {
-            for ax in 0..2 {
-                p.u[ax] = a * p.u[ax];
-            }
         }
-        for ax in 0..2 {
-            self.cur.u[ax] = a * self.cur.u[ax];
-            if let Some(pr) = &mut self.prev {
-                pr.u[ax] = a * pr.u[ax];
-            }
-        }
+        let h = projections::<N>(heading_rad);
         self.push_epoch(dist_m, &h, p_smoothed);
     }
 
