@@ -81,6 +81,7 @@ impl Outputs {
             let (w, e) = (&mut self.smoothed_nav, &mut self.first_err);
             sm.finish(&mut |s| write_smoothed(w, e, s));
             rep.smoother_summary = format!("{}: {}", sm.kind(), sm.stats());
+            rep.predicted_relative = sm.predicted_relative();
         }
         if let Some(e) = self.first_err.take() {
             return Err(e);

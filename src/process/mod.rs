@@ -24,6 +24,7 @@ mod feed;
 mod pipeline;
 
 use crate::io::config::{Config, SmootherKind};
+use crate::nav::smoother::relative::RelativePrediction;
 use crate::nav::smoother::{apply_to_nav, NavOutput, NavSmoother, NavSmootherKind};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -108,7 +109,14 @@ pub struct ProcessReport {
     pub smoother_summary: String,
     /// Accuracy against `truthpath` (filter, smoothed), when given.
     pub accuracy: Vec<(String, AccuracySummary)>,
+    /// σ1/ADEV at [`PREDICTED_SCALE_M`] predicted from the full-run RTS's
+    /// covariances (direct path with `smoother: rts`).
+    pub predicted_relative: Option<RelativePrediction>,
 }
+
+/// The distance scale of the predicted σ1/ADEV in `summary.json`, m (the
+/// paper's 5 m).
+pub const PREDICTED_SCALE_M: f64 = 5.0;
 
 impl ProcessReport {
     pub fn realtime_factor(&self) -> f64 {
@@ -132,15 +140,20 @@ pub fn smoother_for(cfg: &Config, epoch_rate_hz: f64, duration_s: f64) -> Option
             blend_s: crate::nav::smoother::DEFAULT_FIXED_LAG_BLEND_S,
         },
     };
-    Some(NavSmoother::new(
-        kind,
-        NavOutput::PerNav,
-        apply_to_nav,
-        epoch_rate_hz,
-        cfg.imu_rate_hz,
-        duration_s,
-        false,
-    ))
+    // a full-run RTS smooths its covariances too, for the predicted σ1/ADEV
+    let rts = matches!(kind, NavSmootherKind::Rts);
+    Some(
+        NavSmoother::new(
+            kind,
+            NavOutput::PerNav,
+            apply_to_nav,
+            epoch_rate_hz,
+            cfg.imu_rate_hz,
+            duration_s,
+            rts,
+        )
+        .with_relative_prediction(PREDICTED_SCALE_M),
+    )
 }
 
 fn progress_bar(enabled: bool, span_s: f64) -> indicatif::ProgressBar {
@@ -184,6 +197,19 @@ pub fn process(config_path: &Path, opts: &ProcessOptions) -> anyhow::Result<Proc
 /// Name of the run summary `railnav process` writes into the output directory.
 pub const SUMMARY_FILE: &str = "summary.json";
 
+/// The `predicted_relative` object of `summary.json` (mm; `null` where no
+/// pair or cluster pair was complete); `report::predicted` reads it.
+pub fn predicted_json(p: &RelativePrediction) -> serde_json::Value {
+    let mm = |v: Option<f64>| v.map(|x| x * 1e3);
+    serde_json::json!({
+        "scale_m": p.scale_m,
+        "sigma1_mm": {"lateral": mm(p.sigma1_m[0]), "vertical": mm(p.sigma1_m[1])},
+        "adev_mm": {"lateral": mm(p.adev_m[0]), "vertical": mm(p.adev_m[1])},
+        "pairs": p.pairs,
+        "cluster_pairs": p.cluster_pairs,
+    })
+}
+
 /// `summary.json`: every count of the inputs (records, IMU holes, records
 /// skipped or outside the IMU span) and of the outputs.
 fn write_summary(cfg: &Config, opts: &ProcessOptions, rep: &ProcessReport) -> anyhow::Result<()> {
@@ -213,6 +239,7 @@ fn write_summary(cfg: &Config, opts: &ProcessOptions, rep: &ProcessReport) -> an
         "epochs": rep.epochs,
         "filter_rows": rep.filter_rows,
         "smoothed_rows": rep.smoothed_rows,
+        "predicted_relative": rep.predicted_relative.map(|p| predicted_json(&p)),
     });
     let path = rep.out_dir.join(SUMMARY_FILE);
     std::fs::write(&path, serde_json::to_string_pretty(&v)?)

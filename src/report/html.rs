@@ -109,6 +109,29 @@ pub fn criteria(acfg: &AccuracyConfig, cfg: &SurveyConfig, modes: &[ModeResult])
                 }
             }
         }
+        // predicted from the covariance: an upper bound (docs/report.md)
+        if let Some(p) = m
+            .predicted_relative
+            .as_ref()
+            .filter(|p| (p.scale_m - acfg.limit_scale_m).abs() < 1e-9)
+        {
+            for (ax, axis) in ["lateral", "vertical"].iter().enumerate() {
+                for (what, v, lim) in [
+                    ("σ1", p.sigma1_m[ax], acfg.sigma1_limit_m),
+                    ("ADEV", p.adev_m[ax], acfg.adev_limit_m),
+                ] {
+                    out.push(Criterion {
+                        name: format!(
+                            "{}: {what}({} m) {axis} predicted from the covariance",
+                            m.name, p.scale_m
+                        ),
+                        value: format!("{} mm", fmt_mm(v)),
+                        limit: format!("≤ {:.2} mm", lim * 1e3),
+                        pass: v.map(|x| x <= lim),
+                    });
+                }
+            }
+        }
     }
     out
 }

@@ -178,6 +178,13 @@ pub(super) fn mode_json(
         );
     }
     o.insert("reference".into(), json!(m.reference));
+    o.insert(
+        "predicted_relative".into(),
+        m.predicted_relative
+            .as_ref()
+            .map(|p| super::predicted_rel::to_json(p, m.accuracy.as_ref(), &acfg.scales_m))
+            .unwrap_or(Value::Null),
+    );
     let li = acfg
         .scales_m
         .iter()

@@ -20,6 +20,7 @@ pub mod limits;
 pub mod navfile;
 mod outputs;
 pub mod plot;
+pub mod predicted_rel;
 pub mod survey;
 mod svg;
 
@@ -51,6 +52,10 @@ pub struct ReportArgs {
     /// `railnav_std.txt`): the predicted σ of the outputs.
     #[arg(long)]
     pub std: Vec<PathBuf>,
+    /// The run's `summary.json` of each --est, in order (`railnav process`
+    /// writes it): σ1/ADEV predicted from the smoother's covariances.
+    #[arg(long)]
+    pub predicted: Vec<PathBuf>,
     /// Mode labels, one per --est, in order.
     #[arg(long)]
     pub label: Vec<String>,
@@ -167,6 +172,8 @@ pub struct ModeResult {
     pub irr_origin: [f64; 3],
     /// EN 13848 geometry, sections, merged exceedances, repeatability.
     pub survey: survey::ModeSurvey,
+    /// σ1/ADEV predicted from the run's smoother covariances (--predicted).
+    pub predicted_relative: Option<crate::nav::smoother::relative::RelativePrediction>,
 }
 
 /// Contact points (NED from `origin`) of the moving epochs of each pass.
@@ -426,6 +433,8 @@ struct Inputs {
     ests: Vec<(String, Trajectory)>,
     /// Their position std, in order (as many as --std).
     stds: Vec<navfile::PositionStd>,
+    /// Their predicted σ1/ADEV, in order (as many as --predicted).
+    predicted: Vec<Option<crate::nav::smoother::relative::RelativePrediction>>,
 }
 
 impl Inputs {
@@ -457,7 +466,19 @@ impl Inputs {
             .iter()
             .map(|p| navfile::read_std(p))
             .collect::<anyhow::Result<_>>()?;
+        anyhow::ensure!(
+            args.predicted.len() <= args.est.len(),
+            "--predicted given {} times for {} --est",
+            args.predicted.len(),
+            args.est.len()
+        );
+        let predicted = args
+            .predicted
+            .iter()
+            .map(|p| predicted_rel::read(p))
+            .collect::<anyhow::Result<_>>()?;
         Ok(Self {
+            predicted,
             truth,
             track,
             design_file,
@@ -587,6 +608,7 @@ fn analyse_modes(
             &filters,
         );
         m.survey = survey::analyse(passes, &truth_geometry, scfg)?;
+        m.predicted_relative = inputs.predicted.get(k).copied().flatten();
         modes.push(m);
         pb.inc(1);
         let m = modes.last().expect("just pushed");
@@ -644,6 +666,7 @@ fn analyse_mode(
         truth_irregularity: tirr,
         irr_origin: *origin,
         survey: Default::default(),
+        predicted_relative: None,
     })
 }
 
