@@ -133,6 +133,7 @@ fn six_pass_survey(seed: u64, dir: &Path) -> PathBuf {
         design: Some(dir.join("design.csv")),
         config: Some(dir.join("config.yaml")),
         std: vec![dir.join("out/railnav_std.txt")],
+        predicted: vec![dir.join("out/summary.json")],
         no_plots: true,
         ..ReportArgs::new(
             vec![dir.join("out/railnav_smoothed.nav")],
@@ -151,6 +152,7 @@ fn band_errors_against_the_truth_are_within_the_goals_on_three_seeds() {
     let goals = [0.3, 1.0, 2.0];
     let bounds = [[0.05, 0.085, 0.06], [0.08, 0.17, 0.2]];
     let mut worst = [[0.0f64; 3]; 2];
+    let mut worst_ratio = [f64::INFINITY, 0.0f64];
     for seed in 1..=3 {
         let tmp = tempfile::tempdir().unwrap();
         let out = six_pass_survey(seed, tmp.path());
@@ -193,10 +195,45 @@ fn band_errors_against_the_truth_are_within_the_goals_on_three_seeds() {
             let x = q["repeat_std_over_predicted"].as_f64().unwrap();
             assert!(x <= 0.3, "seed {seed} {c}: {q}");
         }
+        // σ1/ADEV(5 m) predicted from the smoother's covariances bracket the
+        // measured ones from above: the model carries more short-scale error
+        // than the data (white NHC noise against an exact or band-limited
+        // constraint, the GNSS equivalent-variance weighting)
+        let pr = &p_rel(&r);
+        eprintln!("seed {seed}: predicted relative {pr}");
+        for stat in ["sigma1", "adev"] {
+            for ax in ["lateral", "vertical"] {
+                let x = pr["over_measured"][stat][ax].as_f64().unwrap();
+                worst_ratio[0] = worst_ratio[0].min(x);
+                worst_ratio[1] = worst_ratio[1].max(x);
+                assert!(
+                    (RATIO_LO..=RATIO_HI).contains(&x),
+                    "seed {seed}: predicted / measured {stat} {ax} = {x:.3}"
+                );
+            }
+        }
         // merged exceedances: none seen on more passes than there are
         for x in tg["exceedances"].as_array().unwrap() {
             assert!(x["pass_count"].as_u64().unwrap() <= 6, "{x}");
         }
     }
     eprintln!("worst RMS (level, alignment) per band, mm: {worst:?}");
+    eprintln!(
+        "predicted / measured σ1, ADEV(5 m), lateral and vertical, seeds 1–3: {:.3}–{:.3}",
+        worst_ratio[0], worst_ratio[1]
+    );
+}
+
+/// Bounds of predicted ÷ measured σ1/ADEV(5 m), lateral and vertical: the
+/// prediction is an upper bound (≥ 1); measured 1.42–2.07 on seeds 1–3
+/// (worst 2.07, vertical σ1 of seed 2), on the 37-minute `straight_1km`
+/// seeds 1–3 1.42–1.99.
+const RATIO_LO: f64 = 1.0;
+const RATIO_HI: f64 = 3.0;
+
+/// The `predicted_relative` block of the report's one mode.
+fn p_rel(r: &serde_json::Value) -> serde_json::Value {
+    let modes = r["modes"].as_object().unwrap();
+    assert_eq!(modes.len(), 1);
+    modes.values().next().unwrap()["predicted_relative"].clone()
 }
