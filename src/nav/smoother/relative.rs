@@ -20,9 +20,12 @@
 //!
 //! - σ1(L)² = mean over pairs of Var(h_lᵀ e_l − h_kᵀ e_k)
 //!   = h_kᵀPˢ_k h_k + h_lᵀPˢ_l h_l − 2 h_kᵀ Cov(e_k, e_l) h_l, one pair per
-//!   epoch l with k the latest epoch at least L of travel before it;
+//!   sampled epoch l with k the latest sampled epoch at least L of travel
+//!   before it (sampled: every epoch, or with [`RelativePredictor::with_grid`]
+//!   the first of each grid cell of travel, as the measured statistics
+//!   resample each pass on a distance grid);
 //! - ADEV(L)² = mean over consecutive clusters of ½ Var(x̄_B − x̄_A), x̄ the
-//!   mean of h_kᵀ e_k over the epochs of a cluster of L of travel
+//!   mean of h_kᵀ e_k over the sampled epochs of a cluster of L of travel
 //!   (non-overlapping clusters, counted back from the newest epoch), with
 //!   Var(S_B/n_B − S_A/n_A) from Var(S) = Σ_k h_kᵀPˢ_k h_k + 2 Σ_{k<l} h_kᵀ
 //!   Cov(e_k, e_l) h_l and Cov(S_A, S_B) = Σ_{k∈A, l∈B} h_kᵀ Cov(e_k, e_l) h_l.
