@@ -1,10 +1,17 @@
 //! `report.html` renders in a browser: headless Chromium (Debian package
 //! `chromium`, installed by .ci/run) dumps the DOM and takes a screenshot
-//! of the report of the simulator's smoke survey. The test fails when
+//! of the report of a simulated two-pass survey of 500 m, processed without
+//! a reference (sections filled, the passes' own errors, the accuracy
+//! predicted from the covariance). The test fails when
 //! Chromium is missing. Also: `--fail-on exceed` is the only way to a
 //! non-zero exit, and a limit applies only to its own quantity.
 
+use railnav::process::{process, ProcessOptions, Transport};
 use railnav::report::{run, ReportArgs};
+use railnav::sim::engine::{SimOptions, Simulator};
+use railnav::sim::motion::Leg;
+use railnav::sim::output::write_survey;
+use railnav::sim::scenario::scenario;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -19,6 +26,49 @@ fn smoke_args(out: PathBuf) -> ReportArgs {
         lever_arm: Some("0.08,-0.35,0.42".into()),
         no_plots: true,
         ..ReportArgs::new(vec![smoke().join("truth_20hz.nav")], out)
+    }
+}
+
+/// Two passes of 500 m on the straight_1km line (out and back), processed
+/// (full-run RTS), and the report's arguments without a reference.
+fn two_pass_args(dir: &Path) -> ReportArgs {
+    let mut sc = scenario("straight_1km").unwrap();
+    sc.motion.legs = vec![
+        Leg {
+            rest_before_s: 60.0,
+            to_chainage_m: 540.0,
+        },
+        Leg {
+            rest_before_s: 20.0,
+            to_chainage_m: 40.0,
+        },
+    ];
+    let opts = SimOptions {
+        seed: 4,
+        perfect: false,
+    };
+    let mut s = Simulator::new(&sc, opts).unwrap();
+    write_survey(&mut s, dir, false).unwrap();
+    process(
+        &dir.join("config.yaml"),
+        &ProcessOptions {
+            out_dir: Some(dir.join("out")),
+            transport: Transport::Direct,
+            progress: false,
+            exe: None,
+        },
+    )
+    .unwrap();
+    ReportArgs {
+        design: Some(dir.join("design.csv")),
+        config: Some(dir.join("config.yaml")),
+        std: vec![dir.join("out/railnav_std.txt")],
+        predicted: vec![dir.join("out/summary.json")],
+        no_plots: true,
+        ..ReportArgs::new(
+            vec![dir.join("out/railnav_smoothed.nav")],
+            dir.join("report"),
+        )
     }
 }
 
@@ -53,7 +103,7 @@ fn headless(profile: &Path) -> Command {
 #[test]
 fn the_html_report_renders_its_summary_table_and_plots_in_chromium() {
     let tmp = tempfile::tempdir().unwrap();
-    let args = smoke_args(tmp.path().join("out"));
+    let args = two_pass_args(tmp.path());
     assert_eq!(run(&args).unwrap(), 0);
     let html = args.out.join("report.html");
     let text = std::fs::read_to_string(&html).unwrap();
@@ -86,6 +136,17 @@ fn the_html_report_renders_its_summary_table_and_plots_in_chromium() {
     assert!(verdicts >= 6, "{verdicts} PASS/FAIL cells");
     assert!(dom.matches("<svg").count() >= 8, "plots in the DOM");
     assert!(dom.contains("id=\"sections\"") && dom.contains("sha256"));
+    // without a reference the accuracy criteria are the predicted ones
+    assert!(
+        dom.matches("predicted from the covariance").count() >= 4,
+        "predicted σ1/ADEV criteria"
+    );
+    // the 200 m sections hold numbers from both passes (the last column
+    // counts the passes)
+    let sections = &dom[dom.find("id=\"sections\"").unwrap()..];
+    let sections = &sections[..sections.find("</table>").unwrap()];
+    let full = sections.matches("<td>2</td></tr>").count();
+    assert!(full >= 2, "{full} sections seen on both passes: {sections}");
     let shot = tmp.path().join("report.png");
     let o = headless(&tmp.path().join("profile2"))
         .arg(format!("--screenshot={}", shot.display()))

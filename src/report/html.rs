@@ -349,13 +349,21 @@ fn tables(h: &mut String, m: &ModeResult) {
         let _ = write!(h, "<h3>{}: predicted σ (filter covariance) against the errors</h3><table><tr><th>output</th><th>points</th><th>|error| ≤ 1σ</th><th>≤ 2σ</th><th>≤ 3σ</th><th>RMS error / RMS σ</th><th>pass-difference std / predicted</th></tr>", esc(&m.name));
         for (c, name) in ["height", "lateral position"].iter().enumerate() {
             let f = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
+            // no errors without a reference: no shares either
+            let pct = |x: f64| {
+                if p.n[c] == 0 {
+                    "–".to_string()
+                } else {
+                    format!("{:.1} %", x * 100.0)
+                }
+            };
             let _ = write!(
                 h,
-                "<tr><td>{name}</td><td>{}</td><td>{:.1} %</td><td>{:.1} %</td><td>{:.1} %</td><td>{}</td><td>{}</td></tr>",
+                "<tr><td>{name}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 p.n[c],
-                p.within[c][0] * 100.0,
-                p.within[c][1] * 100.0,
-                p.within[c][2] * 100.0,
+                pct(p.within[c][0]),
+                pct(p.within[c][1]),
+                pct(p.within[c][2]),
                 f(p.rms_error_over_sigma[c]),
                 f(p.repeat_excess[c])
             );
@@ -422,6 +430,7 @@ fn tables(h: &mut String, m: &ModeResult) {
             .filter(|x| x.std_m.is_some())
             .map(|x| x.pass)
             .collect();
+        passes.sort_unstable();
         passes.dedup();
         let _ = write!(h, "<td>{}</td></tr>", passes.len());
     }
