@@ -335,3 +335,66 @@ fn no_pair_spans_a_reversal() {
     // 50 epochs each side, pairs 10 apart: 40 + 40
     assert_eq!(pred.prediction().pairs, 80);
 }
+
+/// On the travel grid a stand adds no pairs (its many epochs share one grid
+/// cell, and their headings of travel, which are noise, are not used), and
+/// where every epoch has its own cell the grid changes nothing.
+#[test]
+fn a_stand_adds_no_pairs_on_the_travel_grid() {
+    let m = model();
+    let n = 100;
+    let (inputs, _) = simulate(&m, n, 5);
+    let mut rts = RtsSmoother::<N>::new(true, n);
+    for e in &inputs {
+        rts.push(e).unwrap();
+    }
+    // epochs 40..=69 stand at one distance; the stand's last epoch moves off
+    // in the heading of travel, the others point anywhere
+    let dist = |k: usize| {
+        STEP_M
+            * (if k < 40 {
+                k
+            } else if k < 70 {
+                40
+            } else {
+                k - 29
+            }) as f64
+    };
+    let heading = |k: usize| {
+        if (40..69).contains(&k) {
+            HEADING_RAD + 2.0 * (k % 2) as f64 + 0.3 * (k % 3) as f64
+        } else {
+            HEADING_RAD
+        }
+    };
+    let mut on_grid = RelativePredictor::<N>::new(10.0 * STEP_M, 16).with_grid(STEP_M);
+    rts.smooth_observed(&mut |_| {}, &mut |k, ps, a| {
+        on_grid.push_back(dist(k), heading(k), ps, a);
+    });
+    // 71 grid cells (0 … 70 steps), pairs 10 cells apart
+    assert_eq!(on_grid.prediction().pairs, 61);
+    let mut every = RelativePredictor::<N>::new(10.0 * STEP_M, 16);
+    rts.smooth_observed(&mut |_| {}, &mut |k, ps, a| {
+        every.push_back(dist(k), heading(k), ps, a);
+    });
+    assert_ne!(every.prediction().pairs, 61, "per epoch the stand counts");
+    // no stand: one epoch per cell, the same prediction bit for bit
+    let (mut a1, mut a2) = (
+        RelativePredictor::<N>::new(10.0 * STEP_M, 16).with_grid(STEP_M),
+        RelativePredictor::<N>::new(10.0 * STEP_M, 16),
+    );
+    rts.smooth_observed(&mut |_| {}, &mut |k, ps, a| {
+        a1.push_back(k as f64 * STEP_M, HEADING_RAD, ps, a);
+        a2.push_back(k as f64 * STEP_M, HEADING_RAD, ps, a);
+    });
+    assert_eq!(a1.prediction(), a2.prediction());
+}
+
+/// The prediction's grid is the one the measured statistics resample on.
+#[test]
+fn the_prediction_grid_is_the_accuracy_grid() {
+    assert_eq!(
+        railnav::nav::smoother::relative::DEFAULT_GRID_M,
+        railnav::metrics::accuracy::AccuracyConfig::default().spacing_m
+    );
+}
