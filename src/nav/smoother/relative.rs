@@ -20,9 +20,12 @@
 //!
 //! - σ1(L)² = mean over pairs of Var(h_lᵀ e_l − h_kᵀ e_k)
 //!   = h_kᵀPˢ_k h_k + h_lᵀPˢ_l h_l − 2 h_kᵀ Cov(e_k, e_l) h_l, one pair per
-//!   epoch l with k the latest epoch at least L of travel before it;
+//!   sampled epoch l with k the latest sampled epoch at least L of travel
+//!   before it (sampled: every epoch, or with [`RelativePredictor::with_grid`]
+//!   the first of each grid cell of travel, as the measured statistics
+//!   resample each pass on a distance grid);
 //! - ADEV(L)² = mean over consecutive clusters of ½ Var(x̄_B − x̄_A), x̄ the
-//!   mean of h_kᵀ e_k over the epochs of a cluster of L of travel
+//!   mean of h_kᵀ e_k over the sampled epochs of a cluster of L of travel
 //!   (non-overlapping clusters, counted back from the newest epoch), with
 //!   Var(S_B/n_B − S_A/n_A) from Var(S) = Σ_k h_kᵀPˢ_k h_k + 2 Σ_{k<l} h_kᵀ
 //!   Cov(e_k, e_l) h_l and Cov(S_A, S_B) = Σ_{k∈A, l∈B} h_kᵀ Cov(e_k, e_l) h_l.
@@ -44,6 +47,11 @@
 
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
+
+/// The grid the measured σ1/ADEV resample each pass on (the default
+/// `spacing_m` of `metrics::accuracy`, the sleeper spacing), m: the
+/// prediction takes its pairs on the same grid ([`RelativePredictor::with_grid`]).
+pub const DEFAULT_GRID_M: f64 = 0.625;
 
 /// Track axes of the prediction: 0 lateral, 1 vertical.
 pub const AXES: [&str; 2] = ["lateral", "vertical"];
@@ -120,6 +128,10 @@ pub struct RelativePredictor<const N: usize> {
     adev_n: usize,
     last_dist_m: f64,
     last_heading_rad: f64,
+    /// Sampling grid along the track, m (0: every epoch), and the grid cell
+    /// of the last epoch taken.
+    grid_m: f64,
+    last_cell: Option<i64>,
 }
 
 impl<const N: usize> RelativePredictor<N> {
@@ -139,7 +151,20 @@ impl<const N: usize> RelativePredictor<N> {
             adev_n: 0,
             last_dist_m: f64::NAN,
             last_heading_rad: f64::NAN,
+            grid_m: 0.0,
+            last_cell: None,
         }
+    }
+
+    /// Takes one epoch per `grid_m` of travel (the first epoch of each grid
+    /// cell, counted back), as the measured statistics resample each pass on
+    /// a uniform distance grid: without it every epoch is a pair end, and the
+    /// epochs where the trolley stands or crawls (many epochs, no travel, a
+    /// heading of travel that is noise) weigh as much as the whole rest of
+    /// the pass. The chain of gains still runs through every epoch.
+    pub fn with_grid(mut self, grid_m: f64) -> Self {
+        self.grid_m = grid_m;
+        self
     }
 
     /// The next epoch back in time: its travelled distance (non-increasing
@@ -155,27 +180,37 @@ impl<const N: usize> RelativePredictor<N> {
         p_smoothed: &SMatrix<f64, N, N>,
         gain_next: Option<&SMatrix<f64, N, N>>,
     ) {
-        let h = projections::<N>(heading_rad);
+        match gain_next {
+            // carry every pending vector back to this epoch: u ← A_k u
+            Some(a) => {
+                for p in self.pending.iter_mut() {
+                    for ax in 0..2 {
+                        p.u[ax] = a * p.u[ax];
+                    }
+                }
+                for ax in 0..2 {
+                    self.cur.u[ax] = a * self.cur.u[ax];
+                    if let Some(pr) = &mut self.prev {
+                        pr.u[ax] = a * pr.u[ax];
+                    }
+                }
+            }
+            None => self.restart(),
+        }
+        if self.grid_m > 0.0 {
+            let cell = (dist_m / self.grid_m).floor() as i64;
+            if self.last_cell == Some(cell) {
+                return;
+            }
+            self.last_cell = Some(cell);
+        }
         // a reversal of travel ends a pass: no pair or cluster spans it
         let turn = (heading_rad - self.last_heading_rad).cos() < 0.0;
         self.last_heading_rad = heading_rad;
-        let Some(a) = gain_next.filter(|_| !turn) else {
+        if turn {
             self.restart();
-            self.push_epoch(dist_m, &h, p_smoothed);
-            return;
-        };
-        // carry every pending vector back to this epoch: u ← A_k u
-        for p in self.pending.iter_mut() {
-            for ax in 0..2 {
-                p.u[ax] = a * p.u[ax];
-            }
         }
-        for ax in 0..2 {
-            self.cur.u[ax] = a * self.cur.u[ax];
-            if let Some(pr) = &mut self.prev {
-                pr.u[ax] = a * pr.u[ax];
-            }
-        }
+        let h = projections::<N>(heading_rad);
         self.push_epoch(dist_m, &h, p_smoothed);
     }
 
