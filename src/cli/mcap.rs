@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Subcommand, ValueEnum};
 
-use crate::io::mcap::{dump, export, info, DumpFormat, ExportFormat, ExportTarget};
+use crate::io::mcap::{dump, export, info, recover, DumpFormat, ExportFormat, ExportTarget};
 
 #[derive(Debug, Subcommand)]
 pub enum McapCommand {
@@ -42,6 +42,16 @@ pub enum McapCommand {
         /// a recording in continuous GPS seconds carries its week.
         #[arg(long)]
         gps_week: Option<u32>,
+    },
+    /// Write a complete file (summary, indexes, statistics) from a
+    /// recording whose recorder was killed: every complete chunk is kept;
+    /// prints how many messages and chunks were kept and what was cut.
+    Recover {
+        /// The damaged MCAP file.
+        file: PathBuf,
+        /// Output file (default: FILE with `.recovered.mcap`).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -105,6 +115,17 @@ pub fn run(cmd: McapCommand) -> anyhow::Result<()> {
                 }
             };
             tracing::info!("{n} messages of {channel} exported from {}", file.display());
+            Ok(())
+        }
+        McapCommand::Recover { file, out } => {
+            let out = out.unwrap_or_else(|| {
+                let stem = file.to_string_lossy();
+                let stem = stem.strip_suffix(".mcap").unwrap_or(&stem);
+                PathBuf::from(format!("{stem}.recovered.mcap"))
+            });
+            let report = recover(&file, &out)?;
+            let mut o = std::io::stdout().lock();
+            std::io::Write::write_all(&mut o, report.to_string().as_bytes())?;
             Ok(())
         }
     }

@@ -52,7 +52,11 @@ pub struct Ending<'a> {
 }
 
 /// Write `summary.json` (the run's ending and the reports) into `dir`:
-/// `ok` is true only for a run that `finished`.
+/// `ok` is true only for a run that `finished` and lost nothing a stage
+/// reported as `lost`. A stage may leave its own counts in
+/// `<dir>/<stage>.details.json` (the recorder: messages recorded and missed
+/// per channel); they are embedded as that stage's `details`, and a
+/// `lost` count above 0 there makes `lost_data` true.
 pub fn write_json(
     dir: &std::path::Path,
     pipeline: &str,
@@ -61,17 +65,41 @@ pub fn write_json(
     ending: &Ending<'_>,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
+    let (stages, lost) = with_details(dir, reports)?;
     let v = serde_json::json!({
         "pipeline": pipeline,
         "transport": transport,
-        "ok": ending.ending == "finished",
+        "ok": ending.ending == "finished" && lost == 0,
+        "lost_data": lost > 0,
         "ending": ending.ending,
         "signal": ending.signal,
         "reason": ending.reason,
         "wall_s": ending.wall_s,
-        "stages": reports,
+        "stages": stages,
     });
     let path = dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&v)?)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The reports as JSON, each with its stage's `details` file (if any), and
+/// the sum of their `lost` counts.
+fn with_details(
+    dir: &std::path::Path,
+    reports: &[StageReport],
+) -> anyhow::Result<(Vec<serde_json::Value>, u64)> {
+    let mut lost = 0;
+    let mut out = Vec::with_capacity(reports.len());
+    for r in reports {
+        let mut v = serde_json::to_value(r)?;
+        let path = dir.join(format!("{}.details.json", r.name));
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let d: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            lost += d.get("lost").and_then(|l| l.as_u64()).unwrap_or(0);
+            v["details"] = d;
+        }
+        out.push(v);
+    }
+    Ok((out, lost))
 }

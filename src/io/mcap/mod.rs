@@ -26,19 +26,25 @@
 //!
 //! Submodules: [`writer`] (the recorder), [`reader`] (the streaming reader and
 //! the summary reader), [`dump`] (`railnav mcap info` / `dump`), [`export`]
-//! (`railnav mcap export`) and [`time`] (GPS time to Unix time).
+//! (`railnav mcap export`), [`recover`] (`railnav mcap recover`: a complete
+//! file from what a killed recorder left) and [`time`] (GPS time to Unix
+//! time).
 
 pub mod dump;
 pub mod export;
 pub mod reader;
+pub mod recover;
+pub mod rotate;
 pub mod time;
 pub mod writer;
 
 pub use dump::{dump, info, ChannelStats, DumpFormat, FileInfo};
 pub use export::{export, ExportFormat, ExportTarget};
 pub use reader::{summary_channels, ChannelInfo, McapReader, RawRecord};
+pub use recover::{recover, RecoverReport};
+pub use rotate::{part_path, RecordingSummary, RotatingRecorder, Rotation};
 pub use time::{gps_minus_utc_s, gps_to_unix_ns};
-pub use writer::{log_time_ns, McapRecorder, RecChannel, RecordSummary};
+pub use writer::{log_time_ns, McapRecorder, RecChannel, RecordSummary, WriterOptions};
 
 /// MCAP profile written by railnav.
 pub const PROFILE: &str = "railnav";

@@ -3,8 +3,10 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use anyhow::{anyhow, bail, Context as _, Result};
 use mcap::records::MessageHeader;
@@ -38,10 +40,60 @@ pub struct RecordSummary {
     pub clamped_log_times: u64,
 }
 
+/// How a recording is written: chunk compression and chunk size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WriterOptions {
+    pub compression: McapCompression,
+    /// Target uncompressed chunk size, bytes: a chunk is closed (compressed,
+    /// written, indexed) once it holds this much. With
+    /// [`McapRecorder::flush`] this bounds what a crash can lose.
+    pub chunk_bytes: u64,
+}
+
+/// The `mcap` crate's default chunk size (768 KiB).
+pub const DEFAULT_CHUNK_BYTES: u64 = 768 << 10;
+
+impl WriterOptions {
+    pub fn new(compression: McapCompression) -> Self {
+        Self {
+            compression,
+            chunk_bytes: DEFAULT_CHUNK_BYTES,
+        }
+    }
+}
+
+/// The file under the MCAP writer: buffered, and counting its size (for
+/// rotation by size).
+pub(super) struct SizedFile {
+    inner: BufWriter<File>,
+    pos: u64,
+    size: Arc<AtomicU64>,
+}
+
+impl Write for SizedFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.pos += n as u64;
+        self.size.fetch_max(self.pos, Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl Seek for SizedFile {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        self.pos = self.inner.seek(to)?;
+        self.size.fetch_max(self.pos, Ordering::Relaxed);
+        Ok(self.pos)
+    }
+}
+
 /// Records messages of any kind to one MCAP file.
 pub struct McapRecorder {
     path: PathBuf,
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    writer: Option<mcap::Writer<SizedFile>>,
     /// MCAP schema id of each kind added so far.
     schema_ids: HashMap<MsgKind, u16>,
     channels: Vec<(String, MsgKind, u16, u64)>,
@@ -58,6 +110,8 @@ pub struct McapRecorder {
     clamped: u64,
     /// GPS − UTC of the first and the last message written, s.
     offsets: Option<(i64, i64)>,
+    /// Size of the file written so far, bytes.
+    size: Arc<AtomicU64>,
 }
 
 /// `log_time` of a message at GPS time `t_s`: Unix ns (UTC) converted with
@@ -79,8 +133,14 @@ fn wall_ns() -> u64 {
 }
 
 impl McapRecorder {
-    /// Creates (truncates) `path`.
+    /// Creates (truncates) `path` with the default chunk size.
     pub fn create(path: &Path, compression: McapCompression) -> Result<Self> {
+        Self::create_with(path, WriterOptions::new(compression))
+    }
+
+    /// Creates (truncates) `path`.
+    pub fn create_with(path: &Path, options: WriterOptions) -> Result<Self> {
+        let compression = options.compression;
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir)
@@ -96,9 +156,16 @@ impl McapRecorder {
                 McapCompression::Zstd => Some(mcap::Compression::Zstd),
                 McapCompression::Lz4 => Some(mcap::Compression::Lz4),
                 McapCompression::None => None,
-            });
+            })
+            .chunk_size(Some(options.chunk_bytes.max(1)));
+        let size = Arc::new(AtomicU64::new(0));
+        let sized = SizedFile {
+            inner: BufWriter::with_capacity(256 << 10, file),
+            pos: 0,
+            size: size.clone(),
+        };
         let mut writer = opts
-            .create(BufWriter::with_capacity(1 << 20, file))
+            .create(sized)
             .with_context(|| format!("starting MCAP file {}", path.display()))?;
         let mut meta = BTreeMap::new();
         meta.insert("railnav_version".into(), env!("CARGO_PKG_VERSION").into());
@@ -126,6 +193,7 @@ impl McapRecorder {
             messages: 0,
             clamped: 0,
             offsets: None,
+            size,
         })
     }
 
@@ -140,7 +208,29 @@ impl McapRecorder {
         self.standard = on;
     }
 
-    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
+    /// Messages written so far (raw channels).
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Bytes written to the file so far (chunks still open not included).
+    pub fn bytes_written(&self) -> u64 {
+        self.size.load(Ordering::Relaxed)
+    }
+
+    /// Closes the open chunk (compressed, written, its message index
+    /// after it) and hands the buffered bytes to the operating system: a
+    /// recorder killed after this leaves a file readable up to here.
+    pub fn flush(&mut self) -> Result<()> {
+        let path = &self.path;
+        if let Some(w) = self.writer.as_mut() {
+            w.flush()
+                .with_context(|| format!("flushing MCAP file {}", path.display()))?;
+        }
+        Ok(())
+    }
+
+    fn writer(&mut self) -> Result<&mut mcap::Writer<SizedFile>> {
         let path = &self.path;
         self.writer
             .as_mut()

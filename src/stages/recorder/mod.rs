@@ -6,24 +6,39 @@
 //! standard-encoded twins `/C`, `/C/fix`, `/C/pose` (protobuf: railnav's own
 //! schemas and Foxglove's `LocationFix` and `PoseInFrame`, see
 //! [`crate::io::foxglove`]), which Foxglove and the Python `mcap` decoders
-//! read. The
-//! file is finished (summary written, flushed) once every input delivered its
-//! end-of-stream; a recorder killed before that leaves a file that reads up to
-//! its last complete chunk and then reports "file truncated". A restarted
-//! recorder never overwrites the previous file: restart N writes
-//! `<name>.restart<N>.mcap`.
+//! read.
+//!
+//! The file is written by a thread of its own behind a bounded queue
+//! (`queue` messages, [`worker`]): the stage only copies each message, so
+//! a slow disk or compressor never slows the pipeline; when the queue is
+//! full, messages are dropped and counted per channel (log, stage summary,
+//! `<out>/<stage>.details.json`, which `summary.json` embeds).
+//!
+//! The file is finished (summary written, flushed) once every input
+//! delivered its end-of-stream. The writer closes the open chunk at least
+//! every `flush_s` and hands it to the operating system, so a recorder
+//! killed with `kill -9` leaves a file that reads up to its last complete
+//! chunk (at most `flush_s` or `chunk_kib` lost); `railnav mcap recover`
+//! makes it a complete file again. With `rotate_mib` / `rotate_s` the
+//! recording is a series of complete files `<stem>-NNNN.mcap`
+//! ([`crate::io::mcap::rotate`]). A restarted recorder never overwrites the
+//! previous file: restart N writes `<name>.restart<N>.mcap`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::Result;
+
+mod worker;
+pub use worker::{Worker, WriterPace};
 
 use super::api::{
     DefaultIs, Output, PortSpec, Role, Setting, SettingError, Stage, StageContext, StageSpec, Ty,
 };
 use crate::io::mcap::{
-    McapCompression, McapRecorder, RecChannel, RecordSummary, CONFIG_METADATA_PREFIX,
-    PIPELINE_METADATA,
+    McapCompression, RecordingSummary, RotatingRecorder, Rotation, WriterOptions,
+    CONFIG_METADATA_PREFIX, PIPELINE_METADATA,
 };
 use crate::msg::{MsgKind, MsgRef};
 
@@ -52,6 +67,55 @@ pub const SETTINGS: &[Setting] = &[
         DefaultIs::Bool(true),
         "",
         "also write each channel's standard-encoded twins (/C protobuf, /C/fix LocationFix, /C/pose PoseInFrame) for Foxglove and mcap decoders",
+    ),
+    Setting::new(
+        "chunk_kib",
+        Ty::Count,
+        DefaultIs::Count(768),
+        "KiB",
+        "uncompressed chunk size: a chunk is compressed, written and indexed once it holds this much",
+    ),
+    Setting::new(
+        "flush_s",
+        Ty::Number,
+        DefaultIs::Number(1.0),
+        "s",
+        "the open chunk is closed and handed to the OS at least this often: what a kill -9 can lose",
+    ),
+    Setting::new(
+        "rotate_mib",
+        Ty::Number,
+        DefaultIs::Unset("one file"),
+        "MiB",
+        "start a new file <stem>-NNNN.mcap once this much is written",
+    ),
+    Setting::new(
+        "rotate_s",
+        Ty::Number,
+        DefaultIs::Unset("one file"),
+        "s",
+        "start a new file <stem>-NNNN.mcap once a message is this much data time after the file's first",
+    ),
+    Setting::new(
+        "queue",
+        Ty::Count,
+        DefaultIs::Count(DEFAULT_QUEUE),
+        "msgs",
+        "messages buffered for the file writer; when full, messages are dropped and counted per channel (the pipeline never waits)",
+    ),
+    Setting::new(
+        "max_write_hz",
+        Ty::Number,
+        DefaultIs::Unset("no limit"),
+        "Hz",
+        "write at most this many messages per second (a slow medium); the rest waits in the queue",
+    ),
+    Setting::new(
+        "when_behind",
+        Ty::Str,
+        DefaultIs::Derived("\"drop\" in a live pipeline, else \"wait\""),
+        "",
+        "queue full: \"drop\" drops and counts per channel (the pipeline never waits); \"wait\" takes no message until there is room (a replay records everything, at the writer's pace)",
     ),
 ];
 
@@ -115,6 +179,48 @@ impl Recorder {
         let path = output_path(&ctx.out_dir, &ctx.name, file, ctx.restarts);
         let mut r = Self::new_lazy(&path, &inputs, compression)?;
         r.standard = st.bool("standard")?;
+        let positive = |key: &str, v: Option<f64>| -> Result<Option<f64>, SettingError> {
+            match v {
+                Some(x) if !(x > 0.0 && x.is_finite()) => Err(SettingError::new(
+                    key,
+                    format!("expected a positive number, got {x}"),
+                )),
+                v => Ok(v),
+            }
+        };
+        let chunk_kib = st.u64("chunk_kib")?;
+        if chunk_kib == 0 {
+            return Err(SettingError::new("chunk_kib", "expected at least 1").into());
+        }
+        r.options.chunk_bytes = chunk_kib << 10;
+        let flush_s = positive("flush_s", Some(st.f64("flush_s")?))?.expect("some");
+        let rotation = Rotation {
+            bytes: positive("rotate_mib", st.opt_f64("rotate_mib")?)?
+                .map(|m| (m * (1u64 << 20) as f64) as u64),
+            span_s: positive("rotate_s", st.opt_f64("rotate_s")?)?,
+        };
+        let queue = st.u64("queue")?;
+        if queue == 0 {
+            return Err(SettingError::new("queue", "expected at least 1").into());
+        }
+        let pace = WriterPace {
+            flush: Duration::from_secs_f64(flush_s),
+            max_rate_hz: positive("max_write_hz", st.opt_f64("max_write_hz")?)?,
+        };
+        r.configure(rotation, queue as usize, pace);
+        r.wait_when_behind = match st.str("when_behind")? {
+            None => !ctx.live,
+            Some("drop") => false,
+            Some("wait") => true,
+            Some(s) => {
+                return Err(SettingError::new(
+                    "when_behind",
+                    format!("expected \"drop\" or \"wait\", got \"{s}\""),
+                )
+                .into())
+            }
+        };
+        r.details = Some(ctx.out_dir.join(format!("{}.details.json", ctx.name)));
         if !ctx.pipeline_file.as_os_str().is_empty() {
             r.pipeline = Some((ctx.pipeline_file.clone(), ctx.base_dir.clone()));
         }
@@ -167,19 +273,31 @@ pub fn pipeline_metadata(file: &Path, base_dir: &Path) -> Vec<(String, BTreeMap<
 pub struct Recorder {
     path: PathBuf,
     inputs: Vec<(String, MsgKind)>,
-    compression: McapCompression,
-    /// Opened on the first tick or message (so that validating a pipeline,
-    /// which builds every stage once, creates no file).
-    rec: Option<McapRecorder>,
-    chans: Vec<RecChannel>,
+    options: WriterOptions,
+    rotation: Rotation,
+    queue: usize,
+    pace: WriterPace,
+    /// The writer thread; started on the first tick or message (so that
+    /// validating a pipeline, which builds every stage once, creates no file).
+    worker: Option<Worker>,
     ended: Vec<bool>,
-    done: Option<RecordSummary>,
+    done: Option<RecordingSummary>,
     received: u64,
+    /// Per input: messages not recorded because the writer was behind.
+    missed: Vec<u64>,
     /// Whether the file also gets the standard-encoded twins.
     standard: bool,
-    /// The pipeline file and its directory, stored as metadata on open.
+    /// The pipeline file and its directory, stored as metadata in every file.
     pipeline: Option<(PathBuf, PathBuf)>,
+    /// Where the per-channel counts go at the end (`<out>/<stage>.details.json`).
+    details: Option<PathBuf>,
+    /// `when_behind = "wait"`: take no message while the writer's queue is
+    /// full (back-pressure) instead of dropping.
+    wait_when_behind: bool,
 }
+
+/// Default `queue`: messages between the pipeline and the file writer.
+pub const DEFAULT_QUEUE: u64 = 8192;
 
 impl Recorder {
     /// A recorder of `inputs` (channel name, kind; index = input port) to
@@ -195,14 +313,22 @@ impl Recorder {
         Ok(Self {
             path: path.to_path_buf(),
             inputs: inputs.to_vec(),
-            compression,
-            rec: None,
-            chans: Vec::new(),
+            options: WriterOptions::new(compression),
+            rotation: Rotation::default(),
+            queue: DEFAULT_QUEUE as usize,
+            pace: WriterPace {
+                flush: Duration::from_secs(1),
+                max_rate_hz: None,
+            },
+            worker: None,
             ended: vec![false; inputs.len()],
             done: None,
             received: 0,
+            missed: vec![0; inputs.len()],
             standard: true,
             pipeline: None,
+            details: None,
+            wait_when_behind: false,
         })
     }
 
@@ -217,51 +343,118 @@ impl Recorder {
         Ok(r)
     }
 
+    /// Sets rotation, queue length and writer pace (before the first message).
+    pub fn configure(&mut self, rotation: Rotation, queue: usize, pace: WriterPace) {
+        self.rotation = rotation;
+        self.queue = queue;
+        self.pace = pace;
+    }
+
+    /// The recording's base path (its first part's, when it rotates:
+    /// [`crate::io::mcap::part_path`]).
     pub fn path(&self) -> &Path {
         &self.path
     }
 
-    fn open(&mut self) -> Result<&mut McapRecorder> {
-        if self.rec.is_none() {
-            let mut rec = McapRecorder::create(&self.path, self.compression)?;
-            rec.set_standard(self.standard);
-            for (name, kind) in &self.inputs {
-                self.chans.push(rec.add_channel(name, *kind)?);
+    /// Per input: messages not recorded because the writer was behind.
+    pub fn missed(&self) -> &[u64] {
+        &self.missed
+    }
+
+    fn open(&mut self) -> Result<&mut Worker> {
+        if self.worker.is_none() {
+            if let Some(d) = &self.details {
+                // Counts of an earlier run in this directory are not ours.
+                let _ = std::fs::remove_file(d);
             }
-            if let Some((file, base)) = &self.pipeline {
-                for (name, meta) in pipeline_metadata(file, base) {
-                    rec.write_metadata(&name, meta)?;
-                }
-            }
+            let meta = match &self.pipeline {
+                Some((file, base)) => pipeline_metadata(file, base),
+                None => Vec::new(),
+            };
+            let rec = RotatingRecorder::create(
+                &self.path,
+                self.options,
+                self.rotation,
+                self.standard,
+                &self.inputs,
+                meta,
+            )?;
             tracing::info!(
                 "recorder: recording {} channels to {}",
                 self.inputs.len(),
-                self.path.display()
+                rec.current_path().display()
             );
-            self.rec = Some(rec);
+            self.worker = Some(Worker::start(rec, self.queue, self.pace)?);
         }
-        Ok(self.rec.as_mut().expect("just opened"))
+        Ok(self.worker.as_mut().expect("just opened"))
     }
 
     fn finish_if_done(&mut self) -> Result<()> {
         if self.done.is_none() && self.ended.iter().all(|e| *e) {
-            let s = self.open()?.finish()?;
+            self.open()?;
+            let s = self.finish_worker()?;
             tracing::info!(
-                "recorder: {} messages on {} channels written to {}",
+                "recorder: {} messages on {} channels written to {} file(s), first {}",
                 s.messages,
                 s.channels.len(),
-                s.path.display()
+                s.parts.len(),
+                s.parts
+                    .first()
+                    .map(|p| p.path.display().to_string())
+                    .unwrap_or_default()
             );
-            if s.clamped_log_times > 0 {
-                tracing::warn!(
-                    "recorder: {} messages had a time outside the MCAP log_time range \
-                     (log_time clamped; the message bytes keep the true t_s)",
-                    s.clamped_log_times
-                );
-            }
-            self.done = Some(s);
         }
         Ok(())
+    }
+
+    /// Finishes the writer, logs the losses, writes the details file.
+    fn finish_worker(&mut self) -> Result<RecordingSummary> {
+        let s = self.worker.as_mut().expect("open").finish()?;
+        if s.clamped_log_times > 0 {
+            tracing::warn!(
+                "recorder: {} messages had a time outside the MCAP log_time range \
+                 (log_time clamped; the message bytes keep the true t_s)",
+                s.clamped_log_times
+            );
+        }
+        let missed: u64 = self.missed.iter().sum();
+        if missed > 0 {
+            tracing::warn!(
+                "recorder: the writer fell behind and {missed} messages were not recorded ({})",
+                self.per_channel(|i| self.missed[i])
+            );
+        }
+        if let Some(path) = &self.details {
+            let channels: serde_json::Map<String, serde_json::Value> = s
+                .channels
+                .iter()
+                .zip(&self.missed)
+                .map(|((n, _, rec), m)| {
+                    (n.clone(), serde_json::json!({"recorded": rec, "missed": m}))
+                })
+                .collect();
+            let v = serde_json::json!({
+                "files": s.parts.iter().map(|p| p.path.display().to_string()).collect::<Vec<_>>(),
+                "recorded": s.messages,
+                "missed": missed,
+                "lost": missed,
+                "channels": channels,
+            });
+            if let Err(e) = std::fs::write(path, serde_json::to_string_pretty(&v)?) {
+                tracing::error!("recorder: writing {}: {e}", path.display());
+            }
+        }
+        self.done = Some(s.clone());
+        Ok(s)
+    }
+
+    fn per_channel(&self, count: impl Fn(usize) -> u64) -> String {
+        self.inputs
+            .iter()
+            .enumerate()
+            .map(|(i, (n, _))| format!("{n}={}", count(i)))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
@@ -282,10 +475,20 @@ impl Stage for Recorder {
                 kind.name()
             );
         }
-        self.open()?;
         self.received += 1;
-        let ch = self.chans[input];
-        self.rec.as_mut().expect("open").write(ch, msg)
+        let wait = self.wait_when_behind;
+        if !self.open()?.offer(input, msg, wait) {
+            if self.missed[input] == 0 {
+                tracing::warn!(
+                    "recorder: the writer is behind (queue of {} full): messages of `{}` are \
+                     dropped and counted",
+                    self.queue,
+                    self.inputs[input].0
+                );
+            }
+            self.missed[input] += 1;
+        }
+        Ok(())
     }
 
     fn on_tick(&mut self, _now_s: f64, _out: &mut dyn Output) -> Result<()> {
@@ -299,9 +502,8 @@ impl Stage for Recorder {
         if let Some(e) = self.ended.get_mut(input) {
             *e = true;
         }
-        self.open()?;
-        if let Some(ch) = self.chans.get(input).copied() {
-            self.rec.as_mut().expect("open").mark_end_of_stream(ch);
+        if self.done.is_none() {
+            self.open()?.end_of_stream(input);
         }
         self.finish_if_done()
     }
@@ -310,7 +512,20 @@ impl Stage for Recorder {
         self.done.is_some()
     }
 
+    fn accepts(&self, _input: usize) -> bool {
+        !self.wait_when_behind || self.worker.as_ref().is_none_or(|w| w.has_room())
+    }
+
     fn summary(&self) -> String {
+        let missed: u64 = self.missed.iter().sum();
+        let missed = if missed > 0 {
+            format!(
+                "; MISSED {missed} ({})",
+                self.per_channel(|i| self.missed[i])
+            )
+        } else {
+            String::new()
+        };
         match &self.done {
             Some(s) => {
                 let per: Vec<String> = s
@@ -318,15 +533,24 @@ impl Stage for Recorder {
                     .iter()
                     .map(|(n, _, c)| format!("{n}={c}"))
                     .collect();
+                let files = match s.parts.len() {
+                    1 => s.parts[0].path.display().to_string(),
+                    n => format!(
+                        "{n} files {}..",
+                        s.parts
+                            .first()
+                            .map(|p| p.path.display().to_string())
+                            .unwrap_or_default()
+                    ),
+                };
                 format!(
-                    "recorded {} messages to {} ({})",
+                    "recorded {} messages to {files} ({}){missed}",
                     s.messages,
-                    s.path.display(),
                     per.join(", ")
                 )
             }
             None => format!(
-                "recording to {} not finished ({} messages so far)",
+                "recording to {} not finished ({} messages so far){missed}",
                 self.path.display(),
                 self.received
             ),
@@ -338,17 +562,15 @@ impl Drop for Recorder {
     fn drop(&mut self) {
         // Stopped before every end-of-stream (SIGTERM): still finish the file
         // so that it is complete up to the last message received.
-        if self.done.is_none() {
-            if let Some(rec) = self.rec.as_mut() {
-                match rec.finish() {
-                    Ok(s) => tracing::warn!(
-                        "recorder: stopped before end-of-stream on every input; {} messages \
-                         written to {}",
-                        s.messages,
-                        s.path.display()
-                    ),
-                    Err(e) => tracing::error!("recorder: {e:#}"),
-                }
+        if self.done.is_none() && self.worker.is_some() {
+            match self.finish_worker() {
+                Ok(s) => tracing::warn!(
+                    "recorder: stopped before end-of-stream on every input; {} messages \
+                     written to {} file(s)",
+                    s.messages,
+                    s.parts.len()
+                ),
+                Err(e) => tracing::error!("recorder: {e:#}"),
             }
         }
     }
