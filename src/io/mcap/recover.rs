@@ -235,6 +235,13 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport> {
         let op = head[0];
         let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
         let remaining = input_bytes.saturating_sub(offset + 9);
+        if len == u64::MAX {
+            // The writer's placeholder until it has written the record.
+            break Some(format!(
+                "the {} record there is unfinished (its length was not written yet; {remaining} bytes of it)",
+                opcode_name(op)
+            ));
+        }
         if len > remaining {
             break Some(format!(
                 "the {} record there needs {len} bytes, {remaining} remain (written when the recorder stopped)",
