@@ -59,6 +59,9 @@ pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 const WAIT: Duration = Duration::from_millis(5);
 /// Frames a viewer's thread writes before it flushes.
 const BATCH: usize = 64;
+/// A viewer that keeps dropping is logged at most this often (and once more
+/// when it leaves).
+const DROP_LOG_PERIOD: Duration = Duration::from_secs(10);
 /// `subscription id` meaning "not subscribed".
 const NONE: u64 = u64::MAX;
 
@@ -171,6 +174,8 @@ pub struct WsServer {
     accept: Option<JoinHandle<()>>,
     new_viewers: Receiver<(Arc<Viewer>, JoinHandle<()>)>,
     viewers: Vec<(Arc<Viewer>, Option<JoinHandle<()>>)>,
+    /// Per viewer (same order): drops already logged, and when.
+    drop_logged: Vec<(u64, std::time::Instant)>,
     /// Counts of the viewers that left.
     retired: Vec<ViewerStats>,
 }
@@ -212,6 +217,7 @@ impl WsServer {
             accept: Some(accept),
             new_viewers,
             viewers: Vec::new(),
+            drop_logged: Vec::new(),
             retired: Vec::new(),
         })
     }
@@ -261,10 +267,21 @@ impl WsServer {
         while let Ok((v, h)) = self.new_viewers.try_recv() {
             tracing::info!("foxglove_server: viewer {} connected", v.addr);
             self.viewers.push((v, Some(h)));
+            self.drop_logged.push((0, std::time::Instant::now()));
         }
         let mut i = 0;
         while i < self.viewers.len() {
+            let dropped = self.viewers[i].0.dropped.load(Ordering::Relaxed);
+            let (logged, at) = &mut self.drop_logged[i];
+            if dropped > *logged && at.elapsed() >= DROP_LOG_PERIOD {
+                tracing::warn!(
+                    "foxglove_server: viewer {} is falling behind: {dropped} messages dropped so far",
+                    self.viewers[i].0.addr
+                );
+                (*logged, *at) = (dropped, std::time::Instant::now());
+            }
             if self.viewers[i].0.closed.load(Ordering::Acquire) {
+                self.drop_logged.swap_remove(i);
                 let (v, h) = self.viewers.swap_remove(i);
                 if let Some(h) = h {
                     let _ = h.join();
@@ -300,6 +317,7 @@ impl WsServer {
             }
             v.closed.store(true, Ordering::Release);
         }
+        self.drop_logged.clear();
         for (v, _) in std::mem::take(&mut self.viewers) {
             let s = v.stats();
             log_viewer("closed at shutdown", &s);
