@@ -201,8 +201,11 @@ fn finish_emit(c: Child) -> String {
     text
 }
 
-/// A .nav file's rows: (seconds of week, [lat, lon, h, vn, ve, vd, roll, pitch, yaw]).
-fn nav_rows(p: &Path) -> Vec<(f64, [f64; 9])> {
+/// A .nav file's rows: (week, seconds of week, [lat, lon, h, vn, ve, vd,
+/// roll, pitch, yaw]). Every row names its GPS week, and its seconds of week
+/// are within the week (the live rows are written from continuous GPS
+/// seconds, split by the writer).
+fn nav_rows(p: &Path) -> Vec<(u32, f64, [f64; 9])> {
     std::fs::read_to_string(p)
         .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
         .lines()
@@ -211,30 +214,42 @@ fn nav_rows(p: &Path) -> Vec<(f64, [f64; 9])> {
             let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
             let mut a = [0.0; 9];
             a.copy_from_slice(&v[2..11]);
-            (v[1] % WEEK_S, a)
+            assert!(
+                v[0] > 0.0 && v[0].fract() == 0.0 && (0.0..WEEK_S).contains(&v[1]),
+                "{}: row `{l}` is not week + seconds of week",
+                p.display()
+            );
+            (v[0] as u32, v[1], a)
         })
         .collect()
 }
 
 /// Largest differences of `live` against `process` at common times:
-/// (horizontal m, vertical m, attitude deg, rows compared).
+/// (horizontal m, vertical m, attitude deg, rows compared). Rows are matched
+/// by week and seconds of week; the data time of the worst vertical
+/// difference is printed.
 fn compare(live: &Path, process: &Path) -> (f64, f64, f64, usize) {
     let a = nav_rows(live);
     let b = nav_rows(process);
-    let by_t: std::collections::HashMap<i64, [f64; 9]> = b
+    let by_t: std::collections::HashMap<(u32, i64), [f64; 9]> = b
         .iter()
-        .map(|(t, r)| ((t * 200.0).round() as i64, *r))
+        .map(|(w, t, r)| ((*w, (t * 200.0).round() as i64), *r))
         .collect();
     let (mut h, mut v, mut att, mut n) = (0.0f64, 0.0f64, 0.0f64, 0);
+    let (mut v_at, mut v_sq) = (0.0, 0.0);
     let r_earth = 6_378_137.0;
-    for (t, x) in &a {
-        let Some(y) = by_t.get(&((t * 200.0).round() as i64)) else {
+    for (w, t, x) in &a {
+        let Some(y) = by_t.get(&(*w, (t * 200.0).round() as i64)) else {
             continue;
         };
         let dn = (x[0] - y[0]).to_radians() * r_earth;
         let de = (x[1] - y[1]).to_radians() * r_earth * y[0].to_radians().cos();
         h = h.max((dn * dn + de * de).sqrt());
-        v = v.max((x[2] - y[2]).abs());
+        let dv = (x[2] - y[2]).abs();
+        v_sq += dv * dv;
+        if dv > v {
+            (v, v_at) = (dv, *t);
+        }
         for k in 6..9 {
             let mut d = (x[k] - y[k]).abs() % 360.0;
             if d > 180.0 {
@@ -244,6 +259,10 @@ fn compare(live: &Path, process: &Path) -> (f64, f64, f64, usize) {
         }
         n += 1;
     }
+    println!(
+        "  vertical: worst {v:.4} m at {v_at:.3} s of week, RMS {:.4} m",
+        (v_sq / n.max(1) as f64).sqrt()
+    );
     (h, v, att, n)
 }
 
@@ -293,15 +312,17 @@ const END_ON_DISCONNECT: &str = "end_on_disconnect = true";
 /// Bounds of the live output against `process` (largest difference over
 /// every row). What the formats quantize: NAV-PVT latitude and longitude in
 /// 1e-7 degrees (±5.6 mm north, ±4.8 mm east at the sample's latitude),
-/// heights and hAcc/vAcc in mm, ESF-RAW rates in 2⁻¹² deg/s and 2⁻¹⁰ m/s²,
-/// time tags in ms. Measured on the sample (the test prints it): horizontal
-/// 6.6 mm, vertical 72 mm, attitude 0.013°; the bounds are 1.5× that. The
-/// vertical figure is larger than the position quantization alone explains
-/// (the accelerometer LSB, 1 mm/s², integrated between fixes is the likely
-/// part): not yet derived.
+/// heights and hAcc/vAcc in mm, ESF-RAW rates in 2⁻¹² deg/s and 2⁻¹⁰ m/s²
+/// (these two move the height by 0.1 mm at most), time tags in 1 ms ticks,
+/// which `receiver_source` de-quantizes (docs/receivers.md, "Time tags"; the
+/// stamps themselves made 72 mm of height through gravity integrated over
+/// 4 and 6 ms intervals). Measured on the sample (the test prints it):
+/// horizontal 7.1 mm, vertical 1.5 mm, attitude 0.0046°. The horizontal
+/// bound is the NAV-PVT step, 5.6 mm, plus the filter's averaging of it
+/// (1.8×); vertical and attitude are 2× the measured figures.
 const BOUND_H_M: f64 = 0.010;
-const BOUND_V_M: f64 = 0.11;
-const BOUND_ATT_DEG: f64 = 0.02;
+const BOUND_V_M: f64 = 0.003;
+const BOUND_ATT_DEG: f64 = 0.01;
 
 #[test]
 fn a_tcp_ubx_stream_on_its_own_clock_gives_the_process_output_within_the_quantization() {

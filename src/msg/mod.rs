@@ -29,6 +29,22 @@ pub use header::{flags, Header};
 pub use list::{MsgKind, MsgRef};
 pub use types::*;
 
+/// Seconds in a GPS week: `Header.t_s` is continuous GPS seconds,
+/// `week · GPS_WEEK_S + seconds of week` (the one home of the constant).
+pub const GPS_WEEK_S: f64 = 604_800.0;
+
+/// Continuous GPS seconds `t_s` (at least one week) split into the GPS week
+/// and the seconds of week; `None` for `t_s` below one week (already seconds
+/// of week, the week is not in the data).
+pub fn split_gps_week(t_s: f64) -> Option<(u32, f64)> {
+    if t_s >= GPS_WEEK_S {
+        let week = (t_s / GPS_WEEK_S).floor() as u32;
+        Some((week, t_s - week as f64 * GPS_WEEK_S))
+    } else {
+        None
+    }
+}
+
 /// Version of the channel layouts. Bump on any change of any struct below.
 pub const LAYOUT_VERSION: u16 = 1;
 

@@ -5,8 +5,6 @@ use crate::metrics::accuracy::Trajectory;
 use anyhow::{bail, Context};
 use std::path::Path;
 
-pub const GPS_WEEK_S: f64 = 604_800.0;
-
 /// A KF-GINS `.nav` file as a [`Trajectory`] of at least 2 epochs, read by
 /// the one `.nav` reader ([`crate::io::navfile::read_trajectory`]: units
 /// converted, malformed lines and times that do not increase named by file

@@ -91,7 +91,7 @@ const SETTINGS: &[Setting] = &[
     INPUT_POLICY_SETTINGS[3],
 ];
 
-const WEEK_S: f64 = 604_800.0;
+use crate::msg::GPS_WEEK_S as WEEK_S;
 
 /// Why `gps_week` has no default: without it every time would be read as
 /// week 0 (1980), silently.

@@ -39,7 +39,7 @@ pub const SPEC: StageSpec = StageSpec {
     role: Role::Source,
 };
 
-const WEEK_S: f64 = 604_800.0;
+use crate::msg::GPS_WEEK_S as WEEK_S;
 const SETTINGS: &[Setting] = &[
     Setting::new(
         "scenario",

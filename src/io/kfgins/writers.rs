@@ -50,20 +50,7 @@ pub struct NavWriter {
     data_week: Option<u32>,
 }
 
-/// Seconds in a GPS week.
-pub const GPS_WEEK_S: f64 = 604_800.0;
-
-/// Continuous GPS seconds `t_s` (at least one week) split into the GPS week
-/// and the seconds of week; `None` for `t_s` below one week (already seconds
-/// of week, the week is not in the data).
-pub fn split_gps_week(t_s: f64) -> Option<(u32, f64)> {
-    if t_s >= GPS_WEEK_S {
-        let week = (t_s / GPS_WEEK_S).floor() as u32;
-        Some((week, t_s - week as f64 * GPS_WEEK_S))
-    } else {
-        None
-    }
-}
+pub use crate::msg::{split_gps_week, GPS_WEEK_S};
 
 impl NavWriter {
     /// Creates (truncates) `path`; `week` is written in the first column.

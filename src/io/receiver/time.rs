@@ -2,8 +2,7 @@
 
 use crate::io::mcap::time::{gps_minus_utc_s, GPS_EPOCH_UNIX_S, LEAP_SECONDS};
 
-/// Seconds in a GPS week.
-pub const WEEK_S: f64 = 604_800.0;
+pub use crate::msg::GPS_WEEK_S as WEEK_S;
 
 /// GPS time as receivers send it: full week number and seconds of week.
 #[derive(Clone, Copy, Debug, PartialEq)]
