@@ -678,4 +678,34 @@ mod tests {
         assert_eq!(h.bridge.gaps().first[0].line, at[251]);
         assert_eq!(h.tally.imu, 400);
     }
+
+    #[test]
+    fn decoder_options_are_settings_and_one_of_another_format_is_refused_by_name() {
+        let ctx = StageContext {
+            outputs_connected: vec![true, false, false],
+            ..Default::default()
+        };
+        let table = |extra: &str| -> toml::Table {
+            format!("connect = \"udp://127.0.0.1:0\"\n{extra}")
+                .parse()
+                .unwrap()
+        };
+        let err = |t: &toml::Table| match ReceiverSource::new(t, &ctx) {
+            Ok(_) => panic!("accepted"),
+            Err(e) => e.downcast::<SettingError>().expect("a setting error"),
+        };
+        let e = err(&table("format = \"ubx\"\nimu_type = \"58\""));
+        assert_eq!(e.key, "imu_type");
+        assert!(e.message.contains("novatel format only"), "{e}");
+        let e = err(&table("format = \"novatel\"\nimu_type = \"HG0000\""));
+        assert!(e.message.contains("HG4930_AN01 (58)"), "{e}");
+        let e = err(&table("format = \"ubx\"\nesf_tick_s = 0"));
+        assert_eq!(e.key, "esf_tick_s");
+        ReceiverSource::new(
+            &table("format = \"novatel\"\nimu_type = \"HG4930_AN01\""),
+            &ctx,
+        )
+        .unwrap();
+        ReceiverSource::new(&table("format = \"ubx\"\nesf_tick_s = 2.5e-4"), &ctx).unwrap();
+    }
 }
