@@ -384,3 +384,93 @@ fn the_writer_closes_a_chunk_within_flush_s_so_a_killed_recorder_keeps_it() {
     }
     drop(r);
 }
+
+mod common;
+
+/// A pipeline `name` (shm): a paced IMU source, a `file_sink` of its
+/// output, and, with `rec` settings, a recorder of the same channel.
+fn slow_pipeline(dir: &Path, name: &str, rec: Option<&str>) -> PathBuf {
+    let p = dir.join(format!("{name}.toml"));
+    let rec = rec.map_or(String::new(), |s| {
+        format!("\n[stages.rec]\nkind = \"recorder\"\ninputs = {{ imu = \"imu\" }}\n{s}\n")
+    });
+    std::fs::write(
+        &p,
+        format!(
+            r#"
+[pipeline]
+name = "{name}"
+transport = "shm"
+
+[channels.imu]
+buffer = 1024
+
+[stages.src]
+kind = "pattern_source"
+count = 6000
+dt_s = 0.005
+t0_s = 1000.0
+rate_hz = 3000
+outputs = {{ imu = "imu" }}
+
+[stages.sink]
+kind = "file_sink"
+inputs = {{ imu = "imu" }}
+{rec}"#
+        ),
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn a_slow_recorder_leaves_the_other_outputs_byte_identical_and_counts_what_it_missed() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |tag: &str, rec: Option<&str>| {
+        let name = common::unique(tag);
+        let p = slow_pipeline(dir.path(), &name, rec);
+        let out = dir.path().join(tag);
+        let o = common::run(&p, &out);
+        (o, out)
+    };
+    let (o, plain) = run("plain", None);
+    assert!(o.status.success(), "{}", common::show(&o));
+    // A recorder that writes 100 messages/s with 4 buffers: far behind a
+    // 3000 Hz source.
+    let (o, slow) = run(
+        "slow",
+        Some("queue = 4\nmax_write_hz = 100.0\nwhen_behind = \"drop\""),
+    );
+    assert!(o.status.success(), "{}", common::show(&o));
+    let log = common::show(&o);
+    let files = |d: &Path| -> BTreeMap<String, Vec<u8>> {
+        std::fs::read_dir(d)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with("sink."))
+            .map(|e| {
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    std::fs::read(e.path()).unwrap(),
+                )
+            })
+            .collect()
+    };
+    let a = files(&plain);
+    assert!(!a.is_empty(), "no file_sink output in {}", plain.display());
+    assert_eq!(a, files(&slow), "the file_sink output differs");
+
+    let s = common::summary(&slow);
+    let src = common::stage(&s, "src");
+    assert_eq!(common::u(src, "undelivered"), 0, "{s:#}");
+    let rec = common::stage(&s, "rec");
+    let d = &rec["details"];
+    let missed = d["channels"]["imu"]["missed"].as_u64().unwrap();
+    let recorded = d["channels"]["imu"]["recorded"].as_u64().unwrap();
+    assert!(missed > 0, "{s:#}");
+    assert_eq!(missed + recorded, 6000, "{s:#}");
+    assert_eq!(messages(&slow.join("rec.mcap")).len() as u64, recorded);
+    assert_eq!(s["lost_data"], true, "{s:#}");
+    assert_eq!(s["ok"], false, "{s:#}");
+    assert!(log.contains("the writer fell behind"), "{log}");
+}
