@@ -301,7 +301,9 @@ pub const DEFAULT_QUEUE: u64 = 8192;
 
 impl Recorder {
     /// A recorder of `inputs` (channel name, kind; index = input port) to
-    /// `path`; the file is created on the first tick or message.
+    /// `path`; the file is created on the first tick or message. Built this
+    /// way (not from a pipeline file) it waits when its queue is full
+    /// (`when_behind = "wait"`): nothing is dropped.
     pub fn new_lazy(
         path: &Path,
         inputs: &[(String, MsgKind)],
@@ -328,7 +330,7 @@ impl Recorder {
             standard: true,
             pipeline: None,
             details: None,
-            wait_when_behind: false,
+            wait_when_behind: true,
         })
     }
 
@@ -341,6 +343,12 @@ impl Recorder {
         let mut r = Self::new_lazy(path, inputs, compression)?;
         r.open()?;
         Ok(r)
+    }
+
+    /// Whether the file also gets the standard-encoded twins (before the
+    /// first message).
+    pub fn set_standard(&mut self, on: bool) {
+        self.standard = on;
     }
 
     /// Sets rotation, queue length and writer pace (before the first message).
