@@ -685,5 +685,28 @@ fn every_command_writing_to_stdout_exits_quietly_on_a_closed_pipe() {
         0,
     );
     closed_pipe_run(&["stages"], 0);
+    closed_pipe_run(&["stages", "recorder"], 0);
     closed_pipe_run(&["version"], 0);
+    let fixed = dir.path().join("fixed.mcap");
+    closed_pipe_run(&["mcap", "recover", p, "-o", fixed.to_str().unwrap()], 0);
+    // `railnav decode F | head -c 100` on a capture of valid NMEA (RMC, GGA)
+    let mut nmea = String::new();
+    let sentence = |body: String| {
+        let ck = body.bytes().fold(0u8, |a, b| a ^ b);
+        format!("${body}*{ck:02X}\r\n")
+    };
+    for i in 0..3000 {
+        let t = format!("{:02}{:02}{:02}.00", (i / 3600) % 24, (i / 60) % 60, i % 60);
+        nmea += &sentence(format!(
+            "GPRMC,{t},A,3031.0000,N,11421.0000,E,0.0,0.0,191224,,,A"
+        ));
+        nmea += &sentence(format!(
+            "GPGGA,{t},3031.0000,N,11421.0000,E,4,12,0.8,21.9,M,-10.0,M,1.0,0000"
+        ));
+    }
+    let cap = dir.path().join("cap.nmea");
+    std::fs::write(&cap, nmea).unwrap();
+    let cap = cap.to_str().unwrap();
+    closed_pipe_run(&["decode", "--format", "nmea", cap], 100);
+    closed_pipe_run(&["decode", "--format", "nmea", cap], 0);
 }
