@@ -113,7 +113,7 @@ pub const SETTINGS: &[Setting] = &[
     Setting::new(
         "when_behind",
         Ty::Str,
-        DefaultIs::Derived("\"drop\" in a live pipeline, else \"wait\""),
+        DefaultIs::Derived("\"drop\" in a pipeline with a receiver_source, else \"wait\""),
         "",
         "queue full: \"drop\" drops and counts per channel (the pipeline never waits); \"wait\" takes no message until there is room (a replay records everything, at the writer's pace)",
     ),
@@ -209,7 +209,7 @@ impl Recorder {
         };
         r.configure(rotation, queue as usize, pace);
         r.wait_when_behind = match st.str("when_behind")? {
-            None => !ctx.live,
+            None => !(ctx.live || has_live_source(&ctx.pipeline_file)),
             Some("drop") => false,
             Some("wait") => true,
             Some(s) => {
@@ -226,6 +226,21 @@ impl Recorder {
         }
         Ok(r)
     }
+}
+
+/// Whether the pipeline file `file` has a live source (a stage of kind
+/// `receiver_source`): its recorders then drop rather than wait.
+fn has_live_source(file: &Path) -> bool {
+    std::fs::read_to_string(file)
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|t| t.get("stages").and_then(|s| s.as_table()).cloned())
+        .is_some_and(|stages| {
+            stages.values().any(|st| {
+                st.get("kind").and_then(|k| k.as_str())
+                    == Some(crate::stages::receiver_source::SPEC.kind)
+            })
+        })
 }
 
 /// The metadata records of the pipeline file `file` and of the sensor
@@ -301,7 +316,9 @@ pub const DEFAULT_QUEUE: u64 = 8192;
 
 impl Recorder {
     /// A recorder of `inputs` (channel name, kind; index = input port) to
-    /// `path`; the file is created on the first tick or message.
+    /// `path`; the file is created on the first tick or message. Built this
+    /// way (not from a pipeline file) it waits when its queue is full
+    /// (`when_behind = "wait"`): nothing is dropped.
     pub fn new_lazy(
         path: &Path,
         inputs: &[(String, MsgKind)],
@@ -328,7 +345,7 @@ impl Recorder {
             standard: true,
             pipeline: None,
             details: None,
-            wait_when_behind: false,
+            wait_when_behind: true,
         })
     }
 
@@ -341,6 +358,12 @@ impl Recorder {
         let mut r = Self::new_lazy(path, inputs, compression)?;
         r.open()?;
         Ok(r)
+    }
+
+    /// Whether the file also gets the standard-encoded twins (before the
+    /// first message).
+    pub fn set_standard(&mut self, on: bool) {
+        self.standard = on;
     }
 
     /// Sets rotation, queue length and writer pace (before the first message).
