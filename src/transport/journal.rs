@@ -194,19 +194,6 @@ impl Journal {
         }
     }
 
-    /// The record at byte `at` (the first is at [`HEADER`]) and where the
-    /// next begins; None at the end of what is committed now (a replay
-    /// that appends as it reads sees the new records too).
-    pub fn read_at(&self, at: usize) -> Option<anyhow::Result<(Record<'_>, usize)>> {
-        let mut r = Records {
-            j: self,
-            at,
-            end: self.end(),
-        };
-        let rec = r.next()?;
-        Some(rec.map(|rec| (rec, r.at)))
-    }
-
     /// Delete the file (the stage ended: no restart will need it).
     pub fn remove(self) {
         let _ = std::fs::remove_file(&self.path);

@@ -176,7 +176,7 @@ pub fn run_loop<'p>(
     outs.throttle = cfg.role != Role::Source;
     resume_after_restart(cfg, stage, &mut outs)?;
     let mut lp = LoopState::new(cfg, inputs, t0);
-    replay::rebuild_after_restart(cfg, stage, inputs, &mut outs, &mut lp, health)?;
+    replay::rebuild_after_restart(cfg, stage, &mut outs, &mut lp, health)?;
     outs.counters.state = stage_state::RUNNING;
     let ending = loop {
         if lp.stop_now(cfg) {

@@ -13,10 +13,8 @@ use std::time::Instant;
 use super::{LoopConfig, LoopState, Outputs};
 use crate::msg::{flags, MAX_PORTS};
 use crate::stages::api::{Role, Stage};
-use crate::transport::counters::Received;
 use crate::transport::counters::NONE;
-use crate::transport::driver::{HealthPort, InPort};
-use crate::transport::journal::Journal;
+use crate::transport::driver::HealthPort;
 
 /// What the journal says about one input.
 #[derive(Clone, Copy)]
@@ -27,15 +25,9 @@ struct InputSeen {
     ended: bool,
 }
 
-/// Records replayed between two looks at the inputs.
-const TAKE_EVERY: u64 = 256;
-/// Messages taken off one input per look.
-const TAKE_MAX: usize = 1024;
-
 pub(super) fn rebuild_after_restart(
     cfg: &LoopConfig<'_>,
     stage: &mut dyn Stage,
-    inputs: &mut [Option<Box<dyn InPort + '_>>],
     outs: &mut Outputs<'_, '_>,
     lp: &mut LoopState,
     health: &mut dyn HealthPort,
@@ -76,32 +68,21 @@ pub(super) fn rebuild_after_restart(
     }; MAX_PORTS];
     let mut slots = crate::io::raw::MsgSlots::default();
     let mut replayed = 0u64;
-    let mut taken_ended = lp.ended.clone();
-    let mut unjournaled = 0u64;
-    let mut at = crate::transport::journal::HEADER;
-    loop {
-        if replayed % TAKE_EVERY == 0 {
-            // what arrives meanwhile goes to the journal (applied when the
-            // replay reaches it), so no publisher waits for a long replay
-            unjournaled += take_into_journal(inputs, outs, &mut journal, &mut taken_ended)?;
-        }
-        let Some(r) = journal.read_at(at) else { break };
-        let (r, next) = r?;
-        at = next;
-        let input = r.input;
+    for r in journal.records() {
+        let r = r?;
         let m = slots.decode(r.kind, r.bytes)?;
         let h = *m.header();
-        let s = &mut seen[input];
+        let s = &mut seen[r.input];
         s.next_seq = h.seq + 1;
         if h.flags & flags::END_OF_STREAM != 0 {
             s.ended = true;
-            lp.ended[input] = true;
-            outs.counters.eos_seen[input] = true;
-            stage.on_end_of_stream(input, &mut *outs)?;
+            lp.ended[r.input] = true;
+            outs.counters.eos_seen[r.input] = true;
+            stage.on_end_of_stream(r.input, &mut *outs)?;
         } else {
             s.data += 1;
             s.last_t = h.t_s.max(s.last_t);
-            stage.on_message(input, m, &mut *outs)?;
+            stage.on_message(r.input, m, &mut *outs)?;
         }
         if let Some(e) = outs.error.take() {
             return Err(e);
@@ -122,15 +103,7 @@ pub(super) fn rebuild_after_restart(
         p.in_last_t[i] = s.last_t;
     }
     let left: u64 = outs.resume_skip[..n_out].iter().sum();
-    if unjournaled > 0 {
-        // taken off an input during the replay, and the journal was full
-        p.restarts_state_lost += 1;
-        tracing::warn!(
-            stage = cfg.name,
-            lost = unjournaled,
-            "restarted stage: the journal filled up during the replay; messages taken meanwhile were not applied (counted as state_lost)"
-        );
-    } else if left > 0 {
+    if left > 0 {
         // the replay made fewer outputs than the killed instance had sent:
         // the stage is not deterministic in its inputs; send what comes
         outs.resume_skip = [0; MAX_PORTS];
@@ -156,45 +129,4 @@ pub(super) fn rebuild_after_restart(
     );
     outs.counters.journal = Some(journal);
     Ok(())
-}
-
-/// Take what is queued on the inputs (at most [`TAKE_MAX`] each) into the
-/// journal, counted as received; `ended` marks the inputs whose
-/// END_OF_STREAM was taken. Returns the messages that found the journal full.
-fn take_into_journal(
-    inputs: &mut [Option<Box<dyn InPort + '_>>],
-    outs: &mut Outputs<'_, '_>,
-    journal: &mut Journal,
-    ended: &mut [bool],
-) -> anyhow::Result<u64> {
-    let mut full = 0u64;
-    for (i, port) in inputs.iter_mut().enumerate() {
-        let Some(port) = port.as_mut() else { continue };
-        let mut n = 0usize;
-        while !ended[i] && n < TAKE_MAX {
-            let mut eos = false;
-            let counters = &mut *outs.counters;
-            let got = port.recv_one(&mut |m| match counters.on_receive(i, m.header()) {
-                Received::Data | Received::EndOfStream => {
-                    eos = m.header().flags & flags::END_OF_STREAM != 0;
-                    if !journal.append(i, m) {
-                        full += 1;
-                    }
-                }
-                Received::Duplicate | Received::Rejected => {}
-            })?;
-            let refused = port.take_rejected();
-            if refused > 0 {
-                outs.counters.on_rejected(i, refused);
-            }
-            if eos {
-                ended[i] = true;
-            }
-            if !got {
-                break;
-            }
-            n += 1;
-        }
-    }
-    Ok(full)
 }

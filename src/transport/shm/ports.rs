@@ -435,19 +435,19 @@ impl<T: Message> OutPort for ShmOut<T> {
         self.expected
     }
     fn connect_new_subscribers(&mut self) {
+        // (one shared-memory compare when the subscriber list is unchanged;
+        // a failed connection, to a dead subscriber not yet removed, is
+        // retried on the next send, which reports it). No notification:
+        // a restarted consumer polls its inputs on every wake.
+        let _ = self.main.publisher.update_connections();
         let Some(r) = self.receivers.as_mut() else {
             return;
         };
         let n = r.channel.pubsub.dynamic_config().number_of_subscribers();
-        if n == self.last_subscribers {
-            return;
+        if n != self.last_subscribers {
+            self.last_subscribers = n;
+            r.refresh();
         }
-        self.last_subscribers = n;
-        r.refresh();
-        // a failed connection (a dead subscriber not yet removed) is
-        // retried on the next send, which reports it
-        let _ = self.main.publisher.update_connections();
-        self.notify_now();
     }
     fn probe_ready(&mut self) -> anyhow::Result<()> {
         if let Some(r) = self.receivers.as_mut() {
