@@ -84,6 +84,16 @@ impl Output for Outputs<'_, '_> {
         }
         let kind = p.kind();
         let counters = &mut *self.counters;
+        // a send may block on a full consumer: first hand the history of
+        // every output to a restarted subscriber (one compare per output
+        // when nothing changed), so that a consumer this stage's blocked
+        // send waits on, through others, is not kept from it
+        for q in self.ports.iter_mut().flatten() {
+            q.connect_new_subscribers();
+        }
+        let Some(Some(p)) = self.ports.get_mut(port) else {
+            return;
+        };
         match p.send(msg, &mut |h| counters.stamp(port, kind, h)) {
             Ok(n) => {
                 let expected = p.expected();
