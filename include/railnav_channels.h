@@ -28,7 +28,7 @@ extern "C" {
 
 /* ---- versions, sizes --------------------------------------------------- */
 
-#define RAILNAV_LAYOUT_VERSION 1u
+#define RAILNAV_LAYOUT_VERSION 2u
 
 /* Number of EKF error states and elements of a 21x21 matrix. */
 #define RAILNAV_N_STATES 21
@@ -96,6 +96,11 @@ extern "C" {
 #define RAILNAV_NAV_SMOOTHED (1u << 6)
 /* filter.epoch only: p_plus carries the wheel play's consider term (nhcplay) */
 #define RAILNAV_NAV_PLAY_CONSIDER (1u << 7)
+
+/* railnav_smoothed_state_t.smoother_kind, railnav_accuracy_report_t.smoother_kind */
+#define RAILNAV_SMOOTHER_NONE 0u
+#define RAILNAV_SMOOTHER_FIXED_LAG 1u
+#define RAILNAV_SMOOTHER_RTS 2u
 
 /* Axis index of railnav_accuracy_report_t sigma1_m / adev_m / rms_m. */
 #define RAILNAV_AXIS_ALONG 0
@@ -221,15 +226,24 @@ typedef struct railnav_correction {
     double dx[RAILNAV_N_STATES];    /* error state to subtract at t_apply */
 } railnav_correction_t;
 
-/* Smoothed navigation state (nav.smoothed). 328 bytes. */
+/* Smoothed navigation state (nav.smoothed). 400 bytes. */
 typedef struct railnav_smoothed_state {
     railnav_nav_state_t nav;
     double lag_s;              /* lag used, s */
     double gyro_bias_radps[3]; /* rad/s */
     double acc_bias_mps2[3];   /* m/s^2 */
+    double smoother_lag_s;     /* configured lag (fixed lag), NaN for the full-run RTS, s */
+    double smoother_blend_s;   /* fixed-lag blend half-width, s */
+    double pred_scale_m;       /* scale L of the predicted terms, m (NaN: none) */
+    double pred_sigma1_sum_m2[2]; /* sum of predicted sigma1(L) pair variances completed here [lat, vert], m^2 */
+    double pred_adev_sum_m2[2];   /* sum of predicted ADEV(L) cluster-pair terms closed here [lat, vert], m^2 */
+    uint32_t pred_pairs;          /* sigma1 pairs in the sums */
+    uint32_t pred_cluster_pairs;  /* ADEV cluster pairs in the sums */
+    uint8_t smoother_kind;        /* RAILNAV_SMOOTHER_* */
+    uint8_t _pad[7];
 } railnav_smoothed_state_t;
 
-/* Sliding-window relative-accuracy report. 376 bytes. */
+/* Sliding-window relative-accuracy report. 456 bytes. */
 typedef struct railnav_accuracy_report {
     railnav_header_t header;
     double chainage_start_m;
@@ -243,7 +257,17 @@ typedef struct railnav_accuracy_report {
     uint32_t n_points;                      /* grid points in the window */
     uint8_t with_reference;                 /* 1 = vs reference, 0 = covariance-predicted */
     uint8_t exceed_mask;                    /* bit per axis: threshold exceeded */
-    uint8_t _pad[2];
+    uint8_t smoother_kind;                  /* RAILNAV_SMOOTHER_* of the states judged */
+    uint8_t _pad;
+    double smoother_lag_s;                  /* its configured lag (NaN: full-run RTS), s */
+    double smoother_blend_s;                /* its blend half-width, s */
+    double pred_scale_m;                    /* scale L of the prediction, m */
+    double pred_sigma1_m[2];                /* smoother-predicted sigma1(L) over the window [lat, vert], m (NaN: none) */
+    double pred_adev_m[2];                  /* smoother-predicted ADEV(L) over the window [lat, vert], m (NaN: none) */
+    double pred_t_first_s;                  /* first / last time of the states pooled, s */
+    double pred_t_last_s;
+    uint32_t pred_pairs;                    /* sigma1 pairs pooled */
+    uint32_t pred_cluster_pairs;            /* ADEV cluster pairs pooled */
 } railnav_accuracy_report_t;
 
 /* Track-irregularity exceedance event. 88 bytes. */
@@ -299,8 +323,8 @@ _Static_assert(sizeof(railnav_odo_sample_t) == 64, "railnav_odo_sample_t size");
 _Static_assert(sizeof(railnav_nav_state_t) == 272, "railnav_nav_state_t size");
 _Static_assert(sizeof(railnav_filter_epoch_t) == 11656, "railnav_filter_epoch_t size");
 _Static_assert(sizeof(railnav_correction_t) == 216, "railnav_correction_t size");
-_Static_assert(sizeof(railnav_smoothed_state_t) == 328, "railnav_smoothed_state_t size");
-_Static_assert(sizeof(railnav_accuracy_report_t) == 376, "railnav_accuracy_report_t size");
+_Static_assert(sizeof(railnav_smoothed_state_t) == 400, "railnav_smoothed_state_t size");
+_Static_assert(sizeof(railnav_accuracy_report_t) == 456, "railnav_accuracy_report_t size");
 _Static_assert(sizeof(railnav_irregularity_event_t) == 88, "railnav_irregularity_event_t size");
 _Static_assert(sizeof(railnav_health_t) == 368, "railnav_health_t size");
 _Static_assert(sizeof(railnav_time_mark_t) == 48, "railnav_time_mark_t size");

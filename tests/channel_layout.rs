@@ -362,6 +362,12 @@ fn constants() -> Vec<(String, u64)> {
             "RAILNAV_NAV_PLAY_CONSIDER",
             nav_status::PLAY_CONSIDER as u64,
         ),
+        ("RAILNAV_SMOOTHER_NONE", smoother_kind::NONE as u64),
+        (
+            "RAILNAV_SMOOTHER_FIXED_LAG",
+            smoother_kind::FIXED_LAG as u64,
+        ),
+        ("RAILNAV_SMOOTHER_RTS", smoother_kind::RTS as u64),
         ("RAILNAV_AXIS_ALONG", axis::ALONG as u64),
         ("RAILNAV_AXIS_LATERAL", axis::LATERAL as u64),
         ("RAILNAV_AXIS_VERTICAL", axis::VERTICAL as u64),

@@ -681,18 +681,47 @@ fn run_one(
                 mm(p.adev_m[1])
             );
         }
-        for (kind, _, tr) in &sink.fixed_lags {
-            let f = accuracy_summary(tr, &truth)?;
-            let ratio =
-                |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b).unwrap_or(f64::NAN);
-            println!(
-                "nav_eval smoothers: {kind}: {}; / RTS: σ1 lat {:.3} vert {:.3}, ADEV lat {:.3} vert {:.3}",
-                line(&f),
+        let ratio =
+            |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b).unwrap_or(f64::NAN);
+        let ratios = |f: &railnav::process::AccuracySummary,
+                      r: &railnav::process::AccuracySummary| {
+            format!(
+                "σ1 lat {:.3} vert {:.3}, ADEV lat {:.3} vert {:.3}",
                 ratio(f.sigma1_5m_m[1], r.sigma1_5m_m[1]),
                 ratio(f.sigma1_5m_m[2], r.sigma1_5m_m[2]),
                 ratio(f.adev_5m_m[1], r.adev_5m_m[1]),
                 ratio(f.adev_5m_m[2], r.adev_5m_m[2]),
+            )
+        };
+        for (kind, _, tr) in &sink.fixed_lags {
+            let f = accuracy_summary(tr, &truth)?;
+            println!(
+                "nav_eval smoothers: {kind}: {}; / RTS: {}",
+                line(&f),
+                ratios(&f, &r)
             );
+            // before the final flush (the last lag + blend + block equal the
+            // full RTS by construction): what a long survey's output is like
+            if let NavSmootherKind::FixedLag {
+                lag_s,
+                block_s,
+                blend_s,
+            } = kind
+            {
+                let t_end = tr.t_s.last().copied().unwrap_or(0.0) - (lag_s + blend_s + block_s);
+                let (fc, rc) = (tr.up_to(t_end), rts.up_to(t_end));
+                if fc.t_s.len() > 2 {
+                    let (f, r) = (
+                        accuracy_summary(&fc, &truth)?,
+                        accuracy_summary(&rc, &truth)?,
+                    );
+                    println!(
+                        "nav_eval smoothers: {kind}, before the final flush ({:.0} s): / RTS: {}",
+                        t_end - tr.t_s[0],
+                        ratios(&f, &r)
+                    );
+                }
+            }
         }
     }
     let mut sets: Vec<(&str, &Vec<(f64, Vector3<f64>)>)> = vec![("forward filter", &sink.navs)];

@@ -45,4 +45,4 @@ odopath: "odo.txt"
 odostd: 0.0200
 gnssvel: false
 smoother: rts
-fixedlag: 10.0  # s
+fixedlag: 300  # s (the default)

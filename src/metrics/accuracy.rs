@@ -29,6 +29,16 @@ impl Trajectory {
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
+    /// The epochs up to time `t_end_s` (the trajectory is in time order).
+    pub fn up_to(&self, t_end_s: f64) -> Trajectory {
+        let n = self.t_s.iter().take_while(|&&t| t <= t_end_s).count();
+        Trajectory {
+            t_s: self.t_s[..n].to_vec(),
+            blh: self.blh[..n].to_vec(),
+            vel_ned_mps: self.vel_ned_mps[..n].to_vec(),
+            rpy_rad: self.rpy_rad[..n].to_vec(),
+        }
+    }
     /// Local NED offsets of every epoch from `origin` (lat, lon, h).
     pub fn ned_from(&self, origin: &[f64; 3]) -> Vec<[f64; 3]> {
         let o = Vector3::from(*origin);

@@ -30,7 +30,7 @@ pub use list::{MsgKind, MsgRef};
 pub use types::*;
 
 /// Version of the channel layouts. Bump on any change of any struct below.
-pub const LAYOUT_VERSION: u16 = 1;
+pub const LAYOUT_VERSION: u16 = 2;
 
 /// Number of error states in the EKF (paper eq. 17).
 pub const N_STATES: usize = 21;

@@ -309,14 +309,55 @@ pub struct SmoothedState {
     /// Smoothed sensor errors: gyro bias rad/s, acc bias m/s².
     pub gyro_bias_radps: [f64; 3],
     pub acc_bias_mps2: [f64; 3],
+    /// The smoother's configured lag (fixed lag: its `lag_s`; full-run RTS:
+    /// NaN), s.
+    pub smoother_lag_s: f64,
+    /// Half-width of the fixed-lag passes' blend (0 for the full-run RTS), s.
+    pub smoother_blend_s: f64,
+    /// Scale L of the predicted terms below, m (NaN: no prediction).
+    pub pred_scale_m: f64,
+    /// Covariance-predicted relative accuracy (`nav::smoother::relative`):
+    /// the sums of the terms completed at this state's filter epoch, so that
+    /// a consumer pools them over any window. σ1(L): Σ Var(h_lᵀe_l − h_kᵀe_k)
+    /// of the pairs whose earlier end is this epoch, [lateral, vertical], m².
+    pub pred_sigma1_sum_m2: [f64; 2],
+    /// ADEV(L): Σ ½ Var(x̄_B − x̄_A) of the cluster pairs closed at this
+    /// epoch, [lateral, vertical], m².
+    pub pred_adev_sum_m2: [f64; 2],
+    /// Number of σ1 pairs and of ADEV cluster pairs in the sums.
+    pub pred_pairs: u32,
+    pub pred_cluster_pairs: u32,
+    /// Which smoother produced the state: [`smoother_kind`].
+    pub smoother_kind: u8,
+    pub _pad: [u8; 7],
 }
 
 msg_fields!(SmoothedState {
     nav,
     lag_s,
     gyro_bias_radps,
-    acc_bias_mps2
+    acc_bias_mps2,
+    smoother_lag_s,
+    smoother_blend_s,
+    pred_scale_m,
+    pred_sigma1_sum_m2,
+    pred_adev_sum_m2,
+    pred_pairs,
+    pred_cluster_pairs,
+    smoother_kind,
+    _pad
 });
+
+/// Codes of [`SmoothedState::smoother_kind`] and
+/// [`AccuracyReport::smoother_kind`].
+pub mod smoother_kind {
+    /// Not smoothed (or not known).
+    pub const NONE: u8 = 0;
+    /// Fixed-lag RTS (`smoother_lag_s`, `smoother_blend_s`).
+    pub const FIXED_LAG: u8 = 1;
+    /// Full-run RTS.
+    pub const RTS: u8 = 2;
+}
 
 /// Axis index in the track frame for accuracy reports.
 pub mod axis {
@@ -354,7 +395,27 @@ pub struct AccuracyReport {
     pub with_reference: u8,
     /// Bit per axis: 1 if the window exceeds a threshold.
     pub exceed_mask: u8,
-    pub _pad: [u8; 2],
+    /// The smoother that produced the states judged (of the newest state):
+    /// [`smoother_kind`], its configured lag (NaN for the full-run RTS) and
+    /// blend half-width, s.
+    pub smoother_kind: u8,
+    pub _pad: u8,
+    pub smoother_lag_s: f64,
+    pub smoother_blend_s: f64,
+    /// The smoother's covariance-predicted σ1(L) and ADEV(L) at L =
+    /// `pred_scale_m` over the same window: the predicted terms the states
+    /// of the window carry ([`SmoothedState::pred_sigma1_sum_m2`]), pooled
+    /// (sum over count, then the root); [lateral, vertical], m; NaN when
+    /// the states carry none.
+    pub pred_scale_m: f64,
+    pub pred_sigma1_m: [f64; 2],
+    pub pred_adev_m: [f64; 2],
+    /// First and last time of the states whose terms are pooled, s.
+    pub pred_t_first_s: f64,
+    pub pred_t_last_s: f64,
+    /// σ1 pairs and ADEV cluster pairs pooled.
+    pub pred_pairs: u32,
+    pub pred_cluster_pairs: u32,
 }
 
 msg_fields!(AccuracyReport {
@@ -370,7 +431,17 @@ msg_fields!(AccuracyReport {
     n_points,
     with_reference,
     exceed_mask,
-    _pad
+    smoother_kind,
+    _pad,
+    smoother_lag_s,
+    smoother_blend_s,
+    pred_scale_m,
+    pred_sigma1_m,
+    pred_adev_m,
+    pred_t_first_s,
+    pred_t_last_s,
+    pred_pairs,
+    pred_cluster_pairs
 });
 
 /// Indicator kinds for [`IrregularityEvent::indicator`].

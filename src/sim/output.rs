@@ -512,7 +512,7 @@ fn write_config(
          {odo_line}\
          gnssvel: false\n\
          smoother: rts\n\
-         fixedlag: 10.0  # s\n",
+         fixedlag: {fixed_lag}  # s (the default)\n",
         name = sc.name,
         seed = sim.options.seed,
         perfect = if sim.options.perfect {
@@ -550,6 +550,7 @@ fn write_config(
         nhc_rate = crate::nav::config::DEFAULT_NHC_RATE_HZ,
         week = sc.gps_week,
         odo_line = odo_line,
+        fixed_lag = crate::io::config::DEFAULT_FIXED_LAG_S,
     );
     let path = out.join("config.yaml");
     std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;

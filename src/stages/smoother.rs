@@ -91,6 +91,13 @@ const SETTINGS: &[Setting] = &[
         "",
         "smooth the covariance (std of the outputs)",
     ),
+    Setting::new(
+        "predict_scale_m",
+        Ty::Number,
+        DefaultIs::Number(0.0),
+        "m",
+        "scale L of the covariance-predicted σ1(L)/ADEV(L) terms each output carries for the monitor (0: none; > 0 smooths the covariance too)",
+    ),
 ];
 
 /// Settings of the smoother stage (SI).
@@ -101,6 +108,9 @@ pub struct SmootherSettings {
     pub nav_rate_hz: f64,
     pub expected_duration_s: f64,
     pub smoothed_cov: bool,
+    /// Scale of the relative-accuracy prediction the outputs carry, m
+    /// (None: none).
+    pub predict_scale_m: Option<f64>,
 }
 
 impl Default for SmootherSettings {
@@ -115,6 +125,7 @@ impl Default for SmootherSettings {
             nav_rate_hz: 200.0,
             expected_duration_s: 3600.0,
             smoothed_cov: false,
+            predict_scale_m: None,
         }
     }
 }
@@ -200,8 +211,10 @@ impl SmootherSettings {
                 ))
             }
         };
+        let predict = non_negative(&st, "predict_scale_m")?;
         Ok(Self {
             kind,
+            predict_scale_m: (predict > 0.0).then_some(predict),
             epoch_rate_hz: positive(&st, "epoch_rate_hz")?,
             nav_rate_hz: positive(&st, "nav_rate_hz")?,
             expected_duration_s: positive(&st, "expected_duration_s")?,
@@ -211,7 +224,7 @@ impl SmootherSettings {
 
     /// The library smoother these settings describe.
     pub fn build(&self, per_nav: bool) -> NavSmoother {
-        NavSmoother::new(
+        let sm = NavSmoother::new(
             self.kind,
             if per_nav {
                 NavOutput::PerNav
@@ -222,8 +235,12 @@ impl SmootherSettings {
             self.epoch_rate_hz,
             self.nav_rate_hz,
             self.expected_duration_s,
-            self.smoothed_cov,
-        )
+            self.smoothed_cov || self.predict_scale_m.is_some(),
+        );
+        match self.predict_scale_m {
+            Some(l) => sm.with_relative_prediction(l),
+            None => sm,
+        }
     }
 }
 

@@ -3,7 +3,7 @@
 //! cutoff lies within the blend span of it (see the module documentation of
 //! [`super`], "Fixed lag").
 
-use super::rts::{backward_pass, BackwardScratch, GainTracker};
+use super::rts::{backward_pass, BackwardScratch, CovObserver, GainTracker};
 use super::{EpochInput, EpochRef, SmoothedEpoch, SmootherError, StoredCov, StoredEpoch};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
@@ -177,6 +177,16 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
         self.lag_s + self.blend_s + self.block_s
     }
 
+    /// Whether the covariance is smoothed too.
+    pub fn has_cov(&self) -> bool {
+        self.covs.is_some()
+    }
+
+    /// Epochs the ring holds before it grows.
+    pub fn capacity(&self) -> usize {
+        self.ring.capacity()
+    }
+
     pub fn stats(&self) -> FixedLagStats {
         self.stats
     }
@@ -193,13 +203,17 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
         e: &EpochInput<N>,
         emit: &mut dyn FnMut(&SmoothedEpoch<N>),
     ) -> Result<(), SmootherError> {
-        self.push_ref(&EpochRef::of_input(e), emit)
+        self.push_ref(&EpochRef::of_input(e), emit, None)
     }
 
+    /// [`Self::push`]; `observe` (with covariances) sees each backward
+    /// pass's Pˢ and gains, ring position by ring position (0: the oldest
+    /// epoch held), before the pass emits anything.
     pub(super) fn push_ref(
         &mut self,
         e: &EpochRef<'_>,
         emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+        observe: Option<&mut CovObserver<'_, N>>,
     ) -> Result<(), SmootherError> {
         let stored = self.tracker.push(e, self.ring.back_mut())?;
         if self.ring.len() == self.ring.capacity() {
@@ -216,7 +230,7 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
         }
         if e.t_s - self.last_pass_t_s >= self.block_s {
             self.last_pass_t_s = e.t_s;
-            self.pass(e.t_s - self.lag_s, false, emit);
+            self.pass(e.t_s - self.lag_s, false, emit, observe);
         }
         Ok(())
     }
@@ -224,16 +238,31 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
     /// End of data: one backward pass from the newest epoch (the full-run
     /// RTS, weight 1 after its cutoff) and everything held emitted.
     pub fn finish(&mut self, emit: &mut dyn FnMut(&SmoothedEpoch<N>)) {
+        self.finish_observed(emit, None)
+    }
+
+    /// [`Self::finish`] with a covariance observer (see [`Self::push_ref`]).
+    pub(super) fn finish_observed(
+        &mut self,
+        emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+        observe: Option<&mut CovObserver<'_, N>>,
+    ) {
         if let Some(newest) = self.ring.back() {
             let cutoff = newest.t_s - self.lag_s;
-            self.pass(cutoff, true, emit);
+            self.pass(cutoff, true, emit, observe);
         }
     }
 
     /// A backward pass from the newest epoch with cutoff `cutoff_s`: adds
     /// its state, weighted, to every epoch within the blend span, then emits
     /// the epochs that no later pass reaches (all of them for the flush).
-    fn pass(&mut self, cutoff_s: f64, flush: bool, emit: &mut dyn FnMut(&SmoothedEpoch<N>)) {
+    fn pass(
+        &mut self,
+        cutoff_s: f64,
+        flush: bool,
+        emit: &mut dyn FnMut(&SmoothedEpoch<N>),
+        observe: Option<&mut CovObserver<'_, N>>,
+    ) {
         let w_span = self.blend_s;
         // the epochs this pass weighs (from the oldest held)
         let n_weigh = if flush {
@@ -277,7 +306,7 @@ impl<const N: usize, const M: usize> FixedLagSmoother<N, M> {
                     accs[pos].add(s, w);
                 }
             },
-            None,
+            observe,
         );
         // emit what no later pass reaches: a later cutoff c' > cutoff_s
         // weighs t only when c' − t < W

@@ -72,6 +72,7 @@ mod fixed_lag;
 mod kernels;
 mod nav_output;
 mod nav_queue;
+pub mod pred_terms;
 pub mod relative;
 mod rts;
 

@@ -3,13 +3,15 @@
 //! (same code, same bytes).
 
 use super::nav_queue::{NavQueue, NavRecord};
-use super::relative::{RelativePrediction, RelativePredictor};
+use super::pred_terms::{PredTerms, TermTap};
+use super::relative::RelativePrediction;
 use super::rts::Prefault;
 use super::{EpochRef, FixedLagSmoother, FixedLagStats, RtsSmoother, SmoothedEpoch, SmootherError};
 use nalgebra::{SMatrix, SVector};
 use std::collections::VecDeque;
 
-use crate::msg::{nav_status, FilterEpoch, NavState, SmoothedState, N_STATES};
+use crate::msg::{nav_status, smoother_kind, FilterEpoch, NavState, SmoothedState, N_STATES};
+use std::cell::RefCell;
 
 /// Leading rows of the navigation filter's Φ with off-diagonal entries (δr,
 /// δv, φ; the sensor-error rows are diagonal): what the smoothers store of Φ.
@@ -47,6 +49,8 @@ struct EpochAux {
     /// for the relative-accuracy prediction.
     dist_m: f64,
     heading_rad: f64,
+    /// The predicted relative-accuracy terms completed at this epoch.
+    pred: PredTerms,
 }
 
 /// Counters of a [`NavSmoother`].
@@ -145,8 +149,13 @@ pub struct NavSmoother {
     last_nav_t_s: f64,
     finished: bool,
     stats: NavSmootherStats,
-    /// The relative-accuracy prediction (full-run RTS with covariances).
-    predictor: Option<RelativePredictor<N_STATES>>,
+    /// The relative-accuracy prediction (with covariances;
+    /// [`Self::with_relative_prediction`]).
+    tap: Option<TermTap<N_STATES>>,
+    /// Fixed lag with the prediction: (distance, heading) of the ring's
+    /// epochs (oldest first), and the terms a pass gave each ring position.
+    geo: VecDeque<(f64, f64)>,
+    pass_terms: RefCell<Vec<PredTerms>>,
 }
 
 impl std::fmt::Debug for NavSmoother {
@@ -270,7 +279,9 @@ impl NavSmoother {
             last_nav_t_s: f64::NEG_INFINITY,
             finished: false,
             stats: NavSmootherStats::default(),
-            predictor: None,
+            tap: None,
+            geo: VecDeque::new(),
+            pass_terms: RefCell::new(Vec::new()),
         }
     }
 
@@ -279,24 +290,50 @@ impl NavSmoother {
     }
 
     /// Also predict σ1(L) and ADEV(L) from the smoothed covariances
-    /// ([`super::relative`]) at `scale_m`: full-run RTS built `with_cov`
-    /// only (otherwise nothing is predicted); read with
-    /// [`Self::predicted_relative`] after [`Self::finish`].
+    /// ([`super::relative`]) at `scale_m` (built `with_cov` only; otherwise
+    /// nothing is predicted). Every output state then carries the terms its
+    /// filter epoch completed ([`super::pred_terms`], the first state at or
+    /// after the epoch; `SmoothedState::pred_*`): of the full-run backward
+    /// pass (RTS), or of the fixed-lag pass that emits the epoch (an RTS
+    /// over the data up to that pass's newest epoch; the predictor starts
+    /// afresh at each pass's newest epoch, and the epochs a pass emits lie
+    /// at least `lag_s` + `blend_s` before it). The fixed lag then smooths
+    /// the full covariance in every pass (~N³ per epoch held per pass).
+    /// The full-run RTS's pooled figure: [`Self::predicted_relative`].
     pub fn with_relative_prediction(mut self, scale_m: f64) -> Self {
-        if matches!(self.kind, NavSmootherKind::Rts)
-            && self.rts.as_ref().is_some_and(|r| r.has_cov())
-        {
-            self.predictor = Some(RelativePredictor::new(scale_m, 256));
+        let with_cov = match self.kind {
+            NavSmootherKind::Rts => self.rts.as_ref().is_some_and(|r| r.has_cov()),
+            NavSmootherKind::FixedLag { .. } => self.fl.as_ref().is_some_and(|f| f.has_cov()),
+        };
+        if with_cov {
+            self.tap = Some(TermTap::new(scale_m, 256));
+            if let Some(f) = &self.fl {
+                let n = f.capacity();
+                self.geo = VecDeque::with_capacity(n);
+                self.pass_terms = RefCell::new(Vec::with_capacity(n));
+            }
         }
         self
     }
 
-    /// The prediction over the run, once finished (see
-    /// [`Self::with_relative_prediction`]).
+    /// The prediction over the run of the full-run RTS, once finished (see
+    /// [`Self::with_relative_prediction`]; None for the fixed lag, whose
+    /// passes overlap).
     pub fn predicted_relative(&self) -> Option<RelativePrediction> {
-        self.finished
-            .then(|| self.predictor.as_ref().map(|p| p.prediction()))
+        (self.finished && self.rts.is_some())
+            .then(|| self.tap.as_ref().map(|p| p.prediction()))
             .flatten()
+    }
+
+    /// Scale L of the prediction the outputs carry (None: none).
+    pub fn prediction_scale_m(&self) -> Option<f64> {
+        self.tap.as_ref().map(|t| t.prediction().scale_m)
+    }
+
+    /// The fields of an output that name the smoother and its prediction
+    /// (terms zero).
+    fn stamp(&self, s: &mut SmoothedState) {
+        stamp(self.kind, self.prediction_scale_m(), s);
     }
 
     pub fn stats(&self) -> NavSmootherStats {
@@ -332,6 +369,7 @@ impl NavSmoother {
             acc_bias_mps2: m.acc_bias_mps2,
             dist_m: m.dist_m,
             heading_rad: m.vel_ned_mps[1].atan2(m.vel_ned_mps[0]),
+            pred: PredTerms::default(),
         };
         let per_epoch = self.output == NavOutput::PerEpoch;
         if let Some(r) = &mut self.rts {
@@ -347,14 +385,41 @@ impl NavSmoother {
                 self.nominals
                     .push_back((aux.index, nominal_nav_of_epoch(m)));
             }
+            if self.tap.is_some() {
+                self.geo.push_back((aux.dist_m, aux.heading_rad));
+            }
             let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
-            if let Err(e) = fl.push_ref(&input, &mut |s| take_smoothed(aux_q, sm_q, s)) {
+            let n_before = sm_q.len();
+            let terms = &self.pass_terms;
+            let mut i_emit = 0usize;
+            let mut emit = |s: &SmoothedEpoch<N_STATES>| {
+                take_smoothed(aux_q, sm_q, s);
+                if let (Some(t), Some(b)) = (terms.borrow().get(i_emit), sm_q.back_mut()) {
+                    b.1.pred = *t;
+                }
+                i_emit += 1;
+            };
+            let res = match &mut self.tap {
+                Some(tap) => {
+                    let geo = &self.geo;
+                    fl.push_ref(
+                        &input,
+                        &mut emit,
+                        Some(&mut |pos, ps, a| observe_pass(tap, geo, terms, pos, ps, a)),
+                    )
+                }
+                None => fl.push_ref(&input, &mut emit, None),
+            };
+            if let Err(e) = res {
                 self.aux.pop_back();
+                self.geo.pop_back();
                 if per_epoch {
                     self.nominals.pop_back();
                 }
                 return Err(e);
             }
+            let emitted = self.smoothed.len() - n_before;
+            self.geo.drain(..emitted.min(self.geo.len()));
             self.drain(false, out);
         }
         self.stats.epochs_in += 1;
@@ -417,23 +482,28 @@ impl NavSmoother {
                 stats: &mut self.stats,
                 apply: self.apply,
             };
-            match &mut self.predictor {
+            let (kind, scale) = (self.kind, self.tap.as_ref().map(|t| t.prediction().scale_m));
+            match &mut self.tap {
                 // the observer runs during the backward recursion, before
                 // anything is emitted: the aux queue still holds every epoch
-                Some(pred) => {
+                Some(tap) => {
                     let geo: Vec<(f64, f64)> =
                         self.aux.iter().map(|a| (a.dist_m, a.heading_rad)).collect();
+                    let terms = RefCell::new(vec![PredTerms::default(); geo.len()]);
                     let aux_q = &mut self.aux;
                     r.smooth_observed(
                         &mut |s| {
                             take_smoothed(aux_q, d.smoothed, s);
+                            if let Some(b) = d.smoothed.back_mut() {
+                                b.1.pred = terms.borrow()[s.index as usize];
+                            }
                             if per_nav {
-                                Self::drain_navs(&mut d, false, out);
+                                Self::drain_navs(&mut d, false, kind, scale, out);
                             }
                         },
                         &mut |k, ps, a| {
                             let (dist, psi) = geo[k];
-                            pred.push_back(dist, psi, ps, a);
+                            terms.borrow_mut()[k] = tap.push_back(dist, psi, ps, a);
                         },
                     );
                 }
@@ -442,14 +512,33 @@ impl NavSmoother {
                     r.smooth(&mut |s| {
                         take_smoothed(aux_q, d.smoothed, s);
                         if per_nav {
-                            Self::drain_navs(&mut d, false, out);
+                            Self::drain_navs(&mut d, false, kind, scale, out);
                         }
                     })
                 }
             }
         } else if let Some(fl) = &mut self.fl {
             let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
-            fl.finish(&mut |s| take_smoothed(aux_q, sm_q, s));
+            let terms = &self.pass_terms;
+            let mut i_emit = 0usize;
+            let mut emit = |s: &SmoothedEpoch<N_STATES>| {
+                take_smoothed(aux_q, sm_q, s);
+                if let (Some(t), Some(b)) = (terms.borrow().get(i_emit), sm_q.back_mut()) {
+                    b.1.pred = *t;
+                }
+                i_emit += 1;
+            };
+            match &mut self.tap {
+                Some(tap) => {
+                    let geo = &self.geo;
+                    fl.finish_observed(
+                        &mut emit,
+                        Some(&mut |pos, ps, a| observe_pass(tap, geo, terms, pos, ps, a)),
+                    )
+                }
+                None => fl.finish_observed(&mut emit, None),
+            }
+            self.geo.clear();
         }
         self.drain(true, out);
     }
@@ -472,7 +561,10 @@ impl NavSmoother {
                         lag_s: ep.lag_s,
                         gyro_bias_radps: aux.gyro_bias_radps,
                         acc_bias_mps2: aux.acc_bias_mps2,
+                        ..Default::default()
                     };
+                    self.stamp(&mut s);
+                    set_terms(&mut s, &aux.pred);
                     for i in 0..3 {
                         s.gyro_bias_radps[i] += ep.dx_smoothed[9 + i];
                         s.acc_bias_mps2[i] += ep.dx_smoothed[12 + i];
@@ -481,7 +573,10 @@ impl NavSmoother {
                     out(&s);
                 }
             }
-            NavOutput::PerNav => Self::drain_navs(&mut self.nav_drain(), at_end, out),
+            NavOutput::PerNav => {
+                let (kind, scale) = (self.kind, self.prediction_scale_m());
+                Self::drain_navs(&mut self.nav_drain(), at_end, kind, scale, out)
+            }
         }
     }
 
@@ -514,7 +609,13 @@ impl NavSmoother {
 
     /// Emits the queued navigation states whose bracketing smoothed epochs
     /// are known (all of them when `at_end`).
-    fn drain_navs(d: &mut NavDrain<'_>, at_end: bool, out: &mut dyn FnMut(&SmoothedState)) {
+    fn drain_navs(
+        d: &mut NavDrain<'_>,
+        at_end: bool,
+        kind: NavSmootherKind,
+        scale: Option<f64>,
+        out: &mut dyn FnMut(&SmoothedState),
+    ) {
         // the bracketing epoch is borrowed, not copied; the queued state is
         // rebuilt from its record when its output is made and popped once
         // its output is out
@@ -534,6 +635,7 @@ impl NavSmoother {
                     nav: d.navs.front().expect("queued"),
                     ..Default::default()
                 };
+                stamp(kind, scale, &mut s);
                 s.nav.status |= nav_status::SMOOTHED;
                 d.stats.out += 1;
                 out(&s);
@@ -566,12 +668,66 @@ impl NavSmoother {
                 lag_s: lag_s.max(0.0),
                 gyro_bias_radps: bg,
                 acc_bias_mps2: ba,
+                ..Default::default()
             };
+            stamp(kind, scale, &mut s);
+            // the epoch's predicted terms go with the first state at or
+            // after it (once)
+            let with_terms = t >= ep.t_s && aux.pred != PredTerms::default();
+            if with_terms {
+                set_terms(&mut s, &aux.pred);
+            }
             Self::finalize(d.stats, &mut s, nav, ep);
             out(&s);
             d.navs.pop_front();
+            if with_terms {
+                if let Some(f) = d.smoothed.front_mut() {
+                    f.1.pred = PredTerms::default();
+                }
+            }
         }
     }
+}
+
+/// Sets the fields naming the smoother: kind, configured lag and blend, and
+/// the prediction's scale (NaN without one).
+fn stamp(kind: NavSmootherKind, scale: Option<f64>, s: &mut SmoothedState) {
+    let (k, lag, blend) = match kind {
+        NavSmootherKind::Rts => (smoother_kind::RTS, f64::NAN, 0.0),
+        NavSmootherKind::FixedLag { lag_s, blend_s, .. } => {
+            (smoother_kind::FIXED_LAG, lag_s, blend_s)
+        }
+    };
+    s.smoother_kind = k;
+    s.smoother_lag_s = lag;
+    s.smoother_blend_s = blend;
+    s.pred_scale_m = scale.unwrap_or(f64::NAN);
+}
+
+fn set_terms(s: &mut SmoothedState, t: &PredTerms) {
+    s.pred_sigma1_sum_m2 = t.sigma1_sum_m2;
+    s.pred_adev_sum_m2 = t.adev_sum_m2;
+    s.pred_pairs = t.pairs;
+    s.pred_cluster_pairs = t.cluster_pairs;
+}
+
+/// The covariance observer of a fixed-lag pass: the ring's epochs, newest
+/// first, into the predictor (afresh at the newest: no gain), the terms
+/// kept by ring position.
+fn observe_pass(
+    tap: &mut TermTap<N_STATES>,
+    geo: &VecDeque<(f64, f64)>,
+    terms: &RefCell<Vec<PredTerms>>,
+    pos: usize,
+    ps: &Mat21,
+    gain: Option<&Mat21>,
+) {
+    let mut t = terms.borrow_mut();
+    if t.len() <= pos {
+        t.resize(pos + 1, PredTerms::default());
+    }
+    let (dist, psi) = geo.get(pos).copied().unwrap_or((f64::NAN, 0.0));
+    t[pos] = tap.push_back(dist, psi, ps, gain);
 }
 
 /// The output queues of a [`NavSmoother`], borrowed apart from its smoothers

@@ -31,6 +31,18 @@
 //!   calibrated from a surveyed run: `railnav report` writes it per axis as
 //!   `corr_length_fit_m` (ℓ = −L / ln(1 − σ1²/(2σ²)) from the std and σ1(5 m)).
 //!
+//! Every report also names the smoother that produced the states it judges
+//! (`smoother_kind`, `smoother_lag_s`, `smoother_blend_s`, of the newest
+//! state) and carries the smoother's own covariance prediction over the same
+//! window (`pred_sigma1_m`, `pred_adev_m` at `pred_scale_m`, lateral and
+//! vertical), when the smoother predicts (stage setting `predict_scale_m`):
+//! each smoothed state carries the terms of `nav::smoother::relative` its
+//! filter epoch completed; the monitor adds those of the samples up to each
+//! grid point to that point, and a report pools the terms of its window's
+//! grid points (sum over count, then the root). `pred_t_first_s` and
+//! `pred_t_last_s` are the first and last sample times pooled. Beside the
+//! measurement (with a reference) this is what the smoother's model expects.
+//!
 //! Reports flag (`exceed_mask`, bit per axis) windows whose σ1 or ADEV at 5 m
 //! (measured or predicted) exceeds the thresholds; the along-track axis only
 //! with `flag_along = true`.
@@ -60,6 +72,7 @@ use crate::msg::{
     SmoothedState, N_SCALES,
 };
 use crate::nav::earth::{blh_from_ned_offset, ned_offset_m};
+use crate::nav::smoother::pred_terms::PredTerms;
 use crate::stages::api::{
     DefaultIs, EosTracker, Output, PortSpec, Role, Setting, Stage, StageContext, StageSpec, Ty,
 };
@@ -200,6 +213,18 @@ pub const MAX_PLAUSIBLE_SPEED_MPS: f64 = 150.0;
 /// speed bound it caps the grid points, hence the reports, per input sample.
 pub const MAX_STEP_M: f64 = 1000.0;
 
+/// No predicted terms (and no sample times).
+const NO_TERMS: (PredTerms, f64, f64) = (
+    PredTerms {
+        sigma1_sum_m2: [0.0; 2],
+        adev_sum_m2: [0.0; 2],
+        pairs: 0,
+        cluster_pairs: 0,
+    },
+    f64::NAN,
+    f64::NAN,
+);
+
 const IN_SMOOTHED: usize = 0;
 const IN_TRUTH: usize = 1;
 const OUT_ACCURACY: usize = 0;
@@ -314,6 +339,13 @@ pub struct MonitorStage {
     up: Sliding<f64>,
     chain: Sliding<f64>,
     t_grid: Sliding<f64>,
+    /// The smoother's predicted terms of the samples up to each grid point,
+    /// with the first and last sample time among them (NaN: none).
+    pred: Sliding<(PredTerms, f64, f64)>,
+    /// Terms of the samples since the last grid point.
+    pred_acc: (PredTerms, f64, f64),
+    /// The newest sample's smoother fields (kind, lag, blend, scale).
+    smoother: (u8, f64, f64, f64),
     design_ne: Vec<[f64; 2]>,
     design_up: Vec<f64>,
     steps: [usize; N_SCALES],
@@ -431,6 +463,9 @@ impl MonitorStage {
             up: Sliding::new(n),
             chain: Sliding::new(n),
             t_grid: Sliding::new(n),
+            pred: Sliding::new(n),
+            pred_acc: NO_TERMS,
+            smoother: (crate::msg::smoother_kind::NONE, f64::NAN, 0.0, f64::NAN),
             design_ne: vec![[0.0; 2]; n],
             design_up: vec![0.0; n],
             steps: w.steps,

@@ -24,6 +24,8 @@ impl MonitorStage {
         self.up.clear();
         self.chain.clear();
         self.t_grid.clear();
+        self.pred.clear();
+        self.pred_acc = NO_TERMS;
         self.prev = None;
         self.last_report_m = f64::NEG_INFINITY;
     }
@@ -31,6 +33,7 @@ impl MonitorStage {
     pub(super) fn on_smoothed(&mut self, m: &SmoothedState, out: &mut dyn Output) {
         let nav = &m.nav;
         self.samples += 1;
+        self.take_terms(m);
         if nav.header.flags & flags::INVALID != 0 {
             self.invalid += 1;
             return;
@@ -86,6 +89,32 @@ impl MonitorStage {
         self.dist_m = dist;
         self.prev = Some((t, dist, vals));
         self.prev_speed = sp;
+    }
+
+    /// The smoother's fields and predicted terms of a sample (added to the
+    /// next grid point).
+    fn take_terms(&mut self, m: &SmoothedState) {
+        self.smoother = (
+            m.smoother_kind,
+            m.smoother_lag_s,
+            m.smoother_blend_s,
+            m.pred_scale_m,
+        );
+        if m.pred_pairs == 0 && m.pred_cluster_pairs == 0 {
+            return;
+        }
+        let t = m.nav.header.t_s;
+        let a = &mut self.pred_acc;
+        a.0 += PredTerms {
+            sigma1_sum_m2: m.pred_sigma1_sum_m2,
+            adev_sum_m2: m.pred_adev_sum_m2,
+            pairs: m.pred_pairs,
+            cluster_pairs: m.pred_cluster_pairs,
+        };
+        if a.1.is_nan() {
+            a.1 = t;
+        }
+        a.2 = t;
     }
 
     /// A reversal of the direction of travel (heading `psi` against the
@@ -206,6 +235,8 @@ impl MonitorStage {
         self.up.push(-g.contact[2]);
         self.chain.push(g.chain);
         self.t_grid.push(t);
+        self.pred.push(self.pred_acc);
+        self.pred_acc = NO_TERMS;
         self.pass_pushed += 1;
         // ΔV once the window holds two chords (60 m): at the window centre
         if self.ne.len() > 2 * self.chord.chord {

@@ -46,6 +46,34 @@ impl MonitorStage {
         (acc / (nl - 1) as f64).max(0.0).sqrt()
     }
 
+    /// The smoother's fields and its predicted σ1 / ADEV over the window.
+    fn add_prediction(&self, rep: &mut AccuracyReport) {
+        let (kind, lag, blend, scale) = self.smoother;
+        rep.smoother_kind = kind;
+        rep.smoother_lag_s = lag;
+        rep.smoother_blend_s = blend;
+        rep.pred_scale_m = scale;
+        let mut sum = PredTerms::default();
+        let (mut t0, mut t1) = (f64::NAN, f64::NAN);
+        for (t, a, b) in self.pred.as_slice() {
+            if t.pairs == 0 && t.cluster_pairs == 0 {
+                continue;
+            }
+            sum += *t;
+            if t0.is_nan() {
+                t0 = *a;
+            }
+            t1 = *b;
+        }
+        let (s1, ad) = crate::nav::smoother::pred_terms::pooled(&sum);
+        rep.pred_sigma1_m = s1;
+        rep.pred_adev_m = ad;
+        rep.pred_t_first_s = t0;
+        rep.pred_t_last_s = t1;
+        rep.pred_pairs = sum.pairs;
+        rep.pred_cluster_pairs = sum.cluster_pairs;
+    }
+
     pub(super) fn publish_report(&mut self, t: f64, out: &mut dyn Output) {
         let with_ref = self.with_reference();
         let mut rep = AccuracyReport {
@@ -90,6 +118,7 @@ impl MonitorStage {
                 rep.exceed_mask |= 1 << a;
             }
         }
+        self.add_prediction(&mut rep);
         if rep.exceed_mask != 0 {
             self.exceeding_reports += 1;
         }

@@ -13,7 +13,7 @@ matrices are column-major: element (row r, col c) is ``m[c * 21 + r]``.
 import ctypes
 from ctypes import c_double, c_uint8, c_uint16, c_uint32, c_uint64
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 N_STATES = 21
 N_STATES_SQ = N_STATES * N_STATES
 N_SCALES = 5
@@ -54,6 +54,11 @@ NAV_ZUPT_UPDATED = 1 << 4
 NAV_CORRECTED = 1 << 5
 NAV_SMOOTHED = 1 << 6
 NAV_PLAY_CONSIDER = 1 << 7  # filter.epoch: p_plus carries the nhcplay consider term
+
+# SmoothedState.smoother_kind / AccuracyReport.smoother_kind
+SMOOTHER_NONE = 0
+SMOOTHER_FIXED_LAG = 1
+SMOOTHER_RTS = 2
 
 # AccuracyReport axes
 AXIS_ALONG = 0
@@ -212,6 +217,15 @@ class SmoothedState(ctypes.Structure):
         ("lag_s", c_double),
         ("gyro_bias_radps", c_double * 3),
         ("acc_bias_mps2", c_double * 3),
+        ("smoother_lag_s", c_double),  # NaN for the full-run RTS
+        ("smoother_blend_s", c_double),
+        ("pred_scale_m", c_double),
+        ("pred_sigma1_sum_m2", c_double * 2),  # [lateral, vertical]
+        ("pred_adev_sum_m2", c_double * 2),
+        ("pred_pairs", c_uint32),
+        ("pred_cluster_pairs", c_uint32),
+        ("smoother_kind", c_uint8),  # SMOOTHER_*
+        ("_pad", c_uint8 * 7),
     ]
 
     @staticmethod
@@ -233,7 +247,17 @@ class AccuracyReport(ctypes.Structure):
         ("n_points", c_uint32),
         ("with_reference", c_uint8),
         ("exceed_mask", c_uint8),
-        ("_pad", c_uint8 * 2),
+        ("smoother_kind", c_uint8),  # SMOOTHER_* of the states judged
+        ("_pad", c_uint8),
+        ("smoother_lag_s", c_double),
+        ("smoother_blend_s", c_double),
+        ("pred_scale_m", c_double),
+        ("pred_sigma1_m", c_double * 2),  # smoother-predicted, [lateral, vertical]
+        ("pred_adev_m", c_double * 2),
+        ("pred_t_first_s", c_double),
+        ("pred_t_last_s", c_double),
+        ("pred_pairs", c_uint32),
+        ("pred_cluster_pairs", c_uint32),
     ]
 
     @staticmethod

@@ -230,3 +230,68 @@ def test_report_metrics_match_an_independent_implementation(noisy_dir):
             assert abs(r["rms_mm"] - m["rms_mm"]) < 0.03 * m["rms_mm"], (kind, ax, r, m)
             assert abs(r["sigma1_5m_mm"] - m["sigma1_mm"]) < 0.05 * m["sigma1_mm"], (kind, ax, r, m)
             assert abs(r["adev_5m_mm"] - m["adev_mm"]) < 0.05 * m["adev_mm"], (kind, ax, r, m)
+
+
+# fixed-lag at railnav's defaults against the full RTS: the lag plus blend
+# plus one block at the end equals the RTS by construction (the final flush)
+FLUSH_S = 300.0 + 60.0 + 1.0
+
+
+def _smoother_configs(d):
+    """config_rts.yaml / config_fl.yaml: the NHC config with `smoother: rts`
+    and with `smoother: fixed_lag` at the default lag (no `fixedlag` key)."""
+    txt = open(os.path.join(d, "config_nhc.yaml")).read()
+    assert "fixedlag" not in txt
+    for label, kind in (("rts", "rts"), ("fl", "fixed_lag")):
+        t = txt.replace('outputpath: "out_nhc"', f'outputpath: "out_{label}"')
+        t = t.replace("smoother: rts", f"smoother: {kind}")
+        assert f"smoother: {kind}" in t and f"out_{label}" in t
+        open(os.path.join(d, f"config_{label}.yaml"), "w").write(t)
+
+
+def _truncated(path, t_end, out):
+    rows = np.loadtxt(path)
+    np.savetxt(out, rows[rows[:, 1] <= t_end], fmt=["%d"] + ["%.12f"] * (rows.shape[1] - 1))
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_default_fixed_lag_is_within_10_percent_of_rts(tmp_path, seed):
+    """railnav's live smoother (fixed lag, default lag and blend) on
+    independent data: sigma1(5 m) and ADEV(5 m), lateral and vertical,
+    within 10 % of the full RTS over the whole 'envelope' survey (10 min,
+    one 600 m round trip); before the final flush a regression bound (1.2).
+    Measured worst ratio, whole (before the flush): seed 1 1.004 (1.03),
+    seed 2 1.062 (σ1 vertical 1.107), seed 3 1.013 (1.065)."""
+    import subprocess
+
+    d = str(tmp_path / f"env{seed}")
+    I.generate(d, "envelope", seed=seed, perfect=False, quiet=True)
+    _smoother_configs(d)
+    res = _report(d, modes=("rts", "fl"))
+    # before the flush: the same outputs cut at (last epoch - lag - blend - block)
+    fl = os.path.join(d, "out_fl", "railnav_smoothed.nav")
+    t_end = np.loadtxt(fl, usecols=[1])[-1] - FLUSH_S
+    t0 = np.loadtxt(fl, usecols=[1], max_rows=1)
+    assert t_end - t0 > 200.0, "survey too short for the lag to matter"
+    cut = [_truncated(os.path.join(d, f"out_{m}", "railnav_smoothed.nav"), t_end,
+                      os.path.join(d, f"cut_{m}.nav")) for m in ("rts", "fl")]
+    cmd = [I.find_railnav(), "report", "--truth", "truth.nav", "--out", "report_cut", "--no-plots",
+           "--est", cut[0], "--label", "rts", "--est", cut[1], "--label", "fl"]
+    out = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    import json
+    rep = json.load(open(os.path.join(d, "report_cut", "report.json")))["modes"]
+    early = {m: {ax: dict(sigma1_5m_mm=rep[m][ax]["sigma1_mm"]["5"], adev_5m_mm=rep[m][ax]["adev_mm"]["5"])
+                 for ax in ("lateral", "vertical")} for m in ("rts", "fl")}
+    worst = 0.0
+    for span, fl_r, rts_r in (("whole", res["fl_smoothed"], res["rts_smoothed"]),
+                              ("before flush", early["fl"], early["rts"])):
+        for ax in ("lateral", "vertical"):
+            for k in ("sigma1_5m_mm", "adev_5m_mm"):
+                q = fl_r[ax][k] / rts_r[ax][k]
+                print(f"seed {seed} {span} {ax} {k}: fixed-lag {fl_r[ax][k]:.4f} RTS {rts_r[ax][k]:.4f} ratio {q:.3f}")
+                worst = max(worst, q)
+                bound = 1.10 if span == "whole" else 1.2
+                assert q <= bound, (seed, span, ax, k, fl_r[ax], rts_r[ax])
+    print(f"seed {seed}: worst ratio {worst:.3f}")
