@@ -41,9 +41,16 @@ fn read_bin<T: Copy + Default>(p: &Path) -> Vec<T> {
         .collect()
 }
 
-fn pipeline(out: &Path) -> railnav::pipeline::Pipeline {
+/// The smoother settings of a run.
+#[derive(Clone, Copy)]
+enum Smoother {
+    Rts,
+    FixedLag { lag_s: f64, blend_s: f64 },
+}
+
+fn pipeline(out: &Path, sm: Smoother, tag: &str) -> railnav::pipeline::Pipeline {
     let cfg = sample("config.yaml");
-    let mut b = PipelineBuilder::new(format!("accpred-{}", std::process::id()));
+    let mut b = PipelineBuilder::new(format!("accpred-{tag}-{}", std::process::id()));
     b.path(&out.join("pipeline.toml"));
     for (c, k) in [
         ("imu.raw", MsgKind::Imu),
@@ -104,15 +111,21 @@ fn pipeline(out: &Path) -> railnav::pipeline::Pipeline {
             .output("correction", "filter.correction")
             .setting("config", s(cfg)),
     )
-    .stage(
-        StageDecl::new("smoother", "smoother")
+    .stage({
+        let d = StageDecl::new("smoother", "smoother")
             .input("epoch", "filter.epoch")
             .input("nav", "nav.filter")
             .output("smoothed", "nav.smoothed")
-            .setting("smoother", "rts")
             .setting("predict_scale_m", 5.0)
-            .setting("expected_duration_s", 200.0),
-    )
+            .setting("expected_duration_s", 200.0);
+        match sm {
+            Smoother::Rts => d.setting("smoother", "rts"),
+            Smoother::FixedLag { lag_s, blend_s } => d
+                .setting("smoother", "fixed_lag")
+                .setting("lag_s", lag_s)
+                .setting("blend_s", blend_s),
+        }
+    })
     .stage(
         StageDecl::new("monitor", "monitor")
             .input("smoothed", "nav.smoothed")
@@ -151,11 +164,11 @@ fn offline_terms(epochs: &[FilterEpoch], scale_m: f64) -> Vec<PredTerms> {
     terms
 }
 
-#[test]
-fn accuracy_reports_name_the_smoother_and_carry_its_prediction_over_the_window() {
+/// Runs the pipeline; the recorded filter epochs and accuracy reports.
+fn run(sm: Smoother, tag: &str) -> (Vec<FilterEpoch>, Vec<AccuracyReport>) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path();
-    let p = pipeline(out);
+    let p = pipeline(out, sm, tag);
     let stop = std::sync::atomic::AtomicBool::new(false);
     let reports = railnav::transport::inproc::run_pipeline(
         &p,
@@ -172,12 +185,30 @@ fn accuracy_reports_name_the_smoother_and_carry_its_prediction_over_the_window()
     let acc: Vec<AccuracyReport> = read_bin(&out.join("sink.accuracy.bin"));
     assert!(epochs.len() > 1000, "{} epochs", epochs.len());
     assert!(acc.len() > 20, "{} reports", acc.len());
-    let terms = offline_terms(&epochs, 5.0);
+    (epochs, acc)
+}
+
+/// Every report names `kind` (lag, blend) and its prediction equals the
+/// offline terms of the full-run RTS over its window's epochs.
+fn check_against_offline(
+    epochs: &[FilterEpoch],
+    acc: &[AccuracyReport],
+    kind: u8,
+    lag_blend: (f64, f64),
+) {
+    let terms = offline_terms(epochs, 5.0);
     let mut checked = 0;
-    for r in &acc {
+    for r in acc {
         assert_eq!(r.with_reference, 1);
-        assert_eq!(r.smoother_kind, smoother_kind::RTS);
-        assert!(r.smoother_lag_s.is_nan() && r.smoother_blend_s == 0.0);
+        assert_eq!(r.smoother_kind, kind);
+        let (lag, blend) = lag_blend;
+        assert!(
+            (r.smoother_lag_s == lag || (lag.is_nan() && r.smoother_lag_s.is_nan()))
+                && r.smoother_blend_s == blend,
+            "lag {} blend {}",
+            r.smoother_lag_s,
+            r.smoother_blend_s
+        );
         assert_eq!(r.pred_scale_m, 5.0);
         if r.pred_pairs == 0 {
             continue;
@@ -216,9 +247,12 @@ fn accuracy_reports_name_the_smoother_and_carry_its_prediction_over_the_window()
         checked += 1;
     }
     assert!(checked > 20, "{checked} reports with a prediction");
+}
+
+fn print_last(what: &str, acc: &[AccuracyReport]) {
     let last = acc.last().unwrap();
     eprintln!(
-        "last report ({} pairs): measured σ1(5 m) lateral {:.4} vertical {:.4} mm, predicted {:.4} / {:.4} mm; ADEV measured {:.4} / {:.4}, predicted {:.4} / {:.4} mm",
+        "{what}: last report ({} pairs): measured σ1(5 m) lateral {:.4} vertical {:.4} mm, predicted {:.4} / {:.4} mm; ADEV measured {:.4} / {:.4}, predicted {:.4} / {:.4} mm",
         last.pred_pairs,
         last.sigma1_m[axis::LATERAL][3] * 1e3,
         last.sigma1_m[axis::VERTICAL][3] * 1e3,
@@ -229,4 +263,51 @@ fn accuracy_reports_name_the_smoother_and_carry_its_prediction_over_the_window()
         last.pred_adev_m[0] * 1e3,
         last.pred_adev_m[1] * 1e3,
     );
+}
+
+#[test]
+fn accuracy_reports_name_the_rts_and_carry_its_prediction_over_the_window() {
+    let (epochs, acc) = run(Smoother::Rts, "rts");
+    check_against_offline(&epochs, &acc, smoother_kind::RTS, (f64::NAN, 0.0));
+    print_last("full-run RTS", &acc);
+}
+
+/// The default fixed lag on the 127 s sample: every state comes from the
+/// final flush, the full-run RTS, so the prediction equals the offline one
+/// too. With a 20 s lag the states come from passes over the data up to
+/// 20–26 s after them: the predicted figures stay near the full-run ones
+/// (measured ratio 0.974–1.003 at the last report; bound 0.8–1.25).
+#[test]
+fn accuracy_reports_name_the_fixed_lag_and_carry_its_prediction() {
+    let (epochs, acc) = run(
+        Smoother::FixedLag {
+            lag_s: 300.0,
+            blend_s: 60.0,
+        },
+        "fl300",
+    );
+    check_against_offline(&epochs, &acc, smoother_kind::FIXED_LAG, (300.0, 60.0));
+    let (_, rts) = run(Smoother::Rts, "rts-ref");
+    let (_, short) = run(
+        Smoother::FixedLag {
+            lag_s: 20.0,
+            blend_s: 5.0,
+        },
+        "fl20",
+    );
+    print_last("fixed lag 20 s", &short);
+    let (a, b) = (short.last().unwrap(), rts.last().unwrap());
+    assert_eq!(a.smoother_kind, smoother_kind::FIXED_LAG);
+    assert_eq!((a.smoother_lag_s, a.smoother_blend_s), (20.0, 5.0));
+    assert!(a.pred_pairs > 500, "{} pairs", a.pred_pairs);
+    for ax in 0..2 {
+        for (what, x, y) in [
+            ("σ1", a.pred_sigma1_m[ax], b.pred_sigma1_m[ax]),
+            ("ADEV", a.pred_adev_m[ax], b.pred_adev_m[ax]),
+        ] {
+            let q = x / y;
+            eprintln!("fixed lag 20 s / RTS predicted {what} axis {ax}: {q:.3}");
+            assert!((0.8..=1.25).contains(&q), "{what} axis {ax}: {x} vs {y}");
+        }
+    }
 }
