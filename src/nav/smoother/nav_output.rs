@@ -183,6 +183,23 @@ fn take_smoothed(
     }
 }
 
+/// [`take_smoothed`] for the `i`-th epoch a fixed-lag pass emits, with the
+/// predicted terms that pass gave it (`terms`, by ring position: the pass
+/// emits positions 0, 1, … in order).
+fn take_pass_epoch(
+    aux_q: &mut VecDeque<EpochAux>,
+    sm_q: &mut VecDeque<(SmoothedEpoch<N_STATES>, EpochAux)>,
+    terms: &RefCell<Vec<PredTerms>>,
+    i: &mut usize,
+    s: &SmoothedEpoch<N_STATES>,
+) {
+    take_smoothed(aux_q, sm_q, s);
+    if let (Some(t), Some(b)) = (terms.borrow().get(*i), sm_q.back_mut()) {
+        b.1.pred = *t;
+    }
+    *i += 1;
+}
+
 /// The nominal navigation state of a filter epoch, as a NavState.
 pub fn nominal_nav_of_epoch(m: &FilterEpoch) -> NavState {
     let q = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
@@ -392,13 +409,8 @@ impl NavSmoother {
             let n_before = sm_q.len();
             let terms = &self.pass_terms;
             let mut i_emit = 0usize;
-            let mut emit = |s: &SmoothedEpoch<N_STATES>| {
-                take_smoothed(aux_q, sm_q, s);
-                if let (Some(t), Some(b)) = (terms.borrow().get(i_emit), sm_q.back_mut()) {
-                    b.1.pred = *t;
-                }
-                i_emit += 1;
-            };
+            let mut emit =
+                |s: &SmoothedEpoch<N_STATES>| take_pass_epoch(aux_q, sm_q, terms, &mut i_emit, s);
             let res = match &mut self.tap {
                 Some(tap) => {
                     let geo = &self.geo;
@@ -521,13 +533,8 @@ impl NavSmoother {
             let (aux_q, sm_q) = (&mut self.aux, &mut self.smoothed);
             let terms = &self.pass_terms;
             let mut i_emit = 0usize;
-            let mut emit = |s: &SmoothedEpoch<N_STATES>| {
-                take_smoothed(aux_q, sm_q, s);
-                if let (Some(t), Some(b)) = (terms.borrow().get(i_emit), sm_q.back_mut()) {
-                    b.1.pred = *t;
-                }
-                i_emit += 1;
-            };
+            let mut emit =
+                |s: &SmoothedEpoch<N_STATES>| take_pass_epoch(aux_q, sm_q, terms, &mut i_emit, s);
             match &mut self.tap {
                 Some(tap) => {
                     let geo = &self.geo;
