@@ -262,7 +262,7 @@ def test_default_fixed_lag_is_within_10_percent_of_rts(tmp_path, seed):
     within 10 % of the full RTS over the whole 'envelope' survey (10 min,
     one 600 m round trip); before the final flush a regression bound (1.2).
     Measured worst ratio, whole (before the flush): seed 1 1.004 (1.03),
-    seed 2 1.062 (σ1 vertical 1.107), seed 3 1.013 (1.065)."""
+    seed 2 1.062 (1.139, vertical ADEV), seed 3 1.013 (1.065)."""
     import subprocess
 
     d = str(tmp_path / f"env{seed}")
