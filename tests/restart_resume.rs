@@ -60,7 +60,11 @@ fn outputs(out: &Path) -> BTreeMap<String, Vec<u8>> {
         .flatten()
         .filter_map(|e| {
             let n = e.file_name().to_string_lossy().to_string();
-            let skip = n.starts_with("run.") || n == "summary.json" || n.ends_with(".mcap");
+            // a restarted recorder starts its details.json (its own counts) afresh
+            let skip = n.starts_with("run.")
+                || n == "summary.json"
+                || n.ends_with(".mcap")
+                || n.ends_with(".details.json");
             (!skip && e.path().is_file()).then(|| (n, std::fs::read(e.path()).unwrap()))
         })
         .collect()

@@ -46,7 +46,7 @@ pub fn split_gps_week(t_s: f64) -> Option<(u32, f64)> {
 }
 
 /// Version of the channel layouts. Bump on any change of any struct below.
-pub const LAYOUT_VERSION: u16 = 1;
+pub const LAYOUT_VERSION: u16 = 2;
 
 /// Number of error states in the EKF (paper eq. 17).
 pub const N_STATES: usize = 21;
