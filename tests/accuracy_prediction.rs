@@ -299,7 +299,8 @@ fn accuracy_reports_name_the_fixed_lag_and_carry_its_prediction() {
     let (a, b) = (short.last().unwrap(), rts.last().unwrap());
     assert_eq!(a.smoother_kind, smoother_kind::FIXED_LAG);
     assert_eq!((a.smoother_lag_s, a.smoother_blend_s), (20.0, 5.0));
-    assert!(a.pred_pairs > 500, "{} pairs", a.pred_pairs);
+    // one pair end per 0.625 m of travel: 216 in the last window
+    assert!(a.pred_pairs > 100, "{} pairs", a.pred_pairs);
     for ax in 0..2 {
         for (what, x, y) in [
             ("σ1", a.pred_sigma1_m[ax], b.pred_sigma1_m[ax]),

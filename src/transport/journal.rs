@@ -43,8 +43,11 @@ pub const HEADER: usize = 64;
 const REC_HEADER: usize = 16;
 /// Capacity of a stage's journal file (sparse: only the records take space).
 /// The demo's stages journal 12–300 KB per second of data (docs/runtime.md):
-/// this covers more than an hour of the busiest.
-pub const DEFAULT_CAPACITY: usize = 4 << 30;
+/// 256 MiB covers the busiest (the smoother's filter epochs) for about 15
+/// minutes and the IMU chain for hours. It is a bound on memory too: the
+/// service's run directory is on tmpfs, and ten stages' journals take at
+/// most 2.5 GiB there. Past it a restart cannot rebuild the state, and says so.
+pub const DEFAULT_CAPACITY: usize = 256 << 20;
 
 /// One journaled message.
 #[derive(Debug, Clone, Copy)]
