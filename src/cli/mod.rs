@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 pub mod decode;
 pub mod emit;
+pub mod live;
 pub mod mcap;
 
 #[derive(Debug, Parser)]
@@ -78,6 +79,12 @@ pub enum Command {
     /// Send a KF-GINS survey as a receiver's byte stream (UBX, NMEA,
     /// NovAtel) over TCP, UDP or a serial port, with sensor-local IMU time.
     Emit(emit::EmitArgs),
+    /// List the live channels of running pipelines (iceoryx2 service
+    /// discovery): type, publishers, subscribers, rate read from the tap.
+    Inspect(live::InspectArgs),
+    /// Print a live channel as JSON lines (as `railnav mcap dump --format
+    /// json`), read from its tap so the pipeline never waits; counts misses.
+    Echo(live::EchoArgs),
     /// IMU noise from a static recording (KF-GINS IMU file) by the Allan
     /// deviation: prints an IMU profile (config/imu/*.toml format).
     Allan(crate::sim::allan::AllanArgs),
@@ -161,6 +168,8 @@ fn dispatch() -> anyhow::Result<()> {
         Command::Process(args) => crate::process::run(&args),
         Command::Decode(args) => exit_with(decode::run(&args)?),
         Command::Emit(args) => emit::run(&args),
+        Command::Inspect(args) => print_out(&live::inspect(&args)?),
+        Command::Echo(args) => live::echo(&args),
         Command::Allan(args) => print_out(&crate::sim::allan::run(&args)?),
     }
 }

@@ -218,7 +218,9 @@ fn json_value(v: raw::Value) -> serde_json::Value {
     }
 }
 
-fn json_row(rec: &RawRecord<'_>, fields: &[FieldDesc]) -> serde_json::Value {
+/// One message as a JSON object: the output of `railnav mcap dump --format
+/// json` and of `railnav echo`.
+pub fn json_row(rec: &RawRecord<'_>, fields: &[FieldDesc]) -> serde_json::Value {
     let mut m = serde_json::Map::new();
     m.insert("channel".into(), rec.channel.name.clone().into());
     m.insert("kind".into(), rec.channel.kind.name().into());

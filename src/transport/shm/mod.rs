@@ -72,6 +72,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 pub mod admission;
+pub mod live;
 pub mod node;
 mod ports;
 mod ready;
