@@ -177,10 +177,11 @@ fn inspect_lists_the_channels_and_echo_prints_them_without_changing_the_outputs(
     );
     // with a window, the rate read from the tap: a paced 200 Hz IMU at 2x
     let rated = inspect_json(&name, 500);
-    if let Some(c) = rated.iter().find(|c| c["channel"] == "imu.raw") {
-        let r = c["rate_hz"].as_f64().unwrap();
-        assert!(r > 0.0, "{c}");
-    }
+    let c = row(&rated, "imu.raw");
+    let r = c["rate_hz"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no rate: {c}"));
+    assert!(r > 0.0, "{c}");
     // the table names the same channels
     let o = cli(&["inspect", "--window-ms", "0", "--pipeline", &name]);
     assert!(o.status.success(), "{}", show(&o));
@@ -244,13 +245,12 @@ fn inspect_lists_the_channels_and_echo_prints_them_without_changing_the_outputs(
     let mut r = BufReader::new(c.stdout.take().unwrap());
     let mut first = String::new();
     r.read_line(&mut first).unwrap();
-    // keep reading, as a terminal does
-    let reader = std::thread::spawn(move || std::io::copy(&mut r, &mut std::io::sink()));
+    // and stop reading (a paused pager): the echo may be blocked writing
     // SAFETY: kill(2) on the child this test started
     assert_eq!(unsafe { libc::kill(c.id() as i32, libc::SIGTERM) }, 0);
     let status = wait_bounded(&mut c, Duration::from_secs(30), "echo ignored SIGTERM");
     assert!(status.success(), "{status:?}");
-    reader.join().unwrap().unwrap();
+    drop(r);
 
     // what is not running is named, with what is
     let o = cli(&["echo", "nav.filter", "--pipeline", "no-such-pipeline-x"]);

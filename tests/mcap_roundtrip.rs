@@ -687,6 +687,8 @@ fn every_command_writing_to_stdout_exits_quietly_on_a_closed_pipe() {
     closed_pipe_run(&["stages"], 0);
     closed_pipe_run(&["stages", "recorder"], 0);
     closed_pipe_run(&["version"], 0);
+    // the live tools (with no pipeline of this test running: the table head)
+    closed_pipe_run(&["inspect", "--window-ms", "0"], 0);
     let fixed = dir.path().join("fixed.mcap");
     closed_pipe_run(&["mcap", "recover", p, "-o", fixed.to_str().unwrap()], 0);
     // `railnav decode F | head -c 100` on a capture of valid NMEA (RMC, GGA)

@@ -273,6 +273,7 @@ pub fn echo(
     out: &mut dyn std::io::Write,
 ) -> Result<EchoStats> {
     install_stop_signals()?;
+    exit_when_stuck_after_stop();
     let c = find(channel, pipeline)?;
     let Some(kind) = c.kind.as_deref().and_then(MsgKind::from_name) else {
         bail!(
@@ -345,6 +346,22 @@ pub fn echo(
     }
     st.missed = seqs.missed;
     Ok(st)
+}
+
+/// A stop signal normally ends [`echo`] at its next tick; one that arrives
+/// while it is blocked writing to a reader that stopped reading (a paused
+/// pager) would not. This watcher ends the process quietly 1 s after the
+/// signal if it is still running then.
+fn exit_when_stuck_after_stop() {
+    std::thread::spawn(|| {
+        while !STOP.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_secs(1));
+        // SAFETY: _exit has no preconditions; nothing is left to flush that a
+        // blocked writer could still deliver.
+        unsafe { libc::_exit(0) };
+    });
 }
 
 fn wall_ns() -> u64 {
