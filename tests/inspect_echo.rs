@@ -260,6 +260,13 @@ fn inspect_lists_the_channels_and_echo_prints_them_without_changing_the_outputs(
         e.contains("no running pipeline `no-such-pipeline-x`") && e.contains(&name),
         "{e}"
     );
+    let o = cli(&["inspect", "--pipeline", "no-such-pipeline-x"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("no running pipeline `no-such-pipeline-x`") && e.contains(&name),
+        "{e}"
+    );
     let o = cli(&["echo", "no.such", "--pipeline", &name]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());

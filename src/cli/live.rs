@@ -39,7 +39,19 @@ pub fn inspect(a: &InspectArgs) -> anyhow::Result<String> {
         live::inspect(a.pipeline.as_deref(), Duration::from_millis(a.window_ms))?
     };
     if let Some(p) = &a.pipeline {
-        anyhow::ensure!(!chans.is_empty(), "no running pipeline `{p}`");
+        if chans.is_empty() {
+            let mut running: Vec<String> = live::live_channels(None)?
+                .into_iter()
+                .map(|c| c.pipeline)
+                .collect();
+            running.dedup();
+            let running = if running.is_empty() {
+                "none".to_string()
+            } else {
+                running.join(", ")
+            };
+            anyhow::bail!("no running pipeline `{p}` (running: {running})");
+        }
     }
     Ok(if a.json {
         serde_json::to_string_pretty(&chans)? + "\n"

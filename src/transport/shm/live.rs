@@ -457,3 +457,53 @@ pub fn table(chans: &[LiveChannel]) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn misses_are_counted_from_seq_per_publisher() {
+        let mut n = SeqCount::default();
+        let (a, b) = ([1u8; 32], [2u8; 32]);
+        for (seq, key) in [(5, a), (6, a), (9, a), (1, b), (2, b), (10, a), (4, b)] {
+            n.see(seq, key);
+        }
+        // a: 7, 8 skipped; b: 3 skipped
+        assert_eq!((n.received, n.missed), (7, 3));
+    }
+
+    #[test]
+    fn the_table_aligns_columns_and_marks_what_was_not_measured() {
+        let c = LiveChannel {
+            pipeline: "p".into(),
+            channel: "nav.filter".into(),
+            kind: Some("nav".into()),
+            type_name: MsgKind::Nav.type_name().into(),
+            publishers: 1,
+            subscribers: 2,
+            tap_subscribers: None,
+            safe_overflow: false,
+            buffer: 1024,
+            rate_hz: None,
+        };
+        let t = table(&[
+            c.clone(),
+            LiveChannel {
+                rate_hz: Some(199.96),
+                tap_subscribers: Some(3),
+                ..c
+            },
+        ]);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(
+            lines[0],
+            "PIPELINE  CHANNEL     TYPE  PUB  SUB  TAP_SUB  RATE_HZ"
+        );
+        assert_eq!(lines[1], "p         nav.filter  nav   1    2    -        -");
+        assert_eq!(
+            lines[2],
+            "p         nav.filter  nav   1    2    3        200.0"
+        );
+    }
+}
