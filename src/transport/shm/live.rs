@@ -147,9 +147,13 @@ pub fn live_channels(pipeline: Option<&str>) -> Result<Vec<LiveChannel>> {
     Ok(out)
 }
 
+/// Drains a subscriber, calling back with each message's bytes, header and
+/// publisher key (the stage name on `health`, else zeros).
+type Drain = Box<dyn FnMut(&mut dyn FnMut(&[u8], &crate::msg::Header, [u8; 32])) -> Result<()>>;
+
 /// A subscriber on an outsider-readable service, type-erased.
 struct Reader {
-    sub: Box<dyn FnMut(&mut dyn FnMut(&[u8], &crate::msg::Header, [u8; 32])) -> Result<()>>,
+    sub: Drain,
     publishers: Box<dyn Fn() -> usize>,
 }
 
@@ -338,7 +342,7 @@ pub fn echo(
             break;
         }
         ticks += 1;
-        if ticks % 20 == 0 && (r.publishers)() == 0 {
+        if ticks.is_multiple_of(20) && (r.publishers)() == 0 {
             // the publisher left without END_OF_STREAM (stage stopped or killed)
             break;
         }
