@@ -281,6 +281,13 @@ fn inspect_lists_the_channels_and_echo_prints_them_without_changing_the_outputs(
     assert!(o.status.success(), "{}", show(&o));
     let printed = String::from_utf8_lossy(&o.stdout).lines().count();
     assert!(printed > 0, "{}", show(&o));
+    // it says what it printed and what it missed
+    let log = common::plain(&String::from_utf8_lossy(&o.stderr));
+    assert!(
+        log.contains(&format!("echo nav.filter: {printed} messages printed, "))
+            && log.contains(" missed"),
+        "{log}"
+    );
 
     // the outputs are byte-identical with and without the echo attached
     let a = std::fs::read(plain.join("out.nav.csv")).unwrap();
