@@ -5,7 +5,8 @@
 //! - **What is sent** (`--sensors`, default: what the format carries): IMU
 //!   samples, GNSS fixes (with their velocity when the GNSS file has one) and
 //!   time pulses, merged in time order (IMU first on equal times). Records
-//!   outside the config's `starttime`/`endtime` are not sent.
+//!   outside the config's `starttime`/`endtime` are not sent, nor waited for:
+//!   the stream ends with the span.
 //! - **Sensor-local time:** the IMU is stamped by its own clock,
 //!   `local = t + offset + drift · (t − t₀)` (t GNSS time, t₀ the first IMU
 //!   sample's, `--clock-offset-s`, `--clock-drift-ppm`), in the format's time
@@ -104,8 +105,23 @@ impl SensorClock {
     }
 }
 
+/// One write of [`run_observed`], reported once it returned (its last byte
+/// is on the socket, or in the serial line's buffer).
+#[derive(Debug, Clone, Copy)]
+pub struct Sent {
+    /// The data time of the write's record, continuous GPS seconds.
+    pub gps_s: f64,
+    /// The write carried an IMU sample (else a GNSS fix, or a pulse alone).
+    pub imu: bool,
+}
+
 /// Sends the survey (module docs).
 pub fn run(o: &EmitOptions) -> anyhow::Result<EmitReport> {
+    run_observed(o, |_| {})
+}
+
+/// [`run`], calling `on_sent` after each write (latency benchmarks).
+pub fn run_observed(o: &EmitOptions, mut on_sent: impl FnMut(Sent)) -> anyhow::Result<EmitReport> {
     let cfg = super::config::Config::load(&survey_config(&o.survey))?;
     let week = u16::try_from(cfg.gps_week)
         .map_err(|_| anyhow::anyhow!("gpsweek {} out of range", cfg.gps_week))?;
@@ -121,8 +137,8 @@ pub fn run(o: &EmitOptions) -> anyhow::Result<EmitReport> {
     let t_wall = Instant::now();
     let mut rep = EmitReport::default();
     let mut buf = Vec::with_capacity(4096);
-    let mut next_imu = next_in_span(&mut imu, &in_span)?;
-    let mut next_gnss = gnss.next().transpose()?;
+    let mut next_imu = next_in_span(&mut imu, |r| r.t_s, &in_span)?;
+    let mut next_gnss = next_in_span(&mut gnss, |r| r.t_s, &in_span)?;
     let mut clock: Option<SensorClock> = None;
     loop {
         let imu_first = match (&next_imu, &next_gnss) {
@@ -143,9 +159,13 @@ pub fn run(o: &EmitOptions) -> anyhow::Result<EmitReport> {
             std::thread::sleep(Duration::from_secs_f64(wait));
         }
         buf.clear();
+        let mut sent = Sent {
+            gps_s: week_s + t,
+            imu: false,
+        };
         if imu_first {
             let Some(r) = next_imu.take() else { break };
-            next_imu = next_in_span(&mut imu, &in_span)?;
+            next_imu = next_in_span(&mut imu, |r| r.t_s, &in_span)?;
             let g = week_s + r.t_s;
             let c = *clock.get_or_insert(SensorClock {
                 offset_s: o.clock_offset_s,
@@ -169,11 +189,12 @@ pub fn run(o: &EmitOptions) -> anyhow::Result<EmitReport> {
                 let rec = imu_record(o.format, &r, c.local(g), nominal_dt)?;
                 encode(&mut *enc, &Record::Imu(rec), &mut buf)?;
                 rep.imu += 1;
+                sent.imu = true;
             }
         } else {
             let Some(r) = next_gnss.take() else { break };
-            next_gnss = gnss.next().transpose()?;
-            if o.sensors[1] && in_span(r.t_s) {
+            next_gnss = next_in_span(&mut gnss, |r| r.t_s, &in_span)?;
+            if o.sensors[1] {
                 for rec in fix_records(week, &r) {
                     encode(&mut *enc, &rec, &mut buf)?;
                 }
@@ -182,6 +203,7 @@ pub fn run(o: &EmitOptions) -> anyhow::Result<EmitReport> {
         }
         if !buf.is_empty() {
             w.write_frame(&buf)?;
+            on_sent(sent);
         }
     }
     rep.frames = w.frames;
@@ -191,13 +213,16 @@ pub fn run(o: &EmitOptions) -> anyhow::Result<EmitReport> {
     Ok(rep)
 }
 
-fn next_in_span(
-    imu: &mut ImuReader,
+/// The next record of `it` inside the span: records outside it are skipped
+/// unpaced, so a shortened span ends the stream at its end.
+fn next_in_span<R>(
+    it: &mut impl Iterator<Item = Result<R, super::kfgins::KfginsError>>,
+    t_s: impl Fn(&R) -> f64,
     in_span: &impl Fn(f64) -> bool,
-) -> anyhow::Result<Option<ImuRecord>> {
-    for r in imu.by_ref() {
+) -> anyhow::Result<Option<R>> {
+    for r in it.by_ref() {
         let r = r?;
-        if in_span(r.t_s) {
+        if in_span(t_s(&r)) {
             return Ok(Some(r));
         }
     }
