@@ -387,3 +387,120 @@ fn fewer_than_two_gnss_fixes_are_refused_in_strict_mode() {
         "{e}"
     );
 }
+
+#[test]
+fn fewer_than_two_gnss_fixes_in_lenient_mode_are_counted_and_reported_not_plain_success() {
+    let d = sample(|_| {}, "badinput: lenient\n");
+    let g = std::fs::read_to_string(d.path().join("gnss.txt")).unwrap();
+    std::fs::write(
+        d.path().join("gnss.txt"),
+        g.lines().next().unwrap().to_string() + "\n",
+    )
+    .unwrap();
+    let rep = run(&d);
+    assert_eq!(rep.gnss_records, 1);
+    assert_eq!(rep.rejects.get(Reason::TooFewGnss), 1);
+    assert_eq!(rep.rejects.total(), 1);
+    assert_eq!(rep.rejects.to_string(), "too few GNSS fixes 1");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.path().join("out/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(s["badinput"], "lenient");
+    assert_eq!(s["skipped"]["too few GNSS fixes"], 1, "{s}");
+    assert_eq!(s["skipped_total"], 1, "{s}");
+}
+
+/// The odometer file of data/sample moved by `shift_s`.
+fn shifted_odo(d: &Path, shift_s: f64) -> usize {
+    let p = d.join("odo.txt");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let mut out = String::new();
+    let mut n = 0;
+    for l in text.lines() {
+        let mut f = l.split_whitespace();
+        let t: f64 = f.next().unwrap().parse().unwrap();
+        let rest: Vec<&str> = f.collect();
+        out += &format!("{:.6} {}\n", t + shift_s, rest.join(" "));
+        n += 1;
+    }
+    std::fs::write(&p, out).unwrap();
+    n
+}
+
+#[test]
+fn odometer_records_entirely_outside_the_imu_span_are_refused_strict_with_file_and_line() {
+    // reader level: before the first and after the last IMU record
+    let d = tempfile::tempdir().unwrap();
+    let o = "0.5 0 0\n1.0 0.1 0\n9.0 0.1 0\n";
+    let p = write(d.path(), "odo.txt", o.as_bytes());
+    let first = ImuEnd { t_s: 1.0, line: 1 };
+    let last = ImuEnd {
+        t_s: 2.0,
+        line: 201,
+    };
+    let mut a = Aiding::new(OdoReader::open(&p).unwrap(), BadInput::Strict, "odometer");
+    let e = a.next_until(1.0, first).unwrap().unwrap_err();
+    assert_eq!(
+        (e.line(), e.reason()),
+        (Some(1), Some(Reason::OutsideImuSpan))
+    );
+    assert!(
+        e.to_string().contains(
+            "odo.txt:1: column 1 (t s): odometer record at 0.5 s is before the IMU record at 1 s (IMU line 1) (expected odometer times inside the IMU span)"
+        ),
+        "{e}"
+    );
+    let mut a = Aiding::new(OdoReader::open(&p).unwrap(), BadInput::Strict, "odometer");
+    let _ = a.next_until(0.4, first);
+    let e = a.finish(Some(last)).unwrap_err();
+    assert!(
+        e.to_string().contains(
+            "odo.txt:3: column 1 (t s): odometer record at 9 s is after the IMU record at 2 s (IMU line 201)"
+        ),
+        "{e}"
+    );
+    // a whole run: the sample's odometer moved past the IMU file's end
+    let s = sample(|_| {}, "");
+    shifted_odo(s.path(), 1000.0);
+    let opts = ProcessOptions {
+        out_dir: Some(s.path().join("out")),
+        progress: false,
+        ..Default::default()
+    };
+    let e = process(&s.path().join("config.yaml"), &opts)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(
+            "odo.txt:1: column 1 (t s): odometer record at 357400.02 s is after the IMU record at"
+        ) && e.contains("(expected odometer times inside the IMU span)"),
+        "{e}"
+    );
+}
+
+#[test]
+fn odometer_records_entirely_outside_the_imu_span_are_counted_as_such_in_lenient_mode() {
+    let d = tempfile::tempdir().unwrap();
+    let o = "0.5 0 0\n1.0 0.1 0\n9.0 0.1 0\n";
+    let p = write(d.path(), "odo.txt", o.as_bytes());
+    let first = ImuEnd { t_s: 1.0, line: 1 };
+    let last = ImuEnd {
+        t_s: 2.0,
+        line: 201,
+    };
+    let mut a = Aiding::new(OdoReader::open(&p).unwrap(), BadInput::Lenient, "odometer");
+    assert_eq!(a.next_until(1.0, first).unwrap().unwrap().t_s, 1.0);
+    assert!(a.next_until(2.0, first).is_none());
+    a.finish(Some(last)).unwrap();
+    assert_eq!((a.outside_span, a.after_end), (2, 0));
+    // a whole run: every odometer record before the IMU file's start
+    let s = sample(|_| {}, "badinput: lenient\n");
+    let n = shifted_odo(s.path(), -1000.0);
+    let rep = run(&s);
+    assert_eq!(rep.odo_outside_span, n as u64);
+    assert_eq!((rep.odo_records, rep.odo_after_end), (0, 0));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.path().join("out/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["odo_outside_imu_span"], n as u64, "{j}");
+}

@@ -122,13 +122,14 @@ pub(super) fn feed<F: Feed>(
             "GNSS records after the last IMU sample used (not used)"
         );
     }
-    check_gnss_count(cfg, rep.gnss_records - rep.gnss_after_end)?;
+    check_gnss_count(cfg, rep.gnss_records - rep.gnss_after_end, rep)?;
     Ok(first_t.map_or(0.0, |f| last_t - f))
 }
 
 /// Every mode of `railnav process` is aided by GNSS: fewer than two fixes
-/// inside the processed span are refused (strict) or warned about.
-fn check_gnss_count(cfg: &Config, used: u64) -> anyhow::Result<()> {
+/// inside the processed span are refused (strict), or warned about and
+/// counted under their reason in the report's rejects (lenient).
+fn check_gnss_count(cfg: &Config, used: u64, rep: &mut ProcessReport) -> anyhow::Result<()> {
     if used >= 2 {
         return Ok(());
     }
@@ -146,5 +147,6 @@ fn check_gnss_count(cfg: &Config, used: u64) -> anyhow::Result<()> {
         return Err(e.into());
     }
     tracing::warn!("badinput: lenient: {e}");
+    rep.rejects.add(Reason::TooFewGnss);
     Ok(())
 }
