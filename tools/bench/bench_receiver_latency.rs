@@ -19,11 +19,12 @@
 //! fix of the epoch), mechanization, the filter, three shm hops and the
 //! tap, each stage woken on its `tick_ms`.
 //!
-//! Prints per rep p50/p99/max latency and counts (matched; IMU frames sent
+//! Prints per rep p50/p99/max latency, p99/max without the first 2 s of
+//! data (the clock model's start-up, [`STARTUP_S`]) and counts (matched; IMU frames sent
 //! with no nav.filter message; nav.filter messages with no frame), then the
 //! median over reps of each and the worst.
 //!
-//! `--set STAGE.KEY=VALUE` (repeatable) adds a setting to a stage, e.g.
+//! `--set STAGE.KEY=VALUE` (repeatable) sets a stage's setting, e.g.
 //! `--set timesync.window_s=0.02`.
 //!
 //!   cargo build --release --bin railnav --example bench_receiver_latency
@@ -102,7 +103,7 @@ fn config(dir: &Path, seconds: f64) -> Result<PathBuf> {
     Ok(p)
 }
 
-/// `--set STAGE.KEY=VALUE` (repeatable): settings added to the pipeline's stages.
+/// `--set STAGE.KEY=VALUE` (repeatable): settings of the pipeline's stages.
 fn sets() -> Result<Vec<(String, String)>> {
     let a: Vec<String> = std::env::args().collect();
     let mut v = Vec::new();
@@ -146,12 +147,38 @@ fn pipeline(dir: &Path, name: &str, cfg: &Path) -> Result<PathBuf> {
         let Some(at) = t.find(&header) else {
             bail!("--set: no `{}` in pipelines/live-ubx.toml", header.trim());
         };
+        let body = at + header.len();
+        let end = t[body..].find("\n[").map_or(t.len(), |i| body + i + 1);
+        let key = line
+            .split('=')
+            .next()
+            .unwrap_or_default()
+            .trim()
+            .to_string();
+        // the stage's own line of that key is replaced, else one is added
         // after the header's `kind = ...` line
-        let kind_end = t[at + header.len()..]
-            .find('\n')
-            .map(|i| at + header.len() + i + 1)
-            .context("stage without kind")?;
-        t.insert_str(kind_end, &line);
+        let own = t[body..end]
+            .match_indices('\n')
+            .map(|(i, _)| body + i + 1)
+            .chain(std::iter::once(body))
+            .find(|&i| {
+                t[i..end]
+                    .split_once('=')
+                    .is_some_and(|(k, _)| k.trim() == key && !k.contains('\n'))
+            });
+        match own {
+            Some(i) => {
+                let e = t[i..].find('\n').map_or(t.len(), |j| i + j + 1);
+                t.replace_range(i..e, &line);
+            }
+            None => {
+                let kind_end = t[body..]
+                    .find('\n')
+                    .map(|i| body + i + 1)
+                    .context("stage without kind")?;
+                t.insert_str(kind_end, &line);
+            }
+        }
     }
     let p = dir.join("live.toml");
     std::fs::write(&p, t)?;
@@ -180,6 +207,11 @@ fn endpoint(out: &Path, run: &mut Child) -> Result<String> {
     }
 }
 
+/// The clock model's start-up: a sample waits for the second time pulse
+/// (the drift needs two), so the first second's samples wait up to 1 s
+/// more. The `steady` columns leave out this much data time.
+const STARTUP_S: f64 = 2.0;
+
 /// 200 Hz grid key of a GPS time.
 fn key(t_s: f64) -> i64 {
     (t_s * 200.0).round() as i64
@@ -187,6 +219,8 @@ fn key(t_s: f64) -> i64 {
 
 struct Rep {
     lat_ms: Vec<f64>,
+    /// After the first [`STARTUP_S`] of data.
+    steady_ms: Vec<f64>,
     unmatched_sent: usize,
     unmatched_recv: usize,
     tap_lost: u64,
@@ -307,17 +341,27 @@ fn rep(bin: &Path, seconds: f64, k: usize) -> Result<Rep> {
     let by_key: HashMap<i64, Instant> = recv.iter().copied().collect();
     let sent_keys: std::collections::HashSet<i64> = sent.iter().map(|s| s.0).collect();
     let mut lat_ms = Vec::with_capacity(sent.len());
+    let mut steady_ms = Vec::with_capacity(sent.len());
+    let k0 = sent.first().map_or(0, |s| s.0);
     let mut unmatched_sent = 0;
     for (k, at) in &sent {
         match by_key.get(k) {
-            Some(r) => lat_ms.push(r.saturating_duration_since(*at).as_secs_f64() * 1e3),
+            Some(r) => {
+                let ms = r.saturating_duration_since(*at).as_secs_f64() * 1e3;
+                lat_ms.push(ms);
+                if (k - k0) as f64 >= STARTUP_S * 200.0 {
+                    steady_ms.push(ms);
+                }
+            }
             None => unmatched_sent += 1,
         }
     }
     let unmatched_recv = recv.iter().filter(|r| !sent_keys.contains(&r.0)).count();
     lat_ms.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    steady_ms.sort_by(|a, b| a.partial_cmp(b).unwrap());
     Ok(Rep {
         lat_ms,
+        steady_ms,
         unmatched_sent,
         unmatched_recv,
         tap_lost,
@@ -342,7 +386,9 @@ fn main() -> Result<()> {
     for (h, l) in sets()? {
         println!("  set in {}: {}", h.trim(), l.trim());
     }
-    println!("rep   p50 ms   p99 ms   max ms   matched  sent-unmatched  recv-unmatched  tap-lost");
+    println!(
+        "rep   p50 ms   p99 ms   max ms  steady p99  steady max   matched  sent-unmatched  recv-unmatched  tap-lost"
+    );
     let mut rows = Vec::new();
     for k in 0..reps {
         let r = rep(&bin, seconds, k)?;
@@ -350,14 +396,16 @@ fn main() -> Result<()> {
             pct(&r.lat_ms, 0.5),
             pct(&r.lat_ms, 0.99),
             r.lat_ms.last().copied().unwrap_or(f64::NAN),
+            pct(&r.steady_ms, 0.99),
+            r.steady_ms.last().copied().unwrap_or(f64::NAN),
             r.lat_ms.len() as f64,
             r.unmatched_sent as f64,
             r.unmatched_recv as f64,
             r.tap_lost as f64,
         ];
         println!(
-            "{k:<3} {:>8.2} {:>8.2} {:>8.2} {:>9} {:>15} {:>15} {:>9}",
-            row[0], row[1], row[2], row[3], row[4], row[5], row[6]
+            "{k:<3} {:>8.2} {:>8.2} {:>8.2} {:>11.2} {:>11.2} {:>9} {:>15} {:>15} {:>9}",
+            row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7], row[8]
         );
         rows.push(row);
     }
@@ -366,14 +414,15 @@ fn main() -> Result<()> {
         c.sort_by(|a, b| a.partial_cmp(b).unwrap());
         c
     };
-    let med: Vec<f64> = (0..7).map(|i| col(i)[reps / 2]).collect();
-    let worst: Vec<f64> = (0..7)
-        .map(|i| if i == 3 { col(i)[0] } else { col(i)[reps - 1] })
+    let med: Vec<f64> = (0..9).map(|i| col(i)[reps / 2]).collect();
+    // worst: the largest latency and unmatched count, the fewest matched
+    let worst: Vec<f64> = (0..9)
+        .map(|i| if i == 5 { col(i)[0] } else { col(i)[reps - 1] })
         .collect();
     for (n, r) in [("median", &med), ("worst", &worst)] {
         println!(
-            "{n:<6} {:>5.2} {:>8.2} {:>8.2} {:>9} {:>15} {:>15} {:>9}",
-            r[0], r[1], r[2], r[3], r[4], r[5], r[6]
+            "{n:<6} {:>5.2} {:>8.2} {:>8.2} {:>11.2} {:>11.2} {:>9} {:>15} {:>15} {:>9}",
+            r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
         );
     }
     Ok(())
