@@ -24,7 +24,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 import railnav_channels as rc  # noqa: E402
 
-iox2 = pytest.importorskip("iceoryx2")
+import iceoryx2 as iox2  # noqa: E402,F401  (requirements.txt; missing fails, never skips)
 
 from test_live import BIN  # noqa: E402
 

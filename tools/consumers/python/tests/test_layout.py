@@ -62,8 +62,8 @@ def c_facts(tmp_path):
     return subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.splitlines()
 
 
-@pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler")
 def test_ctypes_match_c_header(tmp_path):
+    assert shutil.which("cc"), "needs a C compiler (cc); CI has one: a missing one fails, never skips"
     py = python_facts()
     c = c_facts(tmp_path)
     assert py == c

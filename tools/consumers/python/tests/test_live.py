@@ -9,8 +9,8 @@ Checks:
   and equals bit for bit the same message in the recorder stage's MCAP file;
 - the consumer cannot open the lossless channel itself (safe overflow refused).
 
-Skipped when the iceoryx2 Python package or the railnav binary is missing
-(build it with `cargo build`; or set RAILNAV_BIN).
+Fails when the iceoryx2 Python package or the railnav binary is missing
+(build it with `cargo build`; or set RAILNAV_BIN): CI provides both.
 """
 
 import json
@@ -24,10 +24,12 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+import railnav_channels as rc  # noqa: E402
 ROOT = HERE.parents[3]
 CONSUMER = HERE.parent / "railnav_consume.py"
 
-iox2 = pytest.importorskip("iceoryx2")
+import iceoryx2 as iox2  # noqa: E402,F401  (requirements.txt; missing fails, never skips)
 
 
 def railnav_bin():
@@ -41,7 +43,7 @@ def railnav_bin():
 
 
 BIN = railnav_bin()
-pytestmark = pytest.mark.skipif(BIN is None, reason="railnav binary not built (cargo build)")
+assert BIN is not None, "railnav binary not found: cargo build, or set RAILNAV_BIN"
 
 COUNT = 3000
 DT = 0.005
@@ -109,7 +111,7 @@ def test_python_consumer_receives_live_pipeline(tmp_path):
         i = r["header"]["seq"]
         x = float(i)
         assert r["header"]["t_s"] == 1000.0 + x * DT
-        assert r["header"]["kind"] == 1 and r["header"]["layout"] == 1
+        assert r["header"]["kind"] == 1 and r["header"]["layout"] == rc.LAYOUT_VERSION
         assert r["header"]["flags"] == 0
         assert math.isclose(r["dtheta_rad"][0], 1e-5 * math.sin(x * 0.01), rel_tol=0, abs_tol=1e-20)
         assert r["dtheta_rad"][1] == 2e-5

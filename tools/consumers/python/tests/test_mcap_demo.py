@@ -47,7 +47,7 @@ def railnav_bin():
 
 
 BIN = railnav_bin()
-pytestmark = pytest.mark.skipif(BIN is None, reason="railnav binary not built (cargo build)")
+assert BIN is not None, "railnav binary not found: cargo build, or set RAILNAV_BIN"
 
 # 2024-12-19 00:00:00 UTC and the day after, Unix ns
 DAY = (1_734_566_400_000_000_000, 1_734_652_800_000_000_000)
