@@ -163,7 +163,10 @@ pub struct StageContext {
     /// Which ports are connected (index = port index).
     pub inputs_connected: Vec<bool>,
     pub outputs_connected: Vec<bool>,
-    /// True when run as a live service (sources pace to real time).
+    /// True when run as a live service: the pipeline has a live sensor
+    /// source (a `receiver_source` stage; set by the pipeline model); file sources
+    /// then pace to real time, timesync waits no longer than its bound and
+    /// recorders drop rather than wait.
     pub live: bool,
     /// Resolved input ports (index = input port index). For fixed ports this
     /// follows [`StageSpec::inputs`]; for a wildcard it lists the connected ports.

@@ -254,6 +254,14 @@ impl Pipeline {
         self.stages.iter().position(|s| s.name == name)
     }
 
+    /// Whether the pipeline runs as a live service: it has a live sensor
+    /// source (`receiver_source`), whose data arrive in real time.
+    pub fn is_live(&self) -> bool {
+        self.stages
+            .iter()
+            .any(|s| s.kind == crate::stages::receiver_source::SPEC.kind)
+    }
+
     /// The construction context of stage `i`.
     pub fn context(&self, i: usize, out_dir: &std::path::Path, restarts: u32) -> StageContext {
         let s = &self.stages[i];
@@ -264,7 +272,7 @@ impl Pipeline {
             out_dir: out_dir.to_path_buf(),
             inputs_connected: s.inputs.iter().map(|p| p.connected()).collect(),
             outputs_connected: s.outputs.iter().map(|p| p.connected()).collect(),
-            live: false,
+            live: self.is_live(),
             inputs: s.inputs.clone(),
             outputs: s.outputs.clone(),
             restarts,

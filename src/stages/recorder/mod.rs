@@ -209,7 +209,7 @@ impl Recorder {
         };
         r.configure(rotation, queue as usize, pace);
         r.wait_when_behind = match st.str("when_behind")? {
-            None => !(ctx.live || has_live_source(&ctx.pipeline_file)),
+            None => !ctx.live,
             Some("drop") => false,
             Some("wait") => true,
             Some(s) => {
@@ -226,21 +226,6 @@ impl Recorder {
         }
         Ok(r)
     }
-}
-
-/// Whether the pipeline file `file` has a live source (a stage of kind
-/// `receiver_source`): its recorders then drop rather than wait.
-fn has_live_source(file: &Path) -> bool {
-    std::fs::read_to_string(file)
-        .ok()
-        .and_then(|t| t.parse::<toml::Table>().ok())
-        .and_then(|t| t.get("stages").and_then(|s| s.as_table()).cloned())
-        .is_some_and(|stages| {
-            stages.values().any(|st| {
-                st.get("kind").and_then(|k| k.as_str())
-                    == Some(crate::stages::receiver_source::SPEC.kind)
-            })
-        })
 }
 
 /// The metadata records of the pipeline file `file` and of the sensor

@@ -27,7 +27,6 @@ import base64
 import json
 import os
 import queue
-import shutil
 import signal
 import socket
 import struct
@@ -48,15 +47,7 @@ DAY = (1_734_566_400_000_000_000, 1_734_652_800_000_000_000)
 LAYOUT = ROOT / "tools" / "foxglove" / "railnav-layout.json"
 
 
-def railnav_bin():
-    env = os.environ.get("RAILNAV_BIN")
-    if env:
-        return env
-    for p in [ROOT / "target" / "debug" / "railnav", ROOT / "target" / "release" / "railnav"]:
-        if p.exists():
-            return str(p)
-    return shutil.which("railnav")
-
+from railnav_bin import railnav_bin  # noqa: E402
 
 BIN = railnav_bin()
 

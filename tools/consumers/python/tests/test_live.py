@@ -16,7 +16,6 @@ Fails when the iceoryx2 Python package or the railnav binary is missing
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -32,15 +31,7 @@ CONSUMER = HERE.parent / "railnav_consume.py"
 import iceoryx2 as iox2  # noqa: E402,F401  (requirements.txt; missing fails, never skips)
 
 
-def railnav_bin():
-    env = os.environ.get("RAILNAV_BIN")
-    if env:
-        return env
-    for p in [ROOT / "target" / "debug" / "railnav", ROOT / "target" / "release" / "railnav"]:
-        if p.exists():
-            return str(p)
-    return shutil.which("railnav")
-
+from railnav_bin import railnav_bin  # noqa: E402
 
 BIN = railnav_bin()
 assert BIN is not None, "railnav binary not found: cargo build, or set RAILNAV_BIN"

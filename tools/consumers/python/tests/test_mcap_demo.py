@@ -21,7 +21,6 @@ Needs the railnav binary (`cargo build`, or set RAILNAV_BIN).
 import json
 import math
 import os
-import shutil
 import struct
 import subprocess
 from pathlib import Path
@@ -36,15 +35,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[3]
 
 
-def railnav_bin():
-    env = os.environ.get("RAILNAV_BIN")
-    if env:
-        return env
-    for p in [ROOT / "target" / "debug" / "railnav", ROOT / "target" / "release" / "railnav"]:
-        if p.exists():
-            return str(p)
-    return shutil.which("railnav")
-
+from railnav_bin import railnav_bin  # noqa: E402
 
 BIN = railnav_bin()
 assert BIN is not None, "railnav binary not found: cargo build, or set RAILNAV_BIN"
